@@ -1,0 +1,1 @@
+//! FRI 1.x codec (to be written).

@@ -1,0 +1,3 @@
+//! The environment: board bounds, half-planes, circles, moving straight edges, speed limits.
+//!
+//! (Not written yet.)

@@ -1,0 +1,3 @@
+//! Board frame and inverse kinematics for the LWR (method §7).
+//!
+//! (Not written yet.)

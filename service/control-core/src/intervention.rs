@@ -1,0 +1,3 @@
+//! The minimal-intervention baseline (method §5).
+//!
+//! (Not written yet.)

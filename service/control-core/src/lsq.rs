@@ -1,0 +1,3 @@
+//! Bounded nonlinear least squares (Levenberg–Marquardt) used by estimation and fit measures.
+//!
+//! (Not written yet.)

@@ -1,0 +1,3 @@
+//! The KUKA LWR 4+ model: DH parameters, joint limits, forward kinematics, Jacobian.
+//!
+//! (Not written yet.)

@@ -1,0 +1,3 @@
+//! The MPC step: a deterministic state machine over direct, shared, minimal-intervention and hold modes.
+//!
+//! (Not written yet.)

@@ -1,0 +1,3 @@
+//! Simulated novice operators: intended skill plus tremor, drift, lag, bias, pauses, switches.
+//!
+//! (Not written yet.)
