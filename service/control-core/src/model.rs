@@ -67,12 +67,7 @@ impl Default for PathBounds {
 
 /// Lower and upper bounds of the whole `θ` for a skill (`α_c` is unbounded).
 pub fn theta_bounds(skill: &dyn SkillPattern, path: &PathBounds) -> (Vec<f64>, Vec<f64>) {
-    let mut lo = vec![
-        path.v0.0,
-        f64::NEG_INFINITY,
-        path.phi0.0,
-        path.phi1.0,
-    ];
+    let mut lo = vec![path.v0.0, f64::NEG_INFINITY, path.phi0.0, path.phi1.0];
     let mut hi = vec![path.v0.1, f64::INFINITY, path.phi0.1, path.phi1.1];
     for &(l, h) in skill.bounds() {
         lo.push(l);
@@ -341,7 +336,12 @@ pub fn evaluate_path(
     out.du.clear();
 
     let mut off0_jac = [[0.0; 2]; MAX_THETA];
-    let off0 = skill_offset(skill, theta, 0.0, with_jacobian.then_some(&mut off0_jac[..]));
+    let off0 = skill_offset(
+        skill,
+        theta,
+        0.0,
+        with_jacobian.then_some(&mut off0_jac[..]),
+    );
     let mut moments = Moments::default();
     let mut s_prev = 0.0;
     let mut jac_off = [[0.0; 2]; MAX_THETA];
@@ -485,7 +485,10 @@ mod tests {
         evaluate_path(&skill, &th, [0.0, 0.0], &coarse, false, &mut a);
         evaluate_path(&skill, &th, [0.0, 0.0], &fine, false, &mut b);
         let (xa, xb) = (a.x[25], b.x[2500]);
-        assert!((xa[0] - xb[0]).abs() < 1e-9 && (xa[1] - xb[1]).abs() < 1e-9, "{xa:?} {xb:?}");
+        assert!(
+            (xa[0] - xb[0]).abs() < 1e-9 && (xa[1] - xb[1]).abs() < 1e-9,
+            "{xa:?} {xb:?}"
+        );
     }
 
     /// Propagating θ by dt describes the same motion with time re-zeroed.

@@ -266,8 +266,16 @@ mod tests {
                 for d in 0..2 {
                     let fd_sigma = (jp.sigma[d] - jm.sigma[d]) / (2.0 * h);
                     let fd_omega = (jp.omega[d] - jm.omega[d]) / (2.0 * h);
-                    assert!((fd_sigma - jet.sigma[d + 1]).abs() < 1e-5, "{}", skill.name());
-                    assert!((fd_omega - jet.omega[d + 1]).abs() < 1e-5, "{}", skill.name());
+                    assert!(
+                        (fd_sigma - jet.sigma[d + 1]).abs() < 1e-5,
+                        "{}",
+                        skill.name()
+                    );
+                    assert!(
+                        (fd_omega - jet.omega[d + 1]).abs() < 1e-5,
+                        "{}",
+                        skill.name()
+                    );
                 }
                 for j in 0..m {
                     let mut rp = rho.clone();
