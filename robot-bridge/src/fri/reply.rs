@@ -227,8 +227,10 @@ mod tests {
     use crate::fri::{Quality, COMMAND_DATAGRAM_ID, COMMAND_SIZE};
 
     fn measurement(state: State, power: u16) -> Measurement {
-        let mut m = Measurement::default();
-        m.header = Header::measurement(4711, 3);
+        let mut m = Measurement {
+            header: Header::measurement(4711, 3),
+            ..Measurement::default()
+        };
         m.intf.state = state;
         m.intf.quality = Quality::Perfect;
         m.robot.power = power;

@@ -64,7 +64,9 @@ impl Servo {
         let n = (span / MAX_SUBSTEP).ceil().max(1.0) as usize;
         let dt = span / n as f64;
         for step in 0..n {
-            let tau = (step as f64 + 1.0) * dt;
+            // The reference is taken at the start of the sub-step (explicit in the reference,
+            // semi-implicit in the state), so every sub-step inside the segment sees its slope.
+            let tau = step as f64 * dt;
             let frac = (tau / seg.duration).min(1.0);
             let moving = tau < seg.duration;
             for j in 0..LBR_MNJ {
