@@ -3,11 +3,11 @@
 //! The controller runs cycles at times `t_k` (passed in). In cycle `k` it
 //!
 //! 1. advances the arm from `t_{k−1}` to `t_k` along the reference set in cycle `k−1`
-//!    ([`servo`]: critically damped tracking within the velocity/acceleration limits);
+//!    (critically damped tracking within the velocity/acceleration limits);
 //! 2. takes the answers that arrived since `t_{k−1}`: an answer is *in time* for measurement
 //!    `k−1` if it decodes, reflects `sendSeqCount_{k−1}` and its latency
 //!    `arrival − t_{k−1}` is at most `answer_deadline`; otherwise the cycle is a miss;
-//! 3. updates the FRI statistics and quality ([`timing`]);
+//! 3. updates the FRI statistics and quality (see [`TimingStatistics`], [`QualityThresholds`]);
 //! 4. runs the KRL program and the FRI state machine:
 //!    `MON → CMD` once the remote asks (see [`KrlRequest`]) and quality has been at least
 //!    `handshake_quality` for `handshake_cycles` consecutive cycles;

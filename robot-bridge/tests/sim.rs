@@ -607,3 +607,104 @@ fn sequence_counters_wrap_without_losing_command_mode() {
     assert_eq!(run.last().intf.stat.miss_counter, 0);
     assert_eq!(run.last().header.send_seq_count, (run.k - 1) as u16);
 }
+
+mod random_answers {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// One cycle of a hostile remote: maybe an answer, maybe garbage, any target, any request.
+    #[derive(Clone, Debug)]
+    struct Move {
+        answer: u8,
+        latency: f64,
+        request: bool,
+        joint: usize,
+        step: f32,
+        flags: u32,
+    }
+
+    fn moves() -> impl Strategy<Value = Vec<Move>> {
+        let step = prop_oneof![
+            -0.003f32..0.003,
+            any::<u32>().prop_map(f32::from_bits),
+            Just(f32::NAN),
+        ];
+        let one = (
+            any::<u8>(),
+            0.0..0.003f64,
+            prop::bool::weighted(0.95),
+            0..LBR_MNJ,
+            step,
+            any::<u32>(),
+        )
+            .prop_map(|(answer, latency, request, joint, step, flags)| Move {
+                answer,
+                latency,
+                request,
+                joint,
+                step,
+                flags,
+            });
+        prop::collection::vec(one, 100..400)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Whatever arrives, the controller never panics, never exceeds the velocity limits, and
+        /// in command mode its reference stays inside the position limits.
+        #[test]
+        fn hostile_remote_cannot_break_the_controller(moves in moves()) {
+            let config = SimConfig::default();
+            let limits = config.limits;
+            let start = Run::into_command_mode(config);
+            let (mut sim, mut remote, k0) = (start.sim, start.remote, start.k);
+            let mut pending: Vec<(f64, Vec<u8>)> = start
+                .in_flight
+                .iter()
+                .map(|(at, b)| (*at, b.to_vec()))
+                .collect();
+            let mut commanded = 0;
+            for (i, mv) in moves.iter().enumerate() {
+                let now = (k0 + i) as f64 * T;
+                let answers: Vec<Answer> = pending
+                    .iter()
+                    .filter(|(at, _)| *at <= now)
+                    .map(|(at, b)| Answer { bytes: b, arrival: *at })
+                    .collect();
+                let out = sim.cycle(now, &answers).unwrap();
+                pending.retain(|(at, _)| *at > now);
+                let m = out.measurement;
+                let mut target = m.data.mirrored_jnt_pos();
+                target[mv.joint] += mv.step;
+                let intent = ReplyIntent {
+                    request_command_mode: mv.request,
+                    jnt_pos: Some(target),
+                    ..ReplyIntent::default()
+                };
+                let (mut c, next) = build_reply(&m, &remote, &intent);
+                remote = next;
+                if mv.answer % 16 == 0 {
+                    c.cmd.cmd_flags = CmdFlags(mv.flags);
+                }
+                let mut bytes = encode_command(&c).to_vec();
+                match mv.answer % 32 {
+                    0 => continue,                                    // lost
+                    1 => bytes.truncate(usize::from(mv.answer)),      // garbage
+                    2 => bytes[usize::from(mv.answer) % 376] ^= 0xFF, // corrupted
+                    _ => {}
+                }
+                let latency = if mv.answer >= 248 { mv.latency } else { 0.0003 };
+                pending.push((now + latency, bytes));
+                commanded += usize::from(sim.state() == State::Command);
+                for j in 0..LBR_MNJ {
+                    prop_assert!(sim.qd()[j].abs() <= limits.v_max[j] + 1e-12);
+                    if sim.state() == State::Command {
+                        prop_assert!(limits.contains(j, sim.reference()[j]));
+                    }
+                }
+            }
+            prop_assert!(commanded > 0);
+        }
+    }
+}
