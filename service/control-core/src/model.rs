@@ -198,8 +198,8 @@ pub fn command_jacobian(
     let t = tangent_jet(skill, theta, s, true);
     let n = n_theta(skill);
     jac[V0] = [t.g[0] + s * t.g_s[0], t.g[1] + s * t.g_s[1]];
-    for k in ALPHA..n {
-        jac[k] = [v0 * t.dg[k][0], v0 * t.dg[k][1]];
+    for (out, dg) in jac[ALPHA..n].iter_mut().zip(&t.dg[ALPHA..n]) {
+        *out = [v0 * dg[0], v0 * dg[1]];
     }
     [v0 * t.g[0], v0 * t.g[1]]
 }
