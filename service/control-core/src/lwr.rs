@@ -186,12 +186,37 @@ pub(crate) fn to_quaternion(r: &Matrix3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r))
 }
 
-/// Rotation, position and Jacobian of the tool at one `q`, computed in one pass.
+/// The chain at one `q`: the tool's rotation and position, and each joint's axis and origin
+/// (from which the Jacobian follows when it is needed).
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct Kinematics {
+pub(crate) struct Chain {
     pub rotation: Matrix3<f64>,
     pub position: Vector3<f64>,
-    pub jacobian: Jacobian,
+    axes: [Vector3<f64>; N_JOINTS],
+    origins: [Vector3<f64>; N_JOINTS],
+}
+
+impl Chain {
+    /// Column `i` is `[z_{i−1} × (p − p_{i−1}); z_{i−1}]`.
+    pub fn jacobian(&self) -> Jacobian {
+        let mut jacobian = Jacobian::zeros();
+        for i in 0..N_JOINTS {
+            let linear = self.axes[i].cross(&(self.position - self.origins[i]));
+            jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&linear);
+            jacobian
+                .fixed_view_mut::<3, 1>(3, i)
+                .copy_from(&self.axes[i]);
+        }
+        jacobian
+    }
+
+    /// The tool pose as an isometry.
+    pub fn pose(&self) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::from(self.position),
+            to_quaternion(&self.rotation),
+        )
+    }
 }
 
 impl LwrModel {
@@ -205,34 +230,28 @@ impl LwrModel {
     /// Pose of the tool in the base frame, `T(q)`.
     pub fn fk(&self, q: &[f64]) -> CoreResult<Isometry3<f64>> {
         let q = joint_vector("joint positions", q)?;
-        let k = self.kinematics(&q);
-        Ok(Isometry3::from_parts(
-            Translation3::from(k.position),
-            to_quaternion(&k.rotation),
-        ))
+        Ok(self.chain(&q).pose())
     }
 
     /// Geometric Jacobian `J(q)` at the tool point, in the base frame.
     pub fn jacobian(&self, q: &[f64]) -> CoreResult<Jacobian> {
         let q = joint_vector("joint positions", q)?;
-        Ok(self.kinematics(&q).jacobian)
+        Ok(self.chain(&q).jacobian())
     }
 
     /// `T(q)` and `J(q)` together (one pass through the chain).
     pub fn fk_jacobian(&self, q: &[f64]) -> CoreResult<(Isometry3<f64>, Jacobian)> {
         let q = joint_vector("joint positions", q)?;
-        let k = self.kinematics(&q);
-        let pose =
-            Isometry3::from_parts(Translation3::from(k.position), to_quaternion(&k.rotation));
-        Ok((pose, k.jacobian))
+        let chain = self.chain(&q);
+        Ok((chain.pose(), chain.jacobian()))
     }
 
-    /// The chain for a checked `q`: frames by the DH recursion, then the Jacobian columns.
+    /// The chain for a checked `q`, by the DH recursion.
     ///
     /// Frame `i` from frame `i−1`: `p_i = p_{i−1} + d_i z_{i−1}` and the rotation's columns
     /// `x_i = c x + s y`, `y_i = cα (−s x + c y) + sα z`, `z_i = sα (s x − c y) + cα z` with
     /// `(x, y, z)` the columns of frame `i−1` and `c, s = cos q_i, sin q_i`.
-    pub(crate) fn kinematics(&self, q: &[f64; N_JOINTS]) -> Kinematics {
+    pub(crate) fn chain(&self, q: &[f64; N_JOINTS]) -> Chain {
         let mut axes = [Vector3::zeros(); N_JOINTS];
         let mut origins = [Vector3::zeros(); N_JOINTS];
         let (mut x, mut y, mut z) = (Vector3::x(), Vector3::y(), Vector3::z());
@@ -251,16 +270,11 @@ impl LwrModel {
         let flange = Matrix3::from_columns(&[x, y, z]);
         let position = p + flange * self.tool.translation.vector;
         let rotation = flange * self.tool.rotation.to_rotation_matrix().matrix();
-        let mut jacobian = Jacobian::zeros();
-        for i in 0..N_JOINTS {
-            let linear = axes[i].cross(&(position - origins[i]));
-            jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&linear);
-            jacobian.fixed_view_mut::<3, 1>(3, i).copy_from(&axes[i]);
-        }
-        Kinematics {
+        Chain {
             rotation,
             position,
-            jacobian,
+            axes,
+            origins,
         }
     }
 }
@@ -383,7 +397,7 @@ mod tests {
                 let (mut qp, mut qm) = (q, q);
                 qp[i] += h;
                 qm[i] -= h;
-                let (kp, km) = (model.kinematics(&qp), model.kinematics(&qm));
+                let (kp, km) = (model.chain(&qp), model.chain(&qm));
                 let dp = (kp.position - km.position) / (2.0 * h);
                 let dw = rotation_vector(&(kp.rotation * km.rotation.transpose())) / (2.0 * h);
                 for r in 0..3 {
