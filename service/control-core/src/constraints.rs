@@ -197,7 +197,10 @@ impl MovingEdge {
         let half = [0.5 * (self.b[0] - self.a[0]), 0.5 * (self.b[1] - self.a[1])];
         let (s, c) = (self.angular_velocity * dt).sin_cos();
         let h = [c * half[0] - s * half[1], s * half[0] + c * half[1]];
-        ([mid[0] - h[0], mid[1] - h[1]], [mid[0] + h[0], mid[1] + h[1]])
+        (
+            [mid[0] - h[0], mid[1] - h[1]],
+            [mid[0] + h[0], mid[1] + h[1]],
+        )
     }
 
     /// Signed distance `d±(x)` to the edge at time `t` and its gradient in `x` (module docs).
@@ -257,7 +260,10 @@ impl Environment {
     /// Checks every number and shape; see the module contract.
     pub fn validate(&self) -> CoreResult<()> {
         if let Some(board) = &self.board {
-            all_finite("board", &[board.min[0], board.min[1], board.max[0], board.max[1]])?;
+            all_finite(
+                "board",
+                &[board.min[0], board.min[1], board.max[0], board.max[1]],
+            )?;
             for i in 0..2 {
                 if board.min[i] >= board.max[i] {
                     return Err(CoreError::OutOfRange {
@@ -284,7 +290,13 @@ impl Environment {
         for c in &self.circles {
             all_finite(
                 "circle",
-                &[c.centre[0], c.centre[1], c.velocity[0], c.velocity[1], c.stamp],
+                &[
+                    c.centre[0],
+                    c.centre[1],
+                    c.velocity[0],
+                    c.velocity[1],
+                    c.stamp,
+                ],
             )?;
             non_negative("circle radius", c.radius)?;
         }

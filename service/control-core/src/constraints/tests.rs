@@ -202,18 +202,39 @@ fn validation_rejects_bad_input_with_typed_errors() {
 
     let mut env = full_env();
     env.half_planes[0].normal = [1.0, 1.0];
-    assert!(matches!(env.validate(), Err(CoreError::OutOfRange { what: "half-plane normal norm", .. })));
+    assert!(matches!(
+        env.validate(),
+        Err(CoreError::OutOfRange {
+            what: "half-plane normal norm",
+            ..
+        })
+    ));
 
     let mut env = full_env();
     env.circles[0].radius = -0.1;
-    assert!(matches!(env.validate(), Err(CoreError::OutOfRange { what: "circle radius", .. })));
+    assert!(matches!(
+        env.validate(),
+        Err(CoreError::OutOfRange {
+            what: "circle radius",
+            ..
+        })
+    ));
 
     let mut env = full_env();
     env.edges[0].margin = -0.01;
-    assert!(matches!(env.validate(), Err(CoreError::OutOfRange { what: "edge margin", .. })));
+    assert!(matches!(
+        env.validate(),
+        Err(CoreError::OutOfRange {
+            what: "edge margin",
+            ..
+        })
+    ));
 
     let mut env = full_env();
-    env.board = Some(Board { min: [0.0, 0.0], max: [0.0, 1.0] });
+    env.board = Some(Board {
+        min: [0.0, 0.0],
+        max: [0.0, 1.0],
+    });
     assert!(matches!(env.validate(), Err(CoreError::OutOfRange { .. })));
 
     let mut env = full_env();
