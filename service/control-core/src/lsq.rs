@@ -1,3 +1,526 @@
-//! Bounded nonlinear least squares (Levenberg–Marquardt) used by estimation and fit measures.
+//! Bounded nonlinear least squares by projected Levenberg–Marquardt.
 //!
-//! (Not written yet.)
+//! Solves
+//!
+//! ```text
+//! min_θ  ½ ‖r(θ)‖²   s.t.  lo ≤ θ ≤ hi        (θ ∈ ℝⁿ, r ∈ ℝᵐ, bounds may be ±∞, lo = hi fixes θ_j)
+//! ```
+//!
+//! for small `n` (at most [`MAX_PARAMS`]) and the exact Jacobian `J = ∂r/∂θ` supplied by the caller
+//! through [`LeastSquares`]. Skill estimation and the fit measures share it.
+//!
+//! Each iteration forms the normal equations `A = JᵀJ`, `g = Jᵀr` and an active set: a variable
+//! is frozen when it is fixed (`lo = hi`) or sits on a bound that its gradient pushes it
+//! through (`θ_j = lo_j, g_j > 0` or `θ_j = hi_j, g_j < 0`). On the free variables it solves
+//! `(A + λ D) δ = −g` by Cholesky (`D` = the running maximum of `diag A`, Moré's scaling, so the
+//! step is invariant to the units of θ), projects `θ + δ` onto the box, and accepts the projected
+//! step `p` when the gain ratio `(f(θ) − f(θ + p)) / (−gᵀp − ½ pᵀAp)` is positive enough, with
+//! Nielsen's update of `λ`. The residual and Jacobian are evaluated together at every trial point,
+//! which pays because near a solution nearly every trial is accepted.
+//!
+//! Contract: the start point is projected onto the box; the returned θ is feasible and its cost
+//! is never above the start's. Non-finite residuals at the start are an error; at a trial point
+//! they count as a rejected step. No allocation once the [`LsqWorkspace`] has grown to the
+//! problem's size.
+
+use crate::error::{all_finite, CoreError, CoreResult};
+
+/// Largest number of unknowns the solver accepts (the normal equations live on the stack).
+pub const MAX_PARAMS: usize = 16;
+
+/// A residual vector `r(θ)` with its exact Jacobian.
+pub trait LeastSquares {
+    /// Number of residuals `m`.
+    fn n_residuals(&self) -> usize;
+    /// Writes `r(θ)` into `r` (length `m`) and, when given, `∂r/∂θ` into `jac`, row-major
+    /// (`jac[i * n + j] = ∂r_i/∂θ_j`, `n = θ.len()`).
+    fn evaluate(&self, theta: &[f64], r: &mut [f64], jac: Option<&mut [f64]>);
+}
+
+/// Stopping rules and damping of the solver.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LsqSettings {
+    /// Largest number of trial points (each one residual-and-Jacobian evaluation).
+    pub max_iterations: usize,
+    /// Stop when every free `|g_j| ≤ gtol · ‖J_j‖ ‖r‖` (the residual is nearly orthogonal to
+    /// every free column: MINPACK's scale-free gradient test).
+    pub gtol: f64,
+    /// Stop when every step component `|p_j| ≤ xtol · (|θ_j| + xtol)`.
+    pub xtol: f64,
+    /// Stop when an accepted step lowers the cost by less than `ftol · cost`.
+    pub ftol: f64,
+    /// Initial damping `λ` (relative to the scaling `D`).
+    pub initial_lambda: f64,
+}
+
+impl Default for LsqSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 50,
+            gtol: 1e-8,
+            xtol: 1e-8,
+            ftol: 1e-10,
+            initial_lambda: 1e-3,
+        }
+    }
+}
+
+impl LsqSettings {
+    /// Checks that the settings can work.
+    pub fn validate(&self) -> CoreResult<()> {
+        if self.max_iterations == 0 {
+            return Err(CoreError::InvalidConfig(
+                "lsq.max_iterations must be at least 1".into(),
+            ));
+        }
+        for (what, v) in [
+            ("lsq.gtol", self.gtol),
+            ("lsq.xtol", self.xtol),
+            ("lsq.ftol", self.ftol),
+            ("lsq.initial_lambda", self.initial_lambda),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(CoreError::InvalidConfig(format!(
+                    "{what} must be finite and non-negative, got {v}"
+                )));
+            }
+        }
+        if self.initial_lambda == 0.0 {
+            return Err(CoreError::InvalidConfig(
+                "lsq.initial_lambda must be positive".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Why the solver stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LsqStatus {
+    /// The projected, scaled gradient is below `gtol` (includes a zero residual).
+    Gradient,
+    /// The last step was below `xtol`.
+    Step,
+    /// The last accepted step lowered the cost by less than `ftol`.
+    Cost,
+    /// No free variables remain (all fixed or pinned at bounds).
+    AllActive,
+    /// The iteration budget ran out.
+    MaxIterations,
+    /// The damping grew without finding a decrease (numerically stuck).
+    Stalled,
+}
+
+/// Outcome of a solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LsqReport {
+    /// `½ ‖r(θ)‖²` at the returned θ.
+    pub cost: f64,
+    /// Trial points evaluated (not counting the start).
+    pub iterations: usize,
+    /// Why it stopped.
+    pub status: LsqStatus,
+}
+
+impl LsqReport {
+    /// Whether a stopping test (rather than a budget or a stall) ended the solve.
+    pub fn converged(&self) -> bool {
+        !matches!(self.status, LsqStatus::MaxIterations | LsqStatus::Stalled)
+    }
+}
+
+/// Buffers reused between solves.
+#[derive(Clone, Debug, Default)]
+pub struct LsqWorkspace {
+    r: Vec<f64>,
+    jac: Vec<f64>,
+    r_trial: Vec<f64>,
+    jac_trial: Vec<f64>,
+}
+
+impl LsqWorkspace {
+    /// The residuals at the last returned θ (valid after a successful [`solve_bounded`]).
+    pub fn residuals(&self) -> &[f64] {
+        &self.r
+    }
+
+    fn resize(&mut self, m: usize, n: usize) {
+        self.r.resize(m, 0.0);
+        self.r_trial.resize(m, 0.0);
+        self.jac.resize(m * n, 0.0);
+        self.jac_trial.resize(m * n, 0.0);
+    }
+}
+
+fn half_norm2(r: &[f64]) -> f64 {
+    0.5 * r.iter().map(|x| x * x).sum::<f64>()
+}
+
+/// `A = JᵀJ` (upper triangle mirrored) and `g = Jᵀr`.
+fn normal_equations(jac: &[f64], r: &[f64], n: usize, a: &mut [f64], g: &mut [f64]) {
+    a[..n * n].fill(0.0);
+    g[..n].fill(0.0);
+    for (row, &ri) in jac.chunks_exact(n).zip(r) {
+        for j in 0..n {
+            let rj = row[j];
+            if rj == 0.0 {
+                continue;
+            }
+            g[j] += rj * ri;
+            for k in j..n {
+                a[j * n + k] += rj * row[k];
+            }
+        }
+    }
+    for j in 0..n {
+        for k in 0..j {
+            a[j * n + k] = a[k * n + j];
+        }
+    }
+}
+
+/// Solves `M x = b` in place (`b` becomes `x`) for a symmetric positive definite `M` (`p × p`,
+/// row-major, destroyed). Returns false when `M` is not numerically positive definite.
+fn cholesky_solve(m: &mut [f64], b: &mut [f64], p: usize) -> bool {
+    for j in 0..p {
+        let mut d = m[j * p + j];
+        for k in 0..j {
+            d -= m[j * p + k] * m[j * p + k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        m[j * p + j] = d;
+        for i in j + 1..p {
+            let mut s = m[i * p + j];
+            for k in 0..j {
+                s -= m[i * p + k] * m[j * p + k];
+            }
+            m[i * p + j] = s / d;
+        }
+    }
+    for i in 0..p {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= m[i * p + k] * b[k];
+        }
+        b[i] = s / m[i * p + i];
+    }
+    for i in (0..p).rev() {
+        let mut s = b[i];
+        for k in i + 1..p {
+            s -= m[k * p + i] * b[k];
+        }
+        b[i] = s / m[i * p + i];
+    }
+    true
+}
+
+fn check_bounds(n: usize, lo: &[f64], hi: &[f64]) -> CoreResult<()> {
+    for (what, b) in [("lsq lower bounds", lo), ("lsq upper bounds", hi)] {
+        if b.len() != n {
+            return Err(CoreError::WrongLength {
+                what,
+                got: b.len(),
+                expected: n,
+            });
+        }
+        if b.iter().any(|x| x.is_nan()) {
+            return Err(CoreError::NonFinite { what });
+        }
+    }
+    if lo.iter().zip(hi).any(|(l, h)| l > h) {
+        return Err(CoreError::InvalidConfig(
+            "lsq: a lower bound exceeds its upper bound".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Minimises `½‖r(θ)‖²` over the box `[lo, hi]`, starting from (the projection of) `theta`,
+/// which is overwritten with the solution. See the module docs.
+pub fn solve_bounded(
+    problem: &dyn LeastSquares,
+    theta: &mut [f64],
+    lo: &[f64],
+    hi: &[f64],
+    settings: &LsqSettings,
+    ws: &mut LsqWorkspace,
+) -> CoreResult<LsqReport> {
+    let n = theta.len();
+    if n == 0 || n > MAX_PARAMS {
+        return Err(CoreError::WrongLength {
+            what: "lsq unknowns",
+            got: n,
+            expected: n.clamp(1, MAX_PARAMS),
+        });
+    }
+    check_bounds(n, lo, hi)?;
+    all_finite("lsq start point", theta)?;
+    let m = problem.n_residuals();
+    ws.resize(m, n);
+    for j in 0..n {
+        theta[j] = theta[j].clamp(lo[j], hi[j]);
+    }
+    problem.evaluate(theta, &mut ws.r, Some(&mut ws.jac));
+    let mut cost = half_norm2(&ws.r);
+    if !cost.is_finite() || ws.jac.iter().any(|x| !x.is_finite()) {
+        return Err(CoreError::NonFinite {
+            what: "residuals at the start point",
+        });
+    }
+
+    let mut a = [0.0; MAX_PARAMS * MAX_PARAMS];
+    let mut g = [0.0; MAX_PARAMS];
+    let mut scale = [0.0f64; MAX_PARAMS];
+    let mut free = [0usize; MAX_PARAMS];
+    let mut mat = [0.0; MAX_PARAMS * MAX_PARAMS];
+    let mut step = [0.0; MAX_PARAMS];
+    let mut trial = [0.0; MAX_PARAMS];
+    let mut lambda = settings.initial_lambda;
+    let mut nu = 2.0;
+    let mut iterations = 0;
+
+    let status = 'outer: loop {
+        normal_equations(&ws.jac, &ws.r, n, &mut a, &mut g);
+        let rnorm = (2.0 * cost).sqrt();
+        let mut n_free = 0;
+        let mut grad_small = true;
+        for j in 0..n {
+            let ajj = a[j * n + j];
+            scale[j] = scale[j].max(ajj);
+            let pinned = lo[j] == hi[j]
+                || (theta[j] <= lo[j] && g[j] > 0.0)
+                || (theta[j] >= hi[j] && g[j] < 0.0);
+            if pinned {
+                continue;
+            }
+            free[n_free] = j;
+            n_free += 1;
+            if g[j].abs() > settings.gtol * ajj.sqrt() * rnorm {
+                grad_small = false;
+            }
+        }
+        if n_free == 0 {
+            break LsqStatus::AllActive;
+        }
+        if grad_small || cost == 0.0 {
+            break LsqStatus::Gradient;
+        }
+        loop {
+            if iterations >= settings.max_iterations {
+                break 'outer LsqStatus::MaxIterations;
+            }
+            if lambda > 1e16 {
+                break 'outer LsqStatus::Stalled;
+            }
+            for (p, &j) in free[..n_free].iter().enumerate() {
+                for (q, &k) in free[..n_free].iter().enumerate() {
+                    mat[p * n_free + q] = a[j * n + k];
+                }
+                // Guard against an all-zero column (a parameter the data cannot see).
+                mat[p * n_free + p] += lambda * scale[j].max(1e-12 * (1.0 + cost));
+                step[p] = -g[j];
+            }
+            if !cholesky_solve(&mut mat, &mut step, n_free) {
+                lambda *= nu;
+                nu *= 2.0;
+                continue;
+            }
+            trial[..n].copy_from_slice(theta);
+            for (p, &j) in free[..n_free].iter().enumerate() {
+                trial[j] = (theta[j] + step[p]).clamp(lo[j], hi[j]);
+            }
+            // The projected step p = trial − θ and its predicted decrease under the model.
+            let mut small = true;
+            let mut gp = 0.0;
+            let mut pap = 0.0;
+            for &j in &free[..n_free] {
+                let pj = trial[j] - theta[j];
+                if pj.abs() > settings.xtol * (theta[j].abs() + settings.xtol) {
+                    small = false;
+                }
+                gp += g[j] * pj;
+                for &k in &free[..n_free] {
+                    pap += pj * a[j * n + k] * (trial[k] - theta[k]);
+                }
+            }
+            if small {
+                break 'outer LsqStatus::Step;
+            }
+            let predicted = -gp - 0.5 * pap;
+            iterations += 1;
+            problem.evaluate(&trial[..n], &mut ws.r_trial, Some(&mut ws.jac_trial));
+            let new_cost = half_norm2(&ws.r_trial);
+            let ratio = if predicted > 0.0 {
+                (cost - new_cost) / predicted
+            } else {
+                -1.0
+            };
+            if new_cost.is_finite() && ratio > 1e-4 && ws.jac_trial.iter().all(|x| x.is_finite())
+            {
+                let decrease = cost - new_cost;
+                theta.copy_from_slice(&trial[..n]);
+                std::mem::swap(&mut ws.r, &mut ws.r_trial);
+                std::mem::swap(&mut ws.jac, &mut ws.jac_trial);
+                cost = new_cost;
+                lambda *= (1.0 - (2.0 * ratio - 1.0).powi(3)).max(1.0 / 3.0);
+                nu = 2.0;
+                if decrease <= settings.ftol * cost {
+                    break 'outer LsqStatus::Cost;
+                }
+                break;
+            }
+            lambda *= nu;
+            nu *= 2.0;
+        }
+    };
+    Ok(LsqReport {
+        cost,
+        iterations,
+        status,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rosenbrock as least squares: r = (10 (y − x²), 1 − x).
+    struct Rosenbrock;
+    impl LeastSquares for Rosenbrock {
+        fn n_residuals(&self) -> usize {
+            2
+        }
+        fn evaluate(&self, th: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) {
+            r[0] = 10.0 * (th[1] - th[0] * th[0]);
+            r[1] = 1.0 - th[0];
+            if let Some(j) = jac {
+                j.copy_from_slice(&[-20.0 * th[0], 10.0, -1.0, 0.0]);
+            }
+        }
+    }
+
+    /// Exponential decay fit y = a e^{−b t} to exact data.
+    struct Decay {
+        t: Vec<f64>,
+        y: Vec<f64>,
+    }
+    impl LeastSquares for Decay {
+        fn n_residuals(&self) -> usize {
+            self.t.len()
+        }
+        fn evaluate(&self, th: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) {
+            for (i, (&t, &y)) in self.t.iter().zip(&self.y).enumerate() {
+                r[i] = th[0] * (-th[1] * t).exp() - y;
+            }
+            if let Some(j) = jac {
+                for (i, &t) in self.t.iter().enumerate() {
+                    let e = (-th[1] * t).exp();
+                    j[2 * i] = e;
+                    j[2 * i + 1] = -th[0] * t * e;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn solves_rosenbrock_unbounded() {
+        let mut th = [-1.2, 1.0];
+        let inf = f64::INFINITY;
+        let rep = solve_bounded(
+            &Rosenbrock,
+            &mut th,
+            &[-inf; 2],
+            &[inf; 2],
+            &LsqSettings {
+                max_iterations: 200,
+                ..Default::default()
+            },
+            &mut LsqWorkspace::default(),
+        )
+        .unwrap();
+        assert!(rep.converged(), "{rep:?}");
+        assert!((th[0] - 1.0).abs() < 1e-6 && (th[1] - 1.0).abs() < 1e-6, "{th:?}");
+    }
+
+    /// With x ≤ 0.5 the constrained minimum of Rosenbrock is at (0.5, 0.25), on the bound.
+    #[test]
+    fn respects_an_active_bound() {
+        let mut th = [-1.2, 1.0];
+        let inf = f64::INFINITY;
+        let rep = solve_bounded(
+            &Rosenbrock,
+            &mut th,
+            &[-inf, -inf],
+            &[0.5, inf],
+            &LsqSettings {
+                max_iterations: 200,
+                ..Default::default()
+            },
+            &mut LsqWorkspace::default(),
+        )
+        .unwrap();
+        assert!(rep.converged(), "{rep:?}");
+        assert_eq!(th[0], 0.5);
+        assert!((th[1] - 0.25).abs() < 1e-6, "{th:?}");
+    }
+
+    #[test]
+    fn fixed_variables_stay_fixed_and_others_fit() {
+        let t: Vec<f64> = (0..20).map(|i| i as f64 * 0.1).collect();
+        let y = t.iter().map(|&t| 2.0 * (-0.7 * t).exp()).collect();
+        let p = Decay { t, y };
+        // a fixed at the truth, b free: recovers b.
+        let mut th = [2.0, 3.0];
+        let rep = solve_bounded(
+            &p,
+            &mut th,
+            &[2.0, 0.0],
+            &[2.0, 10.0],
+            &LsqSettings::default(),
+            &mut LsqWorkspace::default(),
+        )
+        .unwrap();
+        assert_eq!(th[0], 2.0);
+        assert!((th[1] - 0.7).abs() < 1e-7, "{th:?} {rep:?}");
+        // Both free from far away.
+        let mut th = [0.1, 5.0];
+        let inf = f64::INFINITY;
+        solve_bounded(
+            &p,
+            &mut th,
+            &[-inf; 2],
+            &[inf; 2],
+            &LsqSettings::default(),
+            &mut LsqWorkspace::default(),
+        )
+        .unwrap();
+        assert!((th[0] - 2.0).abs() < 1e-7 && (th[1] - 0.7).abs() < 1e-7, "{th:?}");
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        let inf = f64::INFINITY;
+        let ws = &mut LsqWorkspace::default();
+        let s = LsqSettings::default();
+        let mut th = [f64::NAN, 1.0];
+        assert!(solve_bounded(&Rosenbrock, &mut th, &[-inf; 2], &[inf; 2], &s, ws).is_err());
+        let mut th = [0.0, 1.0];
+        assert!(solve_bounded(&Rosenbrock, &mut th, &[-inf; 3], &[inf; 2], &s, ws).is_err());
+        assert!(solve_bounded(&Rosenbrock, &mut th, &[1.0, 0.0], &[0.0, 1.0], &s, ws).is_err());
+        assert!(solve_bounded(&Rosenbrock, &mut [], &[], &[], &s, ws).is_err());
+        let bad = LsqSettings {
+            max_iterations: 0,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err());
+        let bad = LsqSettings {
+            gtol: f64::NAN,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err());
+        assert!(LsqSettings::default().validate().is_ok());
+    }
+}
