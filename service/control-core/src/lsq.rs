@@ -47,7 +47,8 @@ pub struct LsqSettings {
     pub gtol: f64,
     /// Stop when every step component `|p_j| ≤ xtol · (|θ_j| + xtol)`.
     pub xtol: f64,
-    /// Stop when an accepted step lowers the cost by less than `ftol · cost`.
+    /// Stop when an accepted step lowers the cost, and was predicted to lower it, by less than
+    /// `ftol · cost`.
     pub ftol: f64,
     /// Initial damping `λ` (relative to the scaling `D`).
     pub initial_lambda: f64,
@@ -181,7 +182,7 @@ fn normal_equations(jac: &[f64], r: &[f64], n: usize, a: &mut [f64], g: &mut [f6
 
 /// Solves `M x = b` in place (`b` becomes `x`) for a symmetric positive definite `M` (`p × p`,
 /// row-major, destroyed). Returns false when `M` is not numerically positive definite.
-fn cholesky_solve(m: &mut [f64], b: &mut [f64], p: usize) -> bool {
+pub(crate) fn cholesky_solve(m: &mut [f64], b: &mut [f64], p: usize) -> bool {
     for j in 0..p {
         let mut d = m[j * p + j];
         for k in 0..j {
@@ -358,8 +359,7 @@ pub fn solve_bounded(
             } else {
                 -1.0
             };
-            if new_cost.is_finite() && ratio > 1e-4 && ws.jac_trial.iter().all(|x| x.is_finite())
-            {
+            if new_cost.is_finite() && ratio > 1e-4 && ws.jac_trial.iter().all(|x| x.is_finite()) {
                 let decrease = cost - new_cost;
                 theta.copy_from_slice(&trial[..n]);
                 std::mem::swap(&mut ws.r, &mut ws.r_trial);
@@ -367,7 +367,8 @@ pub fn solve_bounded(
                 cost = new_cost;
                 lambda *= (1.0 - (2.0 * ratio - 1.0).powi(3)).max(1.0 / 3.0);
                 nu = 2.0;
-                if decrease <= settings.ftol * cost {
+                // MINPACK's test: both the actual and the predicted relative decrease are small.
+                if decrease <= settings.ftol * cost && predicted <= settings.ftol * cost {
                     break 'outer LsqStatus::Cost;
                 }
                 break;
@@ -442,7 +443,10 @@ mod tests {
         )
         .unwrap();
         assert!(rep.converged(), "{rep:?}");
-        assert!((th[0] - 1.0).abs() < 1e-6 && (th[1] - 1.0).abs() < 1e-6, "{th:?}");
+        assert!(
+            (th[0] - 1.0).abs() < 1e-6 && (th[1] - 1.0).abs() < 1e-6,
+            "{th:?}"
+        );
     }
 
     /// With x ≤ 0.5 the constrained minimum of Rosenbrock is at (0.5, 0.25), on the bound.
@@ -497,7 +501,10 @@ mod tests {
             &mut LsqWorkspace::default(),
         )
         .unwrap();
-        assert!((th[0] - 2.0).abs() < 1e-7 && (th[1] - 0.7).abs() < 1e-7, "{th:?}");
+        assert!(
+            (th[0] - 2.0).abs() < 1e-7 && (th[1] - 0.7).abs() < 1e-7,
+            "{th:?}"
+        );
     }
 
     #[test]

@@ -1,3 +1,460 @@
-//! Fit measures F_h and F_x (paper eqs. 11–12, method §8).
+//! Fit measures `F_h` and `F_x` of a whole trial (paper eqs. 11–12, method §8).
 //!
-//! (Not written yet.)
+//! ```text
+//! F_h = (1/T) min_θ Σ_k ‖u(s(t_k); θ) − h_k‖²        F_x = (1/T) min_{θ, x_0} Σ_k ‖x(s(t_k); θ, x_0) − x_k‖²
+//! ```
+//!
+//! over the samples of one trial, `T = t_N − t_0`, for a given skill. As in the paper, `s_c = 0`
+//! (here: `s = v0 (t − t_0)`, the trial's first sample is the reference) and the curvature is
+//! held at `φ0 = φ1 = 0` (the task's underlying path is straight); everything else is free within
+//! the model's bounds: `v0, α_c, ρ`, and for `F_x` also the position `x_0 = x(t_0)`, which with
+//! `φ = 0` fixes the straight line's start point `U_c = x_0 − S(0)`. Lower is better; the units
+//! are m²/s³ for `F_h` and m²/s for `F_x`.
+//!
+//! Sinusoid fits are multimodal, so both use the cold-start machinery of estimation: seeds from
+//! the record's dominant oscillations (of `h`, or of the finite-difference velocity of `x`),
+//! ranked by initial cost, the best few polished, the lowest kept.
+//!
+//! Contract: validates its input (equal lengths, at least [`MIN_SAMPLES`], finite, strictly
+//! increasing times) and returns a [`CoreError`] otherwise. Deterministic.
+
+use crate::error::{all_finite, CoreError, CoreResult};
+use crate::estimate::{dominant_oscillations, WindowFit};
+use crate::lsq::{solve_bounded, LeastSquares, LsqSettings, LsqWorkspace};
+use crate::model::{self, evaluate_path, n_theta, PathBounds, PathEval, ALPHA, PHI0, PHI1, V0};
+use crate::skill::{SeedHint, SkillPattern};
+use std::cell::RefCell;
+use std::f64::consts::TAU;
+
+/// Fewest samples a trial must hold.
+pub const MIN_SAMPLES: usize = 5;
+
+/// Settings of the fit measures.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MeasureConfig {
+    /// Solver settings (each start).
+    pub lsq: LsqSettings,
+    /// Iterations each seed gets before only the best is finished.
+    pub screen_iterations: usize,
+    /// Bounds of `v0` (the curvature bounds are overridden by `φ = 0`).
+    pub path_bounds: PathBounds,
+    /// Temporal frequency range (Hz) searched for seeds.
+    pub frequency_range: (f64, f64),
+    /// Periodogram peaks used as seeds.
+    pub n_frequencies: usize,
+    /// Seeds polished (the best by initial cost).
+    pub max_starts: usize,
+}
+
+impl Default for MeasureConfig {
+    fn default() -> Self {
+        Self {
+            lsq: LsqSettings {
+                max_iterations: 200,
+                gtol: 1e-10,
+                xtol: 1e-10,
+                ftol: 1e-12,
+                ..LsqSettings::default()
+            },
+            screen_iterations: 15,
+            path_bounds: PathBounds::default(),
+            frequency_range: (0.1, 4.0),
+            n_frequencies: 4,
+            max_starts: 6,
+        }
+    }
+}
+
+impl MeasureConfig {
+    /// Checks that the configuration can work.
+    pub fn validate(&self) -> CoreResult<()> {
+        self.lsq.validate()?;
+        let (lo, hi) = self.frequency_range;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo < hi) {
+            return Err(CoreError::InvalidConfig(
+                "frequency_range must be an increasing pair of positive frequencies".into(),
+            ));
+        }
+        let v0 = self.path_bounds.v0;
+        if !(v0.0.is_finite() && v0.1.is_finite() && 0.0 < v0.0 && v0.0 < v0.1) {
+            return Err(CoreError::InvalidConfig(
+                "path_bounds.v0 must satisfy 0 < min < max".into(),
+            ));
+        }
+        if self.n_frequencies == 0 || self.max_starts == 0 || self.screen_iterations == 0 {
+            return Err(CoreError::InvalidConfig(
+                "n_frequencies, max_starts and screen_iterations must be at least 1".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A fit measure and the fit behind it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitMeasure {
+    /// `F_h` or `F_x`.
+    pub value: f64,
+    /// The minimising `θ` (canonical, `φ0 = φ1 = 0`, `s` measured from `t_0`).
+    pub theta: Vec<f64>,
+    /// For `F_x`, the fitted `x(t_0)`; `None` for `F_h`.
+    pub start: Option<[f64; 2]>,
+    /// Trial duration `T` (s).
+    pub duration: f64,
+    /// Whether the kept solve met a stopping test.
+    pub converged: bool,
+}
+
+fn validate_trial(times: &[f64], values: &[[f64; 2]], what: &'static str) -> CoreResult<f64> {
+    if values.len() != times.len() {
+        return Err(CoreError::WrongLength {
+            what,
+            got: values.len(),
+            expected: times.len(),
+        });
+    }
+    if times.len() < MIN_SAMPLES {
+        return Err(CoreError::TooFewSamples {
+            what: "trial",
+            got: times.len(),
+            need: MIN_SAMPLES,
+        });
+    }
+    all_finite("trial times", times)?;
+    if values
+        .iter()
+        .any(|v| !(v[0].is_finite() && v[1].is_finite()))
+    {
+        return Err(CoreError::NonFinite { what });
+    }
+    if let Some(k) = (1..times.len()).find(|&k| times[k] <= times[k - 1]) {
+        return Err(CoreError::NotIncreasing {
+            what: "trial times",
+            index: k,
+        });
+    }
+    Ok(times[times.len() - 1] - times[0])
+}
+
+/// Bounds with `φ0 = φ1 = 0`, plus `extra` free unknowns.
+fn straight_bounds(
+    skill: &dyn SkillPattern,
+    cfg: &MeasureConfig,
+    extra: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let (mut lo, mut hi) = model::theta_bounds(skill, &cfg.path_bounds);
+    for j in [PHI0, PHI1] {
+        lo[j] = 0.0;
+        hi[j] = 0.0;
+    }
+    lo.extend(std::iter::repeat_n(f64::NEG_INFINITY, extra));
+    hi.extend(std::iter::repeat_n(f64::INFINITY, extra));
+    (lo, hi)
+}
+
+/// Seeds `θ` (with `tail` appended) from the dominant oscillations of the velocity record `v`.
+fn seeds(
+    skill: &dyn SkillPattern,
+    tau: &[f64],
+    v: &[[f64; 2]],
+    cfg: &MeasureConfig,
+    lo: &[f64],
+    hi: &[f64],
+    tail: &[f64],
+) -> Vec<Vec<f64>> {
+    let w: Vec<f64> = (0..tau.len())
+        .map(|k| {
+            if k == 0 {
+                tau[1] - tau[0]
+            } else {
+                tau[k] - tau[k - 1]
+            }
+        })
+        .collect();
+    let mut out = Vec::new();
+    for p in dominant_oscillations(tau, v, &w, cfg.frequency_range, cfg.n_frequencies) {
+        let v0 = p.drift[0].hypot(p.drift[1]).clamp(lo[V0], hi[V0]);
+        let hint = SeedHint {
+            amplitude: p.amplitude / (TAU * p.nu),
+            frequencies: vec![p.nu / v0],
+        };
+        for rho in skill.seeds(&hint) {
+            let mut th = vec![0.0; n_theta(skill)];
+            th[V0] = v0;
+            th[ALPHA] = p.drift[1].atan2(p.drift[0]);
+            th[4..].copy_from_slice(&rho[..skill.n_params()]);
+            th.extend_from_slice(tail);
+            for j in 0..th.len() {
+                th[j] = th[j].clamp(lo[j], hi[j]);
+            }
+            out.push(th);
+        }
+    }
+    out
+}
+
+/// Ranks `starts` by initial cost, screens the best `max_starts`, finishes the best one.
+fn multi_start(
+    problem: &dyn LeastSquares,
+    starts: Vec<Vec<f64>>,
+    lo: &[f64],
+    hi: &[f64],
+    cfg: &MeasureConfig,
+) -> CoreResult<(Vec<f64>, f64, bool)> {
+    let mut r = vec![0.0; problem.n_residuals()];
+    let mut scored: Vec<(f64, Vec<f64>)> = starts
+        .into_iter()
+        .map(|th| {
+            problem.evaluate(&th, &mut r, None);
+            let c: f64 = r.iter().map(|x| x * x).sum();
+            (if c.is_finite() { c } else { f64::INFINITY }, th)
+        })
+        .collect();
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut ws = LsqWorkspace::default();
+    let screen = LsqSettings {
+        max_iterations: cfg.screen_iterations,
+        ..cfg.lsq
+    };
+    let mut best: Option<(Vec<f64>, f64)> = None;
+    for (_, mut th) in scored.into_iter().take(cfg.max_starts) {
+        let rep = solve_bounded(problem, &mut th, lo, hi, &screen, &mut ws)?;
+        if best.as_ref().is_none_or(|b| rep.cost < b.1) {
+            best = Some((th, rep.cost));
+        }
+    }
+    let (mut th, _) =
+        best.ok_or_else(|| CoreError::Solver("no seeds for the fit measure".into()))?;
+    let rep = solve_bounded(problem, &mut th, lo, hi, &cfg.lsq, &mut ws)?;
+    Ok((th, 2.0 * rep.cost, rep.converged()))
+}
+
+/// `F_h` of the commands `h` at `times` for `skill` (eq. 11).
+pub fn fit_measure_h(
+    skill: &dyn SkillPattern,
+    times: &[f64],
+    h: &[[f64; 2]],
+    cfg: &MeasureConfig,
+) -> CoreResult<FitMeasure> {
+    cfg.validate()?;
+    let duration = validate_trial(times, h, "trial commands")?;
+    let tau: Vec<f64> = times.iter().map(|t| t - times[0]).collect();
+    let ones = vec![1.0; tau.len()];
+    let problem = WindowFit {
+        skill,
+        tau: &tau,
+        h,
+        sqrt_w: &ones,
+        prior: None,
+    };
+    let (lo, hi) = straight_bounds(skill, cfg, 0);
+    let starts = seeds(skill, &tau, h, cfg, &lo, &hi, &[]);
+    let (mut theta, sum_sq, converged) = multi_start(&problem, starts, &lo, &hi, cfg)?;
+    model::canonicalize(skill, &mut theta);
+    Ok(FitMeasure {
+        value: sum_sq / duration,
+        theta,
+        start: None,
+        duration,
+        converged,
+    })
+}
+
+/// Residuals `x(τ_k; θ, x_0) − x_k`; the unknowns are `θ` followed by `x_0`.
+struct PositionFit<'a> {
+    skill: &'a dyn SkillPattern,
+    tau: &'a [f64],
+    x: &'a [[f64; 2]],
+    eval: RefCell<PathEval>,
+}
+
+impl LeastSquares for PositionFit<'_> {
+    fn n_residuals(&self) -> usize {
+        2 * self.tau.len()
+    }
+
+    fn evaluate(&self, unknowns: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) {
+        let nt = unknowns.len() - 2;
+        let theta = &unknowns[..nt];
+        let x0 = [unknowns[nt], unknowns[nt + 1]];
+        let mut ev = self.eval.borrow_mut();
+        evaluate_path(self.skill, theta, x0, self.tau, jac.is_some(), &mut ev);
+        for (k, (xm, xk)) in ev.x.iter().zip(self.x).enumerate() {
+            r[2 * k] = xm[0] - xk[0];
+            r[2 * k + 1] = xm[1] - xk[1];
+        }
+        if let Some(jac) = jac {
+            let n = unknowns.len();
+            for k in 0..self.tau.len() {
+                let row = ev.dx_row(k);
+                for d in 0..2 {
+                    let out = &mut jac[(2 * k + d) * n..(2 * k + d + 1) * n];
+                    for j in 0..nt {
+                        out[j] = row[j][d];
+                    }
+                    out[nt] = if d == 0 { 1.0 } else { 0.0 };
+                    out[nt + 1] = if d == 1 { 1.0 } else { 0.0 };
+                }
+            }
+        }
+    }
+}
+
+/// `F_x` of the positions `x` at `times` for `skill` (eq. 12).
+pub fn fit_measure_x(
+    skill: &dyn SkillPattern,
+    times: &[f64],
+    x: &[[f64; 2]],
+    cfg: &MeasureConfig,
+) -> CoreResult<FitMeasure> {
+    cfg.validate()?;
+    let duration = validate_trial(times, x, "trial positions")?;
+    let tau: Vec<f64> = times.iter().map(|t| t - times[0]).collect();
+    // Central-difference velocities, only for seeding.
+    let last = tau.len() - 1;
+    let v: Vec<[f64; 2]> = (0..tau.len())
+        .map(|k| {
+            let (a, b) = (k.saturating_sub(1), (k + 1).min(last));
+            let dt = tau[b] - tau[a];
+            [(x[b][0] - x[a][0]) / dt, (x[b][1] - x[a][1]) / dt]
+        })
+        .collect();
+    let problem = PositionFit {
+        skill,
+        tau: &tau,
+        x,
+        eval: RefCell::new(PathEval::default()),
+    };
+    let (lo, hi) = straight_bounds(skill, cfg, 2);
+    let starts = seeds(skill, &tau, &v, cfg, &lo, &hi, &x[0]);
+    let (unknowns, sum_sq, converged) = multi_start(&problem, starts, &lo, &hi, cfg)?;
+    let nt = unknowns.len() - 2;
+    let mut theta = unknowns[..nt].to_vec();
+    model::canonicalize(skill, &mut theta);
+    Ok(FitMeasure {
+        value: sum_sq / duration,
+        theta,
+        start: Some([unknowns[nt], unknowns[nt + 1]]),
+        duration,
+        converged,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::command;
+    use crate::skill::{wrap_angle, Cycloid, Wave};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    fn trial(
+        skill: &dyn SkillPattern,
+        theta: &[f64],
+        x0: [f64; 2],
+        secs: f64,
+    ) -> (Vec<f64>, Vec<[f64; 2]>, Vec<[f64; 2]>) {
+        let times: Vec<f64> = (0..(secs * 50.0) as usize)
+            .map(|k| 3.0 + k as f64 * 0.02)
+            .collect();
+        let tau: Vec<f64> = times.iter().map(|t| t - times[0]).collect();
+        let mut ev = PathEval::default();
+        evaluate_path(skill, theta, x0, &tau, false, &mut ev);
+        let h = tau.iter().map(|&t| command(skill, theta, t)).collect();
+        (times, h, ev.x)
+    }
+
+    #[test]
+    fn noiseless_trials_fit_exactly_and_recover_the_pattern() {
+        for (skill, theta) in [
+            (
+                &Wave as &dyn SkillPattern,
+                vec![0.1, 0.6, 0.0, 0.0, 0.05, 9.0, 1.0],
+            ),
+            (
+                &Cycloid as &dyn SkillPattern,
+                vec![0.08, -2.0, 0.0, 0.0, 0.04, -11.0, -2.5],
+            ),
+        ] {
+            let (times, h, x) = trial(skill, &theta, [0.3, -0.1], 20.0);
+            let fh = fit_measure_h(skill, &times, &h, &MeasureConfig::default()).unwrap();
+            let fx = fit_measure_x(skill, &times, &x, &MeasureConfig::default()).unwrap();
+            println!(
+                "{}: F_h = {:.2e}, F_x = {:.2e}",
+                skill.name(),
+                fh.value,
+                fx.value
+            );
+            for f in [&fh, &fx] {
+                assert!(f.value < 1e-12, "{f:?}");
+                assert!((f.theta[V0] - theta[V0]).abs() < 1e-6);
+                assert!((f.theta[5] - theta[5]).abs() < 1e-5);
+                assert!(wrap_angle(f.theta[6] - theta[6]).abs() < 1e-5);
+                assert!((f.duration - 19.98).abs() < 1e-9);
+            }
+            let s = fx.start.unwrap();
+            assert!((s[0] - 0.3).abs() < 1e-6 && (s[1] + 0.1).abs() < 1e-6);
+        }
+    }
+
+    /// With white noise of σ per axis at 50 Hz, `F_h ≈ 2σ² · 50` (the residual is the noise), and
+    /// the wrong skill scores worse.
+    #[test]
+    fn noisy_trial_measures_the_noise_and_ranks_skills() {
+        let theta = vec![0.1, 0.6, 0.0, 0.0, 0.05, 9.0, 1.0];
+        let (times, mut h, _) = trial(&Wave, &theta, [0.0, 0.0], 30.0);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let noise = Normal::new(0.0, 0.02).unwrap();
+        for v in &mut h {
+            v[0] += noise.sample(&mut rng);
+            v[1] += noise.sample(&mut rng);
+        }
+        let cfg = MeasureConfig::default();
+        let fh = fit_measure_h(&Wave, &times, &h, &cfg).unwrap();
+        let expected = 2.0 * 0.02f64.powi(2) * 50.0;
+        println!(
+            "noisy wave: F_h = {:.4} (noise alone {:.4})",
+            fh.value, expected
+        );
+        assert!((fh.value / expected - 1.0).abs() < 0.1, "{fh:?}");
+        let wrong = fit_measure_h(&Cycloid, &times, &h, &cfg).unwrap();
+        assert!(wrong.value > 5.0 * fh.value, "{wrong:?}");
+    }
+
+    #[test]
+    fn bad_trials_are_typed_errors() {
+        let cfg = MeasureConfig::default();
+        let t = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
+        let h = [[0.1, 0.0]; 6];
+        assert!(matches!(
+            fit_measure_h(&Wave, &t, &h[..5], &cfg),
+            Err(CoreError::WrongLength { .. })
+        ));
+        assert!(matches!(
+            fit_measure_x(&Wave, &t[..3], &h[..3], &cfg),
+            Err(CoreError::TooFewSamples { .. })
+        ));
+        let mut bad = h;
+        bad[2][0] = f64::NAN;
+        assert!(matches!(
+            fit_measure_h(&Wave, &t, &bad, &cfg),
+            Err(CoreError::NonFinite { .. })
+        ));
+        let back = [0.0, 0.1, 0.1, 0.3, 0.4, 0.5];
+        assert!(matches!(
+            fit_measure_x(&Wave, &back, &h, &cfg),
+            Err(CoreError::NotIncreasing { index: 2, .. })
+        ));
+        let bad_cfg = MeasureConfig {
+            max_starts: 0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            fit_measure_h(&Wave, &t, &h, &bad_cfg),
+            Err(CoreError::InvalidConfig(_))
+        ));
+        // A constant command is a valid (if boring) trial.
+        assert!(fit_measure_h(&Wave, &t, &h, &cfg).is_ok());
+    }
+}
