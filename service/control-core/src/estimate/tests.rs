@@ -1,6 +1,6 @@
 use super::synth::{Operator, Pattern};
 use super::*;
-use crate::model::{canonicalize, command};
+use crate::model::{canonicalize, command, PathBounds};
 use crate::skill::{builtin_skills, wrap_angle, Cycloid, Line, Wave};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
