@@ -4,16 +4,24 @@
 //! increasing times the caller asks for:
 //!
 //! ```text
-//! h(t) = sat_V( g(t) · [ u(τ) + b + n(t) ] ),          τ = t − ℓ            (reaction lag ℓ)
-//! u(τ) = model::command(S_k, θ(τ), 0)                  the intended command, segment k active at τ
-//! θ(τ): the script's θ_k re-anchored every tick (model::propagate), with
-//!       A ← A_k (1 + d_A(τ)),  f ← f_k (1 + d_f(τ))      d_A, d_f reflected random walks in [−D, D]
-//!       φ0 ← (1 − w) κ_script + w κ_turn,  φ1 ← (1 − w) φ1_k   (steering, see `steering`)
-//! n(t): 2-D Ornstein–Uhlenbeck "tremor", E‖n‖² = σ_n², E[n(t) n(t+Δ)] ∝ exp(−|Δ|/τ_n)
+//! h(t) = sat_V( g(t) · [ u(t) + b + n(t) ] )
+//! u(t) = model::command(S_k, θ(t), 0)          the intended command; segment k is meant from
+//!                                              t_k + ℓ on (reaction lag ℓ)
+//! θ(t): the segment's θ_k carried along its path by model::propagate at the motion rate
+//!       dτ/dt = g(t) (a pause stops the pattern where it is), and every tick
+//!       A ← A (1 + d_A) / (1 + d_A⁻),  f ← f (1 + d_f) / (1 + d_f⁻)   d_A, d_f reflected
+//!                                              random walks in [−D_A, D_A], [−D_f, D_f]
+//!       φ0 ← (1 − w) κ_script + w κ_turn,  φ1 ← (1 − w) φ1_k          steering, see `steering`
+//! n(t): 2-D Ornstein–Uhlenbeck "tremor", E‖n‖² = σ_n², E[n(t)·n(t+Δ)] = σ_n² exp(−|Δ|/τ_n)
 //! b:    a constant bias of magnitude |b|, direction drawn from the seed
 //! g(t) ∈ [0, 1]: 0 while the stick is released (pauses at rate λ, ramps of PAUSE_RAMP_S)
 //! sat_V: each axis clamped to ±V, as a two-axis joystick at full deflection (no dead band)
 //! ```
+//!
+//! The first segment extends back over the lag, so that at `t_0 + ℓ` the operator is at its
+//! `s = 0`. Because the motion stops with the stick, the noiseless direct-control position
+//! `∫ g u dt` stays on the intended path through pauses, and the operator resumes the pattern
+//! where they left it.
 //!
 //! The intended motion is a schedule of [`Segment`]s `{t_k, S_k, θ_k}` in the model's layout
 //! `θ = (v0, α_c, φ0, φ1, ρ)` with `s` zeroed at `t_k`; the command is the model's, never
@@ -59,7 +67,8 @@ use crate::skill::{builtin_skill, Cycloid, Line, Skill, SkillPattern, Wave};
 
 /// Spacing of the internal grid on which the random processes and the steering run (s).
 /// Fine against the fastest modelled dynamics (tremor correlation times ≥ 0.05 s, patterns
-/// ≤ 2 Hz), coarse enough that an hour of simulated operator costs well under a second.
+/// ≤ 2 Hz), coarse enough that an hour of simulated operator costs about half a second
+/// (≈ 0.3 µs per tick in release).
 pub const TICK_S: f64 = 0.002;
 /// Largest admissible reaction lag (s).
 pub const MAX_LAG_S: f64 = 2.0;

@@ -189,7 +189,8 @@ pub struct SimOperator {
     pauses: PauseSchedule,
     h: [f64; 2],
     dc: [f64; 2],
-    /// Centre estimates `c_j = x_DC(t_j) − σ e(ψ)(τ_j)` of the last `sight_ticks` ticks.
+    /// Centre estimates `c_j = x_DC(t_j) − σ e(ψ)` (the intention's pattern offset at `t_j`)
+    /// of the last `sight_ticks` ticks.
     seen: VecDeque<[f64; 2]>,
     scratch: PathEval,
     last_t: f64,
