@@ -257,6 +257,30 @@ impl Environment {
         Self::default()
     }
 
+    /// The same environment with every position constraint tightened by `margin` (m): the board
+    /// and half-planes move inwards, circles grow, edges keep a larger margin. Speed limits are
+    /// unchanged. A board narrower than `2 margin` collapses to its centre line.
+    pub fn tightened(&self, margin: f64) -> Self {
+        let mut env = self.clone();
+        if let Some(b) = env.board.as_mut() {
+            for k in 0..2 {
+                let m = margin.min(0.5 * (b.max[k] - b.min[k]).max(0.0));
+                b.min[k] += m;
+                b.max[k] -= m;
+            }
+        }
+        for h in &mut env.half_planes {
+            h.offset -= margin;
+        }
+        for c in &mut env.circles {
+            c.radius += margin;
+        }
+        for e in &mut env.edges {
+            e.margin += margin;
+        }
+        env
+    }
+
     /// Checks every number and shape; see the module contract.
     pub fn validate(&self) -> CoreResult<()> {
         if let Some(board) = &self.board {

@@ -29,5 +29,6 @@ pub mod mpc;
 pub mod operator_model;
 pub mod optimize;
 pub mod skill;
+pub mod trajectory;
 
 pub use error::{CoreError, CoreResult};

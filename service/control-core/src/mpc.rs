@@ -1,3 +1,656 @@
-//! The MPC step: a deterministic state machine over direct, shared, minimal-intervention and hold modes.
+//! The MPC step: a deterministic state machine over direct, shared, minimal-intervention and hold.
 //!
-//! (Not written yet.)
+//! Every cycle, given the operator's samples `(t_k, h_k)` (already in the service's clock), the
+//! environment `ẽ` and the current time `t_now`, the step returns a board plan over absolute time
+//! `[t_c, t_c + T_f]`, where `t_c` is the newest sample's time (method §6):
+//!
+//! ```text
+//! shared (SC):  θ̂_i = estimate_i(window),  i* = identify(ε_1..ε_n),
+//!               θ* = argmin ‖θ − θ̂_i*‖²_W  s.t.  x(s_j; θ) ∈ X(ẽ(t_c + t_j)),  u(s_j; θ) ∈ U,
+//!               x*(t) = x(v0* (t − t_c); θ*)
+//! minimal intervention (MI):  min Σ_j ‖u_j − h_c‖²  s.t. the same constraints
+//! direct (DC):  x(t) = x_c + (t − t_c) h_c
+//! hold:         decelerate from the current motion to a stop and stay
+//! ```
+//!
+//! The plan always starts where the previous one was at `t_c` (`x_c` = previous plan at `t_c`),
+//! so positions never jump between cycles.
+//!
+//! States and transitions:
+//! - **Hold** (the start state, and whenever the input is unusable): no samples, the newest sample
+//!   older than `stale_after`, the deadman released (`enabled == false`), the stick inside the
+//!   dead band for `release_after`, a hold requested by the shell (e.g. a stale tracker), or no
+//!   valid plan. The hold plan brakes from the previous plan's state at `max(t_now, t_c)`.
+//! - **Warm-up**: for the first `t_w` of fresh input after a hold there is no full window yet; the
+//!   plan is `warmup` (minimal intervention by default, which follows the stick but keeps the
+//!   constraints; the paper used direct control). Estimators and identifier restart cold.
+//! - **Active**: the configured assistance (`Assist`): SC, MI or DC.
+//!
+//! Contract: pure and deterministic — time comes in as arguments, stage timing comes through
+//! the caller's [`StageLaps`], bad input is a [`CoreError`] (the state is then unchanged).
+
+use crate::constraints::Environment;
+use crate::error::{finite, CoreError, CoreResult};
+use crate::estimate::{estimate_all, EstimatorConfig, Sample, SkillEstimate, SkillEstimator};
+use crate::identify::{Identifier, IdentifierConfig};
+use crate::intervention::minimal_intervention;
+use crate::model::{self, ALPHA};
+use crate::optimize::{
+    ActiveCounts, HorizonPlan, OptimizerConfig, PlanStatus, TrajectoryOptimizer,
+};
+use crate::skill::Skill;
+use crate::trajectory::sample_hermite;
+
+/// The assistance an operator has chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Assist {
+    /// Skill-based shared control.
+    Shared,
+    /// The minimal-intervention baseline.
+    MinimalIntervention,
+    /// Direct control, no constraints.
+    Direct,
+}
+
+/// What produced a plan.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    Direct,
+    Shared,
+    MinimalIntervention,
+    Hold,
+}
+
+/// Why the controller holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HoldReason {
+    /// No operator sample yet.
+    NoInput,
+    /// The newest sample is older than `stale_after`.
+    InputStale,
+    /// The deadman / enable button is released.
+    DeadmanReleased,
+    /// The stick has been inside the dead band for `release_after`.
+    StickReleased,
+    /// The shell asked for a hold (e.g. tracker data stale).
+    External,
+    /// Neither the assistance nor its fallback produced a plan.
+    NoPlan,
+}
+
+impl HoldReason {
+    /// A short, stable name for status and logs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            HoldReason::NoInput => "no input",
+            HoldReason::InputStale => "input stale",
+            HoldReason::DeadmanReleased => "deadman released",
+            HoldReason::StickReleased => "stick released",
+            HoldReason::External => "external",
+            HoldReason::NoPlan => "no plan",
+        }
+    }
+}
+
+/// A stage of the step, for the caller's timing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    Estimate,
+    Identify,
+    Optimize,
+}
+
+/// Receives a mark after each stage; the shell implements it with a clock. `()` ignores them.
+pub trait StageLaps {
+    /// Called when `stage` has just finished.
+    fn lap(&mut self, stage: Stage);
+}
+
+impl StageLaps for () {
+    fn lap(&mut self, _stage: Stage) {}
+}
+
+/// Settings of the MPC step.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MpcConfig {
+    /// Assistance once a full window is there.
+    pub assist: Assist,
+    /// Plan during the warm-up (`Shared` is not allowed: there is no window yet).
+    pub warmup: Assist,
+    /// Hold when the newest sample is older than this (s).
+    pub stale_after: f64,
+    /// Commands slower than this (m/s) count as "stick released".
+    pub dead_band: f64,
+    /// Hold after the stick has been released this long (s).
+    pub release_after: f64,
+    /// Deceleration of a hold (m/s²); raised if needed to stop within the horizon.
+    pub hold_deceleration: f64,
+    /// Tie the estimated heading `α_c` to the previous plan's, propagated (the paper's choice).
+    /// Off by default: when the plan has to bend away from where the operator pushes (into a
+    /// boundary), the tie makes every later fit start from the bent heading, the fits lose the
+    /// operator's motion (curvatures at their bounds, wrong frequencies) and the plan runs away
+    /// from the operator's intent; without it each cycle's plan starts from the operator's own
+    /// heading and the optimiser bends it again (measured in the board test of `mpc::tests`).
+    pub tie_heading: bool,
+    /// Every position constraint is tightened by this much (m) before planning. The optimiser
+    /// meets the constraints on the grid; between grid points the executed (interpolated) motion
+    /// can bulge out by ~0.1 mm, and the next plan starts there. The margin keeps the motion
+    /// itself inside the true constraints.
+    pub safety_margin: f64,
+    /// Skill estimation.
+    pub estimation: EstimatorConfig,
+    /// Skill identification.
+    pub identification: IdentifierConfig,
+    /// Trajectory optimisation (also the horizon grid of every mode).
+    pub optimization: OptimizerConfig,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        Self {
+            assist: Assist::Shared,
+            warmup: Assist::MinimalIntervention,
+            stale_after: 0.25,
+            dead_band: 0.005,
+            release_after: 0.5,
+            hold_deceleration: 0.5,
+            safety_margin: 0.002,
+            tie_heading: false,
+            estimation: EstimatorConfig::default(),
+            identification: IdentifierConfig::default(),
+            optimization: OptimizerConfig::default(),
+        }
+    }
+}
+
+impl MpcConfig {
+    /// Checks every setting.
+    pub fn validate(&self) -> CoreResult<()> {
+        let positive = |what: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(CoreError::InvalidConfig(format!(
+                    "{what} must be positive and finite, got {v}"
+                )))
+            }
+        };
+        positive("stale_after", self.stale_after)?;
+        positive("release_after", self.release_after)?;
+        positive("hold_deceleration", self.hold_deceleration)?;
+        if !(self.safety_margin.is_finite() && self.safety_margin >= 0.0) {
+            return Err(CoreError::InvalidConfig(format!(
+                "safety_margin must be non-negative, got {}",
+                self.safety_margin
+            )));
+        }
+        if !(self.dead_band.is_finite() && self.dead_band >= 0.0) {
+            return Err(CoreError::InvalidConfig(format!(
+                "dead_band must be non-negative, got {}",
+                self.dead_band
+            )));
+        }
+        if self.warmup == Assist::Shared {
+            return Err(CoreError::InvalidConfig(
+                "warmup cannot be shared control: there is no window yet".into(),
+            ));
+        }
+        self.estimation.validate()?;
+        self.identification.validate()?;
+        self.optimization.validate()
+    }
+}
+
+/// One cycle's input.
+#[derive(Clone, Copy, Debug)]
+pub struct MpcInput<'a> {
+    /// Current time, service clock (s).
+    pub now: f64,
+    /// Operator samples in the service clock, strictly increasing, newest last. Passing more
+    /// history than the window is fine.
+    pub samples: &'a [Sample],
+    /// The deadman / enable button is held on the newest sample.
+    pub enabled: bool,
+    /// A hold the shell asks for (tracker stale, operator lost control, ...).
+    pub hold: bool,
+    /// The environment, with obstacles stamped in the service clock.
+    pub env: &'a Environment,
+}
+
+/// A skill's fit this cycle.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SkillFit {
+    /// `θ̂_i`.
+    pub theta: Vec<f64>,
+    /// The data term of the fit.
+    pub data_cost: f64,
+    /// LM iterations.
+    pub iterations: usize,
+}
+
+/// The board plan and everything the step found out on the way.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MpcOutput {
+    /// What produced the plan.
+    pub mode: Mode,
+    /// Why it holds (only in [`Mode::Hold`]).
+    pub hold_reason: Option<HoldReason>,
+    /// Plan start `t_c` (s, service clock).
+    pub t_c: f64,
+    /// Absolute plan times (s), `times[0] = t_c`.
+    pub times: Vec<f64>,
+    /// Planned board positions (m).
+    pub positions: Vec<[f64; 2]>,
+    /// Planned board velocities (m/s).
+    pub velocities: Vec<[f64; 2]>,
+    /// Plan status from the optimiser (SC, MI), `Unconstrained` otherwise.
+    pub status: PlanStatus,
+    /// Largest constraint violation on the grid (SC, MI).
+    pub max_violation: f64,
+    /// Active constraint rows per kind (SC, MI).
+    pub active: ActiveCounts,
+    /// SQP iterations and QP solves (SC, MI).
+    pub sqp_iterations: usize,
+    pub qp_solves: usize,
+    /// Chosen skill index (SC), into the controller's skill list.
+    pub skill: Option<usize>,
+    /// Posterior over skills (SC; empty otherwise).
+    pub posterior: Vec<f64>,
+    /// Whether the chosen skill changed this cycle.
+    pub switched: bool,
+    /// Each skill's fit (SC; `None` for a failed fit).
+    pub fits: Vec<Option<SkillFit>>,
+    /// `θ̂` and `θ*` of the chosen skill (SC).
+    pub theta_hat: Option<Vec<f64>>,
+    pub theta_star: Option<Vec<f64>>,
+}
+
+impl MpcOutput {
+    /// Plan position and velocity at absolute time `t` (Hermite; holds at the ends).
+    pub fn sample(&self, t: f64) -> ([f64; 2], [f64; 2]) {
+        let (mut p, mut v) = ([0.0; 2], [0.0; 2]);
+        sample_hermite(
+            &self.times,
+            &self.positions,
+            &self.velocities,
+            t,
+            &mut p,
+            &mut v,
+        );
+        (p, v)
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    Hold,
+    /// Fresh input since `since` (s).
+    Active {
+        since: f64,
+    },
+}
+
+/// The shared-control plan of the previous cycle, for heading tie and warm start.
+#[derive(Clone, Debug)]
+struct PreviousShared {
+    skill: usize,
+    t_c: f64,
+    theta_star: Vec<f64>,
+}
+
+/// The controller: estimators, identifier, optimiser and the state machine.
+#[derive(Debug)]
+pub struct MpcController {
+    cfg: MpcConfig,
+    skills: Vec<Skill>,
+    estimators: Vec<SkillEstimator>,
+    identifier: Identifier,
+    optimizer: TrajectoryOptimizer,
+    phase: Phase,
+    last: MpcOutput,
+    shared: Option<PreviousShared>,
+    cold: bool,
+}
+
+impl MpcController {
+    /// A controller at rest at board point `x0` at time `t0`.
+    pub fn new(skills: Vec<Skill>, cfg: MpcConfig, x0: [f64; 2], t0: f64) -> CoreResult<Self> {
+        cfg.validate()?;
+        crate::error::all_finite("x0", &x0)?;
+        finite("t0", t0)?;
+        if skills.is_empty() {
+            return Err(CoreError::InvalidConfig("no skills configured".into()));
+        }
+        let estimators = skills
+            .iter()
+            .map(|s| SkillEstimator::new(s.clone(), cfg.estimation.clone()))
+            .collect::<CoreResult<Vec<_>>>()?;
+        let identifier = Identifier::new(skills.len(), cfg.identification)?;
+        let optimizer = TrajectoryOptimizer::new(cfg.optimization.clone())?;
+        let last = rest_plan(x0, t0);
+        Ok(Self {
+            cfg,
+            skills,
+            estimators,
+            identifier,
+            optimizer,
+            phase: Phase::Hold,
+            last,
+            shared: None,
+            cold: true,
+        })
+    }
+
+    /// The configured skills, in the order of `MpcOutput::skill` and `posterior`.
+    pub fn skills(&self) -> &[Skill] {
+        &self.skills
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MpcConfig {
+        &self.cfg
+    }
+
+    /// The most recent output.
+    pub fn last(&self) -> &MpcOutput {
+        &self.last
+    }
+
+    /// One cycle. On error the controller's state is unchanged.
+    pub fn step(&mut self, input: &MpcInput, laps: &mut dyn StageLaps) -> CoreResult<&MpcOutput> {
+        finite("now", input.now)?;
+        input.env.validate()?;
+        let newest = input.samples.last().copied();
+        if let Some(s) = newest {
+            if !(s.t.is_finite() && s.h.iter().all(|h| h.is_finite())) {
+                return Err(CoreError::NonFinite {
+                    what: "newest sample",
+                });
+            }
+        }
+        let hold = self.hold_reason(input);
+        let out = match (hold, newest) {
+            (Some(reason), _) => {
+                self.phase = Phase::Hold;
+                self.hold_plan(input.now, reason)
+            }
+            (None, None) => {
+                self.phase = Phase::Hold;
+                self.hold_plan(input.now, HoldReason::NoInput)
+            }
+            (None, Some(newest)) => {
+                let since = match self.phase {
+                    Phase::Active { since } => since,
+                    Phase::Hold => {
+                        // Fresh start: the window must not span the pause.
+                        self.restart_estimation();
+                        let since = input
+                            .samples
+                            .iter()
+                            .rev()
+                            .take_while(|s| newest.t - s.t <= self.cfg.stale_after)
+                            .last()
+                            .map_or(newest.t, |s| s.t);
+                        self.phase = Phase::Active { since };
+                        since
+                    }
+                };
+                let warm = newest.t - since < self.cfg.estimation.window;
+                let mode = if warm {
+                    self.cfg.warmup
+                } else {
+                    self.cfg.assist
+                };
+                let fresh: &[Sample] = {
+                    let first = input.samples.partition_point(|s| s.t < since);
+                    &input.samples[first..]
+                };
+                let env = input.env.tightened(self.cfg.safety_margin);
+                match self.active_plan(mode, fresh, newest, &env, laps) {
+                    Ok(out) => out,
+                    Err(_) => self.hold_plan(input.now, HoldReason::NoPlan),
+                }
+            }
+        };
+        self.last = out;
+        Ok(&self.last)
+    }
+
+    fn hold_reason(&self, input: &MpcInput) -> Option<HoldReason> {
+        let newest = match input.samples.last() {
+            None => return Some(HoldReason::NoInput),
+            Some(s) => s,
+        };
+        if input.hold {
+            return Some(HoldReason::External);
+        }
+        if !input.enabled {
+            return Some(HoldReason::DeadmanReleased);
+        }
+        if input.now - newest.t > self.cfg.stale_after {
+            return Some(HoldReason::InputStale);
+        }
+        let released_since = newest.t - self.cfg.release_after;
+        let moving = input
+            .samples
+            .iter()
+            .rev()
+            .take_while(|s| s.t >= released_since)
+            .any(|s| s.h[0].hypot(s.h[1]) >= self.cfg.dead_band);
+        let long_enough = input.samples[0].t <= released_since;
+        if !moving && long_enough {
+            return Some(HoldReason::StickReleased);
+        }
+        // Released and not yet moving again: stay held until the stick leaves the dead band.
+        if self.phase == Phase::Hold && newest.h[0].hypot(newest.h[1]) < self.cfg.dead_band {
+            return Some(HoldReason::StickReleased);
+        }
+        None
+    }
+
+    fn restart_estimation(&mut self) {
+        for e in &mut self.estimators {
+            e.reset();
+        }
+        self.identifier.reset();
+        self.shared = None;
+        self.cold = true;
+    }
+
+    /// Where the previous plan is at `t`.
+    fn current_state(&self, t: f64) -> ([f64; 2], [f64; 2]) {
+        self.last.sample(t)
+    }
+
+    fn active_plan(
+        &mut self,
+        mode: Assist,
+        samples: &[Sample],
+        newest: Sample,
+        env: &Environment,
+        laps: &mut dyn StageLaps,
+    ) -> CoreResult<MpcOutput> {
+        let t_c = newest.t.max(self.last.t_c);
+        let (x_c, _) = self.current_state(t_c);
+        let grid = self.cfg.optimization.grid();
+        match mode {
+            Assist::Direct => {
+                self.shared = None;
+                let times: Vec<f64> = grid.iter().map(|&t| t_c + t).collect();
+                let positions = grid
+                    .iter()
+                    .map(|&t| [x_c[0] + t * newest.h[0], x_c[1] + t * newest.h[1]])
+                    .collect();
+                Ok(MpcOutput {
+                    mode: Mode::Direct,
+                    velocities: vec![newest.h; times.len()],
+                    times,
+                    positions,
+                    ..rest_plan(x_c, t_c)
+                })
+            }
+            Assist::MinimalIntervention => {
+                self.shared = None;
+                let plan = minimal_intervention(newest.h, x_c, t_c, env, &self.cfg.optimization)?;
+                laps.lap(Stage::Optimize);
+                Ok(from_horizon(Mode::MinimalIntervention, &plan))
+            }
+            Assist::Shared => self.shared_plan(samples, t_c, x_c, newest, env, laps),
+        }
+    }
+
+    fn shared_plan(
+        &mut self,
+        samples: &[Sample],
+        t_c: f64,
+        x_c: [f64; 2],
+        newest: Sample,
+        env: &Environment,
+        laps: &mut dyn StageLaps,
+    ) -> CoreResult<MpcOutput> {
+        // The heading is tied to the previous plan's, propagated to t_c (paper, method §2).
+        let previous = self.shared.as_ref().map(|p| {
+            let skill = self.skills[p.skill].as_ref();
+            (p.skill, model::propagate(skill, &p.theta_star, t_c - p.t_c))
+        });
+        let heading = previous
+            .as_ref()
+            .filter(|_| self.cfg.tie_heading)
+            .map(|(_, th)| th[ALPHA]);
+        let fits = estimate_all(&mut self.estimators, samples, t_c, heading, self.cold);
+        laps.lap(Stage::Estimate);
+        let dt = (t_c - self.last.t_c).max(0.0);
+        let ident = self.identifier.update_results(&fits, dt)?;
+        laps.lap(Stage::Identify);
+        let chosen = match ident.chosen {
+            Some(i) if fits[i].is_ok() => i,
+            // No evidence yet or the chosen fit failed: keep the operator safe meanwhile.
+            _ => {
+                let plan = minimal_intervention(newest.h, x_c, t_c, env, &self.cfg.optimization)?;
+                laps.lap(Stage::Optimize);
+                self.cold = true;
+                let mut out = from_horizon(Mode::MinimalIntervention, &plan);
+                out.posterior = ident.posterior;
+                out.fits = summarise(&fits);
+                return Ok(out);
+            }
+        };
+        let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
+        let theta_hat = fit.theta.clone();
+        let warm = previous
+            .as_ref()
+            .filter(|(skill, _)| *skill == chosen)
+            .map(|(_, th)| th.as_slice());
+        let skill = self.skills[chosen].clone();
+        let opt = self
+            .optimizer
+            .optimize_warm(skill.as_ref(), &theta_hat, x_c, t_c, env, warm)?;
+        laps.lap(Stage::Optimize);
+        self.cold = ident.switched;
+        self.shared = Some(PreviousShared {
+            skill: chosen,
+            t_c,
+            theta_star: opt.theta.clone(),
+        });
+        let mut out = from_horizon(Mode::Shared, &opt.plan);
+        out.skill = Some(chosen);
+        out.posterior = ident.posterior;
+        out.switched = ident.switched;
+        out.fits = summarise(&fits);
+        out.theta_hat = Some(theta_hat);
+        out.theta_star = Some(opt.theta);
+        Ok(out)
+    }
+
+    /// Brakes from the previous plan's motion at `max(now, t_c)` and stays.
+    fn hold_plan(&mut self, now: f64, reason: HoldReason) -> MpcOutput {
+        self.shared = None;
+        let t_h = now.max(self.last.t_c);
+        let (p, v) = self.current_state(t_h);
+        let horizon = self.cfg.optimization.horizon;
+        let speed = v[0].hypot(v[1]);
+        let decel = self.cfg.hold_deceleration.max(speed / horizon);
+        let stop = if speed > 0.0 { speed / decel } else { 0.0 };
+        let dir = if speed > 0.0 {
+            [v[0] / speed, v[1] / speed]
+        } else {
+            [0.0; 2]
+        };
+        let grid = self.cfg.optimization.grid();
+        let mut out = rest_plan(p, t_h);
+        out.times = grid.iter().map(|&t| t_h + t).collect();
+        out.positions.clear();
+        out.velocities.clear();
+        for &t in &grid {
+            let tau = t.min(stop);
+            let travelled = speed * tau - 0.5 * decel * tau * tau;
+            let remaining = (speed - decel * tau).max(0.0);
+            out.positions
+                .push([p[0] + dir[0] * travelled, p[1] + dir[1] * travelled]);
+            out.velocities
+                .push([dir[0] * remaining, dir[1] * remaining]);
+        }
+        out.mode = Mode::Hold;
+        out.hold_reason = Some(reason);
+        out
+    }
+}
+
+/// A plan that stays at `x` from `t`.
+fn rest_plan(x: [f64; 2], t: f64) -> MpcOutput {
+    MpcOutput {
+        mode: Mode::Hold,
+        hold_reason: Some(HoldReason::NoInput),
+        t_c: t,
+        times: vec![t],
+        positions: vec![x],
+        velocities: vec![[0.0; 2]],
+        status: PlanStatus::Unconstrained,
+        max_violation: 0.0,
+        active: ActiveCounts::default(),
+        sqp_iterations: 0,
+        qp_solves: 0,
+        skill: None,
+        posterior: Vec::new(),
+        switched: false,
+        fits: Vec::new(),
+        theta_hat: None,
+        theta_star: None,
+    }
+}
+
+fn from_horizon(mode: Mode, plan: &HorizonPlan) -> MpcOutput {
+    MpcOutput {
+        mode,
+        hold_reason: None,
+        t_c: plan.t_c,
+        times: plan.times.iter().map(|&t| plan.t_c + t).collect(),
+        positions: plan.positions.clone(),
+        velocities: plan.velocities.clone(),
+        status: plan.status,
+        max_violation: plan.max_violation,
+        active: plan.active,
+        sqp_iterations: plan.sqp_iterations,
+        qp_solves: plan.qp_solves,
+        ..rest_plan(plan.positions[0], plan.t_c)
+    }
+}
+
+fn summarise(fits: &[CoreResult<SkillEstimate>]) -> Vec<Option<SkillFit>> {
+    fits.iter()
+        .map(|f| {
+            f.as_ref().ok().map(|f| SkillFit {
+                theta: f.theta.clone(),
+                data_cost: f.data_cost,
+                iterations: f.iterations,
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,330 @@
+//! Tests of the MPC state machine on noiseless streamed operators.
+
+use super::*;
+use crate::constraints::Board;
+use crate::skill::{builtin_skills, Cycloid, SkillPattern, Wave};
+
+const DT: f64 = 0.02;
+
+/// The operator's intended command at absolute time `t` for a skill started at `t = 0`.
+fn operator(skill: &dyn SkillPattern, theta: &[f64], t: f64) -> Sample {
+    Sample {
+        t,
+        h: model::command(skill, theta, t),
+    }
+}
+
+fn wave_theta() -> Vec<f64> {
+    vec![0.12, 0.0, 0.0, 0.0, 0.05, 6.0, 0.5]
+}
+
+fn controller(cfg: MpcConfig) -> MpcController {
+    MpcController::new(builtin_skills(), cfg, [0.0, 0.0], 0.0).unwrap()
+}
+
+fn env_free() -> Environment {
+    Environment::unconstrained()
+}
+
+/// Runs `cycles` cycles of 20 ms; `sample_at(k)` gives cycle k's new sample (or none).
+fn run(
+    mpc: &mut MpcController,
+    env: &Environment,
+    cycles: usize,
+    mut sample_at: impl FnMut(usize) -> Option<Sample>,
+    mut check: impl FnMut(usize, &MpcOutput, &MpcOutput),
+) -> Vec<Sample> {
+    let mut samples = Vec::new();
+    for k in 0..cycles {
+        if let Some(s) = sample_at(k) {
+            samples.push(s);
+        }
+        let before = mpc.last().clone();
+        let input = MpcInput {
+            now: k as f64 * DT,
+            samples: &samples,
+            enabled: true,
+            hold: false,
+            env,
+        };
+        let out = mpc.step(&input, &mut ()).unwrap().clone();
+        check(k, &before, &out);
+    }
+    samples
+}
+
+/// The plan always starts where the previous one was at its start time.
+fn assert_continuous(before: &MpcOutput, out: &MpcOutput) {
+    let (p, _) = before.sample(out.t_c);
+    let d = (p[0] - out.positions[0][0]).hypot(p[1] - out.positions[0][1]);
+    assert!(d < 1e-9, "position jumped by {d} m at t = {}", out.t_c);
+}
+
+#[test]
+fn starts_in_hold_then_warms_up_then_shares_and_recognises_the_wave() {
+    let mut mpc = controller(MpcConfig::default());
+    let (wave, th) = (Wave, wave_theta());
+    let mut modes = Vec::new();
+    run(
+        &mut mpc,
+        &env_free(),
+        200,
+        |k| (k >= 5).then(|| operator(&wave, &th, k as f64 * DT)),
+        |k, before, out| {
+            assert_continuous(before, out);
+            if k < 5 {
+                assert_eq!(out.hold_reason, Some(HoldReason::NoInput));
+            }
+            modes.push(out.mode);
+        },
+    );
+    let first_shared = modes.iter().position(|m| *m == Mode::Shared).unwrap();
+    // 1.5 s window after the first sample at cycle 5.
+    assert!((79..=82).contains(&first_shared), "{first_shared}");
+    assert!(modes[6..first_shared]
+        .iter()
+        .all(|m| *m == Mode::MinimalIntervention));
+    let out = mpc.last();
+    assert_eq!(out.mode, Mode::Shared);
+    assert_eq!(mpc.skills()[out.skill.unwrap()].name(), "wave");
+    // Unconstrained: the plan is the operator's own prediction.
+    assert_eq!(out.theta_hat, out.theta_star);
+    assert_eq!(out.status, PlanStatus::Unconstrained);
+}
+
+#[test]
+fn stale_input_brakes_to_a_stop_and_fresh_input_restarts_the_warm_up() {
+    let mut mpc = controller(MpcConfig::default());
+    let (cyc, th) = (Cycloid, vec![0.1, 0.3, 0.0, 0.0, 0.04, 10.0, 0.0]);
+    let mut hold_at = None;
+    let mut resumed_mode = Vec::new();
+    run(
+        &mut mpc,
+        &env_free(),
+        400,
+        |k| (!(150..250).contains(&k)).then(|| operator(&cyc, &th, k as f64 * DT)),
+        |k, before, out| {
+            if out.mode == Mode::Hold && hold_at.is_none() && k > 100 {
+                hold_at = Some(k);
+                assert_eq!(out.hold_reason, Some(HoldReason::InputStale));
+            }
+            if (165..250).contains(&k) {
+                assert_eq!(out.mode, Mode::Hold);
+                // Braking: speeds never increase along the hold plan, and it ends at rest.
+                let speeds: Vec<f64> = out.velocities.iter().map(|v| v[0].hypot(v[1])).collect();
+                assert!(speeds.windows(2).all(|w| w[1] <= w[0] + 1e-12));
+                assert!(*speeds.last().unwrap() < 1e-12);
+                // The robot stays where it stopped.
+                let (p0, _) = before.sample(out.t_c);
+                assert!((p0[0] - out.positions[0][0]).abs() < 1e-9);
+            }
+            if k >= 250 {
+                resumed_mode.push(out.mode);
+            }
+        },
+    );
+    // Last sample at cycle 149, stale_after 0.25 s → hold by cycle 162 at the latest.
+    let hold_at = hold_at.unwrap();
+    assert!((150..=163).contains(&hold_at), "{hold_at}");
+    assert_eq!(resumed_mode[1], Mode::MinimalIntervention);
+    assert_eq!(*resumed_mode.last().unwrap(), Mode::Shared);
+}
+
+#[test]
+fn deadman_and_external_holds() {
+    let mut mpc = controller(MpcConfig::default());
+    let (wave, th) = (Wave, wave_theta());
+    let samples: Vec<Sample> = (0..50)
+        .map(|k| operator(&wave, &th, k as f64 * DT))
+        .collect();
+    let env = env_free();
+    let mut input = MpcInput {
+        now: 49.0 * DT,
+        samples: &samples,
+        enabled: false,
+        hold: false,
+        env: &env,
+    };
+    let out = mpc.step(&input, &mut ()).unwrap();
+    assert_eq!(out.hold_reason, Some(HoldReason::DeadmanReleased));
+    input.enabled = true;
+    input.hold = true;
+    let out = mpc.step(&input, &mut ()).unwrap();
+    assert_eq!(out.hold_reason, Some(HoldReason::External));
+    input.hold = false;
+    assert_eq!(
+        mpc.step(&input, &mut ()).unwrap().mode,
+        Mode::MinimalIntervention
+    );
+}
+
+#[test]
+fn a_released_stick_holds_until_it_moves_again() {
+    let mut mpc = controller(MpcConfig::default());
+    let (wave, th) = (Wave, wave_theta());
+    let mut reasons = Vec::new();
+    run(
+        &mut mpc,
+        &env_free(),
+        300,
+        |k| {
+            let t = k as f64 * DT;
+            let mut s = operator(&wave, &th, t);
+            if (100..200).contains(&k) {
+                s.h = [0.001, -0.001];
+            }
+            Some(s)
+        },
+        |k, before, out| {
+            assert_continuous(before, out);
+            reasons.push((k, out.mode, out.hold_reason));
+        },
+    );
+    // Released at cycle 100, release_after 0.5 s → hold from cycle 125.
+    let held: Vec<usize> = reasons
+        .iter()
+        .filter(|(_, _, r)| *r == Some(HoldReason::StickReleased))
+        .map(|(k, _, _)| *k)
+        .collect();
+    assert_eq!(held.first(), Some(&125));
+    assert_eq!(held.last(), Some(&199));
+    assert_eq!(reasons[200].1, Mode::MinimalIntervention);
+}
+
+#[test]
+fn direct_control_integrates_the_stick() {
+    let cfg = MpcConfig {
+        assist: Assist::Direct,
+        warmup: Assist::Direct,
+        ..MpcConfig::default()
+    };
+    let mut mpc = controller(cfg);
+    let h = [0.1, -0.05];
+    run(
+        &mut mpc,
+        &env_free(),
+        100,
+        |k| {
+            Some(Sample {
+                t: k as f64 * DT,
+                h,
+            })
+        },
+        |_, before, out| {
+            assert_continuous(before, out);
+            assert_eq!(out.mode, Mode::Direct);
+        },
+    );
+    // From rest at the origin, 99 cycles of a constant command.
+    let out = mpc.last();
+    let t = 99.0 * DT;
+    assert!((out.positions[0][0] - h[0] * t).abs() < 1e-9);
+    assert!((out.positions[0][1] - h[1] * t).abs() < 1e-9);
+}
+
+#[test]
+fn shared_control_keeps_the_board_and_the_pattern() {
+    // The operator's wave runs around a circle of radius 0.25 m (centre (0, 0.25)) whose top
+    // peaks reach y = 0.54; the board ends at y = 0.52, so the top of every lap needs the plan
+    // to bend down while keeping the wave.
+    let board = Board {
+        min: [-0.5, -0.2],
+        max: [0.5, 0.52],
+    };
+    let env = Environment {
+        board: Some(board),
+        ..Environment::unconstrained()
+    };
+    let mut mpc = controller(MpcConfig::default());
+    let th = vec![0.1, 0.0, 4.0, 0.0, 0.04, 6.0, 0.0];
+    let (mut shared, mut wave, mut kept, mut constrained) = (0, 0, 0, 0);
+    run(
+        &mut mpc,
+        &env,
+        1000,
+        |k| Some(operator(&Wave, &th, k as f64 * DT)),
+        |_, before, out| {
+            assert_continuous(before, out);
+            // Every mode keeps the board (warm-up is minimal intervention).
+            for p in &out.positions {
+                assert!(p[1] <= board.max[1] + 1e-6, "{p:?} in {:?}", out.mode);
+            }
+            if out.mode != Mode::Shared {
+                return;
+            }
+            shared += 1;
+            assert_ne!(out.status, PlanStatus::Infeasible);
+            if out.skill != Some(1) {
+                return;
+            }
+            wave += 1;
+            if out.status == PlanStatus::Feasible {
+                constrained += 1;
+            }
+            let (hat, star) = (
+                out.theta_hat.as_ref().unwrap(),
+                out.theta_star.as_ref().unwrap(),
+            );
+            let within = |k: usize| (star[k] - hat[k]).abs() <= 0.1 * hat[k].abs() + 1e-9;
+            if within(4) && within(5) {
+                kept += 1;
+            }
+        },
+    );
+    println!(
+        "{shared} shared cycles, wave chosen in {wave}, {constrained} constrained, \
+         A and f within 10 % of the fit in {kept}"
+    );
+    assert!(shared > 900);
+    assert!(wave * 100 >= shared * 95, "{wave} of {shared}");
+    assert!(
+        constrained > 50,
+        "the boundary was hardly in the way: {constrained}"
+    );
+    assert!(kept * 100 >= wave * 90, "{kept} of {wave}");
+}
+
+#[test]
+fn bad_input_is_an_error_and_changes_nothing() {
+    let mut mpc = controller(MpcConfig::default());
+    let env = env_free();
+    let bad = [Sample {
+        t: 0.0,
+        h: [f64::NAN, 0.0],
+    }];
+    for (now, samples) in [(f64::NAN, &[][..]), (0.0, &bad[..])] {
+        let input = MpcInput {
+            now,
+            samples,
+            enabled: true,
+            hold: false,
+            env: &env,
+        };
+        assert!(mpc.step(&input, &mut ()).is_err());
+    }
+    assert_eq!(mpc.last().mode, Mode::Hold);
+    let bad_cfg = MpcConfig {
+        warmup: Assist::Shared,
+        ..MpcConfig::default()
+    };
+    assert!(MpcController::new(builtin_skills(), bad_cfg, [0.0; 2], 0.0).is_err());
+    assert!(MpcController::new(vec![], MpcConfig::default(), [0.0; 2], 0.0).is_err());
+}
+
+#[test]
+fn the_step_is_deterministic() {
+    let run_once = || {
+        let mut mpc = controller(MpcConfig::default());
+        let th = vec![0.12, 0.5, 1.0, 0.0, 0.05, 8.0, 1.0];
+        let mut outs = Vec::new();
+        run(
+            &mut mpc,
+            &env_free(),
+            120,
+            |k| Some(operator(&Cycloid, &th, k as f64 * DT)),
+            |_, _, out| outs.push(out.clone()),
+        );
+        outs
+    };
+    assert_eq!(run_once(), run_once());
+}
