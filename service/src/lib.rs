@@ -1,8 +1,10 @@
 //! # service: the skill-based shared-control service
 //!
 //! The imperative shell around `control-core`: configuration, the zenoh node, input validation,
-//! the control loop, recording and the benchmark. Pure parts (latency estimation, input
-//! validation) are plain modules with tests; I/O lives in the node and recorder.
+//! the control loop, recording and the benchmark. Pure parts (latency estimation, the standard
+//! scenario) are plain modules with tests; clocks, files and the network live in the others.
 
+pub mod bench;
 pub mod latency;
 pub mod recorder;
+pub mod scenario;

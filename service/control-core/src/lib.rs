@@ -21,6 +21,7 @@ pub mod estimate;
 pub mod identify;
 pub mod ik;
 pub mod intervention;
+pub mod joint_plan;
 pub mod lsq;
 pub mod lwr;
 pub mod measures;

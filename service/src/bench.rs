@@ -1,0 +1,313 @@
+//! `service bench`: the full control cycle on synthetic operator data, timed per stage.
+//!
+//! Each cycle: the simulated operator's new sample joins the window; the MPC step estimates
+//! every skill, identifies, optimises with the board boundary and the moving edge of
+//! [`Scenario`] active; IK turns the horizon into joints. The plan is executed exactly, so the
+//! run is closed loop, deterministic in its outcome, and faster than real time. Wall-clock time is
+//! measured only here, at the edge, around the pure core calls.
+
+use std::time::{Duration, Instant};
+
+use control_core::constraints::Environment;
+use control_core::estimate::Sample;
+use control_core::ik::{BoardFrame, IkConfig, IkSolver, DEMO_PREFERRED_POSTURE, DEMO_STANDOFF};
+use control_core::joint_plan::JointPlanner;
+use control_core::lwr::LwrModel;
+use control_core::mpc::{Mode, MpcConfig, MpcController, MpcInput, Stage, StageLaps};
+use control_core::operator_model::{NoviceProfile, SimOperator};
+use control_core::optimize::PlanStatus;
+use control_core::skill::builtin_skills;
+use serde::Serialize;
+
+use crate::scenario::Scenario;
+
+/// Settings of a benchmark run.
+#[derive(Clone, Debug)]
+pub struct BenchSettings {
+    /// Control cycles to run.
+    pub cycles: usize,
+    /// Loop rate (Hz).
+    pub rate_hz: f64,
+    /// Operator seed.
+    pub seed: u64,
+}
+
+impl Default for BenchSettings {
+    fn default() -> Self {
+        Self {
+            cycles: 3000,
+            rate_hz: 50.0,
+            seed: 7,
+        }
+    }
+}
+
+/// Percentiles of a set of durations, in µs.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub n: usize,
+}
+
+impl Percentiles {
+    /// Nearest-rank percentiles of `samples` (µs).
+    pub fn of(samples: &mut [f64]) -> Self {
+        if samples.is_empty() {
+            return Self::default();
+        }
+        samples.sort_by(f64::total_cmp);
+        let rank = |q: f64| {
+            let i = ((q * samples.len() as f64).ceil() as usize).clamp(1, samples.len());
+            samples[i - 1]
+        };
+        Self {
+            p50: rank(0.50),
+            p99: rank(0.99),
+            max: samples[samples.len() - 1],
+            n: samples.len(),
+        }
+    }
+}
+
+/// What a run measured. Field names are the JSON keys.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub cycles: usize,
+    pub rate_hz: f64,
+    pub shared_cycles: usize,
+    pub constrained_cycles: usize,
+    pub infeasible_cycles: usize,
+    pub ik_failures: usize,
+    /// Plan points (SC and MI plans) outside the true constraints by more than 1e-6.
+    pub violations: usize,
+    /// Shared cycles whose chosen skill is the one the operator meant.
+    pub ident_accuracy: f64,
+    pub qp_solves_mean: f64,
+    pub cycle_us_p50: f64,
+    pub cycle_us_p99: f64,
+    pub cycle_us_max: f64,
+    pub estimate_us_p50: f64,
+    pub estimate_us_p99: f64,
+    pub identify_us_p50: f64,
+    pub optimize_us_p50: f64,
+    pub optimize_us_p99: f64,
+    pub ik_us_p50: f64,
+    pub ik_us_p99: f64,
+    /// Wall time of the whole run over simulated time.
+    pub realtime_factor: f64,
+}
+
+/// Stage marks with a clock, for the core's [`StageLaps`].
+struct Laps {
+    last: Instant,
+    estimate: Option<Duration>,
+    identify: Option<Duration>,
+    optimize: Option<Duration>,
+}
+
+impl Laps {
+    fn start() -> Self {
+        Self {
+            last: Instant::now(),
+            estimate: None,
+            identify: None,
+            optimize: None,
+        }
+    }
+}
+
+impl StageLaps for Laps {
+    fn lap(&mut self, stage: Stage) {
+        let now = Instant::now();
+        let d = Some(now - self.last);
+        self.last = now;
+        match stage {
+            Stage::Estimate => self.estimate = d,
+            Stage::Identify => self.identify = d,
+            Stage::Optimize => self.optimize = d,
+        }
+    }
+}
+
+fn us(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e6
+}
+
+/// Plan points outside `env` by more than 1e-6.
+fn count_violations(env: &Environment, times: &[f64], positions: &[[f64; 2]]) -> usize {
+    times
+        .iter()
+        .zip(positions)
+        .skip(1)
+        .filter(|(t, x)| env.position_violation(**x, **t) > 1e-6)
+        .count()
+}
+
+/// Runs the benchmark.
+pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
+    let scenario = Scenario::default();
+    let script = scenario.operator(settings.seed, NoviceProfile::novice());
+    let start = script.start;
+    let mut operator = SimOperator::new(script).map_err(|e| e.to_string())?;
+    let skills = builtin_skills();
+    let mut mpc = MpcController::new(skills.clone(), MpcConfig::default(), start, 0.0)
+        .map_err(|e| e.to_string())?;
+    let solver =
+        IkSolver::new(LwrModel::default(), IkConfig::default()).map_err(|e| e.to_string())?;
+    let mut joints = JointPlanner::new(
+        solver,
+        BoardFrame::demo(),
+        DEMO_STANDOFF,
+        DEMO_PREFERRED_POSTURE,
+    );
+    let dt = 1.0 / settings.rate_hz;
+    let keep = mpc.config().estimation.window + 0.5;
+    let mut window: Vec<Sample> = Vec::new();
+    let (mut cycle, mut est, mut ident, mut opt, mut ik) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let (mut shared, mut constrained, mut infeasible, mut ik_failures, mut violations) =
+        (0, 0, 0, 0, 0);
+    let (mut correct, mut qp_solves, mut planned) = (0usize, 0usize, 0usize);
+    let wall = Instant::now();
+    for k in 0..settings.cycles {
+        let t = k as f64 * dt;
+        let s = operator.sample(t).map_err(|e| e.to_string())?;
+        window.push(Sample { t, h: s.h });
+        let first = window.partition_point(|x| x.t < t - keep);
+        window.drain(..first);
+        let env = scenario.environment(t);
+
+        let begin = Instant::now();
+        let mut laps = Laps::start();
+        let input = MpcInput {
+            now: t,
+            samples: &window,
+            enabled: true,
+            hold: false,
+            env: &env,
+        };
+        let out = mpc.step(&input, &mut laps).map_err(|e| e.to_string())?;
+        let ik_start = Instant::now();
+        let ik_ok = joints.plan(&out.times, &out.positions).is_ok();
+        let end = Instant::now();
+
+        cycle.push(us(end - begin));
+        ik.push(us(end - ik_start));
+        if let Some(d) = laps.estimate {
+            est.push(us(d));
+        }
+        if let Some(d) = laps.identify {
+            ident.push(us(d));
+        }
+        if let Some(d) = laps.optimize {
+            opt.push(us(d));
+        }
+        ik_failures += usize::from(!ik_ok);
+        if matches!(out.mode, Mode::Shared | Mode::MinimalIntervention) {
+            planned += 1;
+            qp_solves += out.qp_solves;
+            violations += count_violations(&env, &out.times, &out.positions);
+            match out.status {
+                PlanStatus::Feasible => constrained += 1,
+                PlanStatus::Infeasible => infeasible += 1,
+                PlanStatus::Unconstrained => {}
+            }
+        }
+        if out.mode == Mode::Shared {
+            shared += 1;
+            if out.skill.map(|i| skills[i].name()) == Some(s.skill.name()) {
+                correct += 1;
+            }
+        }
+    }
+    let elapsed = wall.elapsed().as_secs_f64();
+    let (c, e, i, o, j) = (
+        Percentiles::of(&mut cycle),
+        Percentiles::of(&mut est),
+        Percentiles::of(&mut ident),
+        Percentiles::of(&mut opt),
+        Percentiles::of(&mut ik),
+    );
+    Ok(BenchReport {
+        cycles: settings.cycles,
+        rate_hz: settings.rate_hz,
+        shared_cycles: shared,
+        constrained_cycles: constrained,
+        infeasible_cycles: infeasible,
+        ik_failures,
+        violations,
+        ident_accuracy: if shared > 0 {
+            correct as f64 / shared as f64
+        } else {
+            0.0
+        },
+        qp_solves_mean: if planned > 0 {
+            qp_solves as f64 / planned as f64
+        } else {
+            0.0
+        },
+        cycle_us_p50: c.p50,
+        cycle_us_p99: c.p99,
+        cycle_us_max: c.max,
+        estimate_us_p50: e.p50,
+        estimate_us_p99: e.p99,
+        identify_us_p50: i.p50,
+        optimize_us_p50: o.p50,
+        optimize_us_p99: o.p99,
+        ik_us_p50: j.p50,
+        ik_us_p99: j.p99,
+        realtime_factor: elapsed / (settings.cycles as f64 * dt),
+    })
+}
+
+/// A human-readable summary.
+pub fn describe(r: &BenchReport) -> String {
+    format!(
+        "{} cycles at {} Hz ({} shared, {} constrained, {} infeasible, {} IK failures, {} violations, identification {:.1} %)\n\
+         cycle     p50 {:>8.1} µs   p99 {:>8.1} µs   max {:>8.1} µs\n\
+         estimate  p50 {:>8.1} µs   p99 {:>8.1} µs\n\
+         identify  p50 {:>8.1} µs\n\
+         optimize  p50 {:>8.1} µs   p99 {:>8.1} µs   ({:.2} QPs per plan)\n\
+         ik        p50 {:>8.1} µs   p99 {:>8.1} µs\n\
+         run took {:.3} of real time",
+        r.cycles, r.rate_hz, r.shared_cycles, r.constrained_cycles, r.infeasible_cycles,
+        r.ik_failures, r.violations, 100.0 * r.ident_accuracy,
+        r.cycle_us_p50, r.cycle_us_p99, r.cycle_us_max,
+        r.estimate_us_p50, r.estimate_us_p99,
+        r.identify_us_p50,
+        r.optimize_us_p50, r.optimize_us_p99, r.qp_solves_mean,
+        r.ik_us_p50, r.ik_us_p99,
+        r.realtime_factor,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A short run is closed loop and safe; timing is reported, not asserted.
+    #[test]
+    fn a_short_benchmark_run_is_safe_and_reports_every_stage() {
+        let r = run(&BenchSettings {
+            cycles: 400,
+            ..BenchSettings::default()
+        })
+        .unwrap();
+        assert_eq!(r.cycles, 400);
+        assert!(r.shared_cycles > 250, "{r:?}");
+        assert_eq!(r.violations, 0, "{r:?}");
+        assert_eq!(r.ik_failures, 0, "{r:?}");
+        assert!(r.ident_accuracy > 0.9, "{r:?}");
+        assert!(r.estimate_us_p50 > 0.0 && r.optimize_us_p50 > 0.0 && r.ik_us_p50 > 0.0);
+    }
+
+    #[test]
+    fn percentiles_use_nearest_rank() {
+        let mut v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let p = Percentiles::of(&mut v);
+        assert_eq!((p.p50, p.p99, p.max, p.n), (50.0, 99.0, 100.0, 100));
+        assert_eq!(Percentiles::of(&mut []).n, 0);
+    }
+}
