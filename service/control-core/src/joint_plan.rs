@@ -94,12 +94,12 @@ impl JointPlanner {
             .solve_path(&self.frame, points, self.standoff, &seed)?;
         let n = q.len();
         let mut qd = vec![[0.0; N_JOINTS]; n];
-        for j in 0..n {
+        for (j, qd_j) in qd.iter_mut().enumerate() {
             let (a, b) = (j.saturating_sub(1), (j + 1).min(n - 1));
             let dt = times[b] - times[a];
             if dt > 0.0 {
-                for k in 0..N_JOINTS {
-                    qd[j][k] = (q[b][k] - q[a][k]) / dt;
+                for (k, v) in qd_j.iter_mut().enumerate() {
+                    *v = (q[b][k] - q[a][k]) / dt;
                 }
             }
         }
