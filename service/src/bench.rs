@@ -19,7 +19,7 @@ use control_core::optimize::PlanStatus;
 use control_core::skill::builtin_skills;
 use serde::Serialize;
 
-use crate::scenario::Scenario;
+use control_core::scenario::Scenario;
 
 /// Settings of a benchmark run.
 #[derive(Clone, Debug)]

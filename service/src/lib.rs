@@ -7,4 +7,3 @@
 pub mod bench;
 pub mod latency;
 pub mod recorder;
-pub mod scenario;

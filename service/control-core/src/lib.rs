@@ -29,6 +29,7 @@ pub mod model;
 pub mod mpc;
 pub mod operator_model;
 pub mod optimize;
+pub mod scenario;
 pub mod skill;
 pub mod trajectory;
 
