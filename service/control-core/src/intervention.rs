@@ -22,7 +22,7 @@
 
 use crate::constraints::{ConstraintValue, Environment};
 use crate::error::{all_finite, finite, CoreResult};
-use crate::optimize::sqp::{self, Curvature, Nlp, Objective, Outcome, Rows};
+use crate::optimize::sqp::{self, Nlp, Objective, Outcome, Rows, Workspace};
 use crate::optimize::{
     ActiveCounts, HorizonPlan, OptimizerConfig, PlanStatus, PLAN_FEASIBILITY_TOL,
 };
@@ -117,7 +117,14 @@ pub fn minimal_intervention(
         steps,
         buf: Vec::with_capacity(env.n_position_rows() + env.n_speed_rows()),
     };
-    let res = sqp::solve(&mut nlp, &obj, &[], &config.sqp, &mut Curvature::default());
+    let res = sqp::solve(
+        &mut nlp,
+        &obj,
+        &[],
+        &config.sqp,
+        &mut Workspace::default(),
+        config.sqp.max_qp_solves,
+    );
 
     let mut positions = Vec::with_capacity(steps + 1);
     let mut velocities = Vec::with_capacity(steps + 1);

@@ -18,12 +18,19 @@
 //! Contract:
 //! - If `θ̂` satisfies every row and bound, it is returned bit for bit, without any QP
 //!   ([`PlanStatus::Unconstrained`]).
-//! - Otherwise the SQP of [`sqp`] runs from the better of `θ̂` and the caller's warm start; a
-//!   [`PlanStatus::Feasible`] plan satisfies every grid row to `1e-6` (internally `1e-7`).
-//! - When no admissible plan is found (an obstacle on top of the robot, `x_c` off the board), the
-//!   best-effort iterate of the elastic SQP is returned as [`PlanStatus::Infeasible`] with its
-//!   largest violation; this is a status, not an error.
+//! - Otherwise the SQP of [`sqp`] runs from the best of `θ̂`, the caller's warm start and (with
+//!   no warm start) `θ̂` bent like the last plan. Its work is bounded: at most
+//!   [`SqpSettings::max_qp_solves`] QPs per call, retries included. A [`PlanStatus::Feasible`]
+//!   plan satisfies every grid row to `1e-6` (internally `1e-7`); when the budget ran out it is
+//!   the cheapest admissible iterate found, not necessarily the optimum (the next cycle,
+//!   warm-started from it, continues).
+//! - When no admissible plan is found (an obstacle on top of the robot, `x_c` off the board, or
+//!   the budget spent before reaching one), the best-effort iterate is returned as
+//!   [`PlanStatus::Infeasible`] with its largest violation; this is a status, not an error.
 //! - Errors only for bad input: wrong `θ̂` length, NaN/inf, an invalid environment or config.
+//!
+//! The constraints hold on the grid only: between grid points the pattern may bulge out by a
+//! little (about a millimetre at the default `M = 25` for the patterns of the benchmarks).
 
 use crate::constraints::{ConstraintKind, Environment};
 use crate::error::{all_finite, finite, CoreError, CoreResult};
@@ -33,10 +40,12 @@ use crate::model::{
 };
 use crate::skill::SkillPattern;
 
+mod curvature;
+mod qp;
 pub(crate) mod sqp;
 
 pub use sqp::SqpSettings;
-use sqp::{Nlp, Objective, Outcome, Rows};
+use sqp::{Nlp, Objective, Outcome, Rows, Workspace};
 
 /// A plan is reported feasible only if every grid row holds to this.
 pub const PLAN_FEASIBILITY_TOL: f64 = 1e-6;
@@ -249,7 +258,9 @@ pub struct TrajectoryOptimizer {
     config: OptimizerConfig,
     grid: Vec<f64>,
     path: PathEval,
-    curvature: sqp::Curvature,
+    work: Workspace,
+    /// The last plan's skill, time and `θ*`, to seed a cold start with the path's bend.
+    last: Option<(String, f64, Vec<f64>)>,
 }
 
 /// The constraint rows of `θ` on the horizon grid.
@@ -305,7 +316,8 @@ impl TrajectoryOptimizer {
             config,
             grid,
             path: PathEval::default(),
-            curvature: sqp::Curvature::default(),
+            work: Workspace::default(),
+            last: None,
         })
     }
 
@@ -370,17 +382,51 @@ impl TrajectoryOptimizer {
             path: &mut self.path,
             buf: Vec::with_capacity(env.n_position_rows() + env.n_speed_rows()),
         };
-        let starts: Vec<&[f64]> = warm.as_deref().into_iter().collect();
+        // A new skill: forget the curvature learnt on the old one.
+        let same_skill = self
+            .last
+            .as_ref()
+            .is_some_and(|(name, _, th)| name == skill.name() && th.len() == theta_hat.len());
+        if !same_skill {
+            self.work.curvature = Default::default();
+        }
+        // Without a warm start (first cycle, skill switch), also try θ̂ with the last plan's
+        // bend (v0, φ0, φ1, propagated to t_c): the obstacles that bent it are still there.
+        let bent = match (&warm, &self.last) {
+            (None, Some((_, t_prev, prev)))
+                if (0.0..=self.config.horizon).contains(&(t_c - t_prev)) =>
+            {
+                let dt = t_c - t_prev;
+                let mut seed = theta_hat.to_vec();
+                seed[V0] = prev[V0];
+                seed[PHI0] = prev[PHI0] + prev[PHI1] * prev[V0] * dt;
+                seed[PHI1] = prev[PHI1];
+                Some(seed)
+            }
+            _ => None,
+        };
+        let starts: Vec<&[f64]> = warm.as_deref().into_iter().chain(bent.as_deref()).collect();
+        let budget = self.config.sqp.max_qp_solves;
         let mut res = sqp::solve(
             &mut nlp,
             &obj,
             &starts,
             &self.config.sqp,
-            &mut self.curvature,
+            &mut self.work,
+            budget,
         );
-        if !starts.is_empty() && res.max_violation > PLAN_FEASIBILITY_TOL {
-            // The warm start may sit in a poor basin: retry from θ̂ and keep the better plan.
-            let cold = sqp::solve(&mut nlp, &obj, &[], &self.config.sqp, &mut self.curvature);
+        if !starts.is_empty() && res.max_violation > PLAN_FEASIBILITY_TOL && res.qp_solves < budget
+        {
+            // The warm start may sit in a poor basin: retry from θ̂ with what is left of the
+            // budget, and keep the better plan.
+            let cold = sqp::solve(
+                &mut nlp,
+                &obj,
+                &[],
+                &self.config.sqp,
+                &mut self.work,
+                budget - res.qp_solves,
+            );
             let (iterations, qp_solves) = (
                 res.iterations + cold.iterations,
                 res.qp_solves + cold.qp_solves,
@@ -391,8 +437,8 @@ impl TrajectoryOptimizer {
             res.iterations = iterations;
             res.qp_solves = qp_solves;
         }
-
         let theta = res.z;
+        self.last = Some((skill.name().to_string(), t_c, theta.clone()));
         // The plan is the model at θ*: re-evaluate on the full grid, point 0 included.
         let mut times = Vec::with_capacity(self.grid.len() + 1);
         times.push(0.0);
@@ -430,3 +476,5 @@ impl TrajectoryOptimizer {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod timing;

@@ -1,49 +1,64 @@
 //! A small SQP for `min Σ_k w_k (z_k − ẑ_k)²  s.t.  g_i(z) ≤ 0,  lo ≤ z ≤ hi`.
 //!
 //! Shared by the trajectory optimiser (z = θ) and the minimal-intervention baseline
-//! (z = the stacked commands). Each iteration linearises the rows at `z`,
+//! (z = the stacked commands). Each iteration linearises every row at `z`,
 //!
 //! ```text
-//! min_d ½ dᵀ(2W)d + 2W(z − ẑ)·d   s.t.  g_i(z) + ∇g_i(z)·d ≤ −b   (i in the working set)
-//!                                      max(lo − z, −Δ s) ≤ d ≤ min(hi − z, Δ s)
+//! min_d ½ dᵀBd + 2W(z − ẑ)·d   s.t.  g_i(z) + ∇g_i(z)·d ≤ −b   (every row i)
+//!                                   max(lo − z, −Δ s) ≤ d ≤ min(hi − z, Δ s)
 //! ```
 //!
-//! (`b` a tiny back-off, `Δ` a trust radius in units of the scales `s`, infinite until a step is
-//! rejected) and solves it with Clarabel. Variables with `lo = hi` are fixed and left out of the
-//! QP. Only rows that are violated or within `activation_margin` of active enter the working set;
-//! rows that a trial step violates are added and the QP is re-solved from the same iterate
-//! (constraint generation), so the QP stays small. Steps are accepted on the ℓ1 merit
+//! (`B` a damped-BFGS model of the Lagrangian's Hessian, kept across calls and kept well
+//! conditioned; `b` a tiny back-off; `Δ` a trust radius in units of the scales `s`) and solves it
+//! with the dense dual active-set solver of [`super::qp`] in the scaled variables `d / s`.
+//! Variables with `lo = hi` are fixed and left out. While the iterate is infeasible the cost's
+//! pull `2W(z − ẑ)` is dropped (a restoration step: the nearest linearised-feasible point), so
+//! an admissible iterate comes first; then steps are accepted on the ℓ1 merit
 //! `f(z) + μ Σ max(0, g_i)`, with one second-order correction before the trust radius shrinks.
-//! An infeasible QP is replaced by its elastic version (one slack per row, penalty
-//! `elastic_penalty`), so a best-effort iterate always comes back. The SQP stops when the
-//! iterate satisfies every row to `feasibility_tol` and the last step was below `step_tol`.
+//! An infeasible QP is replaced by its ℓ∞-elastic version (one slack bounding every row's
+//! violation, penalty `elastic_penalty`), so a best-effort iterate always comes back; Clarabel
+//! solves the ℓ1-elastic QP only if the dense solver fails numerically.
+//!
+//! Work is bounded by a count, not a clock: at most `qp_budget` QPs per call, so a cycle's cost
+//! is deterministic. The SQP stops when the iterate satisfies every row to `feasibility_tol` and
+//! the last optimality step was below `step_tol`. When the budget runs out first it returns the
+//! cheapest feasible iterate it has seen (the starts included) or, if none, its last iterate,
+//! whose violation flags it. Run every cycle from the previous solution, this is a real-time
+//! iteration: what one cycle leaves unfinished, the next continues.
 
-use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-
+use super::curvature::Curvature;
+use super::qp::{
+    cholesky, elastic_linf, solve_clarabel, ClarabelOptions, DenseQp, DenseStatus, QpData,
+    QpSolution,
+};
 use crate::constraints::ConstraintKind;
 use crate::error::{CoreError, CoreResult};
 
-/// Settings of the SQP and of its Clarabel QPs.
+/// Settings of the SQP and of its QPs.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SqpSettings {
-    /// Most SQP iterations (accepted or rejected steps).
+    /// Most SQP iterations (accepted or rejected steps) from one start.
     pub max_iterations: usize,
-    /// Most QP solves per call (including re-solves and corrections).
+    /// Most QP solves per call, over every start (the per-cycle work budget).
     pub max_qp_solves: usize,
     /// An iterate is feasible when every `g_i ≤ feasibility_tol`.
     pub feasibility_tol: f64,
     /// Linearised rows are imposed as `≤ −backoff`, so rounding cannot push the plan out.
     pub backoff: f64,
-    /// Rows with `g ≥ −activation_margin` at the iterate enter the QP.
+    /// Rows with `g ≥ −activation_margin` at the iterate enter the elastic QP.
     pub activation_margin: f64,
-    /// A bound within this many scales of the iterate enters the QP.
-    pub bound_margin: f64,
     /// Stop when a feasible iterate was reached by a step below this (∞-norm, in scales).
     pub step_tol: f64,
-    /// ℓ1 penalty on the slacks of the elastic QP.
+    /// While the iterate is infeasible, take restoration steps (the QP without the cost's
+    /// gradient: the nearest linearised-feasible point) before optimality steps.
+    pub restore_first: bool,
+    /// Initial trust radius (∞-norm, in scales); `∞` until a step is rejected.
+    pub initial_trust: f64,
+    /// Penalty on the slack of the elastic QP (per metre of violation).
     pub elastic_penalty: f64,
-    /// Clarabel: most interior-point iterations.
+    /// Keep the curvature model across calls (else every call starts from `B = 2W`).
+    pub keep_curvature: bool,
+    /// Clarabel (elastic and fallback QPs): most interior-point iterations.
     pub qp_max_iter: u32,
     /// Clarabel: gap and feasibility tolerance.
     pub qp_tol: f64,
@@ -55,13 +70,15 @@ impl Default for SqpSettings {
     fn default() -> Self {
         Self {
             max_iterations: 20,
-            max_qp_solves: 60,
+            max_qp_solves: 12,
             feasibility_tol: 1e-7,
             backoff: 1e-7,
             activation_margin: 0.01,
-            bound_margin: 0.5,
             step_tol: 1e-3,
+            restore_first: true,
+            initial_trust: f64::INFINITY,
             elastic_penalty: 1e6,
+            keep_curvature: true,
             qp_max_iter: 50,
             qp_tol: 1e-8,
             qp_equilibrate: true,
@@ -85,7 +102,10 @@ impl SqpSettings {
         if positive.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
             return bad("tolerances and the elastic penalty must be positive and finite");
         }
-        let non_negative = [self.backoff, self.activation_margin, self.bound_margin];
+        if self.initial_trust.is_nan() || self.initial_trust <= 0.0 {
+            return bad("the initial trust radius must be positive");
+        }
+        let non_negative = [self.backoff, self.activation_margin];
         if non_negative.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
             return bad("back-off and margins must be non-negative and finite");
         }
@@ -93,6 +113,14 @@ impl SqpSettings {
             return bad("feasibility_tol must be below the 1e-6 plan guarantee");
         }
         Ok(())
+    }
+
+    fn clarabel(&self) -> ClarabelOptions {
+        ClarabelOptions {
+            max_iter: self.qp_max_iter,
+            tol: self.qp_tol,
+            equilibrate: self.qp_equilibrate,
+        }
     }
 }
 
@@ -137,16 +165,23 @@ pub(crate) struct Objective<'a> {
 }
 
 impl Objective<'_> {
-    fn cost(&self, z: &[f64]) -> f64 {
+    pub fn cost(&self, z: &[f64]) -> f64 {
         (0..z.len())
             .map(|k| self.weights[k] * (z[k] - self.target[k]).powi(2))
             .sum()
     }
 
-    fn bound_violation(&self, z: &[f64]) -> f64 {
+    pub fn bound_violation(&self, z: &[f64]) -> f64 {
         (0..z.len()).fold(0.0, |m: f64, k| {
             m.max(self.lo[k] - z[k]).max(z[k] - self.hi[k])
         })
+    }
+
+    /// `z` clamped into the box.
+    pub fn project(&self, z: &[f64]) -> Vec<f64> {
+        (0..z.len())
+            .map(|k| z[k].clamp(self.lo[k], self.hi[k]))
+            .collect()
     }
 }
 
@@ -172,76 +207,34 @@ pub(crate) struct SqpResult {
     pub max_violation: f64,
 }
 
-/// What one QP returned.
-enum QpResult {
-    /// The step, and the multiplier of every working row (zero elsewhere).
-    Step {
-        d: Vec<f64>,
-        duals: Vec<f64>,
-    },
-    Failed,
-}
-
-/// A quasi-Newton model `B ≈ ∇²L` of the Lagrangian over the free variables (dense, symmetric,
-/// positive definite), kept across calls: consecutive cycles solve nearly the same problem, so
-/// the curvature learned in one cycle speeds up the next.
+/// Reusable buffers and the curvature model of one SQP user.
 #[derive(Clone, Debug, Default)]
-pub(crate) struct Curvature {
-    free: Vec<usize>,
-    b: Vec<f64>,
+pub(crate) struct Workspace {
+    pub curvature: Curvature,
+    dense: DenseQp,
+    qp: QpData,
+    sol: QpSolution,
+    selected: Vec<usize>,
+    selected_f: Vec<f64>,
+    elastic: QpData,
 }
 
-impl Curvature {
-    fn reset_if_needed(&mut self, free: &[usize], weights: &[f64]) {
-        let nf = free.len();
-        if self.free != free || self.b.len() != nf * nf || self.b.iter().any(|v| !v.is_finite()) {
-            self.free = free.to_vec();
-            self.b = vec![0.0; nf * nf];
-            for (p, &k) in free.iter().enumerate() {
-                self.b[p * nf + p] = 2.0 * weights[k];
-            }
-        }
-    }
-
-    /// Powell-damped BFGS update with step `s` and Lagrangian-gradient change `y` (free coords).
-    fn update(&mut self, s: &[f64], y: &[f64]) {
-        let nf = s.len();
-        let bs: Vec<f64> = (0..nf)
-            .map(|r| (0..nf).map(|c| self.b[c * nf + r] * s[c]).sum())
-            .collect();
-        let sbs: f64 = s.iter().zip(&bs).map(|(a, b)| a * b).sum();
-        let sy: f64 = s.iter().zip(y).map(|(a, b)| a * b).sum();
-        // Also rejects NaN: only a positive curvature along s can be updated.
-        if sbs.is_nan() || sbs <= 1e-300 {
-            return;
-        }
-        let theta = if sy >= 0.2 * sbs {
-            1.0
-        } else {
-            0.8 * sbs / (sbs - sy)
-        };
-        let r: Vec<f64> = (0..nf)
-            .map(|i| theta * y[i] + (1.0 - theta) * bs[i])
-            .collect();
-        let sr: f64 = s.iter().zip(&r).map(|(a, b)| a * b).sum();
-        if sr.is_nan() || sr <= 1e-300 {
-            return;
-        }
-        for c in 0..nf {
-            for rr in 0..nf {
-                self.b[c * nf + rr] += r[rr] * r[c] / sr - bs[rr] * bs[c] / sbs;
-            }
-        }
-    }
+/// A candidate answer: the cheapest feasible iterate, or the smallest-merit one.
+struct Incumbent {
+    z: Vec<f64>,
+    rows: Rows,
+    cost: f64,
 }
 
-/// Runs the SQP from the best of `starts` (or returns the target if it is feasible).
+/// Runs the SQP from the best of the target and `starts` (or returns the target if it is
+/// feasible), solving at most `qp_budget` QPs.
 pub(crate) fn solve(
     nlp: &mut dyn Nlp,
     obj: &Objective<'_>,
     starts: &[&[f64]],
     settings: &SqpSettings,
-    curvature: &mut Curvature,
+    ws: &mut Workspace,
+    qp_budget: usize,
 ) -> SqpResult {
     let n = nlp.n();
     let mut rows = Rows::default();
@@ -257,104 +250,89 @@ pub(crate) fn solve(
         };
     }
     let free: Vec<usize> = (0..n).filter(|&k| obj.lo[k] < obj.hi[k]).collect();
-    curvature.reset_if_needed(&free, obj.weights);
+    if settings.keep_curvature {
+        ws.curvature.reset_if_needed(&free, obj.weights, obj.scales);
+    } else {
+        ws.curvature.reset(&free, obj.weights, obj.scales);
+    }
+    let tol = settings.feasibility_tol;
+    let feasible = |r: &Rows| r.max_violation() <= tol;
 
-    // Pick the start with the smallest merit (feasibility first), projected onto the box.
+    // Pick the start with the smallest merit (feasibility first), projected onto the box. The
+    // target's rows are known already; the others are evaluated with their Jacobian, which the
+    // chosen start needs.
     let mut mu = 1.0;
-    let mut z = Vec::new();
-    let mut best_merit = f64::INFINITY;
-    for start in std::iter::once(obj.target).chain(starts.iter().copied()) {
-        let cand: Vec<f64> = (0..n)
-            .map(|k| start[k].clamp(obj.lo[k], obj.hi[k]))
-            .collect();
-        nlp.eval(&cand, false, &mut rows);
-        let merit = obj.cost(&cand) + 1e3 * mu * rows.l1_violation();
+    let mut best_feasible: Option<Incumbent> = None;
+    let consider = |cand: &[f64], r: &Rows, best: &mut Option<Incumbent>| {
+        let cost = obj.cost(cand);
+        if feasible(r) && best.as_ref().is_none_or(|b| cost < b.cost) {
+            *best = Some(Incumbent {
+                z: cand.to_vec(),
+                rows: r.clone(),
+                cost,
+            });
+        }
+        cost + 1e3 * mu * r.l1_violation()
+    };
+    let target = obj.project(obj.target);
+    let mut z = target.clone();
+    let mut z_has_jac = false;
+    if obj.bound_violation(obj.target) > 0.0 {
+        nlp.eval(&target, false, &mut rows);
+    }
+    let mut best_merit = consider(&target, &rows, &mut best_feasible);
+    let mut cand_rows = Rows::default();
+    for start in starts {
+        let cand = obj.project(start);
+        nlp.eval(&cand, true, &mut cand_rows);
+        let merit = consider(&cand, &cand_rows, &mut best_feasible);
         if merit < best_merit {
             best_merit = merit;
             z = cand;
+            std::mem::swap(&mut rows, &mut cand_rows);
+            z_has_jac = true;
         }
     }
-    nlp.eval(&z, true, &mut rows);
-    let n_rows = rows.g.len();
-    let mut working: Vec<bool> = rows
-        .g
-        .iter()
-        .map(|&g| g >= -settings.activation_margin)
-        .collect();
-    let mut bound_working = vec![false; n];
-    for &k in &free {
-        let near = settings.bound_margin * obj.scales[k];
-        bound_working[k] = z[k] - obj.lo[k] <= near || obj.hi[k] - z[k] <= near;
+    if !z_has_jac {
+        nlp.eval(&z, true, &mut rows);
     }
+    let n_rows = rows.g.len();
 
-    let mut trust = f64::INFINITY;
+    let mut trust = settings.initial_trust;
     let mut iterations = 0;
     let mut qp_solves = 0;
     let mut outcome = Outcome::BestEffort;
     let mut trial_rows = Rows::default();
+    // Size of the last accepted optimality step (in scales).
     let mut last_step = f64::INFINITY;
     let mut stalled = 0;
 
-    while iterations < settings.max_iterations && qp_solves < settings.max_qp_solves {
-        let viol = rows.max_violation();
-        if viol <= settings.feasibility_tol && last_step <= settings.step_tol {
+    while iterations < settings.max_iterations && qp_solves < qp_budget {
+        if feasible(&rows) && last_step <= settings.step_tol {
             outcome = Outcome::Converged;
             break;
         }
         iterations += 1;
-        // Solve, adding rows the trial violates until none is missing.
-        let mut accepted = false;
-        let mut step = None;
-        loop {
-            let qp = build_and_solve(
-                obj,
-                &curvature.b,
-                &free,
-                &z,
-                &rows,
-                &working,
-                &bound_working,
-                trust,
-                None,
-                settings,
-            );
-            qp_solves += 1;
-            let QpResult::Step { d, duals } = qp else {
-                break;
-            };
-            let max_dual = duals.iter().fold(0.0, |m: f64, &v| m.max(v));
-            mu = f64::max(mu, 2.0 * max_dual);
-            let trial: Vec<f64> = (0..n).map(|k| z[k] + d[k]).collect();
-            nlp.eval(&trial, true, &mut trial_rows);
-            let mut grew = false;
-            for (w, &g) in working.iter_mut().zip(&trial_rows.g) {
-                if !*w && g > -settings.backoff {
-                    *w = true;
-                    grew = true;
-                }
-            }
-            for &k in &free {
-                if !bound_working[k] && (trial[k] < obj.lo[k] || trial[k] > obj.hi[k]) {
-                    bound_working[k] = true;
-                    grew = true;
-                }
-            }
-            if grew && qp_solves < settings.max_qp_solves {
-                continue;
-            }
-            step = Some((d, trial, duals));
-            break;
-        }
-        let Some((d, trial, duals)) = step else {
+        // While infeasible, restore first: the nearest point of the linearised feasible set (the
+        // cost's pull dropped). Its steps are short and accurate, and every feasible iterate is
+        // an admissible answer should the budget run out.
+        let restoring = settings.restore_first && !feasible(&rows);
+        qp_solves += 1;
+        let Some(d) = step(ws, obj, &free, &z, &rows, trust, None, restoring, settings) else {
             break;
         };
+        let duals = ws.sol.duals.clone();
+        if !restoring {
+            let max_dual = duals.iter().fold(0.0, |m: f64, &v| m.max(v));
+            mu = f64::max(mu, 2.0 * max_dual);
+        }
+        let trial: Vec<f64> = (0..n).map(|k| z[k] + d[k]).collect();
+        nlp.eval(&trial, true, &mut trial_rows);
         let step_norm = scaled_norm(&d, obj.scales, &free);
         // KKT: a feasible iterate whose QP step is negligible is a solution. Take the step if it
         // stays feasible (it only moves towards the back-off), else stay.
-        if step_norm <= settings.step_tol && rows.max_violation() <= settings.feasibility_tol {
-            if trial_rows.max_violation() <= settings.feasibility_tol
-                && obj.bound_violation(&trial) <= 0.0
-            {
+        if step_norm <= settings.step_tol && feasible(&rows) {
+            if feasible(&trial_rows) && obj.bound_violation(&trial) <= 0.0 {
                 z = trial;
                 std::mem::swap(&mut rows, &mut trial_rows);
             }
@@ -364,76 +342,69 @@ pub(crate) fn solve(
         let viol_before = rows.l1_violation();
         let merit_z = obj.cost(&z) + mu * viol_before;
         let model_viol: f64 = (0..n_rows)
-            .filter(|&i| working[i])
             .map(|i| (rows.g[i] + dot_row(&rows.grad[i * n..(i + 1) * n], &d)).max(0.0))
             .sum();
         let predicted = merit_z - (obj.cost(&trial) + mu * model_viol);
         let accept = |tr: &Rows, zt: &[f64]| {
+            if restoring {
+                return feasible(tr) || tr.l1_violation() <= 0.9 * viol_before;
+            }
             let merit_t = obj.cost(zt) + mu * tr.l1_violation();
-            merit_t <= merit_z - 1e-4 * predicted.max(0.0)
-                || tr.max_violation() <= settings.feasibility_tol && merit_t <= merit_z
+            merit_t <= merit_z - 1e-4 * predicted.max(0.0) || feasible(tr) && merit_t <= merit_z
         };
+        let mut accepted = None;
         if accept(&trial_rows, &trial) {
-            accepted = true;
-            update_curvature(
-                curvature,
-                obj,
-                &free,
-                &z,
-                &trial,
-                &rows,
-                &trial_rows,
-                &duals,
-            );
-            z = trial;
-            std::mem::swap(&mut rows, &mut trial_rows);
-            last_step = step_norm;
-        } else if qp_solves < settings.max_qp_solves {
+            accepted = Some((trial, step_norm));
+        } else if qp_solves < qp_budget {
             // Second-order correction: re-linearise the constant term at the trial point.
             let rhs: Vec<f64> = (0..n_rows)
                 .map(|i| trial_rows.g[i] - dot_row(&rows.grad[i * n..(i + 1) * n], &d))
                 .collect();
-            let qp = build_and_solve(
+            qp_solves += 1;
+            if let Some(d2) = step(
+                ws,
                 obj,
-                &curvature.b,
                 &free,
                 &z,
                 &rows,
-                &working,
-                &bound_working,
                 trust,
                 Some(&rhs),
+                restoring,
                 settings,
-            );
-            qp_solves += 1;
-            if let QpResult::Step { d: d2, .. } = qp {
+            ) {
                 let trial2: Vec<f64> = (0..n).map(|k| z[k] + d2[k]).collect();
                 nlp.eval(&trial2, true, &mut trial_rows);
                 if obj.bound_violation(&trial2) <= 0.0 && accept(&trial_rows, &trial2) {
-                    accepted = true;
-                    update_curvature(
-                        curvature,
-                        obj,
-                        &free,
-                        &z,
-                        &trial2,
-                        &rows,
-                        &trial_rows,
-                        &duals,
-                    );
-                    last_step = scaled_norm(&d2, obj.scales, &free);
-                    z = trial2;
-                    std::mem::swap(&mut rows, &mut trial_rows);
+                    accepted = Some((trial2, scaled_norm(&d2, obj.scales, &free)));
                 }
             }
         }
-        if accepted {
-            if trust.is_finite() && last_step >= 0.9 * trust {
+        if let Some((z_new, norm)) = accepted {
+            if restoring {
+                // Not a sign of optimality: the next optimality step must be small to stop.
+                last_step = f64::INFINITY;
+            } else {
+                last_step = norm;
+                update_curvature(ws, obj, &free, &z, &z_new, &rows, &trial_rows, &duals);
+            }
+            z = z_new;
+            std::mem::swap(&mut rows, &mut trial_rows);
+            if feasible(&rows) {
+                let cost = obj.cost(&z);
+                if best_feasible.as_ref().is_none_or(|b| cost < b.cost) {
+                    best_feasible = Some(Incumbent {
+                        z: z.clone(),
+                        rows: rows.clone(),
+                        cost,
+                    });
+                }
+            }
+            if trust.is_finite() && norm >= 0.9 * trust {
                 trust *= 2.0;
             }
             // An infeasible problem: stop once the violation no longer decreases.
             let viol_new = rows.l1_violation();
-            if rows.max_violation() > settings.feasibility_tol && viol_before > 0.0 {
+            if !feasible(&rows) && viol_before > 0.0 {
                 if viol_new >= 0.999 * viol_before {
                     stalled += 1;
                     if stalled >= 2 {
@@ -453,11 +424,18 @@ pub(crate) fn solve(
             }
         }
     }
-    if outcome != Outcome::Converged
-        && rows.max_violation() <= settings.feasibility_tol
-        && last_step <= settings.step_tol
-    {
+    if outcome != Outcome::Converged && feasible(&rows) && last_step <= settings.step_tol {
         outcome = Outcome::Converged;
+    }
+    // Out of budget: a feasible iterate beats an infeasible one, a cheaper feasible one beats
+    // a dearer one.
+    if outcome != Outcome::Converged {
+        if let Some(best) = best_feasible {
+            if !feasible(&rows) || best.cost < obj.cost(&z) {
+                z = best.z;
+                rows = best.rows;
+            }
+        }
     }
     let max_violation = rows.max_violation().max(obj.bound_violation(&z));
     SqpResult {
@@ -470,10 +448,107 @@ pub(crate) fn solve(
     }
 }
 
+/// Builds the QP at `z` in scaled free variables and solves it; returns the full step `d`.
+/// The dense solver first; Clarabel's elastic QP when the QP is infeasible, its plain QP when
+/// the dense solver fails numerically. `rhs_override[i]` replaces `g_i(z)` (second-order
+/// correction).
+#[allow(clippy::too_many_arguments)]
+fn step(
+    ws: &mut Workspace,
+    obj: &Objective<'_>,
+    free: &[usize],
+    z: &[f64],
+    rows: &Rows,
+    trust: f64,
+    rhs_override: Option<&[f64]>,
+    restoring: bool,
+    settings: &SqpSettings,
+) -> Option<Vec<f64>> {
+    let n = z.len();
+    let nf = free.len();
+    let m = rows.g.len();
+    let qp = &mut ws.qp;
+    qp.reset(nf, m);
+    let b = &ws.curvature.b;
+    for (p, &kp) in free.iter().enumerate() {
+        for (q, &kq) in free.iter().enumerate() {
+            qp.h[p * nf + q] = obj.scales[kp] * b[q * nf + p] * obj.scales[kq];
+        }
+        qp.c[p] = if restoring {
+            0.0
+        } else {
+            obj.scales[kp] * 2.0 * obj.weights[kp] * (z[kp] - obj.target[kp])
+        };
+        let s = obj.scales[kp];
+        qp.hi[p] = ((obj.hi[kp] - z[kp]) / s).max(0.0).min(trust);
+        qp.lo[p] = ((obj.lo[kp] - z[kp]) / s).min(0.0).max(-trust);
+    }
+    for i in 0..m {
+        let grad = &rows.grad[i * n..(i + 1) * n];
+        for (p, &kp) in free.iter().enumerate() {
+            qp.a[i * nf + p] = grad[kp] * obj.scales[kp];
+        }
+        let g = rhs_override.map_or(rows.g[i], |r| r[i]);
+        qp.b[i] = -g - settings.backoff;
+    }
+    let mut status = ws.dense.solve(qp, &mut ws.sol);
+    if status == DenseStatus::Numerical && !cholesky(&qp.h, nf, &mut ws.selected_f) {
+        // The curvature model lost definiteness in the scaled space: restart it from 2W.
+        ws.curvature.reset(free, obj.weights, obj.scales);
+        for (p, &kp) in free.iter().enumerate() {
+            qp.h[p * nf..(p + 1) * nf].fill(0.0);
+            qp.h[p * nf + p] = obj.scales[kp] * obj.scales[kp] * 2.0 * obj.weights[kp];
+        }
+        status = ws.dense.solve(qp, &mut ws.sol);
+    }
+    let solved = match status {
+        DenseStatus::Solved => Some(()),
+        DenseStatus::Infeasible => {
+            elastic_linf(qp, settings.elastic_penalty, &mut ws.elastic);
+            let st = ws.dense.solve(&ws.elastic, &mut ws.sol);
+            if st == DenseStatus::Solved {
+                ws.sol.x.truncate(nf);
+                Some(())
+            } else {
+                ws.selected.clear();
+                ws.selected
+                    .extend((0..m).filter(|&i| qp.b[i] <= settings.activation_margin));
+                solve_clarabel(
+                    qp,
+                    &ws.selected,
+                    Some(settings.elastic_penalty),
+                    settings.clarabel(),
+                    &mut ws.sol,
+                )
+            }
+        }
+        DenseStatus::Numerical => {
+            ws.selected.clear();
+            ws.selected
+                .extend((0..m).filter(|&i| qp.b[i] <= settings.activation_margin));
+            solve_clarabel(qp, &ws.selected, None, settings.clarabel(), &mut ws.sol).or_else(|| {
+                solve_clarabel(
+                    qp,
+                    &ws.selected,
+                    Some(settings.elastic_penalty),
+                    settings.clarabel(),
+                    &mut ws.sol,
+                )
+            })
+        }
+    };
+    solved?;
+    let mut d = vec![0.0; n];
+    for (p, &k) in free.iter().enumerate() {
+        d[k] = ws.sol.x[p] * obj.scales[k];
+    }
+    Some(d)
+}
+
 /// BFGS update from `z` to `z_new` with the QP's multipliers.
 #[allow(clippy::too_many_arguments)]
 fn update_curvature(
-    curvature: &mut Curvature,
+    ws: &mut Workspace,
     obj: &Objective<'_>,
     free: &[usize],
     z: &[f64],
@@ -496,7 +571,7 @@ fn update_curvature(
             y
         })
         .collect();
-    curvature.update(&s, &y);
+    ws.curvature.update(&s, &y);
 }
 
 fn dot_row(a: &[f64], b: &[f64]) -> f64 {
@@ -506,190 +581,4 @@ fn dot_row(a: &[f64], b: &[f64]) -> f64 {
 fn scaled_norm(d: &[f64], scales: &[f64], free: &[usize]) -> f64 {
     free.iter()
         .fold(0.0, |m: f64, &k| m.max((d[k] / scales[k]).abs()))
-}
-
-fn clarabel_settings(settings: &SqpSettings) -> DefaultSettings<f64> {
-    DefaultSettings {
-        verbose: false,
-        max_iter: settings.qp_max_iter,
-        tol_gap_abs: settings.qp_tol,
-        tol_gap_rel: settings.qp_tol,
-        tol_feas: settings.qp_tol,
-        equilibrate_enable: settings.qp_equilibrate,
-        presolve_enable: false,
-        direct_solve_method: "qdldl".to_string(),
-        ..DefaultSettings::default()
-    }
-}
-
-/// Builds the QP at `z` and solves it; falls back to the elastic QP when it is infeasible.
-/// `rhs_override[i]` replaces `g_i(z)` as the constant of row `i` (second-order correction).
-#[allow(clippy::too_many_arguments)]
-fn build_and_solve(
-    obj: &Objective<'_>,
-    hess: &[f64],
-    free: &[usize],
-    z: &[f64],
-    rows: &Rows,
-    working: &[bool],
-    bound_working: &[bool],
-    trust: f64,
-    rhs_override: Option<&[f64]>,
-    settings: &SqpSettings,
-) -> QpResult {
-    let plain = solve_qp(
-        obj,
-        hess,
-        free,
-        z,
-        rows,
-        working,
-        bound_working,
-        trust,
-        rhs_override,
-        None,
-        settings,
-    );
-    match plain {
-        Some(r) => r,
-        None => solve_qp(
-            obj,
-            hess,
-            free,
-            z,
-            rows,
-            working,
-            bound_working,
-            trust,
-            rhs_override,
-            Some(settings.elastic_penalty),
-            settings,
-        )
-        .unwrap_or(QpResult::Failed),
-    }
-}
-
-/// One Clarabel solve. `None` when the (plain) QP is infeasible or failed.
-#[allow(clippy::too_many_arguments)]
-fn solve_qp(
-    obj: &Objective<'_>,
-    hess: &[f64],
-    free: &[usize],
-    z: &[f64],
-    rows: &Rows,
-    working: &[bool],
-    bound_working: &[bool],
-    trust: f64,
-    rhs_override: Option<&[f64]>,
-    elastic: Option<f64>,
-    settings: &SqpSettings,
-) -> Option<QpResult> {
-    let n = z.len();
-    let nf = free.len();
-    let active: Vec<usize> = (0..working.len()).filter(|&i| working[i]).collect();
-    let n_slack = if elastic.is_some() { active.len() } else { 0 };
-    let nv = nf + n_slack;
-
-    // Bound / trust rows: (free position, sign, rhs) meaning sign·d_k ≤ rhs.
-    let mut box_rows: Vec<(usize, f64, f64)> = Vec::new();
-    for (p, &k) in free.iter().enumerate() {
-        let reach = trust * obj.scales[k];
-        if trust.is_finite() || bound_working[k] {
-            let up = (obj.hi[k] - z[k]).max(0.0).min(reach);
-            let down = (z[k] - obj.lo[k]).max(0.0).min(reach);
-            if up.is_finite() {
-                box_rows.push((p, 1.0, up));
-            }
-            if down.is_finite() {
-                box_rows.push((p, -1.0, down));
-            }
-        }
-    }
-    let m_lin = active.len();
-    let m = m_lin + n_slack + box_rows.len();
-
-    // A in CSC, column by column: free variables, then slacks.
-    let mut colptr = Vec::with_capacity(nv + 1);
-    let mut rowval = Vec::with_capacity(m_lin * nf + 2 * n_slack + box_rows.len());
-    let mut nzval = Vec::with_capacity(rowval.capacity());
-    colptr.push(0);
-    for (p, &k) in free.iter().enumerate() {
-        for (r, &i) in active.iter().enumerate() {
-            let v = rows.grad[i * n + k];
-            if v != 0.0 {
-                rowval.push(r);
-                nzval.push(v);
-            }
-        }
-        for (b, &(bp, sign, _)) in box_rows.iter().enumerate() {
-            if bp == p {
-                rowval.push(m_lin + n_slack + b);
-                nzval.push(sign);
-            }
-        }
-        colptr.push(rowval.len());
-    }
-    for s in 0..n_slack {
-        rowval.push(s);
-        nzval.push(-1.0);
-        rowval.push(m_lin + s);
-        nzval.push(-1.0);
-        colptr.push(rowval.len());
-    }
-    let a = CscMatrix::new(m, nv, colptr, rowval, nzval);
-    let mut b = Vec::with_capacity(m);
-    for &i in &active {
-        let g = rhs_override.map_or(rows.g[i], |r| r[i]);
-        b.push(-g - settings.backoff);
-    }
-    b.extend(std::iter::repeat_n(0.0, n_slack));
-    b.extend(box_rows.iter().map(|r| r.2));
-
-    // P = B on the free variables (upper triangle, dense), zero on slacks.
-    let mut pcol = Vec::with_capacity(nv + 1);
-    let mut prow = Vec::with_capacity(nf * (nf + 1) / 2);
-    let mut pval = Vec::with_capacity(nf * (nf + 1) / 2);
-    pcol.push(0);
-    for c in 0..nf {
-        for r in 0..=c {
-            prow.push(r);
-            pval.push(hess[c * nf + r]);
-        }
-        pcol.push(prow.len());
-    }
-    for _ in 0..n_slack {
-        pcol.push(prow.len());
-    }
-    let pm = CscMatrix::new(nv, nv, pcol, prow, pval);
-    let mut q: Vec<f64> = free
-        .iter()
-        .map(|&k| 2.0 * obj.weights[k] * (z[k] - obj.target[k]))
-        .collect();
-    q.extend(std::iter::repeat_n(elastic.unwrap_or(0.0), n_slack));
-
-    let cones = [SupportedConeT::NonnegativeConeT(m)];
-    let mut solver =
-        DefaultSolver::new(&pm, &q, &a, &b, &cones, clarabel_settings(settings)).ok()?;
-    solver.solve();
-    let sol = &solver.solution;
-    let usable = matches!(
-        sol.status,
-        SolverStatus::Solved | SolverStatus::AlmostSolved
-    ) || (elastic.is_some()
-        && matches!(
-            sol.status,
-            SolverStatus::MaxIterations | SolverStatus::InsufficientProgress
-        ));
-    if !usable || sol.x.iter().any(|v| !v.is_finite()) {
-        return None;
-    }
-    let mut d = vec![0.0; n];
-    for (p, &k) in free.iter().enumerate() {
-        d[k] = sol.x[p];
-    }
-    let mut duals = vec![0.0; working.len()];
-    for (r, &i) in active.iter().enumerate() {
-        duals[i] = sol.z[r].max(0.0);
-    }
-    Some(QpResult::Step { d, duals })
 }

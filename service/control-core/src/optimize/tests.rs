@@ -153,8 +153,11 @@ fn impossible_cases_return_a_flagged_best_effort_plan() {
     assert_eq!(out.plan.status, PlanStatus::Infeasible);
     assert!(out.plan.max_violation > 0.1);
     assert!(out.theta.iter().all(|v| v.is_finite()));
-    // An edge lying on top of the robot, the robot behind it.
+    // An edge lying on top of the robot, the robot behind it. The grid only constrains
+    // t_j ≥ T_f/M, so without a speed limit a plan may dash across the edge before the first
+    // grid point (~4 m/s) and be admissible; at 0.5 m/s it cannot.
     let mut env = board(1.0);
+    env.speed.v_max = Some(0.5);
     env.edges.push(MovingEdge {
         a: [-0.5, 0.1],
         b: [0.5, 0.1],
@@ -263,99 +266,39 @@ fn bad_input_is_a_typed_error() {
     assert!(cfg.validate().is_err());
 }
 
-/// Release timing of `optimize` over many cycles with a boundary and a moving edge active.
-/// Run with `cargo test -p control-core --release optimize_timing -- --ignored --nocapture`.
 #[test]
-#[ignore]
-fn optimize_timing() {
-    use std::time::Instant;
-    let dt = 0.02;
-    let mut times_us = Vec::new();
-    let mut iters = Vec::new();
-    let mut solves = Vec::new();
-    let mut infeasible = 0;
-    let mut active_cycles = 0;
-    for (skill, hat0) in [
-        (&Wave as &dyn SkillPattern, wave_theta()),
-        (&Cycloid, cycloid_theta()),
-    ] {
-        for warm_start in [false, true] {
-            let mut opt = optimizer();
-            let mut hat = hat0.clone();
-            hat[ALPHA] = 0.4;
-            let mut x = [0.0, -0.1];
-            let mut prev: Option<Vec<f64>> = None;
-            for cycle in 0..1000 {
-                let t_c = cycle as f64 * dt;
-                let mut env = board(0.14);
-                env.board.as_mut().unwrap().max[1] = 0.3;
-                // An edge that drifts back and forth across the path.
-                let phase = (t_c * 0.7).sin();
-                env.edges.push(MovingEdge {
-                    a: [-0.6, 0.1 + 0.05 * phase],
-                    b: [0.6, 0.05 + 0.05 * phase],
-                    stamp: t_c,
-                    velocity: [0.0, -0.035 * (t_c * 0.7).cos()],
-                    angular_velocity: 0.05,
-                    side: Side::Right,
-                    margin: 0.01,
-                });
-                let t0 = Instant::now();
-                let out = if warm_start {
-                    opt.optimize_warm(skill, &hat, x, t_c, &env, prev.as_deref())
-                } else {
-                    opt.optimize(skill, &hat, x, t_c, &env)
-                }
-                .unwrap();
-                let el = t0.elapsed().as_secs_f64() * 1e6;
-                if out.plan.status != PlanStatus::Unconstrained {
-                    active_cycles += 1;
-                    times_us.push(el);
-                    iters.push(out.plan.sqp_iterations as f64);
-                    solves.push(out.plan.qp_solves as f64);
-                }
-                if out.plan.status == PlanStatus::Infeasible {
-                    infeasible += 1;
-                }
-                // The robot follows the plan; the operator keeps the same motion, so θ̂ is
-                // propagated, with the heading taken from the executed plan (method §2).
-                let mut ev = PathEval::default();
-                evaluate_path(skill, &out.theta, x, &[dt], false, &mut ev);
-                x = ev.x[0];
-                let next = propagate(skill, &out.theta, dt);
-                hat = propagate(skill, &hat, dt);
-                hat[ALPHA] = next[ALPHA];
-                // Keep the operator's heading pointing into the corner so constraints stay active.
-                if cycle % 50 == 0 {
-                    x = [0.0, -0.1];
-                    hat = hat0.clone();
-                    hat[ALPHA] = 0.4;
-                    prev = None;
-                } else {
-                    prev = Some(next);
-                }
+fn the_qp_budget_bounds_the_work_and_keeps_the_best_admissible_iterate() {
+    let env = board(0.12);
+    let hat = wave_theta();
+    let full = optimizer()
+        .optimize(&Wave, &hat, [0.0, 0.0], 0.0, &env)
+        .unwrap();
+    assert_eq!(full.plan.status, PlanStatus::Feasible);
+    let (w, _) = OptimizerConfig::default().weights_and_scales(&Wave);
+    let cost = |th: &[f64]| -> f64 { (0..th.len()).map(|k| w[k] * (th[k] - hat[k]).powi(2)).sum() };
+    let mut feasible_budgets = 0;
+    for budget in 1..=full.plan.qp_solves {
+        let mut config = OptimizerConfig::default();
+        config.sqp.max_qp_solves = budget;
+        let mut opt = TrajectoryOptimizer::new(config).unwrap();
+        let out = opt.optimize(&Wave, &hat, [0.0, 0.0], 0.0, &env).unwrap();
+        assert!(
+            out.plan.qp_solves <= budget,
+            "{} > {budget}",
+            out.plan.qp_solves
+        );
+        match out.plan.status {
+            PlanStatus::Feasible => {
+                feasible_budgets += 1;
+                assert_plan_admissible(&out.plan, &env);
+                // Never better than the converged plan (to rounding).
+                // Never better than the converged plan, to the SQP's tolerance.
+                assert!(cost(&out.theta) >= cost(&full.theta) * (1.0 - 1e-4));
             }
-            let pct = |v: &mut Vec<f64>, p: f64| {
-                v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-                v[((v.len() - 1) as f64 * p).round() as usize]
-            };
-            if !times_us.is_empty() {
-                let mean_it = iters.iter().sum::<f64>() / iters.len() as f64;
-                let mean_qp = solves.iter().sum::<f64>() / solves.len() as f64;
-                println!(
-                    "{} warm={warm_start}: active cycles {active_cycles}/1000, infeasible {infeasible}, optimize p50 {:.0} us p99 {:.0} us max {:.0} us, SQP it mean {mean_it:.2}, QP solves mean {mean_qp:.2} p99 {}",
-                    skill.name(),
-                    pct(&mut times_us, 0.5),
-                    pct(&mut times_us, 0.99),
-                    pct(&mut times_us, 1.0),
-                    pct(&mut solves, 0.99),
-                );
-            }
-            times_us.clear();
-            iters.clear();
-            solves.clear();
-            infeasible = 0;
-            active_cycles = 0;
+            PlanStatus::Infeasible => assert!(out.plan.max_violation > PLAN_FEASIBILITY_TOL),
+            PlanStatus::Unconstrained => panic!("the boundary is active"),
         }
     }
+    // Restoration comes first: a single QP already gives an admissible plan here.
+    assert_eq!(feasible_budgets, full.plan.qp_solves);
 }
