@@ -2,9 +2,11 @@
 //!
 //! Contract: [`v1`] holds the prost types generated from `proto/skillctl.proto` (the one schema,
 //! also used by Python clients); [`keys`] is the one place that spells key expressions;
+//! [`net`] is how every node joins zenoh (session settings, control QoS, the message clock);
 //! [`FILE_DESCRIPTOR_SET`] is the compiled schema, for recorders and reflection.
 
 pub mod keys;
+pub mod net;
 
 /// Generated protobuf types, package `skillctl.v1`.
 pub mod v1 {
