@@ -497,18 +497,8 @@ impl SkillEstimator {
             }
         }
         let mut r = std::mem::take(&mut self.r);
-        let problem = self.problem(None);
-        r.resize(problem.n_residuals(), 0.0);
-        let mut scored: Vec<(f64, Vec<f64>)> = candidates
-            .into_iter()
-            .map(|th| {
-                problem.evaluate(&th, &mut r, None);
-                let c: f64 = r.iter().map(|x| x * x).sum();
-                (if c.is_finite() { c } else { f64::INFINITY }, th)
-            })
-            .collect();
+        let scored = crate::lsq::rank_starts(&self.problem(None), candidates, &mut r);
         self.r = r;
-        scored.sort_by(|a, b| a.0.total_cmp(&b.0));
         scored
             .into_iter()
             .take(self.cfg.max_starts)

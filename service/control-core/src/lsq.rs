@@ -37,6 +37,26 @@ pub trait LeastSquares {
     fn evaluate(&self, theta: &[f64], r: &mut [f64], jac: Option<&mut [f64]>);
 }
 
+/// Sorts starting points by their initial cost `‖r(θ)‖²`, cheapest first (a non-finite cost
+/// counts as infinite). `r` is a work buffer, resized as needed.
+pub fn rank_starts(
+    problem: &dyn LeastSquares,
+    starts: Vec<Vec<f64>>,
+    r: &mut Vec<f64>,
+) -> Vec<(f64, Vec<f64>)> {
+    r.resize(problem.n_residuals(), 0.0);
+    let mut scored: Vec<(f64, Vec<f64>)> = starts
+        .into_iter()
+        .map(|th| {
+            problem.evaluate(&th, r, None);
+            let c: f64 = r.iter().map(|x| x * x).sum();
+            (if c.is_finite() { c } else { f64::INFINITY }, th)
+        })
+        .collect();
+    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    scored
+}
+
 /// Stopping rules and damping of the solver.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LsqSettings {

@@ -201,16 +201,8 @@ fn multi_start(
     hi: &[f64],
     cfg: &MeasureConfig,
 ) -> CoreResult<(Vec<f64>, f64, bool)> {
-    let mut r = vec![0.0; problem.n_residuals()];
-    let mut scored: Vec<(f64, Vec<f64>)> = starts
-        .into_iter()
-        .map(|th| {
-            problem.evaluate(&th, &mut r, None);
-            let c: f64 = r.iter().map(|x| x * x).sum();
-            (if c.is_finite() { c } else { f64::INFINITY }, th)
-        })
-        .collect();
-    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut r = Vec::new();
+    let scored = crate::lsq::rank_starts(problem, starts, &mut r);
     let mut ws = LsqWorkspace::default();
     let screen = LsqSettings {
         max_iterations: cfg.screen_iterations,
