@@ -1,0 +1,469 @@
+//! `operator-client`: joystick, keyboard, simulated operators, replay and a stand-in tracker,
+//! with a live terminal view (or `--headless` status lines). See `operator-client --help`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+use control_core::ik::BoardFrame;
+use control_core::scenario::Scenario;
+use operator_client::joystick::{self, parse_axis, parse_button};
+use operator_client::mapping::{AxisBinding, KeyboardStick, StickMapping};
+use operator_client::replay::{load_file, McapSelection, ReplaySource};
+use operator_client::script::{ProfilePreset, ScriptConfig, ScriptSource};
+use operator_client::source::{CommandSource, KeyboardSource, RateSchedule, SharedSource};
+use operator_client::stream::{
+    monitor, open_session, stream_commands, stream_tracker, ClientError, StreamOptions,
+    TrackerOptions,
+};
+use operator_client::tracker::{EdgeReport, TrackerScene};
+use operator_client::ui;
+use operator_client::view::ViewModel;
+use proto::keys::RobotKeys;
+use proto::net::NetConfig;
+use tokio::sync::watch;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "operator-client",
+    version,
+    about = "Operator client of the shared-control service"
+)]
+struct Cli {
+    #[command(flatten)]
+    common: Common,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args, Debug)]
+struct Common {
+    /// Robot id (key chunk of every stream).
+    #[arg(long, global = true, default_value = "lwr")]
+    robot: String,
+    /// Endpoints to connect to (repeatable).
+    #[arg(long, global = true, default_values_t = vec!["tcp/127.0.0.1:7447".to_string()])]
+    connect: Vec<String>,
+    /// Endpoints to listen on (repeatable).
+    #[arg(long, global = true)]
+    listen: Vec<String>,
+    /// zenoh mode: peer, client or router.
+    #[arg(long, global = true, default_value = "peer")]
+    mode: String,
+    /// zenoh JSON5 configuration file (TLS, access control), applied first.
+    #[arg(long, global = true)]
+    zenoh_config: Option<String>,
+    /// Node id: Header.sender and liveliness role (operator-<id>, or the tracker's id).
+    #[arg(long, global = true)]
+    id: Option<String>,
+    /// Publication rate in Hz (default 50 for operators, 100 for the tracker).
+    #[arg(long, global = true)]
+    rate: Option<f64>,
+    /// Print a status line per second instead of the live view.
+    #[arg(long, global = true)]
+    headless: bool,
+    /// Wait this long for the service to subscribe before streaming (0: do not wait).
+    #[arg(long, global = true, default_value_t = 30.0)]
+    wait_s: f64,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// A real gamepad or joystick (gilrs).
+    Joystick(JoystickArgs),
+    /// The keyboard as a stick (live view only).
+    Keyboard(KeyboardArgs),
+    /// A simulated operator (control_core::operator_model).
+    Script(ScriptArgs),
+    /// Replay recorded samples (.csv or the service's .mcap) with their original timing.
+    Replay(ReplayArgs),
+    /// A stand-in tracker: the board pose and the scenario's moving edge.
+    Obstacle(ObstacleArgs),
+}
+
+#[derive(Args, Debug)]
+struct JoystickArgs {
+    /// List the connected devices and exit.
+    #[arg(long)]
+    list: bool,
+    /// Which connected device (0 = first).
+    #[arg(long, default_value_t = 0)]
+    device: usize,
+    /// Axis driving board x1: left-x, left-y, left-z, right-x, right-y, right-z, dpad-x, dpad-y or 0-7.
+    #[arg(long, default_value = "left-x")]
+    x_axis: String,
+    /// Axis driving board x2.
+    #[arg(long, default_value = "left-y")]
+    y_axis: String,
+    #[arg(long)]
+    invert_x: bool,
+    #[arg(long)]
+    invert_y: bool,
+    /// Dead band in raw units, [0, 1).
+    #[arg(long, default_value_t = 0.05)]
+    dead_band: f64,
+    /// Board speed at full deflection (m/s).
+    #[arg(long, default_value_t = 0.3)]
+    scale: f64,
+    /// Deadman button: south, east, north, west, c, z, lt, lt2, rt, rt2, select, start, mode,
+    /// lthumb, rthumb, dpad-*, 0-18, or none (always enabled).
+    #[arg(long, default_value = "south")]
+    deadman: String,
+    /// How long to wait for a device to appear (s).
+    #[arg(long, default_value_t = 1.0)]
+    device_wait_s: f64,
+}
+
+#[derive(Args, Debug)]
+struct KeyboardArgs {
+    /// Velocity step per key press (m/s).
+    #[arg(long, default_value_t = 0.02)]
+    step: f64,
+    /// Largest speed per axis (m/s).
+    #[arg(long, default_value_t = 0.2)]
+    max: f64,
+}
+
+#[derive(Args, Debug)]
+struct ScriptArgs {
+    /// Skills meant in turn, comma separated (line, wave, cycloid).
+    #[arg(long, default_value = "wave,cycloid", value_delimiter = ',')]
+    skills: Vec<String>,
+    /// Time between skill switches (s).
+    #[arg(long, default_value_t = control_core::operator_model::DEFAULT_SWITCH_S)]
+    switch_s: f64,
+    /// Operator profile: clean, expert, novice, poor.
+    #[arg(long, default_value = "novice")]
+    profile: String,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Session length (s); 0 runs until stopped.
+    #[arg(long, default_value_t = 40.0)]
+    duration_s: f64,
+}
+
+#[derive(Args, Debug)]
+struct ReplayArgs {
+    /// A .csv (columns t_s, vx, vy[, deadman, buttons, axis0..]) or a service .mcap recording.
+    file: PathBuf,
+    /// MCAP: robot id of the recorded joystick channel (if the file has several).
+    #[arg(long)]
+    from_robot: Option<String>,
+    /// MCAP: the recorded operator (if the file has several).
+    #[arg(long)]
+    sender: Option<String>,
+}
+
+#[derive(Args, Debug)]
+struct ObstacleArgs {
+    /// How the edge is reported: segment (board coordinates), tracked (3-D pose), both, none.
+    #[arg(long, default_value = "segment")]
+    edge: String,
+    /// Board position in the robot base frame x,y,z (m); default the demo board.
+    #[arg(long, value_delimiter = ',', num_args = 3)]
+    board_position: Option<Vec<f64>>,
+    /// Board orientation w,x,y,z; default the demo board.
+    #[arg(long, value_delimiter = ',', num_args = 4)]
+    board_quaternion: Option<Vec<f64>>,
+    /// Usable board inset from the demo board's edges (m).
+    #[arg(long, default_value_t = Scenario::default().inset)]
+    inset: f64,
+    /// Run time (s); 0 runs until stopped.
+    #[arg(long, default_value_t = 0.0)]
+    duration_s: f64,
+}
+
+fn duration(s: f64) -> Option<f64> {
+    (s > 0.0).then_some(s)
+}
+
+fn fail(msg: impl std::fmt::Display) -> ClientError {
+    ClientError(msg.to_string())
+}
+
+/// Stops on Ctrl-C (outside the live view, where the terminal is raw).
+fn stop_on_ctrl_c(stop: watch::Sender<bool>) {
+    tokio::spawn(async move {
+        if tokio::signal::ctrl_c().await.is_ok() {
+            let _ = stop.send(true);
+        }
+    });
+}
+
+fn mapping_of(a: &JoystickArgs) -> Result<StickMapping, ClientError> {
+    let mapping = StickMapping {
+        x: AxisBinding {
+            index: parse_axis(&a.x_axis).map_err(fail)?,
+            inverted: a.invert_x,
+        },
+        y: AxisBinding {
+            index: parse_axis(&a.y_axis).map_err(fail)?,
+            inverted: a.invert_y,
+        },
+        dead_band: a.dead_band,
+        scale_mps: a.scale,
+        deadman_button: parse_button(&a.deadman).map_err(fail)?,
+    };
+    mapping.validate().map_err(fail)?;
+    Ok(mapping)
+}
+
+async fn run_operator(
+    common: &Common,
+    keys: RobotKeys,
+    mut source: Box<dyn CommandSource>,
+    keyboard: Option<operator_client::source::SharedKeyboard>,
+) -> Result<(), ClientError> {
+    let operator_id = common.id.clone().unwrap_or_else(|| "op1".into());
+    let live = !common.headless;
+    if live && !ui::terminal_available() {
+        return Err(fail(
+            "the live view needs a terminal: run with --headless for status lines",
+        ));
+    }
+    let session = open_session(&net_config(common)).await?;
+    let view = Arc::new(Mutex::new(ViewModel::new(keys.robot_id(), &operator_id)));
+    let _monitor = monitor(&session, &keys, view.clone()).await?;
+    let (stop_tx, stop_rx) = watch::channel(false);
+    let done = Arc::new(AtomicBool::new(false));
+    let ui_task = if live {
+        let (view, done, stop_tx) = (view.clone(), done.clone(), stop_tx.clone());
+        Some(tokio::task::spawn_blocking(move || {
+            let quit = ui::run_terminal(view, keyboard, done);
+            let _ = stop_tx.send(true);
+            quit
+        }))
+    } else {
+        stop_on_ctrl_c(stop_tx.clone());
+        let (view, done) = (view.clone(), done.clone());
+        Some(tokio::spawn(async move {
+            ui::run_headless(view, done).await;
+            Ok::<bool, std::io::Error>(true)
+        }))
+    };
+    let options = StreamOptions {
+        operator_id,
+        wait_for_subscriber: (common.wait_s > 0.0).then(|| Duration::from_secs_f64(common.wait_s)),
+    };
+    if options.wait_for_subscriber.is_some() && !live {
+        eprintln!(
+            "waiting for a subscriber of {}",
+            keys.stream(proto::keys::Stream::Joystick)
+        );
+    }
+    let view_in = view.clone();
+    let mut on_sample = move |s: &proto::v1::JoystickSample, label: String| {
+        if let Ok(mut vm) = view_in.lock() {
+            vm.on_command(s, label);
+        }
+    };
+    let result = stream_commands(
+        &session,
+        &keys,
+        &options,
+        source.as_mut(),
+        stop_rx,
+        &mut on_sample,
+    )
+    .await;
+    done.store(true, Ordering::Relaxed);
+    if let Some(task) = ui_task {
+        match task.await {
+            Ok(Ok(_)) => {}
+            Ok(Err(e)) => return Err(fail(format!("terminal: {e}"))),
+            Err(e) => return Err(fail(format!("view task: {e}"))),
+        }
+    }
+    drop(stop_tx);
+    let report = result?;
+    if let Ok(vm) = view.lock() {
+        println!("{}", vm.status_line(proto::net::now_s()));
+    }
+    println!(
+        "published {} samples in {:.1} s ({} with a status echo), max lateness {:.1} ms",
+        report.published,
+        report.elapsed_s,
+        report.echoed,
+        1e3 * report.max_lateness_s
+    );
+    let _ = session.close().await;
+    Ok(())
+}
+
+fn net_config(c: &Common) -> NetConfig {
+    NetConfig {
+        mode: c.mode.clone(),
+        listen: c.listen.clone(),
+        connect: c.connect.clone(),
+        multicast_scouting: false,
+        zenoh_config_file: c.zenoh_config.clone(),
+    }
+}
+
+async fn run_obstacle(
+    common: &Common,
+    keys: RobotKeys,
+    a: &ObstacleArgs,
+) -> Result<(), ClientError> {
+    let scenario = Scenario {
+        inset: a.inset,
+        ..Scenario::default()
+    };
+    let frame = match (&a.board_position, &a.board_quaternion) {
+        (None, None) => BoardFrame::demo(),
+        (p, q) => {
+            let demo = BoardFrame::demo();
+            let o = demo.origin();
+            let r = demo.rotation();
+            let p = p.clone().unwrap_or_else(|| vec![o.x, o.y, o.z]);
+            let q = q.clone().unwrap_or_else(|| vec![r.w, r.i, r.j, r.k]);
+            BoardFrame::from_pose([p[0], p[1], p[2]], [q[0], q[1], q[2], q[3]])
+                .map_err(|e| fail(format!("board pose: {e}")))?
+        }
+    };
+    let scene = TrackerScene {
+        bounds: scenario.board(),
+        scenario,
+        frame,
+        edge: EdgeReport::parse(&a.edge).map_err(fail)?,
+    };
+    let options = TrackerOptions {
+        tracker_id: common.id.clone().unwrap_or_else(|| "tracker".into()),
+        rate_hz: common.rate.unwrap_or(100.0),
+        duration_s: duration(a.duration_s),
+        wait_for_subscriber: None,
+    };
+    let session = open_session(&net_config(common)).await?;
+    let (stop_tx, stop_rx) = watch::channel(false);
+    stop_on_ctrl_c(stop_tx.clone());
+    let mut last_print = proto::net::now_s();
+    let mut ticks = 0u64;
+    let mut on_tick = move |u: &proto::v1::ObstacleUpdate| {
+        ticks += 1;
+        let now = proto::net::now_s();
+        if now - last_print >= 1.0 {
+            last_print = now;
+            let edge = u.obstacles.iter().find_map(|o| match &o.shape {
+                Some(proto::v1::obstacle::Shape::Segment(s)) => {
+                    Some((s.a.unwrap_or_default().x, s.velocity.unwrap_or_default().x))
+                }
+                _ => None,
+            });
+            match edge {
+                Some((x, vx)) => {
+                    println!("tracker {ticks} ticks, edge x={x:+.3} m vx={vx:+.3} m/s")
+                }
+                None => println!("tracker {ticks} ticks, {} obstacles", u.obstacles.len()),
+            }
+        }
+    };
+    let report = stream_tracker(&session, &keys, &scene, &options, stop_rx, &mut on_tick).await?;
+    drop(stop_tx);
+    println!(
+        "published {} board poses and obstacle updates in {:.1} s",
+        report.ticks, report.elapsed_s
+    );
+    let _ = session.close().await;
+    Ok(())
+}
+
+async fn run(cli: Cli) -> Result<(), ClientError> {
+    let common = &cli.common;
+    let keys = RobotKeys::new(&common.robot).map_err(fail)?;
+    let rate = common.rate.unwrap_or(50.0);
+    match &cli.command {
+        Command::Joystick(a) => {
+            let wait = Duration::from_secs_f64(a.device_wait_s.max(0.0));
+            if a.list {
+                let names = joystick::list_devices(wait).map_err(fail)?;
+                if names.is_empty() {
+                    return Err(fail("no joystick or gamepad found"));
+                }
+                for (i, n) in names.iter().enumerate() {
+                    println!("{i}: {n}");
+                }
+                return Ok(());
+            }
+            let mapping = mapping_of(a)?;
+            let device = joystick::open_device(a.device, mapping, wait).map_err(fail)?;
+            let schedule = RateSchedule::new(rate, None).map_err(fail)?;
+            let label = format!("joystick {}", device.name);
+            let source = SharedSource::new(schedule, device.latest.clone(), label);
+            let result = run_operator(common, keys, Box::new(source), None).await;
+            drop(device);
+            result
+        }
+        Command::Keyboard(a) => {
+            if common.headless {
+                return Err(fail("keyboard control needs the live view (no --headless)"));
+            }
+            if !(a.step > 0.0 && a.max >= a.step && a.max <= 10.0) {
+                return Err(fail("keyboard: need 0 < step <= max <= 10 m/s"));
+            }
+            let stick = Arc::new(Mutex::new(KeyboardStick::new(a.step, a.max)));
+            let schedule = RateSchedule::new(rate, None).map_err(fail)?;
+            let source = KeyboardSource::new(schedule, stick.clone());
+            run_operator(common, keys, Box::new(source), Some(stick)).await
+        }
+        Command::Script(a) => {
+            let config = ScriptConfig {
+                skills: a.skills.clone(),
+                switch_s: a.switch_s,
+                profile: ProfilePreset::parse(&a.profile).map_err(fail)?,
+                seed: a.seed,
+                duration_s: duration(a.duration_s),
+                rate_hz: rate,
+            };
+            let source = ScriptSource::new(&config).map_err(fail)?;
+            run_operator(common, keys, Box::new(source), None).await
+        }
+        Command::Replay(a) => {
+            let selection = McapSelection {
+                robot: a.from_robot.clone(),
+                sender: a.sender.clone(),
+            };
+            let samples = load_file(&a.file, &selection).map_err(fail)?;
+            let source = ReplaySource::new(samples, a.file.display().to_string());
+            run_operator(common, keys, Box::new(source), None).await
+        }
+        Command::Obstacle(a) => run_obstacle(common, keys, a).await,
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    // zenoh's warnings would scribble over the live view: silent there unless RUST_LOG says.
+    let default_filter = if cli.common.headless || matches!(cli.command, Command::Obstacle(_)) {
+        "warn"
+    } else {
+        "off"
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| default_filter.into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(run(cli)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
