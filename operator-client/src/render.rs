@@ -69,6 +69,40 @@ fn half_plane_line(normal: [f64; 2], offset: f64, lo: [f64; 2], hi: [f64; 2]) ->
     }
 }
 
+/// The part of segment `a b` inside the rectangle `[lo, hi]` (Liang–Barsky), if any: the
+/// canvas drops lines with an end outside its bounds, and edges are longer than the board.
+pub fn clip_segment(a: [f64; 2], b: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> Option<[f64; 4]> {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for axis in 0..2 {
+        for (p, q) in [
+            (-d[axis], a[axis] - lo[axis]),
+            (d[axis], hi[axis] - a[axis]),
+        ] {
+            if p == 0.0 {
+                if q < 0.0 {
+                    return None;
+                }
+            } else {
+                let r = q / p;
+                if p < 0.0 {
+                    t0 = t0.max(r);
+                } else {
+                    t1 = t1.min(r);
+                }
+            }
+        }
+    }
+    (t0 <= t1).then(|| {
+        [
+            a[0] + t0 * d[0],
+            a[1] + t0 * d[1],
+            a[0] + t1 * d[0],
+            a[1] + t1 * d[1],
+        ]
+    })
+}
+
 fn render_board(frame: &mut Frame, area: Rect, vm: &ViewModel) {
     let lo = [
         vm.board_min[0] - BOARD_MARGIN,
@@ -105,14 +139,19 @@ fn render_board(frame: &mut Frame, area: Rect, vm: &ViewModel) {
             });
             ctx.layer();
             for o in &vm.obstacles {
+                let line = |[x1, y1, x2, y2]: [f64; 4]| CanvasLine {
+                    x1,
+                    y1,
+                    x2,
+                    y2,
+                    color: OBSTACLE_COLOR,
+                };
                 match *o {
-                    DrawnObstacle::Segment { a, b, .. } => ctx.draw(&CanvasLine {
-                        x1: a[0],
-                        y1: a[1],
-                        x2: b[0],
-                        y2: b[1],
-                        color: OBSTACLE_COLOR,
-                    }),
+                    DrawnObstacle::Segment { a, b, .. } => {
+                        if let Some(clipped) = clip_segment(a, b, lo, hi) {
+                            ctx.draw(&line(clipped));
+                        }
+                    }
                     DrawnObstacle::Circle { center, radius } => ctx.draw(&Circle {
                         x: center[0],
                         y: center[1],
@@ -120,14 +159,10 @@ fn render_board(frame: &mut Frame, area: Rect, vm: &ViewModel) {
                         color: OBSTACLE_COLOR,
                     }),
                     DrawnObstacle::HalfPlane { normal, offset } => {
-                        if let Some([x1, y1, x2, y2]) = half_plane_line(normal, offset, lo, hi) {
-                            ctx.draw(&CanvasLine {
-                                x1,
-                                y1,
-                                x2,
-                                y2,
-                                color: OBSTACLE_COLOR,
-                            });
+                        let clipped = half_plane_line(normal, offset, lo, hi)
+                            .and_then(|[x1, y1, x2, y2]| clip_segment([x1, y1], [x2, y2], lo, hi));
+                        if let Some(clipped) = clipped {
+                            ctx.draw(&line(clipped));
                         }
                     }
                     DrawnObstacle::Tracked { .. } => {}
@@ -273,4 +308,29 @@ fn render_panel(frame: &mut Frame, area: Rect, vm: &ViewModel, now_s: f64) {
         ),
         area,
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segments_are_clipped_to_the_drawn_area() {
+        let (lo, hi) = ([-0.3, -0.2], [0.3, 0.2]);
+        // A vertical edge longer than the board: cut at the top and bottom.
+        assert_eq!(
+            clip_segment([-0.1, -0.3], [-0.1, 0.3], lo, hi),
+            Some([-0.1, -0.2, -0.1, 0.2])
+        );
+        // Inside: unchanged; outside: nothing.
+        assert_eq!(
+            clip_segment([0.0, 0.0], [0.1, 0.1], lo, hi),
+            Some([0.0, 0.0, 0.1, 0.1])
+        );
+        assert_eq!(clip_segment([-0.4, -0.3], [-0.4, 0.3], lo, hi), None);
+        // A diagonal through a corner region.
+        let [x1, y1, x2, y2] = clip_segment([-0.5, -0.5], [0.5, 0.5], lo, hi).unwrap();
+        assert!((x1 + 0.2).abs() < 1e-12 && (y1 + 0.2).abs() < 1e-12);
+        assert!((x2 - 0.2).abs() < 1e-12 && (y2 - 0.2).abs() < 1e-12);
+    }
 }

@@ -333,10 +333,7 @@ pub async fn stream_tracker(
     let mut obstacle_stamps = Stamper::new(&options.tracker_id);
     let mut report = TrackerReport::default();
     let start = Instant::now();
-    loop {
-        let Some(due) = schedule.next_due(start.elapsed().as_secs_f64()) else {
-            break;
-        };
+    while let Some(due) = schedule.next_due(start.elapsed().as_secs_f64()) {
         if sleep_or_stop(start + Duration::from_secs_f64(due), &mut stop).await {
             break;
         }

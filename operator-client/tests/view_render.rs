@@ -1,7 +1,7 @@
 //! The live view rendered into ratatui's TestBackend shows the skill and the trail of a
 //! scripted session (a view-model fed with synthetic status and plans built from the script).
 
-use operator_client::render::{render, PLAN_COLOR, TRAIL_COLOR};
+use operator_client::render::{render, OBSTACLE_COLOR, PLAN_COLOR, TRAIL_COLOR};
 use operator_client::script::{ProfilePreset, ScriptConfig, ScriptSource};
 use operator_client::source::CommandSource;
 use operator_client::view::ViewModel;
@@ -103,7 +103,8 @@ fn scripted_view() -> ViewModel {
             .collect(),
         ..Default::default()
     });
-    let edge = control_core::scenario::Scenario::default().edge_at(12.0);
+    // At 3 s into its sweep the edge is inside the board (and longer than it).
+    let edge = control_core::scenario::Scenario::default().edge_at(3.0);
     vm.on_obstacles(&ObstacleUpdate {
         header: header(1),
         obstacles: vec![Obstacle {
@@ -189,6 +190,10 @@ fn the_trail_is_drawn_where_the_operator_went() {
     let plan = cells_of(&buf, PLAN_COLOR);
     assert!(trail.len() > 40, "trail cells: {}", trail.len());
     assert!(!plan.is_empty());
+    assert!(
+        cells_of(&buf, OBSTACLE_COLOR).len() >= H as usize / 2,
+        "the edge spans the board"
+    );
     // The script starts right of centre moving left: the trail spans a good part of the
     // board's width, from its right half leftwards.
     let (lo, hi) = (*trail.iter().min().unwrap(), *trail.iter().max().unwrap());

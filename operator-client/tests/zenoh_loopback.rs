@@ -305,18 +305,24 @@ async fn a_replay_keeps_the_recorded_gaps() {
     assert!(got.len() >= 35, "{} of 40", got.len());
     let first = got[0].header.as_ref().unwrap();
     let first_k = (first.seq - 1) as usize;
+    let mut errors = Vec::new();
     for s in &got {
         let h = s.header.as_ref().unwrap();
         let k = (h.seq - 1) as usize;
-        // Values as recorded, re-stamped with the gaps as recorded (generous margin for a
-        // loaded machine: publications are never early, rarely more than a few ms late).
+        // Values as recorded, re-stamped with the gaps as recorded. Publications are never
+        // early and rarely more than a few ms late, but a loaded 2-core machine can hold a
+        // thread for tens of ms: bound every sample loosely and the typical one tightly.
         assert_eq!(s.velocity.unwrap().x, 0.001 * k as f64);
         let recorded = times[k] - times[first_k];
         let replayed = h.stamp_s - first.stamp_s;
         assert!(
-            (replayed - recorded).abs() < 0.05,
+            (replayed - recorded).abs() < 0.15,
             "sample {k}: {replayed} vs {recorded}"
         );
+        errors.push((replayed - recorded).abs());
     }
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    assert!(median < 0.01, "median timing error {median} s");
     assert!(report.elapsed_s >= times[39] - times[0] - 1e-3);
 }
