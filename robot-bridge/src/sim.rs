@@ -28,14 +28,13 @@
 //! model (Cartesian pose, torques, Jacobian, mass matrix, gravity) are zero; the Cartesian pose
 //! will come from `control-core::lwr` once it exists.
 
-mod limits;
 mod servo;
 mod timing;
 
-pub use limits::JointLimits;
 pub use servo::MAX_SUBSTEP;
 pub use timing::{QualityLevel, QualityThresholds, TimingStatistics};
 
+use control_core::lwr::JointLimits;
 use control_core::{CoreError, CoreResult};
 
 use crate::fri::{
@@ -60,7 +59,8 @@ pub struct SimConfig {
     pub cycle_time: f64,
     /// Largest latency of an answer that still counts for its cycle (s), in `(0, T]`.
     pub answer_deadline: f64,
-    /// Joint limits (TEMPORARY type, see [`JointLimits`]).
+    /// Joint limits the controller enforces: the controller rows of `control_core::lwr` (the
+    /// controller, not the planner, is what is simulated here).
     pub limits: JointLimits,
     /// Servo bandwidth `ω` (rad/s), in `(0, 400]`.
     pub servo_bandwidth: f64,
@@ -86,7 +86,7 @@ impl Default for SimConfig {
         Self {
             cycle_time: 0.002,
             answer_deadline: 0.002,
-            limits: JointLimits::lwr_controller(),
+            limits: JointLimits::controller(),
             servo_bandwidth: 60.0,
             stats_window: 100,
             quality: QualityThresholds::default(),
@@ -136,12 +136,12 @@ impl SimConfig {
             if !q.is_finite() {
                 return Err(CoreError::NonFinite { what: "initial_q" });
             }
-            if !self.limits.contains(j, q) {
+            if !within(&self.limits, j, q) {
                 return Err(CoreError::OutOfRange {
                     what: "initial_q",
                     value: q,
-                    min: self.limits.q_min[j],
-                    max: self.limits.q_max[j],
+                    min: -self.limits.pos[j],
+                    max: self.limits.pos[j],
                 });
             }
         }
@@ -464,19 +464,19 @@ impl SimController {
     /// One cycle of constant velocity from the current reference, kept inside the limits.
     fn extrapolate(&self) -> [f64; LBR_MNJ] {
         let (s, l) = (&self.segment, &self.config.limits);
-        std::array::from_fn(|j| (2.0 * s.to[j] - s.from[j]).clamp(l.q_min[j], l.q_max[j]))
+        std::array::from_fn(|j| (2.0 * s.to[j] - s.from[j]).clamp(-l.pos[j], l.pos[j]))
     }
 
     fn check_target(&self, current: &[f64; LBR_MNJ], target: &[f64; LBR_MNJ]) -> Option<Fault> {
         let l = &self.config.limits;
         (0..LBR_MNJ).find_map(|j| {
             let velocity = (target[j] - current[j]) / self.config.cycle_time;
-            if !l.contains(j, target[j]) {
+            if !within(l, j, target[j]) {
                 Some(Fault::PositionLimit {
                     joint: j,
                     target: target[j],
                 })
-            } else if velocity.abs() > l.v_max[j] {
+            } else if velocity.abs() > l.vel[j] {
                 Some(Fault::VelocityLimit { joint: j, velocity })
             } else {
                 None
@@ -541,4 +541,9 @@ impl SimController {
             },
         }
     }
+}
+
+/// Whether joint `j` at `q` lies inside the position limits (inclusive; NaN never does).
+pub fn within(limits: &JointLimits, j: usize, q: f64) -> bool {
+    j < LBR_MNJ && q.abs() <= limits.pos[j]
 }

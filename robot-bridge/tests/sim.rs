@@ -2,6 +2,7 @@
 //! and reply helper: handshake, timing degradation and fallback, limit faults, tracking.
 
 use robot_bridge::fri::*;
+use control_core::lwr::JointLimits;
 use robot_bridge::sim::*;
 
 const T: f64 = 0.002;
@@ -378,7 +379,7 @@ fn ramp(
 fn a_target_beyond_the_position_limit_falls_back_and_stops() {
     let config = SimConfig::default();
     let mut run = Run::into_command_mode(config);
-    let limit = config.limits.q_max[1]; // 120°
+    let limit = config.limits.pos[1]; // 120°
     let target = ramp(run.k, 1, limit + 0.05, 1.0);
     run.cycles(
         1500,
@@ -577,8 +578,8 @@ fn bad_arguments_are_errors_not_panics() {
         },
         SimConfig {
             limits: JointLimits {
-                v_max: [0.0; LBR_MNJ],
-                ..JointLimits::lwr_controller()
+                vel: [0.0; LBR_MNJ],
+                ..JointLimits::controller()
             },
             ..SimConfig::default()
         },
@@ -698,9 +699,9 @@ mod random_answers {
                 pending.push((now + latency, bytes));
                 commanded += usize::from(sim.state() == State::Command);
                 for j in 0..LBR_MNJ {
-                    prop_assert!(sim.qd()[j].abs() <= limits.v_max[j] + 1e-12);
+                    prop_assert!(sim.qd()[j].abs() <= limits.vel[j] + 1e-12);
                     if sim.state() == State::Command {
-                        prop_assert!(limits.contains(j, sim.reference()[j]));
+                        prop_assert!(within(&limits, j, sim.reference()[j]));
                     }
                 }
             }

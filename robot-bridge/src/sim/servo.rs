@@ -15,7 +15,7 @@
 
 use crate::fri::LBR_MNJ;
 
-use super::limits::JointLimits;
+use control_core::lwr::JointLimits;
 
 /// Largest integration step (s); `ω · MAX_SUBSTEP ≤ 0.1` for the bandwidths that make sense.
 pub const MAX_SUBSTEP: f64 = 2.5e-4;
@@ -77,8 +77,8 @@ impl Servo {
                     0.0
                 };
                 let a = 2.0 * omega * (v_ff - self.qd[j]) + omega * omega * (r - self.q[j]);
-                let a = a.clamp(-limits.a_max[j], limits.a_max[j]);
-                self.qd[j] = (self.qd[j] + dt * a).clamp(-limits.v_max[j], limits.v_max[j]);
+                let a = a.clamp(-limits.acc[j], limits.acc[j]);
+                self.qd[j] = (self.qd[j] + dt * a).clamp(-limits.vel[j], limits.vel[j]);
                 self.q[j] += dt * self.qd[j];
             }
         }
@@ -94,7 +94,7 @@ mod tests {
     use super::*;
 
     fn step_response(step: f64) -> (Servo, f64) {
-        let limits = JointLimits::lwr_controller();
+        let limits = JointLimits::controller();
         let mut s = Servo::at_rest([0.0; LBR_MNJ]);
         let seg = Segment::hold([step; LBR_MNJ], 0.002);
         let mut max_q: f64 = 0.0;
@@ -102,7 +102,7 @@ mod tests {
             s.advance(&seg, 0.002, 60.0, &limits);
             max_q = max_q.max(s.q[0]);
             for j in 0..LBR_MNJ {
-                assert!(s.qd[j].abs() <= limits.v_max[j] + 1e-12);
+                assert!(s.qd[j].abs() <= limits.vel[j] + 1e-12);
             }
         }
         (s, max_q)
@@ -128,7 +128,7 @@ mod tests {
 
     #[test]
     fn a_long_gap_ends_at_rest_on_the_reference() {
-        let limits = JointLimits::lwr_controller();
+        let limits = JointLimits::controller();
         let mut s = Servo::at_rest([0.0; LBR_MNJ]);
         s.advance(&Segment::hold([0.3; LBR_MNJ], 0.002), 5.0, 60.0, &limits);
         assert_eq!(s.q, [0.3; LBR_MNJ]);
