@@ -1,7 +1,16 @@
 //! Robot bridge: joint plans to KUKA LWR commands over FRI 1.x.
 //!
-//! [`fri`] is the wire codec and the remote's reply rule; [`sim`] is a pure, deterministic
-//! simulation of the LWR controller's side of FRI (for tests and demos without a robot).
+//! The pure parts: [`fri`] is the wire codec and the remote's reply rule; [`sim`] a deterministic
+//! simulation of the LWR controller's side of FRI; [`safety`] the limits every command obeys;
+//! [`plan`] the validation and playback of `JointPlan`s; [`bridge`] the core of the bridge (a
+//! measurement, the plans and the time in, the answer and the state out). The shell: [`link`]
+//! runs the core and the simulated controller on their own threads over UDP, and [`node`] joins
+//! zenoh (plans in, joint state and status out).
 
+pub mod bridge;
 pub mod fri;
+pub mod link;
+pub mod node;
+pub mod plan;
+pub mod safety;
 pub mod sim;

@@ -1,0 +1,455 @@
+//! The bridge core: one FRI measurement, the current plan and the robot time in; the answer and
+//! the bridge's state out. No sockets, no clocks, no zenoh: the threads in [`crate::link`] only
+//! move bytes and read the clock.
+//!
+//! Per measurement `m_k` received at robot time `τ_k`:
+//!
+//! ```text
+//! n_k   = sendSeqCount_k − sendSeqCount_{k−1}  (mod 2¹⁶; 0 = duplicate, > 2¹⁵ = older)
+//! t_k   = t_{k−1} + n_k T + g (τ_k − t_{k−1} − n_k T)     (cycle clock; reset to τ_k on a jump)
+//! c_k   = mirror(m_k)                                     unless m_k is CMD with power on,
+//!       = S^{n_k}( P(t_k + λT) )                         then: the safety filter S stepped
+//!                                                          once per controller cycle on the plan
+//!                                                          demand P at the commanded time
+//! ```
+//!
+//! where `T` is the controller's `desiredCmdSampleTime`, `λ` the lead (cycles from the
+//! measurement to the controller reaching the answered target: it takes the answer in the next
+//! cycle and interpolates over the one after), and `g` a small gain: the cycle clock is the
+//! controller's cycle count, phase-locked to the receive times, so that one late packet does not
+//! jerk the samples taken from the plan. When commanding starts (command mode reached, power
+//! back, link restored) the filter restarts at rest at the controller's own position
+//! `cmdJntPos + cmdJntPosFriOffset`, so the switch is smooth.
+//!
+//! The KRL request for command mode is sent in every answer while the bridge wants it; a
+//! shutdown first stops the robot ([`crate::safety::Demand::Stop`]), then withdraws the
+//! request, and is complete once the controller reports monitor mode.
+//!
+//! Contract: pure and deterministic; no input makes it panic or command outside the limits.
+
+use control_core::lwr::N_JOINTS;
+use control_core::CoreResult;
+
+use crate::fri::{
+    build_reply, commands_allowed, decode_measurement, encode_command, CmdFlags, Command,
+    FriError, FriErrorKind, InterfaceStatistics, KrlRequest, Measurement, Quality, RemoteState,
+    ReplyIntent, State, COMMAND_SIZE,
+};
+use crate::plan::{PlanConfig, PlanCounters, PlanEcho, PlanPlayer, PlanRejection};
+use crate::safety::{Demand, Joints, SafetyConfig, SafetyFilter};
+
+/// Most controller cycles caught up after lost measurements (more is a link problem).
+const MAX_CATCH_UP: u16 = 10;
+
+/// Configuration of the bridge core.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BridgeConfig {
+    /// How command mode is asked for in the KRL data.
+    pub krl: KrlRequest,
+    /// `cmdFlags` sent (latched in command mode by the reply rule).
+    pub cmd_flags: CmdFlags,
+    /// The safety layer; its `cycle_time` is replaced by the controller's sample time.
+    pub safety: SafetyConfig,
+    /// Plan acceptance.
+    pub plan: PlanConfig,
+    /// Cycles from a measurement to the controller reaching the answered target.
+    pub lead_cycles: f64,
+    /// Silence after which the FRI link counts as lost (s).
+    pub link_timeout_s: f64,
+    /// Gain of the cycle clock's phase lock, in `(0, 1]`.
+    pub clock_gain: f64,
+    /// The cycle clock resets to the receive time beyond this disagreement (s).
+    pub clock_resync_s: f64,
+    /// Joint stiffness (Nm/rad) and damping sent (used in joint impedance mode).
+    pub jnt_stiffness: [f32; N_JOINTS],
+    pub jnt_damping: [f32; N_JOINTS],
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        Self {
+            krl: KrlRequest::default(),
+            cmd_flags: CmdFlags::JOINT_POSITION,
+            safety: SafetyConfig::default(),
+            plan: PlanConfig::default(),
+            lead_cycles: 2.0,
+            link_timeout_s: 0.1,
+            clock_gain: 0.02,
+            clock_resync_s: 0.02,
+            jnt_stiffness: [1000.0; N_JOINTS],
+            jnt_damping: [0.7; N_JOINTS],
+        }
+    }
+}
+
+impl BridgeConfig {
+    /// Checks the ranges of every field.
+    pub fn validate(&self) -> CoreResult<()> {
+        use control_core::error::{all_finite, in_range};
+        self.safety.validate()?;
+        in_range("lead_cycles", self.lead_cycles, 0.0, 10.0)?;
+        in_range("link_timeout_s", self.link_timeout_s, 1e-3, 10.0)?;
+        in_range("clock_gain", self.clock_gain, 1e-6, 1.0)?;
+        in_range("clock_resync_s", self.clock_resync_s, 1e-4, 1.0)?;
+        in_range("max_lead_s", self.plan.max_lead_s, 0.0, 3600.0)?;
+        in_range("restart_gap_s", self.plan.restart_gap_s, 0.0, 3600.0)?;
+        let f = |x: &[f32; N_JOINTS]| x.map(f64::from);
+        all_finite("jnt_stiffness", &f(&self.jnt_stiffness))?;
+        all_finite("jnt_damping", &f(&self.jnt_damping))?;
+        self.plan.limits.validate()
+    }
+}
+
+/// What the bridge is doing with the robot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Activity {
+    /// Not commanding (monitor mode, power off, no link): answers mirror.
+    #[default]
+    Mirroring,
+    /// Following a plan.
+    Tracking,
+    /// No plan to follow: decelerating.
+    Stopping,
+    /// No plan to follow: at rest.
+    Holding,
+}
+
+/// Counts of what the core received and did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BridgeCounters {
+    pub measurements: u64,
+    pub answers: u64,
+    /// Datagrams dropped by the codec, by [`FriErrorKind`] (see [`BridgeCounters::dropped`]).
+    pub dropped_by_kind: [u64; 5],
+    /// Measurements with the counter of the previous one.
+    pub duplicates: u64,
+    /// Measurements older than the previous one.
+    pub reordered: u64,
+    /// Measurements missing between consecutive counters.
+    pub lost_measurements: u64,
+    /// Times the link was lost (silence, or more lost measurements than can be caught up).
+    pub link_losses: u64,
+    /// Controller cycles commanded from the safety filter.
+    pub commanded_cycles: u64,
+    /// Plan samples that were not finite (treated as stop).
+    pub non_finite_demands: u64,
+    /// Plan samples outside the position bound (clamped).
+    pub clamped_targets: u64,
+    /// Cycles where a velocity, acceleration or braking bound was active.
+    pub limited_cycles: u64,
+}
+
+impl BridgeCounters {
+    /// Datagrams dropped for the given reason.
+    pub fn dropped(&self, kind: FriErrorKind) -> u64 {
+        self.dropped_by_kind[kind_index(kind)]
+    }
+    /// Datagrams dropped for any reason.
+    pub fn total_dropped(&self) -> u64 {
+        self.dropped_by_kind.iter().sum()
+    }
+}
+
+fn kind_index(kind: FriErrorKind) -> usize {
+    match kind {
+        FriErrorKind::WrongSize => 0,
+        FriErrorKind::WrongDatagramId => 1,
+        FriErrorKind::WrongPacketSize => 2,
+        FriErrorKind::UnknownEnum => 3,
+        FriErrorKind::NonFinite => 4,
+    }
+}
+
+/// The bridge's state after the last measurement (what the node publishes).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BridgeStatus {
+    /// A measurement arrived within the link timeout.
+    pub link_up: bool,
+    pub fri_state: State,
+    pub quality: Quality,
+    pub power_on: bool,
+    /// The KRL program acknowledges command mode.
+    pub krl_ack: bool,
+    /// The bridge asks for command mode.
+    pub requesting: bool,
+    pub activity: Activity,
+    /// Robot time of the last cycle (cycle clock, s).
+    pub robot_time_s: f64,
+    /// Controller cycle time (s).
+    pub cycle_time_s: f64,
+    pub q_measured: Joints,
+    /// What the last answer sent (the mirror when not commanding).
+    pub q_commanded: Joints,
+    /// The controller's view of our timing.
+    pub controller_stats: InterfaceStatistics,
+    pub plan_echo: Option<PlanEcho>,
+    pub counters: BridgeCounters,
+    pub plan_counters: PlanCounters,
+}
+
+/// The answer to a measurement.
+#[derive(Clone, Copy, Debug)]
+pub struct Reply {
+    pub datagram: [u8; COMMAND_SIZE],
+    pub command: Command,
+    /// The answer carries the safety filter's target (not a mirror).
+    pub commanding: bool,
+}
+
+/// The bridge core (see the module docs).
+#[derive(Clone, Debug)]
+pub struct BridgeCore {
+    config: BridgeConfig,
+    remote: RemoteState,
+    player: PlanPlayer,
+    /// Present while commanding.
+    filter: Option<SafetyFilter>,
+    clock: Option<f64>,
+    last_seq: Option<u16>,
+    last_rx: Option<f64>,
+    last_reply: Option<Command>,
+    shutting_down: bool,
+    status: BridgeStatus,
+}
+
+impl BridgeCore {
+    pub fn new(config: BridgeConfig) -> CoreResult<Self> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            remote: RemoteState {
+                send_seq_count: 0,
+                cmd_flags: config.cmd_flags,
+            },
+            player: PlanPlayer::new(config.plan),
+            filter: None,
+            clock: None,
+            last_seq: None,
+            last_rx: None,
+            last_reply: None,
+            shutting_down: false,
+            status: BridgeStatus {
+                requesting: true,
+                cycle_time_s: config.safety.cycle_time,
+                ..BridgeStatus::default()
+            },
+        })
+    }
+
+    pub fn config(&self) -> &BridgeConfig {
+        &self.config
+    }
+    pub fn status(&self) -> &BridgeStatus {
+        &self.status
+    }
+    pub fn player(&self) -> &PlanPlayer {
+        &self.player
+    }
+
+    /// Decodes and offers a plan received at robot time `received_s` (ignored once shutting
+    /// down).
+    pub fn offer_plan_bytes(&mut self, bytes: &[u8], received_s: f64) -> Result<(), PlanRejection> {
+        if self.shutting_down {
+            return Ok(());
+        }
+        let r = self.player.offer_bytes(bytes, received_s);
+        self.status.plan_counters = self.player.counters();
+        self.status.plan_echo = self.player.echo();
+        r
+    }
+
+    /// Offers a decoded plan received at robot time `received_s` (ignored once shutting down).
+    pub fn offer_plan(
+        &mut self,
+        plan: &proto::v1::JointPlan,
+        received_s: f64,
+    ) -> Result<(), PlanRejection> {
+        if self.shutting_down {
+            return Ok(());
+        }
+        let r = self.player.offer(plan, received_s);
+        self.status.plan_counters = self.player.counters();
+        self.status.plan_echo = self.player.echo();
+        r
+    }
+
+    /// No measurement for too long: stop commanding; the next measurement starts afresh.
+    pub fn link_lost(&mut self) {
+        if self.status.link_up {
+            self.status.counters.link_losses += 1;
+        }
+        self.status.link_up = false;
+        self.status.activity = Activity::Mirroring;
+        self.filter = None;
+        self.clock = None;
+        self.last_seq = None;
+    }
+
+    /// Starts a graceful shutdown: drop the plans, stop, then withdraw the command-mode request.
+    pub fn begin_shutdown(&mut self) {
+        self.shutting_down = true;
+        self.player.clear();
+    }
+
+    /// The shutdown is complete: the controller no longer commands from us.
+    pub fn shutdown_complete(&self) -> bool {
+        let released = !self.status.requesting && self.status.fri_state != State::Command;
+        self.shutting_down && (released || !self.status.link_up)
+    }
+
+    /// Handles a received datagram: a measurement is answered, anything else is dropped and
+    /// counted.
+    pub fn on_datagram(&mut self, bytes: &[u8], now_r: f64) -> Result<Reply, FriError> {
+        match decode_measurement(bytes) {
+            Ok(m) => Ok(self.on_measurement(&m, now_r)),
+            Err(e) => {
+                self.status.counters.dropped_by_kind[kind_index(e.kind())] += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// Answers a decoded measurement received at robot time `now_r` (see the module docs).
+    pub fn on_measurement(&mut self, m: &Measurement, now_r: f64) -> Reply {
+        let period = f64::from(m.intf.desired_cmd_sample_time);
+        let period = if (0.001..=0.1).contains(&period) {
+            period
+        } else {
+            self.config.safety.cycle_time
+        };
+        let silent = self
+            .last_rx
+            .is_some_and(|t| !(now_r - t <= self.config.link_timeout_s));
+        if silent || !now_r.is_finite() {
+            self.link_lost();
+        }
+        self.last_rx = now_r.is_finite().then_some(now_r);
+        self.status.counters.measurements += 1;
+
+        let seq = m.header.send_seq_count;
+        let cycles = match self.last_seq {
+            None => 1,
+            Some(last) => match seq.wrapping_sub(last) {
+                0 => {
+                    self.status.counters.duplicates += 1;
+                    0
+                }
+                n if n > 0x8000 => {
+                    self.status.counters.reordered += 1;
+                    0
+                }
+                n => {
+                    self.status.counters.lost_measurements += u64::from(n - 1);
+                    n
+                }
+            },
+        };
+        if cycles > MAX_CATCH_UP {
+            // Too many cycles lost to catch up smoothly: start afresh.
+            self.link_lost();
+        }
+        if cycles > 0 {
+            self.last_seq = Some(seq);
+        }
+        let cycles = cycles.min(MAX_CATCH_UP);
+        let t = self.advance_clock(cycles, period, now_r);
+
+        let mirror = m.data.mirrored_jnt_pos().map(f64::from);
+        let target = if commands_allowed(m) && cycles > 0 {
+            self.command(mirror, t, period, cycles)
+        } else if commands_allowed(m) {
+            // A duplicate or reordered measurement: repeat the last target, advance nothing.
+            self.filter.as_ref().map(|f| f.q())
+        } else {
+            self.filter = None;
+            self.status.activity = Activity::Mirroring;
+            None
+        };
+
+        // While shutting down, keep command mode only as long as the robot is still braking.
+        self.status.requesting = !self.shutting_down
+            || matches!(self.status.activity, Activity::Tracking | Activity::Stopping);
+        let intent = ReplyIntent {
+            request_command_mode: self.status.requesting,
+            cmd_flags: self.config.cmd_flags,
+            jnt_pos: target.map(|q| q.map(|x| x as f32)),
+            jnt_stiffness: self.config.jnt_stiffness,
+            jnt_damping: self.config.jnt_damping,
+            convention: self.config.krl,
+            ..ReplyIntent::default()
+        };
+        let (command, next) = build_reply(m, &self.remote, &intent);
+        self.remote = next;
+        self.last_reply = Some(command);
+        self.status.counters.answers += 1;
+
+        let s = &mut self.status;
+        s.link_up = true;
+        s.fri_state = m.intf.state;
+        s.quality = m.intf.quality;
+        s.power_on = m.robot.is_power_on();
+        s.krl_ack = self.config.krl.is_acknowledged(&m.krl);
+        s.robot_time_s = t;
+        s.cycle_time_s = period;
+        s.q_measured = m.data.msr_jnt_pos.map(f64::from);
+        s.q_commanded = command.cmd.jnt_pos.map(f64::from);
+        s.controller_stats = m.intf.stat;
+        Reply {
+            datagram: encode_command(&command),
+            command,
+            commanding: target.is_some(),
+        }
+    }
+
+    /// Steps the safety filter `cycles` times on the plan; returns the target.
+    fn command(&mut self, mirror: Joints, t: f64, period: f64, cycles: u16) -> Option<Joints> {
+        let fresh = self
+            .filter
+            .as_ref()
+            .is_none_or(|f| f.config().cycle_time != period);
+        if fresh {
+            let safety = SafetyConfig {
+                cycle_time: period,
+                ..self.config.safety
+            };
+            // Both were validated (the period is in range, the mirror decoded as finite).
+            self.filter = SafetyFilter::new(safety, mirror).ok();
+        }
+        let filter = self.filter.as_mut()?;
+        let lead = self.config.lead_cycles * period;
+        let mut last = None;
+        for i in 0..cycles {
+            let t_cmd = t - f64::from(cycles - 1 - i) * period + lead;
+            let demand = self.player.demand(t_cmd);
+            let step = filter.step(&demand);
+            let c = &mut self.status.counters;
+            c.commanded_cycles += 1;
+            c.non_finite_demands += u64::from(step.rejected_non_finite);
+            c.clamped_targets += u64::from(step.clamped_target);
+            c.limited_cycles += u64::from(step.limited);
+            self.status.activity = match demand {
+                Demand::Track { .. } => Activity::Tracking,
+                Demand::Stop if step.at_rest => Activity::Holding,
+                Demand::Stop => Activity::Stopping,
+            };
+            last = Some(step.q);
+        }
+        last
+    }
+
+    /// The cycle clock (see the module docs).
+    fn advance_clock(&mut self, cycles: u16, period: f64, now_r: f64) -> f64 {
+        let predicted = self.clock.map(|t| t + f64::from(cycles) * period);
+        let t = match predicted {
+            Some(p) if cycles == 0 => p,
+            Some(p) if (now_r - p).abs() <= self.config.clock_resync_s => {
+                p + self.config.clock_gain * (now_r - p)
+            }
+            _ => now_r,
+        };
+        if t.is_finite() {
+            self.clock = Some(t);
+        }
+        t
+    }
+}

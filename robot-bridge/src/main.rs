@@ -1,0 +1,256 @@
+//! The `robot-bridge` command: joint plans from zenoh to a KUKA LWR over FRI 1.x
+//! (`--fri ADDR:PORT`), or to the built-in simulated controller over loopback UDP (`--sim`).
+
+use std::net::SocketAddr;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use clap::{ArgGroup, Parser, ValueEnum};
+use control_core::lwr::JointLimits;
+use proto::keys::RobotKeys;
+use proto::net::NetConfig;
+use robot_bridge::bridge::BridgeConfig;
+use robot_bridge::fri::{CmdFlags, KrlRequest};
+use robot_bridge::node::{FriTarget, NodeOptions};
+use robot_bridge::plan::PlanConfig;
+use robot_bridge::safety::SafetyConfig;
+use robot_bridge::sim::SimConfig;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "robot-bridge",
+    version,
+    about = "Joint plans to KUKA LWR commands over FRI 1.x, with a safety layer",
+    group(ArgGroup::new("link").required(true).args(["fri", "sim"]))
+)]
+struct Cli {
+    /// Act as the FRI remote on this local address (the controller sends its measurements here),
+    /// e.g. 0.0.0.0:49938.
+    #[arg(long, value_name = "ADDR:PORT")]
+    fri: Option<SocketAddr>,
+    /// Drive the built-in simulated LWR controller over loopback UDP instead of a robot.
+    #[arg(long)]
+    sim: bool,
+    /// Robot id (the second chunk of every key).
+    #[arg(long, default_value = "lwr")]
+    robot_id: String,
+    /// zenoh endpoints to connect to (repeatable).
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
+    connect: Vec<String>,
+    /// zenoh endpoints to listen on (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// zenoh mode: peer, client or router.
+    #[arg(long, default_value = "peer")]
+    mode: String,
+    /// zenoh JSON5 configuration file (TLS, access control), applied first.
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<String>,
+    /// Cycle time (ms) of the simulated controller, and the nominal cycle until the controller
+    /// reports its own; in [1, 100].
+    #[arg(long, default_value_t = 2.0)]
+    cycle_ms: f64,
+    /// How to ask the KRL program for command mode: `int:INDEX:REQUEST:IDLE` (intData[INDEX])
+    /// or `bool:BIT` (boolData bit).
+    #[arg(long, default_value = "int:1:1:0", value_parser = parse_krl)]
+    krl: KrlRequest,
+    /// Control strategy the commands are for.
+    #[arg(long, value_enum, default_value_t = Control::Position)]
+    control: Control,
+    /// Cycles from a measurement to the controller reaching the answered target.
+    #[arg(long, default_value_t = 2.0)]
+    lead_cycles: f64,
+    /// Margin kept inside the joint position limits (deg).
+    #[arg(long, default_value_t = 0.5)]
+    margin_deg: f64,
+    /// Silence (ms) after which the FRI link counts as lost.
+    #[arg(long, default_value_t = 100.0)]
+    link_timeout_ms: f64,
+    /// Publish JointState every this many FRI cycles.
+    #[arg(long, default_value_t = 5)]
+    state_every: u32,
+    /// Period (ms) of the bridge status.
+    #[arg(long, default_value_t = 500)]
+    status_period_ms: u64,
+    /// Stop gracefully after this many seconds (demos, tests); default: run until signalled.
+    #[arg(long)]
+    duration_s: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Control {
+    Position,
+    JointImpedance,
+}
+
+fn parse_krl(s: &str) -> Result<KrlRequest, String> {
+    let parts: Vec<&str> = s.split(':').collect();
+    let bad = || format!("`{s}`: expected int:INDEX:REQUEST:IDLE or bool:BIT (indices 0-15)");
+    match parts.as_slice() {
+        ["int", i, r, d] => {
+            let (i, r, d) = (
+                i.parse().map_err(|_| bad())?,
+                r.parse().map_err(|_| bad())?,
+                d.parse().map_err(|_| bad())?,
+            );
+            KrlRequest::int(i, r, d).ok_or_else(bad)
+        }
+        ["bool", b] => KrlRequest::bool(b.parse().map_err(|_| bad())?).ok_or_else(bad),
+        _ => Err(bad()),
+    }
+}
+
+fn options(cli: &Cli) -> Result<NodeOptions, String> {
+    let robot = RobotKeys::new(&cli.robot_id).map_err(|e| e.to_string())?;
+    if !(1.0..=100.0).contains(&cli.cycle_ms) {
+        return Err(format!("--cycle-ms {} is outside [1, 100]", cli.cycle_ms));
+    }
+    if cli.state_every == 0 || cli.status_period_ms == 0 {
+        return Err("--state-every and --status-period-ms must be positive".into());
+    }
+    if let Some(d) = cli.duration_s {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(format!("--duration-s {d} must be positive"));
+        }
+    }
+    let cycle_time = cli.cycle_ms / 1000.0;
+    let core = BridgeConfig {
+        krl: cli.krl,
+        cmd_flags: match cli.control {
+            Control::Position => CmdFlags::JOINT_POSITION,
+            Control::JointImpedance => CmdFlags::JOINT_IMPEDANCE,
+        },
+        safety: SafetyConfig {
+            position_margin: cli.margin_deg.to_radians(),
+            cycle_time,
+            ..SafetyConfig::default()
+        },
+        plan: PlanConfig {
+            limits: JointLimits::conservative(),
+            ..PlanConfig::default()
+        },
+        lead_cycles: cli.lead_cycles,
+        link_timeout_s: cli.link_timeout_ms / 1000.0,
+        ..BridgeConfig::default()
+    };
+    core.validate()
+        .map_err(|e| format!("bridge configuration: {e}"))?;
+    let target = match (cli.fri, cli.sim) {
+        (Some(addr), false) => FriTarget::Robot(addr),
+        (None, true) => {
+            let sim = SimConfig {
+                cycle_time,
+                answer_deadline: cycle_time,
+                krl_request: cli.krl,
+                ..SimConfig::default()
+            };
+            sim.validate()
+                .map_err(|e| format!("simulated controller: {e}"))?;
+            FriTarget::Sim(sim)
+        }
+        _ => return Err("give exactly one of --fri ADDR:PORT and --sim".into()),
+    };
+    let net = NetConfig {
+        mode: cli.mode.clone(),
+        listen: cli.listen.clone(),
+        connect: cli.connect.clone(),
+        multicast_scouting: false,
+        zenoh_config_file: cli.zenoh_config.clone(),
+    };
+    net.zenoh_config().map_err(|e| e.to_string())?;
+    Ok(NodeOptions {
+        robot,
+        net,
+        target,
+        core,
+        state_every: cli.state_every,
+        status_period: Duration::from_millis(cli.status_period_ms),
+    })
+}
+
+async fn shutdown_signal(duration: Option<f64>) {
+    let timer = async {
+        match duration {
+            Some(d) => tokio::time::sleep(Duration::from_secs_f64(d)).await,
+            None => std::future::pending().await,
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = timer => {}
+        _ = term => {}
+        _ = tokio::signal::ctrl_c() => {}
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "robot_bridge=info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let options = match options(&cli) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = runtime.block_on(robot_bridge::node::run(
+        options,
+        shutdown_signal(cli.duration_s),
+    ));
+    match result {
+        Ok(report) => {
+            let s = &report.link.status;
+            let l = &report.link.latency;
+            eprintln!(
+                "answers {} (dropped datagrams {}), answer latency mean {:.0} µs max {:.0} µs, \
+                 plans accepted {} rejected {} dropped {}",
+                s.counters.answers,
+                s.counters.total_dropped(),
+                l.mean_s * 1e6,
+                l.max_s * 1e6,
+                s.plan_counters.accepted,
+                s.plan_counters.total_rejected(),
+                report.plans_dropped_full
+            );
+            if let Some(sim) = &report.sim {
+                let st = &sim.snapshot.stats;
+                eprintln!(
+                    "simulated controller: cycles {}, misses {}, faults {}",
+                    sim.snapshot.cycles, st.miss_counter, sim.snapshot.counters.faults
+                );
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
