@@ -1,0 +1,464 @@
+//! The bridge core against the (pure) simulated controller, without sockets or zenoh: mirroring,
+//! the handshake, tracking, the stop at a plan's end, link loss, shutdown, dropped datagrams, and
+//! the property that no sequence of plans makes the commands leave the limits.
+
+use control_core::lwr::N_JOINTS;
+use proto::v1::{Header, JointPlan, JointPoint};
+use proto::Message;
+use robot_bridge::bridge::{Activity, BridgeConfig, BridgeCore};
+use robot_bridge::fri::{FriErrorKind, State, COMMAND_SIZE};
+use robot_bridge::safety::SafetyConfig;
+use robot_bridge::sim::{Answer, SimConfig, SimController};
+
+const T: f64 = 0.002;
+/// Robot clock at cycle 0 (any epoch works).
+const T0: f64 = 1000.0;
+const LATENCY: f64 = 0.0003;
+
+/// The controller and the bridge in lock step: the answer to cycle k arrives `LATENCY` later.
+struct Loop {
+    sim: SimController,
+    core: BridgeCore,
+    k: usize,
+    pending: Option<([u8; COMMAND_SIZE], f64)>,
+    /// Answers that carried a target: (cycle, joints).
+    commanded: Vec<(usize, [f64; N_JOINTS])>,
+    /// Every answer sent while the controller was in command mode: (cycle, joints).
+    in_command: Vec<(usize, [f64; N_JOINTS])>,
+    /// Measured joints per cycle.
+    measured: Vec<[f64; N_JOINTS]>,
+}
+
+impl Loop {
+    fn new(config: BridgeConfig) -> Self {
+        Self {
+            sim: SimController::new(SimConfig::default()).unwrap(),
+            core: BridgeCore::new(config).unwrap(),
+            k: 0,
+            pending: None,
+            commanded: Vec::new(),
+            in_command: Vec::new(),
+            measured: Vec::new(),
+        }
+    }
+
+    fn now(&self) -> f64 {
+        T0 + self.k as f64 * T
+    }
+
+    /// One cycle; `answer` false loses the answer.
+    fn cycle(&mut self, answer: bool) {
+        let now = self.k as f64 * T;
+        let answers: Vec<Answer> = self
+            .pending
+            .iter()
+            .map(|(b, at)| Answer {
+                bytes: b,
+                arrival: *at,
+            })
+            .collect();
+        let out = self.sim.cycle(now, &answers).unwrap();
+        self.pending = None;
+        self.measured.push(self.sim.q());
+        let reply = self.core.on_datagram(&out.datagram, self.now()).unwrap();
+        let sent = reply.command.cmd.jnt_pos.map(f64::from);
+        if reply.commanding {
+            self.commanded.push((self.k, sent));
+        }
+        if out.measurement.intf.state == State::Command {
+            self.in_command.push((self.k, sent));
+        }
+        if answer {
+            self.pending = Some((reply.datagram, now + LATENCY));
+        }
+        self.k += 1;
+    }
+
+    fn cycles(&mut self, n: usize) {
+        for _ in 0..n {
+            self.cycle(true);
+        }
+    }
+
+    fn offer(&mut self, plan: &JointPlan) {
+        let now = self.now();
+        self.core.offer_plan_bytes(&plan.encode_to_vec(), now).unwrap();
+    }
+}
+
+fn plan(seq: u64, t0: f64, n: usize, dt: f64, q: impl Fn(f64) -> ([f64; 7], [f64; 7])) -> JointPlan {
+    JointPlan {
+        header: Some(Header {
+            stamp_s: t0,
+            seq,
+            sender: "service".into(),
+        }),
+        points: (0..n)
+            .map(|j| {
+                let t = t0 + j as f64 * dt;
+                let (q, qd) = q(t);
+                JointPoint {
+                    t_s: t,
+                    q: q.to_vec(),
+                    qd: qd.to_vec(),
+                    board: None,
+                }
+            })
+            .collect(),
+        robot_clock_offset_s: 0.0,
+        ..JointPlan::default()
+    }
+}
+
+/// Checks the answers sent in command mode from cycle `from` on: position bound, per-cycle
+/// velocity and acceleration (over runs of consecutive cycles), with room for f32 rounding.
+fn check_limits(answers: &[(usize, [f64; N_JOINTS])], from: usize, c: &SafetyConfig) -> Result<(), String> {
+    let (dq, dv, da) = (1e-6, 3e-7, 6e-7);
+    let mut prev: Option<(usize, [f64; N_JOINTS], Option<[f64; N_JOINTS]>)> = None;
+    for &(k, q) in answers.iter().filter(|(k, _)| *k >= from) {
+        for j in 0..N_JOINTS {
+            if q[j].abs() > c.bound(j) + dq {
+                return Err(format!("cycle {k}: joint {j} at {} beyond the bound", q[j]));
+            }
+        }
+        let mut v_now = None;
+        if let Some((kp, qp, vp)) = prev.filter(|p| p.0 + 1 == k) {
+            let _ = kp;
+            let v: [f64; N_JOINTS] = std::array::from_fn(|j| q[j] - qp[j]);
+            for j in 0..N_JOINTS {
+                if v[j].abs() > c.limits.vel[j] * T + dv {
+                    return Err(format!("cycle {k}: joint {j} velocity {}", v[j] / T));
+                }
+                if let Some(vp) = vp {
+                    if (v[j] - vp[j]).abs() > c.limits.acc[j] * T * T + da {
+                        return Err(format!(
+                            "cycle {k}: joint {j} acceleration {}",
+                            (v[j] - vp[j]) / (T * T)
+                        ));
+                    }
+                }
+            }
+            v_now = Some(v);
+        }
+        prev = Some((k, q, v_now));
+    }
+    Ok(())
+}
+
+const HOME: [f64; N_JOINTS] = [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0];
+
+/// A smooth motion around the simulator's start posture.
+fn wave(t: f64) -> ([f64; 7], [f64; 7]) {
+    let w = 2.0;
+    let s = t - T0;
+    let q = std::array::from_fn(|j| HOME[j] + 0.2 * (w * s).sin() * (j as f64 * 0.3 + 0.5));
+    let qd = std::array::from_fn(|j| 0.2 * w * (w * s).cos() * (j as f64 * 0.3 + 0.5));
+    (q, qd)
+}
+
+#[test]
+fn mirrors_in_monitor_mode_then_reaches_command_mode_and_holds() {
+    let mut l = Loop::new(BridgeConfig::default());
+    l.cycles(30);
+    assert_eq!(l.sim.state(), State::Monitor);
+    assert!(l.commanded.is_empty(), "no target before command mode");
+    assert!(l.core.status().requesting);
+    l.cycles(100);
+    assert_eq!(l.sim.state(), State::Command);
+    assert!(l.core.status().krl_ack);
+    // No plan: holds where it is.
+    assert_eq!(l.core.status().activity, Activity::Holding);
+    let (_, last) = l.commanded.last().unwrap();
+    for j in 0..N_JOINTS {
+        assert!((last[j] - HOME[j]).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn tracks_a_plan_and_stops_at_its_end_within_the_acceleration_limits() {
+    let mut l = Loop::new(BridgeConfig::default());
+    l.cycles(100);
+    let start = l.k;
+    // Plans of 1 s horizon every 20 ms for 3 s, then none.
+    for i in 0..150 {
+        let t = l.now();
+        l.offer(&plan(i + 1, t, 26, 0.04, wave));
+        l.cycles(10);
+    }
+    let cut = l.k;
+    l.cycles(1500);
+    // Tracking: the measured arm vs the plan at the same robot time, once joined.
+    let mut worst: f64 = 0.0;
+    for k in (start + 200)..cut {
+        let (q, _) = wave(T0 + k as f64 * T);
+        for j in 0..N_JOINTS {
+            worst = worst.max((l.measured[k][j] - q[j]).abs());
+        }
+    }
+    println!("tracking error (measured - plan): max {:.2e} rad", worst);
+    assert!(worst < 2e-3, "tracking error {worst}");
+    // After the cut the last plan runs out ~1 s later; then a stop within the limits and a hold.
+    assert_eq!(l.core.status().activity, Activity::Holding);
+    let c = l.core.config().safety;
+    check_limits(&l.in_command, 0, &c).unwrap();
+    assert!(l.sim.qd().iter().all(|v| v.abs() < 1e-3), "at rest");
+    assert_eq!(l.sim.counters().faults, 0);
+}
+
+#[test]
+fn link_loss_stops_commanding_and_restarts_from_the_controllers_position() {
+    let mut l = Loop::new(BridgeConfig::default());
+    l.cycles(100);
+    let t = l.now();
+    l.offer(&plan(1, t, 100, 0.04, wave));
+    l.cycles(200);
+    assert_eq!(l.core.status().activity, Activity::Tracking);
+    // Silence longer than the link timeout (the controller is not cycled).
+    l.core.link_lost();
+    assert!(!l.core.status().link_up);
+    assert_eq!(l.core.status().counters.link_losses, 1);
+    // Three lost answers in a row: the controller falls back, the bridge mirrors.
+    for _ in 0..4 {
+        l.cycle(false);
+    }
+    l.cycles(5);
+    assert_eq!(l.sim.state(), State::Monitor);
+    assert_eq!(l.core.status().activity, Activity::Mirroring);
+    assert_eq!(l.sim.counters().faults, 1);
+}
+
+#[test]
+fn shutdown_brakes_then_releases_command_mode() {
+    let mut l = Loop::new(BridgeConfig::default());
+    l.cycles(100);
+    let t = l.now();
+    l.offer(&plan(1, t, 100, 0.04, wave));
+    l.cycles(300);
+    l.core.begin_shutdown();
+    let mut n = 0;
+    while !l.core.shutdown_complete() && n < 2000 {
+        l.cycle(true);
+        n += 1;
+    }
+    assert!(l.core.shutdown_complete());
+    assert_eq!(l.sim.state(), State::Monitor);
+    assert_eq!(l.sim.counters().faults, 0);
+    assert!(l.sim.qd().iter().all(|v| v.abs() < 0.05), "{:?}", l.sim.qd());
+}
+
+#[test]
+fn malformed_datagrams_are_dropped_and_counted() {
+    let mut core = BridgeCore::new(BridgeConfig::default()).unwrap();
+    let mut sim = SimController::new(SimConfig::default()).unwrap();
+    let good = sim.cycle(0.0, &[]).unwrap().datagram;
+    assert!(core.on_datagram(&good[..100], 0.0).is_err());
+    let mut wrong_id = good;
+    wrong_id[6] = 0x05;
+    assert!(core.on_datagram(&wrong_id, 0.0).is_err());
+    let mut nan = good;
+    nan[216..220].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert!(core.on_datagram(&nan, 0.0).is_err());
+    assert!(core.on_datagram(&good, 0.0).is_ok());
+    let c = core.status().counters;
+    assert_eq!(c.dropped(FriErrorKind::WrongSize), 1);
+    assert_eq!(c.dropped(FriErrorKind::WrongDatagramId), 1);
+    assert_eq!(c.dropped(FriErrorKind::NonFinite), 1);
+    assert_eq!((c.total_dropped(), c.answers), (3, 1));
+    // A duplicate is answered but advances nothing.
+    assert!(core.on_datagram(&good, 0.001).is_ok());
+    assert_eq!(core.status().counters.duplicates, 1);
+}
+
+#[test]
+fn bad_configurations_are_refused() {
+    let bad = [
+        BridgeConfig {
+            lead_cycles: f64::NAN,
+            ..BridgeConfig::default()
+        },
+        BridgeConfig {
+            link_timeout_s: 0.0,
+            ..BridgeConfig::default()
+        },
+        BridgeConfig {
+            safety: SafetyConfig {
+                cycle_time: 1.0,
+                ..SafetyConfig::default()
+            },
+            ..BridgeConfig::default()
+        },
+    ];
+    for c in bad {
+        assert!(BridgeCore::new(c).is_err());
+    }
+}
+
+mod adversarial_plans {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// One plan a hostile or broken service might send.
+    #[derive(Clone, Debug)]
+    struct Offer {
+        /// Cycles to run before offering it.
+        wait: usize,
+        seq_step: i8,
+        start_shift_s: f64,
+        dt: f64,
+        n: usize,
+        /// Centre of the plan per joint, as a fraction of the position limit (beyond ±1 is out of
+        /// the limits), and the amplitude (rad) of a fast wobble about it.
+        centre: [f64; N_JOINTS],
+        wobble: f64,
+        qd: f64,
+        poison: u8,
+        offset_s: f64,
+        garbage: bool,
+    }
+
+    fn offers() -> impl Strategy<Value = Vec<Offer>> {
+        let shift = prop_oneof![
+            4 => Just(0.0),
+            4 => -0.1..0.1f64,
+            1 => Just(-10.0),
+            1 => Just(3.0),
+            1 => Just(100.0),
+            1 => Just(-0.99)
+        ];
+        let dt = prop_oneof![
+            4 => Just(0.04),
+            1 => Just(0.0),
+            1 => Just(1e-4),
+            4 => 0.001..0.5f64,
+            1 => Just(-0.01)
+        ];
+        let offset = prop_oneof![
+            8 => Just(0.0),
+            2 => -1.0..1.0f64,
+            1 => Just(f64::NAN),
+            1 => Just(1e300),
+        ];
+        let one = (
+            (1usize..60, prop_oneof![1 => -1i8..=0, 5 => 1i8..4], shift, dt, 0usize..40),
+            prop::array::uniform7(prop_oneof![8 => -1.0..1.0f64, 1 => -1.05..1.05f64]),
+            (0.0..0.3f64, -30.0..30.0f64, any::<u8>(), offset, prop::bool::weighted(0.05)),
+        )
+            .prop_map(
+                |((wait, seq_step, start_shift_s, dt, n), centre, (wobble, qd, poison, offset_s, garbage))| {
+                    Offer {
+                        wait,
+                        seq_step,
+                        start_shift_s,
+                        dt,
+                        n,
+                        centre,
+                        wobble,
+                        qd,
+                        poison,
+                        offset_s,
+                        garbage,
+                    }
+                },
+            );
+        prop::collection::vec(one, 5..40)
+    }
+
+    fn build(o: &Offer, seq: u64, now: f64) -> Vec<u8> {
+        if o.garbage {
+            return vec![o.poison; usize::from(o.poison)];
+        }
+        let t0 = now + o.start_shift_s;
+        let limits = control_core::lwr::JointLimits::conservative();
+        let mut p = plan(seq, t0, o.n, o.dt, |t| {
+            let s = (t - t0) * 7.0;
+            let q = std::array::from_fn(|j| o.centre[j] * limits.pos[j] + o.wobble * s.sin());
+            (q, [o.qd; N_JOINTS])
+        });
+        p.robot_clock_offset_s = o.offset_s;
+        let j = usize::from(o.poison % 7);
+        match (o.poison / 7) % 24 {
+            0 if o.n > 0 => p.points[0].q[j] = f64::NAN,
+            1 if o.n > 1 => p.points[o.n - 1].qd[j] = f64::INFINITY,
+            2 if o.n > 0 => {
+                p.points[0].q.pop();
+            }
+            3 if o.n > 0 => p.points[0].qd.push(0.0),
+            _ => {}
+        }
+        p.encode_to_vec()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        /// Whatever the plans, every command is inside the position bound, its per-cycle
+        /// velocity and acceleration inside the limits, and the controller never faults.
+        #[test]
+        fn no_plan_sequence_breaks_the_limits(offers in offers()) {
+            let mut l = Loop::new(BridgeConfig::default());
+            l.cycles(100);
+            let mut seq: i64 = 10;
+            for o in &offers {
+                seq = (seq + i64::from(o.seq_step)).max(0);
+                let now = l.now();
+                let _ = l.core.offer_plan_bytes(&build(o, seq as u64, now), now);
+                l.cycles(o.wait * 5);
+            }
+            l.cycles(600);
+            let c = l.core.config().safety;
+            let checked = check_limits(&l.in_command, 0, &c);
+            prop_assert!(checked.is_ok(), "{:?}", checked);
+            prop_assert_eq!(l.sim.counters().faults, 0);
+            prop_assert!(!l.commanded.is_empty());
+        }
+    }
+}
+
+mod raw_demands {
+    use super::*;
+    use proptest::prelude::*;
+    use robot_bridge::safety::{Demand, SafetyFilter};
+
+    fn value() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            8 => -3.5..3.5f64,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(-1e300),
+            1 => any::<f64>(),
+        ]
+    }
+
+    fn demand() -> impl Strategy<Value = Demand> {
+        prop_oneof![
+            8 => (prop::array::uniform7(value()), prop::array::uniform7(value()))
+                .prop_map(|(q, qd)| Demand::Track { q, qd }),
+            1 => Just(Demand::Stop),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The safety layer alone, on raw demands held for random durations (jumps, NaN,
+        /// infinities, out-of-limit targets): every output is finite and inside the limits.
+        #[test]
+        fn any_demand_sequence_stays_inside_the_limits(
+            start in prop::array::uniform7(-2.0..2.0f64),
+            demands in prop::collection::vec((demand(), 1usize..200), 1..30),
+        ) {
+            let c = SafetyConfig::default();
+            let mut f = SafetyFilter::new(c, c.limits.clamp_position(&start, c.position_margin)).unwrap();
+            let mut answers = vec![(0usize, f.q())];
+            for (d, hold) in &demands {
+                for _ in 0..*hold {
+                    let s = f.step(d);
+                    prop_assert!(s.q.iter().chain(&s.v).all(|x| x.is_finite()));
+                    answers.push((answers.len(), s.q));
+                }
+            }
+            let checked = check_limits(&answers, 0, &c);
+            prop_assert!(checked.is_ok(), "{:?}", checked);
+        }
+    }
+}
