@@ -23,7 +23,10 @@
 //!
 //! The KRL request for command mode is sent in every answer while the bridge wants it; a
 //! shutdown first stops the robot ([`crate::safety::Demand::Stop`]), then withdraws the
-//! request, and is complete once the controller reports monitor mode.
+//! request, and is complete once the controller reports monitor mode. When the controller
+//! forces monitor mode (bad timing, a limit), the bridge withdraws the request, which
+//! acknowledges the fault, and asks again after `rearm_delay_s`; the robot then restarts from
+//! rest where the controller stopped it.
 //!
 //! Contract: pure and deterministic; no input makes it panic or command outside the limits.
 
@@ -31,9 +34,9 @@ use control_core::lwr::N_JOINTS;
 use control_core::CoreResult;
 
 use crate::fri::{
-    build_reply, commands_allowed, decode_measurement, encode_command, CmdFlags, Command,
-    FriError, FriErrorKind, InterfaceStatistics, KrlRequest, Measurement, Quality, RemoteState,
-    ReplyIntent, State, COMMAND_SIZE,
+    build_reply, commands_allowed, decode_measurement, encode_command, CmdFlags, Command, FriError,
+    FriErrorKind, InterfaceStatistics, KrlRequest, Measurement, Quality, RemoteState, ReplyIntent,
+    State, COMMAND_SIZE,
 };
 use crate::plan::{PlanConfig, PlanCounters, PlanEcho, PlanPlayer, PlanRejection};
 use crate::safety::{Demand, Joints, SafetyConfig, SafetyFilter};
@@ -63,6 +66,9 @@ pub struct BridgeConfig {
     /// Joint stiffness (Nm/rad) and damping sent (used in joint impedance mode).
     pub jnt_stiffness: [f32; N_JOINTS],
     pub jnt_damping: [f32; N_JOINTS],
+    /// After the controller forces monitor mode, withdraw the request (acknowledging the fault)
+    /// for this long (s), then ask again; `None` never asks again.
+    pub rearm_delay_s: Option<f64>,
 }
 
 impl Default for BridgeConfig {
@@ -78,6 +84,7 @@ impl Default for BridgeConfig {
             clock_resync_s: 0.02,
             jnt_stiffness: [1000.0; N_JOINTS],
             jnt_damping: [0.7; N_JOINTS],
+            rearm_delay_s: Some(1.0),
         }
     }
 }
@@ -93,6 +100,9 @@ impl BridgeConfig {
         in_range("clock_resync_s", self.clock_resync_s, 1e-4, 1.0)?;
         in_range("max_lead_s", self.plan.max_lead_s, 0.0, 3600.0)?;
         in_range("restart_gap_s", self.plan.restart_gap_s, 0.0, 3600.0)?;
+        if let Some(d) = self.rearm_delay_s {
+            in_range("rearm_delay_s", d, 0.0, 3600.0)?;
+        }
         let f = |x: &[f32; N_JOINTS]| x.map(f64::from);
         all_finite("jnt_stiffness", &f(&self.jnt_stiffness))?;
         all_finite("jnt_damping", &f(&self.jnt_damping))?;
@@ -137,6 +147,9 @@ pub struct BridgeCounters {
     pub clamped_targets: u64,
     /// Cycles where a velocity, acceleration or braking bound was active.
     pub limited_cycles: u64,
+    /// Times the controller left command mode while the bridge still asked for it (a forced
+    /// fallback: bad timing or a limit).
+    pub fallbacks: u64,
 }
 
 impl BridgeCounters {
@@ -209,6 +222,8 @@ pub struct BridgeCore {
     last_rx: Option<f64>,
     last_reply: Option<Command>,
     shutting_down: bool,
+    /// After a fallback: the request is withdrawn until this robot time.
+    withdrawn_until: Option<f64>,
     status: BridgeStatus,
 }
 
@@ -228,6 +243,7 @@ impl BridgeCore {
             last_rx: None,
             last_reply: None,
             shutting_down: false,
+            withdrawn_until: None,
             status: BridgeStatus {
                 requesting: true,
                 cycle_time_s: config.safety.cycle_time,
@@ -319,7 +335,7 @@ impl BridgeCore {
         };
         let silent = self
             .last_rx
-            .is_some_and(|t| !(now_r - t <= self.config.link_timeout_s));
+            .is_some_and(|t| now_r - t > self.config.link_timeout_s || (now_r - t).is_nan());
         if silent || !now_r.is_finite() {
             self.link_lost();
         }
@@ -366,9 +382,23 @@ impl BridgeCore {
             None
         };
 
+        // A forced fallback (command mode lost while asked for): withdraw, which acknowledges the
+        // fault, and ask again after the re-arm delay.
+        let was_command = self.status.link_up && self.status.fri_state == State::Command;
+        if was_command && m.intf.state != State::Command && self.status.requesting {
+            self.status.counters.fallbacks += 1;
+            self.withdrawn_until = Some(self.config.rearm_delay_s.map_or(f64::INFINITY, |d| t + d));
+        }
+        if self.withdrawn_until.is_some_and(|until| t >= until) {
+            self.withdrawn_until = None;
+        }
         // While shutting down, keep command mode only as long as the robot is still braking.
-        self.status.requesting = !self.shutting_down
-            || matches!(self.status.activity, Activity::Tracking | Activity::Stopping);
+        self.status.requesting = self.withdrawn_until.is_none()
+            && (!self.shutting_down
+                || matches!(
+                    self.status.activity,
+                    Activity::Tracking | Activity::Stopping
+                ));
         let intent = ReplyIntent {
             request_command_mode: self.status.requesting,
             cmd_flags: self.config.cmd_flags,

@@ -26,13 +26,16 @@ use crate::sim::{Answer, SimConfig, SimController, SimCounters, TimingStatistics
 /// A plan as received: payload and robot time of receipt.
 pub type PlanBytes = (Vec<u8>, f64);
 
+/// Where the FRI thread hands its status (called on the FRI thread: must not block).
+pub type StatusSink = Box<dyn FnMut(&BridgeStatus, &LatencyStats) + Send>;
+
 /// Longest graceful shutdown of the FRI link.
 const SHUTDOWN_TIMEOUT: Duration = Duration::from_secs(2);
 /// Receive buffer: larger than any FRI datagram, so that oversized ones are seen (and dropped).
 const RX_BUFFER: usize = 2048;
 
 /// Answer latency (measurement received → answer sent) seen by the FRI thread.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct LatencyStats {
     pub count: u64,
     pub mean_s: f64,
@@ -41,6 +44,8 @@ pub struct LatencyStats {
     pub over_100us: u64,
     pub over_500us: u64,
     pub over_1ms: u64,
+    /// Wall clock ([`now_s`]) of the answers slower than 500 µs (the first 10 000).
+    pub slow_at: Vec<f64>,
 }
 
 impl LatencyStats {
@@ -51,6 +56,9 @@ impl LatencyStats {
         self.over_100us += u64::from(s > 1e-4);
         self.over_500us += u64::from(s > 5e-4);
         self.over_1ms += u64::from(s > 1e-3);
+        if s > 5e-4 && self.slow_at.len() < 10_000 {
+            self.slow_at.push(now_s());
+        }
     }
 }
 
@@ -71,13 +79,15 @@ pub struct FriLink {
 impl FriLink {
     /// Runs `core` on `socket` (bound to the remote's FRI address). Plans are taken from `plans`;
     /// `on_status` gets the core's status every `status_every` measurements (and every idle
-    /// receive timeout), from the FRI thread: it must not block.
+    /// receive timeout), from the FRI thread: it must not block. With `rt_priority` the thread
+    /// asks for real-time scheduling (see [`set_realtime_priority`]; a refusal is logged).
     pub fn spawn(
         socket: UdpSocket,
         core: BridgeCore,
         plans: Receiver<PlanBytes>,
         status_every: u32,
-        on_status: Box<dyn FnMut(&BridgeStatus, &LatencyStats) + Send>,
+        rt_priority: Option<i32>,
+        on_status: StatusSink,
     ) -> std::io::Result<Self> {
         let timeout = Duration::from_secs_f64(core.config().link_timeout_s);
         socket.set_read_timeout(Some(timeout.min(Duration::from_millis(10))))?;
@@ -87,6 +97,7 @@ impl FriLink {
         let handle = std::thread::Builder::new()
             .name("fri-link".into())
             .spawn(move || {
+                apply_priority("fri-link", rt_priority);
                 fri_loop(
                     socket,
                     core,
@@ -129,7 +140,7 @@ fn fri_loop(
     mut core: BridgeCore,
     plans: Receiver<PlanBytes>,
     status_every: u32,
-    mut on_status: Box<dyn FnMut(&BridgeStatus, &LatencyStats) + Send>,
+    mut on_status: StatusSink,
     stop: &AtomicBool,
     link_timeout: Duration,
 ) -> LinkReport {
@@ -193,6 +204,10 @@ pub struct SimSample {
     pub t_s: f64,
     pub state: State,
     pub quality: Quality,
+    /// This cycle took an answer in time (otherwise the controller extrapolated or held).
+    pub answered: bool,
+    /// How late this cycle started after its slot (s): the simulator's own scheduling.
+    pub late_s: f64,
     /// Joint positions and velocities of the simulated arm.
     pub q: [f64; LBR_MNJ],
     pub qd: [f64; LBR_MNJ],
@@ -237,8 +252,14 @@ pub struct SimLink {
 impl SimLink {
     /// Starts a controller with `config` on a loopback socket of its own, sending its
     /// measurements to `remote` every `config.cycle_time` by its own clock. With `log`, every
-    /// cycle is kept for [`SimLink::stop`].
-    pub fn spawn(config: SimConfig, remote: SocketAddr, log: bool) -> std::io::Result<Self> {
+    /// cycle is kept for [`SimLink::stop`]; with `rt_priority` its threads ask for real-time
+    /// scheduling (as a real controller has).
+    pub fn spawn(
+        config: SimConfig,
+        remote: SocketAddr,
+        log: bool,
+        rt_priority: Option<i32>,
+    ) -> std::io::Result<Self> {
         let sim = SimController::new(config)
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
         let socket = UdpSocket::bind(("127.0.0.1", 0))?;
@@ -248,7 +269,10 @@ impl SimLink {
         let (flag, out) = (stop.clone(), shared.clone());
         let handle = std::thread::Builder::new()
             .name("fri-sim".into())
-            .spawn(move || sim_loop(sim, socket, remote, log, &flag, &out))?;
+            .spawn(move || {
+                apply_priority("fri-sim", rt_priority);
+                sim_loop(sim, socket, remote, log, rt_priority, &flag, &out)
+            })?;
         Ok(Self {
             stop,
             handle,
@@ -278,24 +302,60 @@ impl SimLink {
     }
 }
 
+/// An answer as received by the simulated controller: bytes, length, arrival (s since start).
+type Received = ([u8; RX_BUFFER], usize, f64);
+
+/// Receives answers on its own thread, so that arrival times are taken when the datagram comes
+/// (a cycle thread waiting with a socket timeout would see jiffy-sized timeouts).
+fn spawn_receiver(
+    socket: UdpSocket,
+    start: Instant,
+    inbox: Arc<Mutex<Vec<Received>>>,
+    stop: Arc<AtomicBool>,
+    rt_priority: Option<i32>,
+) -> std::io::Result<JoinHandle<()>> {
+    socket.set_read_timeout(Some(Duration::from_millis(20)))?;
+    std::thread::Builder::new()
+        .name("fri-sim-rx".into())
+        .spawn(move || {
+            apply_priority("fri-sim-rx", rt_priority);
+            let mut b = [0u8; RX_BUFFER];
+            while !stop.load(Ordering::Relaxed) {
+                if let Ok((len, _)) = socket.recv_from(&mut b) {
+                    let arrival = start.elapsed().as_secs_f64();
+                    if let Ok(mut q) = inbox.lock() {
+                        if q.len() < 64 {
+                            q.push((b, len, arrival));
+                        }
+                    }
+                }
+            }
+        })
+}
+
 fn sim_loop(
     mut sim: SimController,
     socket: UdpSocket,
     remote: SocketAddr,
     log: bool,
+    rt_priority: Option<i32>,
     stop: &AtomicBool,
     shared: &Mutex<SimSnapshot>,
 ) -> SimReport {
     let period = Duration::from_secs_f64(sim.config().cycle_time);
     let start = Instant::now();
+    let inbox: Arc<Mutex<Vec<Received>>> = Arc::default();
+    let rx_stop = Arc::new(AtomicBool::new(false));
+    let receiver = socket
+        .try_clone()
+        .and_then(|s| spawn_receiver(s, start, inbox.clone(), rx_stop.clone(), rt_priority));
     let mut k: u32 = 0;
-    let mut inbox: Vec<([u8; RX_BUFFER], usize, f64)> = Vec::new();
+    let mut taken: Vec<Received> = Vec::new();
     let mut samples = Vec::new();
     let mut snap = SimSnapshot::default();
     let mut last_now = -1.0;
     while !stop.load(Ordering::Relaxed) {
-        let now_i = Instant::now();
-        let mut now = now_i.duration_since(start).as_secs_f64();
+        let mut now = start.elapsed().as_secs_f64();
         if now <= last_now {
             now = last_now + 1e-9; // the controller's cycle times must increase
         }
@@ -305,13 +365,18 @@ fn sim_loop(
             snap.overruns += 1;
             k = (now / period.as_secs_f64()) as u32; // skip the missed slots
         }
-        let answers: Vec<Answer> = inbox
+        taken.clear();
+        if let Ok(mut q) = inbox.lock() {
+            std::mem::swap(&mut *q, &mut taken);
+        }
+        let answers: Vec<Answer> = taken
             .iter()
             .map(|(b, len, arrival)| Answer {
                 bytes: &b[..*len],
                 arrival: arrival.min(now),
             })
             .collect();
+        let in_time = sim.counters().in_time;
         if let Ok(out) = sim.cycle(now, &answers) {
             let _ = socket.send_to(&out.datagram, remote);
             let wall = now_s();
@@ -323,6 +388,8 @@ fn sim_loop(
                     t_s: wall,
                     state: sim.state(),
                     quality: sim.quality(),
+                    answered: sim.counters().in_time > in_time,
+                    late_s: late,
                     q: sim.q(),
                     qd: sim.qd(),
                     reference: sim.reference(),
@@ -330,7 +397,6 @@ fn sim_loop(
             }
         }
         drop(answers);
-        inbox.clear();
         last_now = now;
         snap.cycles += 1;
         snap.state = sim.state();
@@ -345,24 +411,14 @@ fn sim_loop(
             }
         }
         k += 1;
-        let deadline = start + period * k;
-        // Collect answers until the next cycle.
-        loop {
-            let now = Instant::now();
-            let Some(left) = deadline.checked_duration_since(now).filter(|d| !d.is_zero()) else {
-                break;
-            };
-            if socket.set_read_timeout(Some(left)).is_err() {
-                break;
-            }
-            let mut b = [0u8; RX_BUFFER];
-            if let Ok((len, _)) = socket.recv_from(&mut b) {
-                let arrival = Instant::now().duration_since(start).as_secs_f64();
-                if inbox.len() < 64 {
-                    inbox.push((b, len, arrival));
-                }
-            }
+        // Sleep to the next cycle (high-resolution timer; answers are collected meanwhile).
+        if let Some(left) = (start + period * k).checked_duration_since(Instant::now()) {
+            std::thread::sleep(left);
         }
+    }
+    rx_stop.store(true, Ordering::Relaxed);
+    if let Ok(r) = receiver {
+        let _ = r.join();
     }
     if let Ok(mut s) = shared.lock() {
         s.clone_from(&snap);
@@ -370,5 +426,70 @@ fn sim_loop(
     SimReport {
         snapshot: snap,
         log: samples,
+    }
+}
+
+fn apply_priority(thread: &str, priority: Option<i32>) {
+    if let Some(p) = priority {
+        match set_realtime_priority(p) {
+            Ok(()) => tracing::debug!(thread, priority = p, "real-time scheduling"),
+            Err(e) => tracing::warn!(thread, priority = p, "no real-time scheduling: {e}"),
+        }
+    }
+}
+
+/// Puts the calling thread under `SCHED_FIFO` with `priority` (1–99), as FRI remotes are usually
+/// run: a 2 ms cycle on a loaded machine otherwise loses answers to the scheduler. Needs
+/// `CAP_SYS_NICE` (or root); an error otherwise. Linux only (elsewhere `Unsupported`).
+pub fn set_realtime_priority(priority: i32) -> std::io::Result<()> {
+    if !(1..=99).contains(&priority) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("real-time priority {priority} is outside 1-99"),
+        ));
+    }
+    rt::set_fifo(priority)
+}
+
+#[cfg(target_os = "linux")]
+mod rt {
+    use std::os::raw::{c_int, c_ulong};
+
+    #[repr(C)]
+    struct SchedParam {
+        sched_priority: c_int,
+    }
+
+    const SCHED_FIFO: c_int = 1;
+
+    extern "C" {
+        fn pthread_self() -> c_ulong;
+        fn pthread_setschedparam(thread: c_ulong, policy: c_int, param: *const SchedParam)
+            -> c_int;
+    }
+
+    pub(super) fn set_fifo(priority: i32) -> std::io::Result<()> {
+        let param = SchedParam {
+            sched_priority: priority,
+        };
+        // SAFETY: glibc's pthread_self has no preconditions; pthread_setschedparam reads one
+        // sched_param through a pointer to a live, properly laid out value (pthread_t is an
+        // unsigned long on Linux).
+        let rc = unsafe { pthread_setschedparam(pthread_self(), SCHED_FIFO, &param) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::from_raw_os_error(rc))
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+mod rt {
+    pub(super) fn set_fifo(_priority: i32) -> std::io::Result<()> {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "real-time scheduling is only implemented for Linux",
+        ))
     }
 }

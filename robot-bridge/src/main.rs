@@ -72,6 +72,10 @@ struct Cli {
     /// Period (ms) of the bridge status.
     #[arg(long, default_value_t = 500)]
     status_period_ms: u64,
+    /// Run the FRI thread (and the simulated controller) under SCHED_FIFO with this priority
+    /// (1-99; needs CAP_SYS_NICE). Recommended at a 2 ms cycle.
+    #[arg(long, value_name = "1-99")]
+    rt_priority: Option<i32>,
     /// Stop gracefully after this many seconds (demos, tests); default: run until signalled.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -107,6 +111,11 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
     }
     if cli.state_every == 0 || cli.status_period_ms == 0 {
         return Err("--state-every and --status-period-ms must be positive".into());
+    }
+    if let Some(p) = cli.rt_priority {
+        if !(1..=99).contains(&p) {
+            return Err(format!("--rt-priority {p} is outside 1-99"));
+        }
     }
     if let Some(d) = cli.duration_s {
         if !(d.is_finite() && d > 0.0) {
@@ -146,7 +155,7 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
             };
             sim.validate()
                 .map_err(|e| format!("simulated controller: {e}"))?;
-            FriTarget::Sim(sim)
+            FriTarget::Sim(Box::new(sim))
         }
         _ => return Err("give exactly one of --fri ADDR:PORT and --sim".into()),
     };
@@ -165,6 +174,7 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
         core,
         state_every: cli.state_every,
         status_period: Duration::from_millis(cli.status_period_ms),
+        rt_priority: cli.rt_priority,
     })
 }
 

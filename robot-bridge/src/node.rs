@@ -30,7 +30,7 @@ pub enum FriTarget {
     /// A real controller: listen on this address (the controller sends to it).
     Robot(SocketAddr),
     /// The built-in simulated controller on loopback.
-    Sim(SimConfig),
+    Sim(Box<SimConfig>),
 }
 
 /// Everything the node needs.
@@ -44,6 +44,8 @@ pub struct NodeOptions {
     pub state_every: u32,
     /// Period of the bridge status and the counter log.
     pub status_period: Duration,
+    /// Real-time (`SCHED_FIFO`) priority of the FRI thread (and of the simulated controller).
+    pub rt_priority: Option<i32>,
 }
 
 /// Why the node could not run.
@@ -125,17 +127,27 @@ pub async fn run(
         FriTarget::Robot(addr) => (UdpSocket::bind(addr).map_err(NodeError::Io)?, None),
         FriTarget::Sim(c) => (
             UdpSocket::bind(("127.0.0.1", 0)).map_err(NodeError::Io)?,
-            Some(*c),
+            Some(**c),
         ),
     };
     let (status_tx, mut status_rx) = tokio::sync::mpsc::channel::<BridgeStatus>(16);
     let on_status = Box::new(move |s: &BridgeStatus, _: &LatencyStats| {
         let _ = status_tx.try_send(s.clone()); // a full channel skips a state, never blocks
     });
-    let link = FriLink::spawn(socket, core, plan_rx, options.state_every, on_status)
-        .map_err(NodeError::Io)?;
+    let link = FriLink::spawn(
+        socket,
+        core,
+        plan_rx,
+        options.state_every,
+        options.rt_priority,
+        on_status,
+    )
+    .map_err(NodeError::Io)?;
     let sim = match sim_config {
-        Some(c) => Some(SimLink::spawn(c, link.local_addr(), false).map_err(NodeError::Io)?),
+        Some(c) => Some(
+            SimLink::spawn(c, link.local_addr(), false, options.rt_priority)
+                .map_err(NodeError::Io)?,
+        ),
         None => None,
     };
     tracing::info!(
@@ -181,7 +193,11 @@ pub async fn run(
         .await
         .map_err(zerr)?;
     let sim_report = match sim {
-        Some(s) => Some(tokio::task::spawn_blocking(move || s.stop()).await.map_err(zerr)?),
+        Some(s) => Some(
+            tokio::task::spawn_blocking(move || s.stop())
+                .await
+                .map_err(zerr)?,
+        ),
         None => None,
     };
     drop(subscriber);
@@ -221,4 +237,3 @@ pub fn joint_state(s: &BridgeStatus, sender: &str, seq: u64) -> JointState {
         board: None,
     }
 }
-

@@ -257,7 +257,11 @@ impl PlanPlayer {
 
     /// What to do for robot time `t_r` (see the module docs).
     pub fn demand(&mut self, t_r: f64) -> Demand {
-        if self.pending.as_ref().is_some_and(|p| p.start_robot_s() <= t_r) {
+        if self
+            .pending
+            .as_ref()
+            .is_some_and(|p| p.start_robot_s() <= t_r)
+        {
             self.current = self.pending.take();
         }
         match &self.current {
@@ -338,7 +342,13 @@ impl PlanPlayer {
             if trajectory.times.last().is_some_and(|&t| p.t_s <= t) {
                 return Err(PlanRejection::NotIncreasing);
             }
-            if self.config.limits.position_headroom(&q).iter().any(|h| *h < 0.0) {
+            if self
+                .config
+                .limits
+                .position_headroom(&q)
+                .iter()
+                .any(|h| *h < 0.0)
+            {
                 return Err(PlanRejection::OutOfLimits);
             }
             trajectory.times.push(p.t_s);
@@ -352,10 +362,11 @@ impl PlanPlayer {
             trajectory,
         };
         // Robot-time checks, on the sums (an absurd offset makes them fail, not overflow).
-        if !(valid.end_robot_s() >= now_r) {
+        if valid.end_robot_s() < now_r || valid.end_robot_s().is_nan() {
             return Err(PlanRejection::Stale);
         }
-        if !(valid.start_robot_s() <= now_r + self.config.max_lead_s) {
+        let latest = now_r + self.config.max_lead_s;
+        if valid.start_robot_s() > latest || valid.start_robot_s().is_nan() {
             return Err(PlanRejection::TooFarAhead);
         }
         Ok(valid)
@@ -435,15 +446,30 @@ mod tests {
             plan(6, &[0.0, 1.0], |_| 0.0, f64::INFINITY),
             PlanRejection::NonFinite,
         ));
-        cases.push((plan(6, &[1.0, 1.0], |_| 0.0, 0.0), PlanRejection::NotIncreasing));
-        cases.push((plan(6, &[0.0, 1.0], |_| 3.5, 0.0), PlanRejection::OutOfLimits));
+        cases.push((
+            plan(6, &[1.0, 1.0], |_| 0.0, 0.0),
+            PlanRejection::NotIncreasing,
+        ));
+        cases.push((
+            plan(6, &[0.0, 1.0], |_| 3.5, 0.0),
+            PlanRejection::OutOfLimits,
+        ));
         cases.push((plan(6, &[-5.0, -1.0], |_| 0.0, 0.0), PlanRejection::Stale));
-        cases.push((plan(6, &[9.0, 10.0], |_| 0.0, 0.0), PlanRejection::TooFarAhead));
-        cases.push((plan(5, &[0.0, 1.0], |_| 0.0, 0.0), PlanRejection::OutOfOrder));
+        cases.push((
+            plan(6, &[9.0, 10.0], |_| 0.0, 0.0),
+            PlanRejection::TooFarAhead,
+        ));
+        cases.push((
+            plan(5, &[0.0, 1.0], |_| 0.0, 0.0),
+            PlanRejection::OutOfOrder,
+        ));
         for (m, why) in &cases {
             assert_eq!(p.offer(m, 0.0), Err(*why));
         }
-        assert_eq!(p.offer_bytes(&[0xff, 0xff, 0xff], 0.0), Err(PlanRejection::Decode));
+        assert_eq!(
+            p.offer_bytes(&[0xff, 0xff, 0xff], 0.0),
+            Err(PlanRejection::Decode)
+        );
         let c = p.counters();
         assert_eq!(c.accepted, 1);
         assert_eq!(c.total_rejected(), cases.len() as u64 + 1);

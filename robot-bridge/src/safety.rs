@@ -233,6 +233,7 @@ mod tests {
     }
 
     /// Runs `n` cycles and checks the per-cycle limits; returns the positions.
+    #[allow(clippy::needless_range_loop)] // joint-wise checks read three arrays
     fn run(f: &mut SafetyFilter, n: usize, demand: impl Fn(usize) -> Demand) -> Vec<Joints> {
         let c = *f.config();
         let mut out = vec![f.q()];
@@ -243,7 +244,10 @@ mod tests {
                 let v = (s.q[j] - out.last().unwrap()[j]) / T;
                 assert!(s.q[j].abs() <= c.bound(j) + 1e-12, "position, joint {j}");
                 assert!(v.abs() <= c.limits.vel[j] * (1.0 + 1e-9), "velocity");
-                assert!((v - v_prev[j]).abs() / T <= c.limits.acc[j] * (1.0 + 1e-6), "acc");
+                assert!(
+                    (v - v_prev[j]).abs() / T <= c.limits.acc[j] * (1.0 + 1e-6),
+                    "acc"
+                );
             }
             v_prev = s.v;
             out.push(s.q);
@@ -312,7 +316,10 @@ mod tests {
             .take_while(|w| w[1][0] != w[0][0])
             .count();
         let expected = v0 / (c.stop_fraction * c.limits.acc[0] * T);
-        assert!((cycles as f64 - expected).abs() <= 1.0, "{cycles} vs {expected}");
+        assert!(
+            (cycles as f64 - expected).abs() <= 1.0,
+            "{cycles} vs {expected}"
+        );
         let s = f.step(&Demand::Stop);
         assert!(s.at_rest);
     }

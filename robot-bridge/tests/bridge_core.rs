@@ -2,6 +2,9 @@
 //! the handshake, tracking, the stop at a plan's end, link loss, shutdown, dropped datagrams, and
 //! the property that no sequence of plans makes the commands leave the limits.
 
+// Joint-wise checks index several arrays by the same joint.
+#![allow(clippy::needless_range_loop)]
+
 use control_core::lwr::N_JOINTS;
 use proto::v1::{Header, JointPlan, JointPoint};
 use proto::Message;
@@ -82,11 +85,19 @@ impl Loop {
 
     fn offer(&mut self, plan: &JointPlan) {
         let now = self.now();
-        self.core.offer_plan_bytes(&plan.encode_to_vec(), now).unwrap();
+        self.core
+            .offer_plan_bytes(&plan.encode_to_vec(), now)
+            .unwrap();
     }
 }
 
-fn plan(seq: u64, t0: f64, n: usize, dt: f64, q: impl Fn(f64) -> ([f64; 7], [f64; 7])) -> JointPlan {
+fn plan(
+    seq: u64,
+    t0: f64,
+    n: usize,
+    dt: f64,
+    q: impl Fn(f64) -> ([f64; 7], [f64; 7]),
+) -> JointPlan {
     JointPlan {
         header: Some(Header {
             stamp_s: t0,
@@ -112,7 +123,11 @@ fn plan(seq: u64, t0: f64, n: usize, dt: f64, q: impl Fn(f64) -> ([f64; 7], [f64
 
 /// Checks the answers sent in command mode from cycle `from` on: position bound, per-cycle
 /// velocity and acceleration (over runs of consecutive cycles), with room for f32 rounding.
-fn check_limits(answers: &[(usize, [f64; N_JOINTS])], from: usize, c: &SafetyConfig) -> Result<(), String> {
+fn check_limits(
+    answers: &[(usize, [f64; N_JOINTS])],
+    from: usize,
+    c: &SafetyConfig,
+) -> Result<(), String> {
     let (dq, dv, da) = (1e-6, 3e-7, 6e-7);
     let mut prev: Option<(usize, [f64; N_JOINTS], Option<[f64; N_JOINTS]>)> = None;
     for &(k, q) in answers.iter().filter(|(k, _)| *k >= from) {
@@ -243,7 +258,11 @@ fn shutdown_brakes_then_releases_command_mode() {
     assert!(l.core.shutdown_complete());
     assert_eq!(l.sim.state(), State::Monitor);
     assert_eq!(l.sim.counters().faults, 0);
-    assert!(l.sim.qd().iter().all(|v| v.abs() < 0.05), "{:?}", l.sim.qd());
+    assert!(
+        l.sim.qd().iter().all(|v| v.abs() < 0.05),
+        "{:?}",
+        l.sim.qd()
+    );
 }
 
 #[test]
@@ -339,12 +358,28 @@ mod adversarial_plans {
             1 => Just(1e300),
         ];
         let one = (
-            (1usize..60, prop_oneof![1 => -1i8..=0, 5 => 1i8..4], shift, dt, 0usize..40),
+            (
+                1usize..60,
+                prop_oneof![1 => -1i8..=0, 5 => 1i8..4],
+                shift,
+                dt,
+                0usize..40,
+            ),
             prop::array::uniform7(prop_oneof![8 => -1.0..1.0f64, 1 => -1.05..1.05f64]),
-            (0.0..0.3f64, -30.0..30.0f64, any::<u8>(), offset, prop::bool::weighted(0.05)),
+            (
+                0.0..0.3f64,
+                -30.0..30.0f64,
+                any::<u8>(),
+                offset,
+                prop::bool::weighted(0.05),
+            ),
         )
             .prop_map(
-                |((wait, seq_step, start_shift_s, dt, n), centre, (wobble, qd, poison, offset_s, garbage))| {
+                |(
+                    (wait, seq_step, start_shift_s, dt, n),
+                    centre,
+                    (wobble, qd, poison, offset_s, garbage),
+                )| {
                     Offer {
                         wait,
                         seq_step,

@@ -1,8 +1,8 @@
 //! The simulated LWR controller against a simulated remote that answers through the real codec
 //! and reply helper: handshake, timing degradation and fallback, limit faults, tracking.
 
-use robot_bridge::fri::*;
 use control_core::lwr::JointLimits;
+use robot_bridge::fri::*;
 use robot_bridge::sim::*;
 
 const T: f64 = 0.002;

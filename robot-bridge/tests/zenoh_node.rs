@@ -1,0 +1,218 @@
+//! The `robot-bridge --sim` binary on zenoh (loopback, a free port): its liveliness token
+//! appears, JointPlans published to it make the simulated arm move, and it publishes JointState
+//! with the plan echo the service needs for its clock estimate.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use proto::keys::{RobotKeys, Stream};
+use proto::net::{control_publisher, free_tcp_endpoint, now_s, NetConfig};
+use proto::v1::{Header, JointPlan, JointPoint, JointState, Mode};
+use proto::Message;
+
+const HOME: [f64; 7] = [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0];
+
+/// A 1 s plan from `t0`: joint 1 moves from HOME towards HOME + 0.3 rad (smoothly, from rest).
+fn plan(seq: u64, t0: f64, epoch: f64) -> JointPlan {
+    let q = |t: f64| {
+        let s = ((t - epoch) / 2.0).clamp(0.0, 1.0);
+        let shape = s * s * (3.0 - 2.0 * s);
+        let rate = if (0.0..1.0).contains(&s) {
+            6.0 * s * (1.0 - s) / 2.0
+        } else {
+            0.0
+        };
+        let mut q = HOME;
+        q[0] += 0.3 * shape;
+        let mut qd = [0.0; 7];
+        qd[0] = 0.3 * rate;
+        (q, qd)
+    };
+    JointPlan {
+        header: Some(Header {
+            stamp_s: now_s(),
+            seq,
+            sender: "service".into(),
+        }),
+        mode: Mode::Shared as i32,
+        points: (0..26)
+            .map(|j| {
+                let t = t0 + j as f64 * 0.04;
+                let (q, qd) = q(t);
+                JointPoint {
+                    t_s: t,
+                    q: q.to_vec(),
+                    qd: qd.to_vec(),
+                    board: None,
+                }
+            })
+            .collect(),
+        robot_clock_offset_s: 0.0,
+        ..JointPlan::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
+    let endpoint = free_tcp_endpoint().unwrap();
+    let robot = format!("zt{}", std::process::id());
+    let keys = RobotKeys::new(&robot).unwrap();
+    let listen = NetConfig {
+        listen: vec![endpoint.clone()],
+        ..NetConfig::default()
+    };
+    let session = zenoh::open(listen.zenoh_config().unwrap()).await.unwrap();
+    let states = session
+        .declare_subscriber(keys.stream(Stream::JointState))
+        .await
+        .unwrap();
+    let status = session
+        .declare_subscriber(keys.stream(Stream::BridgeStatus))
+        .await
+        .unwrap();
+    let alive = session
+        .liveliness()
+        .declare_subscriber(keys.alive("bridge"))
+        .history(true)
+        .await
+        .unwrap();
+    let publisher = control_publisher(&session, keys.stream(Stream::JointPlan))
+        .await
+        .unwrap();
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_robot-bridge"))
+        .args(["--sim", "--robot-id", &robot, "--connect", &endpoint])
+        .args(["--duration-s", "12", "--rt-priority", "40"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+
+    // The bridge is present, then in command mode.
+    tokio::time::timeout(Duration::from_secs(10), alive.recv_async())
+        .await
+        .expect("liveliness token")
+        .unwrap();
+    let decode = |s: zenoh::sample::Sample| JointState::decode(&*s.payload().to_bytes()).unwrap();
+    let until = Instant::now() + Duration::from_secs(10);
+    let start = loop {
+        let s = tokio::time::timeout(Duration::from_secs(2), states.recv_async())
+            .await
+            .expect("joint state")
+            .unwrap();
+        let js = decode(s);
+        if js.fri_state == 2 {
+            break js;
+        }
+        assert!(Instant::now() < until, "no command mode");
+    };
+    assert_eq!(start.q_measured.len(), 7);
+    assert!((start.q_measured[0] - HOME[0]).abs() < 1e-3);
+
+    // Stream plans for 3 s at 50 Hz.
+    let epoch = now_s();
+    let mut sent: Vec<(u64, f64)> = Vec::new();
+    for seq in 1..=150u64 {
+        let p = plan(seq, now_s(), epoch);
+        let stamp = p.header.as_ref().unwrap().stamp_s;
+        publisher.put(p.encode_to_vec()).await.unwrap();
+        sent.push((seq, stamp));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Drain to the newest state.
+    let mut last = None;
+    while let Ok(Ok(s)) =
+        tokio::time::timeout(Duration::from_millis(200), states.recv_async()).await
+    {
+        last = Some(decode(s));
+        if last
+            .as_ref()
+            .is_some_and(|l| l.header.as_ref().unwrap().stamp_s > now_s() - 0.01)
+        {
+            break;
+        }
+    }
+    let last = last.expect("joint state after the plans");
+    let moved = last.q_measured[0] - start.q_measured[0];
+    let echo = last.plan_echo.expect("plan echo");
+    let &(_, stamp) = sent
+        .iter()
+        .find(|(seq, _)| *seq == echo.origin_seq)
+        .expect("echo of a sent plan");
+    let header = last.header.as_ref().unwrap();
+    println!(
+        "moved {moved:.4} rad (plan 0.3); echo of seq {} received {:.1} ms after its stamp; \
+         state published {:.1} ms after the echoed receipt",
+        echo.origin_seq,
+        (echo.received_s - stamp) * 1e3,
+        (header.stamp_s - echo.received_s) * 1e3,
+    );
+    assert!(
+        (moved - 0.3).abs() < 5e-3,
+        "the arm followed the plan: {moved}"
+    );
+    assert_eq!(echo.origin_stamp_s, stamp);
+    assert!(echo.origin_seq >= 140, "the newest plan is echoed");
+    assert!(echo.received_s >= stamp && echo.received_s <= header.stamp_s);
+    assert_eq!(last.q_commanded.len(), 7);
+    assert_eq!(header.sender, robot);
+    let st = tokio::time::timeout(Duration::from_secs(2), status.recv_async())
+        .await
+        .expect("bridge status")
+        .unwrap();
+    assert_eq!(decode(st).fri_state, 2);
+
+    // It stops by itself (--duration-s), gracefully.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let code = loop {
+        if let Some(code) = child.try_wait().unwrap() {
+            break code;
+        }
+        if Instant::now() > deadline {
+            child.kill().unwrap();
+            panic!("the bridge did not stop");
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(code.success(), "{err}");
+    println!("{}", err.lines().last().unwrap_or(""));
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_robot-bridge"))
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = run(&[]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("--fri") && err.contains("--sim"), "{err}");
+    let (code, err) = run(&["--sim", "--fri", "127.0.0.1:1"]);
+    assert_eq!(code, Some(2), "{err}");
+    let (code, err) = run(&["--fri", "not-an-address"]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("ADDR:PORT") || err.contains("invalid"),
+        "{err}"
+    );
+    let (code, err) = run(&["--sim", "--krl", "int:16:1:0"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("int:INDEX:REQUEST:IDLE"), "{err}");
+    let (code, err) = run(&["--sim", "--cycle-ms", "0.5"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("--cycle-ms"), "{err}");
+    let (code, err) = run(&["--sim", "--robot-id", "a/b"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("robot id"), "{err}");
+    let (code, err) = run(&["--sim", "--connect", "nonsense"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("zenoh"), "{err}");
+}
