@@ -100,15 +100,15 @@ pub struct BenchReport {
 }
 
 /// Stage marks with a clock, for the core's [`StageLaps`].
-struct Laps {
+pub(crate) struct Laps {
     last: Instant,
-    estimate: Option<Duration>,
-    identify: Option<Duration>,
-    optimize: Option<Duration>,
+    pub(crate) estimate: Option<Duration>,
+    pub(crate) identify: Option<Duration>,
+    pub(crate) optimize: Option<Duration>,
 }
 
 impl Laps {
-    fn start() -> Self {
+    pub(crate) fn start() -> Self {
         Self {
             last: Instant::now(),
             estimate: None,

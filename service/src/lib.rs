@@ -5,5 +5,11 @@
 //! scenario) are plain modules with tests; clocks, files and the network live in the others.
 
 pub mod bench;
+pub mod config;
+pub mod controller;
 pub mod latency;
+pub mod latency_bench;
+pub mod node;
+pub mod peers;
 pub mod recorder;
+pub mod relay;

@@ -1,7 +1,11 @@
-//! The `service` command: `bench` now; `run`, `demo` and `eval` as they land.
+//! The `service` command: `run` (the node), `print-config`, `bench` (the control cycle without
+//! the network) and `bench-latency` (end to end over zenoh on loopback).
 
 use clap::{Parser, Subcommand};
+use std::path::PathBuf;
 use std::process::ExitCode;
+
+use service::config::{ServiceConfig, DEFAULT_TOML};
 
 #[derive(Parser)]
 #[command(
@@ -16,6 +20,33 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Run the service: a zenoh node with the control loop (Ctrl-C or SIGTERM stops it cleanly).
+    Run {
+        /// TOML configuration, merged over the defaults (`print-config` shows them all).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Record every input and output to this MCAP file (overrides `recording`).
+        #[arg(long)]
+        record: Option<PathBuf>,
+    },
+    /// Print the configuration that would run (defaults merged with --config), as TOML.
+    PrintConfig {
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
+    /// Measure end-to-end latency on loopback: operator publish -> bridge receipt of the first
+    /// plan that used the sample, p50/p99 per loop rate.
+    BenchLatency {
+        /// Print the figures as one JSON object on the last line.
+        #[arg(long)]
+        json: bool,
+        /// Loop rates (Hz), comma separated.
+        #[arg(long, value_delimiter = ',', default_value = "50,500")]
+        rates: Vec<f64>,
+        /// Streaming time per rate (s).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
     /// Time the full control cycle on synthetic operator data (estimation, identification,
     /// optimisation with a boundary and a moving edge, IK of the horizon).
     Bench {
@@ -34,9 +65,160 @@ enum Command {
     },
 }
 
+fn load_config(path: Option<&PathBuf>) -> Result<ServiceConfig, String> {
+    let text = match path {
+        Some(p) => {
+            std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?
+        }
+        None => DEFAULT_TOML.to_owned(),
+    };
+    let origin = path.map_or("the default configuration".to_owned(), |p| {
+        p.display().to_string()
+    });
+    ServiceConfig::from_toml(&text).map_err(|e| format!("{origin}: {e}"))
+}
+
+fn init_logs() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).try_init();
+}
+
+/// Resolves when Ctrl-C or SIGTERM arrives.
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, String> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))
+}
+
+fn run(config: Option<PathBuf>, record: Option<PathBuf>) -> ExitCode {
+    let cfg = match load_config(config.as_ref()) {
+        Ok(cfg) => cfg,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    init_logs();
+    let rt = match runtime() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    rt.block_on(async move {
+        let node = match service::node::ServiceNode::start(cfg, record).await {
+            Ok(node) => node,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        shutdown_signal().await;
+        tracing::info!("shutting down");
+        match node.shutdown().await {
+            Ok(summary) => {
+                tracing::info!(
+                    cycles = summary.cycles,
+                    overruns = summary.overruns,
+                    accepted = summary.inputs_accepted,
+                    rejected = summary.inputs_rejected,
+                    recorded = summary.recorded,
+                    "stopped"
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error during shutdown: {e}");
+                ExitCode::FAILURE
+            }
+        }
+    })
+}
+
+fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64) -> ExitCode {
+    if rates.is_empty()
+        || rates
+            .iter()
+            .any(|r| !(r.is_finite() && *r > 0.0 && *r <= 2000.0))
+        || !(seconds.is_finite() && seconds > 0.0)
+    {
+        eprintln!("error: --rates must be in (0, 2000] Hz and --seconds positive");
+        return ExitCode::from(2);
+    }
+    let rt = match runtime() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let mut figures = Vec::new();
+    for rate in rates {
+        match rt.block_on(service::latency_bench::measure(rate, seconds)) {
+            Ok(f) => {
+                println!(
+                    "{:>6.0} Hz: {} samples, {} matched, latency p50 {:.2} ms p99 {:.2} ms max {:.2} ms (cycle p50 {:.2} ms p99 {:.2} ms, {} overruns)",
+                    f.rate_hz, f.samples_sent, f.samples_matched, f.p50_ms, f.p99_ms, f.max_ms,
+                    f.cycle_p50_ms, f.cycle_p99_ms, f.overruns
+                );
+                figures.push(f);
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    if json {
+        println!("{}", serde_json::json!({ "end_to_end_latency": figures }));
+    }
+    ExitCode::SUCCESS
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Run { config, record } => run(config, record),
+        Command::PrintConfig { config } => match load_config(config.as_ref()) {
+            Ok(cfg) => {
+                print!("{}", cfg.to_toml());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Command::BenchLatency {
+            json,
+            rates,
+            seconds,
+        } => bench_latency(json, rates, seconds),
         Command::Bench {
             json,
             cycles,

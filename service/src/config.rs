@@ -1,0 +1,535 @@
+//! The service's configuration: one TOML file, every field defaulted.
+//!
+//! The problem: a user edits a few settings (the rate, an endpoint, a weight deep inside the
+//! optimiser) and expects everything else to keep its default, while any typo or out-of-range
+//! value must stop the service at start with a message that names the field. Loading is
+//!
+//! ```text
+//! config = validate( deserialize( defaults ⊕ file ) ),   unknown(file) = keys(file) ∖ keys(config)
+//! ```
+//!
+//! where `⊕` merges tables recursively (the file's values replace the defaults' leaves), so a
+//! partial file works even for core structs that have no serde defaults of their own, and a key
+//! of the file that does not survive the round trip through the typed config is an unknown
+//! field (this catches typos in nested core structs that do not deny unknown fields).
+//!
+//! Contract: [`ServiceConfig::default`] works out of the box (a peer listening on
+//! `tcp/127.0.0.1:7447`, robot `lwr`, 50 Hz, shared control with every built-in skill, the demo
+//! board); `config/default.toml` is that default written out (a test keeps them equal);
+//! [`ServiceConfig::from_toml`] returns a [`ConfigError`] naming the dotted field path for
+//! syntax errors, wrong types, unknown fields and invalid values.
+
+use control_core::constraints::Board;
+use control_core::ik::{
+    BoardFrame, IkConfig, DEMO_BOARD_HALF_EXTENTS, DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION,
+    DEMO_STANDOFF,
+};
+use control_core::mpc::{Assist, MpcConfig};
+use control_core::skill::{builtin_skill, builtin_skills, Skill};
+use proto::net::NetConfig;
+use serde::{Deserialize, Serialize};
+
+/// The default configuration, as shipped (`service/config/default.toml`).
+pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
+
+/// Highest loop rate accepted (Hz).
+pub const MAX_RATE_HZ: f64 = 2000.0;
+
+/// Everything `service run` reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceConfig {
+    /// Robot id, the second chunk of every key (`skillctl/<robot_id>/...`).
+    pub robot_id: String,
+    /// How the node joins zenoh.
+    pub net: NetConfig,
+    /// Control loop rate (Hz).
+    pub rate_hz: f64,
+    /// Assistance once a full window is there (`shared`, `minimal_intervention`, `direct`).
+    /// This is the one place to set it: an `mpc.assist` that differs from it is refused.
+    pub assist: Assist,
+    /// Names of the built-in skills to estimate (`line`, `wave`, `cycloid`).
+    pub skills: Vec<String>,
+    /// The core's MPC settings (estimation window, horizon, weights, hold timing, ...).
+    /// `mpc.stale_after` is the joystick deadman timeout.
+    pub mpc: MpcConfig,
+    /// Inverse kinematics settings.
+    pub ik: IkConfig,
+    /// The board used until (and unless) a tracker reports one.
+    pub board: BoardConfig,
+    /// Validation limits of network inputs.
+    pub limits: InputLimits,
+    /// MCAP recording of every input and output (`--record` overrides it).
+    pub recording: Option<String>,
+}
+
+/// The board pose and usable area from the configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BoardConfig {
+    /// Board centre in the robot base frame (m).
+    pub position: [f64; 3],
+    /// Board orientation, unit quaternion `[w, x, y, z]`.
+    pub orientation: [f64; 4],
+    /// Usable area, board coordinates (m).
+    pub min: [f64; 2],
+    pub max: [f64; 2],
+    /// Tool distance from the board along its normal (m).
+    pub standoff: f64,
+    /// Where the plan starts at rest (board coordinates, m).
+    pub start: [f64; 2],
+}
+
+/// What the service accepts from the network.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InputLimits {
+    /// Largest joystick velocity accepted (m/s).
+    pub max_speed: f64,
+    /// A message stamped further in the future than this (after clock alignment) is refused (s).
+    pub max_future_s: f64,
+    /// A message older than this on arrival (after clock alignment) is refused (s).
+    pub max_past_s: f64,
+    /// Once a tracker has been seen, board pose or obstacles older than this hold the robot (s).
+    pub tracker_timeout_s: f64,
+    /// Capacity of each input queue between the network and the loop (messages).
+    pub queue_capacity: usize,
+    /// Most obstacles in one update.
+    pub max_obstacles: usize,
+    /// Echoes in each clock estimate's window.
+    pub echo_window: usize,
+    /// Echoes with a longer round trip are refused (s).
+    pub max_echo_rtt_s: f64,
+}
+
+impl Default for ServiceConfig {
+    fn default() -> Self {
+        let mpc = MpcConfig::default();
+        Self {
+            robot_id: "lwr".into(),
+            net: NetConfig {
+                listen: vec!["tcp/127.0.0.1:7447".into()],
+                ..NetConfig::default()
+            },
+            rate_hz: 50.0,
+            assist: mpc.assist,
+            skills: builtin_skills()
+                .iter()
+                .map(|s| s.name().to_owned())
+                .collect(),
+            mpc,
+            ik: IkConfig::default(),
+            board: BoardConfig::default(),
+            limits: InputLimits::default(),
+            recording: None,
+        }
+    }
+}
+
+impl Default for BoardConfig {
+    fn default() -> Self {
+        let [hx, hy] = DEMO_BOARD_HALF_EXTENTS;
+        Self {
+            position: DEMO_BOARD_POSITION,
+            orientation: DEMO_BOARD_QUATERNION,
+            min: [-hx, -hy],
+            max: [hx, hy],
+            standoff: DEMO_STANDOFF,
+            start: [0.0, 0.0],
+        }
+    }
+}
+
+impl Default for InputLimits {
+    fn default() -> Self {
+        Self {
+            max_speed: 1.0,
+            max_future_s: 0.1,
+            max_past_s: 1.0,
+            tracker_timeout_s: 0.5,
+            queue_capacity: 1024,
+            max_obstacles: 64,
+            echo_window: 64,
+            max_echo_rtt_s: 5.0,
+        }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ConfigError {
+    /// Not TOML.
+    Syntax(String),
+    /// A field has the wrong type, is unknown, or holds an invalid value.
+    Field { field: String, message: String },
+}
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ConfigError::Syntax(m) => write!(f, "invalid configuration (TOML syntax): {m}"),
+            ConfigError::Field { field, message } => {
+                write!(f, "invalid configuration: field `{field}`: {message}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+fn field_error(field: &str, message: impl std::fmt::Display) -> ConfigError {
+    ConfigError::Field {
+        field: field.to_owned(),
+        message: message.to_string(),
+    }
+}
+
+impl ServiceConfig {
+    /// Parses a (partial) TOML file over the defaults and validates the result.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let user: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| ConfigError::Syntax(e.to_string()))?;
+        let defaults = toml::Table::try_from(Self::default())
+            .map_err(|e| ConfigError::Syntax(format!("defaults do not serialise: {e}")))?;
+        let mut merged = defaults.clone();
+        merge(&mut merged, user.clone());
+        let mut cfg: Self = match merged.try_into() {
+            Ok(cfg) => cfg,
+            Err(e) => return Err(locate_type_error(&defaults, &user, e)),
+        };
+        let back = toml::Table::try_from(&cfg)
+            .map_err(|e| ConfigError::Syntax(format!("configuration does not serialise: {e}")))?;
+        if let Some(path) = first_unknown(&user, &back, "") {
+            return Err(field_error(&path, "unknown field"));
+        }
+        let mpc_assist_given =
+            matches!(user.get("mpc"), Some(toml::Value::Table(m)) if m.contains_key("assist"));
+        if mpc_assist_given && cfg.mpc.assist != cfg.assist {
+            return Err(field_error(
+                "mpc.assist",
+                "differs from `assist`: set the assistance mode with the top-level `assist`",
+            ));
+        }
+        cfg.mpc.assist = cfg.assist;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value; the error names the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        proto::keys::RobotKeys::new(&self.robot_id).map_err(|e| field_error("robot_id", e))?;
+        self.net
+            .zenoh_config()
+            .map_err(|e| field_error("net", e.0))?;
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= MAX_RATE_HZ) {
+            return Err(field_error(
+                "rate_hz",
+                format!("must be in (0, {MAX_RATE_HZ}] Hz, got {}", self.rate_hz),
+            ));
+        }
+        self.skill_set()?;
+        let mut mpc = self.mpc.clone();
+        mpc.assist = self.assist;
+        mpc.validate()
+            .map_err(|e| field_error(&format!("mpc.{}", core_field(&e.to_string())), e))?;
+        self.ik.validate().map_err(|e| field_error("ik", e))?;
+        self.board.validate()?;
+        self.limits.validate()
+    }
+
+    /// The configured skills, in order.
+    pub fn skill_set(&self) -> Result<Vec<Skill>, ConfigError> {
+        if self.skills.is_empty() {
+            return Err(field_error("skills", "at least one skill is needed"));
+        }
+        let mut out: Vec<Skill> = Vec::new();
+        for name in &self.skills {
+            let skill = builtin_skill(name).ok_or_else(|| {
+                let known: Vec<String> = builtin_skills()
+                    .iter()
+                    .map(|s| s.name().to_owned())
+                    .collect();
+                field_error(
+                    "skills",
+                    format!("unknown skill `{name}` (built-in: {})", known.join(", ")),
+                )
+            })?;
+            if out.iter().any(|s| s.name() == skill.name()) {
+                return Err(field_error("skills", format!("`{name}` is listed twice")));
+            }
+            out.push(skill);
+        }
+        Ok(out)
+    }
+
+    /// The active configuration as JSON (for the queryable).
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
+
+    /// The full configuration as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_default()
+    }
+}
+
+impl BoardConfig {
+    /// The configured board frame.
+    pub fn frame(&self) -> Result<BoardFrame, ConfigError> {
+        BoardFrame::from_pose(self.position, self.orientation)
+            .map_err(|e| field_error("board.orientation", e))
+    }
+
+    /// The configured usable area.
+    pub fn bounds(&self) -> Board {
+        Board {
+            min: self.min,
+            max: self.max,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        if !self.position.iter().all(|v| v.is_finite()) {
+            return Err(field_error("board.position", "must be finite"));
+        }
+        self.frame()?;
+        for (name, v) in [("board.min", self.min), ("board.max", self.max)] {
+            if !v.iter().all(|x| x.is_finite()) {
+                return Err(field_error(name, "must be finite"));
+            }
+        }
+        if !(self.min[0] < self.max[0] && self.min[1] < self.max[1]) {
+            return Err(field_error(
+                "board.max",
+                "must exceed board.min on both axes",
+            ));
+        }
+        if !(self.standoff.is_finite() && self.standoff >= 0.0) {
+            return Err(field_error("board.standoff", "must be finite and >= 0"));
+        }
+        let inside = (0..2).all(|k| self.start[k] >= self.min[k] && self.start[k] <= self.max[k]);
+        if !inside {
+            return Err(field_error(
+                "board.start",
+                "must lie inside board.min..board.max",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl InputLimits {
+    fn validate(&self) -> Result<(), ConfigError> {
+        for (name, v) in [
+            ("limits.max_speed", self.max_speed),
+            ("limits.max_future_s", self.max_future_s),
+            ("limits.max_past_s", self.max_past_s),
+            ("limits.tracker_timeout_s", self.tracker_timeout_s),
+            ("limits.max_echo_rtt_s", self.max_echo_rtt_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(field_error(name, format!("must be positive, got {v}")));
+            }
+        }
+        for (name, v) in [
+            ("limits.queue_capacity", self.queue_capacity),
+            ("limits.max_obstacles", self.max_obstacles),
+            ("limits.echo_window", self.echo_window),
+        ] {
+            if v == 0 || v > 1_000_000 {
+                return Err(field_error(
+                    name,
+                    format!("must be in 1..=1000000, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The first word of a core validation message is the field it is about, when it is one.
+fn core_field(message: &str) -> String {
+    let word: String = message
+        .split_whitespace()
+        .next()
+        .unwrap_or("")
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || *c == '_')
+        .collect();
+    if word.contains('_') || word.chars().all(|c| c.is_ascii_lowercase()) && !word.is_empty() {
+        word
+    } else {
+        "*".into()
+    }
+}
+
+/// `base ⊕ over`: tables merge recursively, everything else is replaced.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+/// The first key path of `user` that is missing from `back` (the typed config written out).
+fn first_unknown(user: &toml::Table, back: &toml::Table, prefix: &str) -> Option<String> {
+    for (key, value) in user {
+        let path = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        match (value, back.get(key)) {
+            (_, None) => return Some(path),
+            (toml::Value::Table(u), Some(toml::Value::Table(b))) => {
+                if let Some(p) = first_unknown(u, b, &path) {
+                    return Some(p);
+                }
+            }
+            _ => {}
+        }
+    }
+    None
+}
+
+/// Every leaf (non-table value) of a table with its dotted path.
+fn leaves(table: &toml::Table, prefix: &str, out: &mut Vec<(String, Vec<String>, toml::Value)>) {
+    for (key, value) in table {
+        let mut path: Vec<String> = if prefix.is_empty() {
+            Vec::new()
+        } else {
+            prefix.split('.').map(str::to_owned).collect()
+        };
+        path.push(key.clone());
+        let dotted = path.join(".");
+        match value {
+            toml::Value::Table(t) => leaves(t, &dotted, out),
+            v => out.push((dotted, path, v.clone())),
+        }
+    }
+}
+
+/// Finds which of the user's values makes deserialisation fail: the first leaf that fails on its
+/// own over the defaults.
+fn locate_type_error(
+    defaults: &toml::Table,
+    user: &toml::Table,
+    e: toml::de::Error,
+) -> ConfigError {
+    let mut all = Vec::new();
+    leaves(user, "", &mut all);
+    for (dotted, path, value) in all {
+        let mut single = toml::Table::new();
+        let mut cursor = &mut single;
+        for key in &path[..path.len() - 1] {
+            cursor = match cursor
+                .entry(key.clone())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            {
+                toml::Value::Table(t) => t,
+                _ => unreachable!("inserted a table"),
+            };
+        }
+        cursor.insert(path[path.len() - 1].clone(), value);
+        let mut merged = defaults.clone();
+        merge(&mut merged, single);
+        if let Err(err) = merged.try_into::<ServiceConfig>() {
+            return field_error(&dotted, err.message());
+        }
+    }
+    // A table where a value was expected (or the reverse) fails only as a whole.
+    field_error("*", e.message())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_file_is_the_default_and_works_out_of_the_box() {
+        let cfg = ServiceConfig::from_toml(DEFAULT_TOML).unwrap();
+        assert_eq!(cfg, ServiceConfig::default());
+        assert_eq!(cfg.net.listen, vec!["tcp/127.0.0.1:7447".to_string()]);
+        assert_eq!(cfg.rate_hz, 50.0);
+        assert_eq!(cfg.skills, vec!["line", "wave", "cycloid"]);
+        assert_eq!(ServiceConfig::from_toml("").unwrap(), cfg);
+        // The full written-out configuration loads back to itself.
+        assert_eq!(ServiceConfig::from_toml(&cfg.to_toml()).unwrap(), cfg);
+    }
+
+    #[test]
+    fn a_partial_file_overrides_only_its_fields_even_deep_in_the_core() {
+        let cfg = ServiceConfig::from_toml(
+            "rate_hz = 500\nassist = \"minimal_intervention\"\n\
+             [mpc.optimization]\nhorizon = 1.5\n[ik]\ndamping = 0.02\n\
+             [net]\nmode = \"client\"\nconnect = [\"tcp/10.0.0.1:7447\"]\n",
+        )
+        .unwrap();
+        let d = ServiceConfig::default();
+        assert_eq!(cfg.rate_hz, 500.0);
+        assert_eq!(cfg.assist, Assist::MinimalIntervention);
+        assert_eq!(cfg.mpc.assist, Assist::MinimalIntervention);
+        assert_eq!(cfg.mpc.optimization.horizon, 1.5);
+        assert_eq!(cfg.mpc.optimization.steps, d.mpc.optimization.steps);
+        assert_eq!(cfg.ik.damping, 0.02);
+        assert_eq!(cfg.ik.max_iterations, d.ik.max_iterations);
+        assert_eq!(cfg.net.mode, "client");
+        assert_eq!(cfg.board, d.board);
+    }
+
+    fn field_of(text: &str) -> String {
+        match ServiceConfig::from_toml(text) {
+            Err(ConfigError::Field { field, .. }) => field,
+            other => panic!("expected a field error for {text:?}, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn bad_files_are_refused_with_the_field_named() {
+        assert!(matches!(
+            ServiceConfig::from_toml("rate_hz = "),
+            Err(ConfigError::Syntax(_))
+        ));
+        assert_eq!(field_of("rate_hz = \"fast\""), "rate_hz");
+        assert_eq!(field_of("rate_hz = 0"), "rate_hz");
+        assert_eq!(field_of("rate_hz = 1e6"), "rate_hz");
+        assert_eq!(field_of("rte_hz = 50"), "rte_hz");
+        assert_eq!(
+            field_of("[mpc.optimization]\nhorizn = 1.0"),
+            "mpc.optimization.horizn"
+        );
+        assert_eq!(
+            field_of("[mpc.optimization]\nhorizon = \"x\""),
+            "mpc.optimization.horizon"
+        );
+        assert_eq!(field_of("[ik]\ndampng = 0.1"), "ik.dampng");
+        assert_eq!(field_of("[mpc]\nstale_after = -1.0"), "mpc.stale_after");
+        assert_eq!(field_of("[mpc]\nassist = \"direct\""), "mpc.assist");
+        assert_eq!(field_of("skills = [\"wave\", \"spiral\"]"), "skills");
+        assert_eq!(field_of("skills = []"), "skills");
+        assert_eq!(field_of("robot_id = \"a/b\""), "robot_id");
+        assert_eq!(field_of("[net]\nmode = \"satellite\""), "net");
+        assert_eq!(
+            field_of("[board]\norientation = [1.0, 1.0, 0.0, 0.0]"),
+            "board.orientation"
+        );
+        assert_eq!(field_of("[board]\nmin = [0.5, 0.5]"), "board.max");
+        assert_eq!(field_of("[limits]\nmax_speed = nan"), "limits.max_speed");
+        assert_eq!(
+            field_of("[limits]\nqueue_capacity = 0"),
+            "limits.queue_capacity"
+        );
+        let message = ServiceConfig::from_toml("[ik]\ndamping = 5.0")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.contains("`ik`") && message.contains("damping"),
+            "{message}"
+        );
+    }
+}

@@ -1,0 +1,601 @@
+//! The service's control logic without the network: inputs with receive times in, a joint plan
+//! and a status out, every cycle.
+//!
+//! The problem (method §6): the operator's samples are stamped in the operator's clock and
+//! arrive after a delay; the plan is executed by a robot with its own clock after a further
+//! delay. With the clock offsets `o_op`, `o_r` (peer − service) and one-way delays `d_op`, `d_r`
+//! estimated from echoes ([`PeerClock`]), a sample stamped `τ` by the operator happened at
+//!
+//! ```text
+//! t = τ − o_op                       (service clock)
+//! ```
+//!
+//! and the plan, a function of absolute service time starting at the newest sample's `t_c`,
+//! must reach at least
+//!
+//! ```text
+//! t_c + lead,    lead = d_op + compute + d_r + one cycle
+//! ```
+//!
+//! since the robot executes the plan at its own time `t_r` mapped to `t_r − o_r`, and keeps
+//! executing it until the next plan arrives. Obstacles carry their stamp in the service clock
+//! and a velocity; the core extrapolates them to each plan point's time. Without echoes from the
+//! operator the offset comes from receipt times (`ReceiptClock`: every sample is put at
+//! or before its receipt, the delay reads 0 and the status says so with `operator.samples = 0`).
+//!
+//! Contract: [`Controller::ingest`] decodes and validates one payload (never panics; every
+//! refusal is counted by reason, `<stream>/<why>`); [`Controller::step`] runs one cycle at time
+//! `now` (service clock) and returns the plan and the status to publish. Time is an argument; a
+//! monotonic clock is read only to report stage durations, and the caller's publication clock
+//! stamps the headers. Holds: no/stale joystick input or deadman released (the core decides from
+//! the sample ages and flags), and — once a tracker has been seen — stale board pose or
+//! obstacles (`limits.tracker_timeout_s`). Until a tracker reports, the configured board pose and
+//! bounds serve.
+
+mod inputs;
+mod status;
+#[cfg(test)]
+mod tests;
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::time::Instant;
+
+use control_core::constraints::{Board, Environment};
+use control_core::estimate::Sample;
+use control_core::ik::{BoardFrame, IkSolver};
+use control_core::joint_plan::JointPlanner;
+use control_core::lwr::LwrModel;
+use control_core::mpc::{HoldReason, Mode, MpcController, MpcInput, MpcOutput};
+use proto::keys::Stream;
+use proto::v1;
+use proto::Message;
+
+use crate::bench::Laps;
+use crate::config::{ConfigError, ServiceConfig};
+use crate::latency::{Echo, EchoRejection, PeerClock, PeerEstimate};
+use inputs::{
+    check_board_pose, check_fresh, check_header, check_joint_state, check_stick, echo_stamps,
+    obstacle_set, ReceiptClock, SentStamps, SequenceTracker,
+};
+pub use inputs::{intersect, ObstacleSet};
+pub use status::status_json;
+
+/// Sender id of the service in every header.
+pub const SENDER: &str = "service";
+/// Own messages remembered for checking echoes.
+const SENT_HISTORY: usize = 4096;
+/// Receipt-time samples in the fallback clock's window.
+const RECEIPT_WINDOW: usize = 256;
+/// Weight of the newest cycle in the smoothed compute time.
+const COMPUTE_SMOOTHING: f64 = 0.1;
+
+/// What became of one input.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Verdict {
+    /// Accepted; the sender's stamp (its clock).
+    Accepted { stamp_s: f64 },
+    /// Refused; the reason as counted (`joystick/stale`).
+    Rejected { reason: String },
+}
+
+/// One cycle's messages.
+#[derive(Clone, Debug)]
+pub struct Cycle {
+    pub plan: v1::JointPlan,
+    pub status: v1::ControllerStatus,
+}
+
+/// The operator in control and what is known about its clock.
+struct Operator {
+    id: String,
+    /// `(operator stamp, velocity)`, stamps strictly increasing.
+    samples: VecDeque<(f64, [f64; 2])>,
+    deadman: bool,
+    clock: PeerClock,
+    receipt: ReceiptClock,
+    last_echo_seq: Option<u64>,
+    last_received: f64,
+}
+
+impl Operator {
+    fn new(id: &str, cfg: &ServiceConfig) -> Self {
+        Self {
+            id: id.to_owned(),
+            samples: VecDeque::new(),
+            deadman: false,
+            clock: PeerClock::new(cfg.limits.echo_window, cfg.limits.max_echo_rtt_s),
+            receipt: ReceiptClock::new(RECEIPT_WINDOW),
+            last_echo_seq: None,
+            last_received: f64::NEG_INFINITY,
+        }
+    }
+
+    /// Operator clock minus ours: from echoes, else from receipt times.
+    fn offset(&self) -> Option<f64> {
+        self.clock
+            .estimate()
+            .map(|e| e.clock_offset_s)
+            .or_else(|| self.receipt.offset())
+    }
+}
+
+/// What the tracking system reported.
+struct Tracker {
+    pose_seq: SequenceTracker,
+    obstacle_seq: SequenceTracker,
+    clocks: HashMap<String, ReceiptClock>,
+    /// Time of the newest board pose (service clock) and its bounds.
+    pose: Option<(f64, Option<Board>)>,
+    /// The newest obstacle set and its time (service clock).
+    obstacles: Option<(ObstacleSet, f64)>,
+}
+
+/// The robot bridge's clock and the newest joint state (echoed in every plan).
+struct Robot {
+    seq: SequenceTracker,
+    clock: PeerClock,
+    sender: Option<String>,
+    last_echo_seq: Option<u64>,
+    echo: Option<v1::ClockEcho>,
+}
+
+/// The control logic of `service run`.
+pub struct Controller {
+    cfg: ServiceConfig,
+    period: f64,
+    mpc: MpcController,
+    planner: JointPlanner,
+    default_frame: BoardFrame,
+    skill_names: Vec<String>,
+    operator: Option<Operator>,
+    joystick_seq: SequenceTracker,
+    tracker: Tracker,
+    robot: Robot,
+    rejections: BTreeMap<String, u64>,
+    sent_status: SentStamps,
+    sent_plans: SentStamps,
+    plan_seq: u64,
+    status_seq: u64,
+    compute_s: f64,
+    window: Vec<Sample>,
+}
+
+impl Controller {
+    /// A controller at rest at the configured start point at time `now`.
+    pub fn new(cfg: &ServiceConfig, now: f64) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let field = |field: &str, e: control_core::CoreError| ConfigError::Field {
+            field: field.into(),
+            message: e.to_string(),
+        };
+        let skills = cfg.skill_set()?;
+        let skill_names = skills.iter().map(|s| s.name().to_owned()).collect();
+        let mut mpc_cfg = cfg.mpc.clone();
+        mpc_cfg.assist = cfg.assist;
+        let mpc = MpcController::new(skills, mpc_cfg, cfg.board.start, now)
+            .map_err(|e| field("mpc", e))?;
+        let solver = IkSolver::new(LwrModel::default(), cfg.ik).map_err(|e| field("ik", e))?;
+        let default_frame = cfg.board.frame()?;
+        let planner = JointPlanner::new(
+            solver,
+            default_frame,
+            cfg.board.standoff,
+            cfg.ik.preferred_posture,
+        );
+        let restart = cfg.limits.max_past_s;
+        let clock = || PeerClock::new(cfg.limits.echo_window, cfg.limits.max_echo_rtt_s);
+        Ok(Self {
+            period: 1.0 / cfg.rate_hz,
+            mpc,
+            planner,
+            default_frame,
+            skill_names,
+            operator: None,
+            joystick_seq: SequenceTracker::new(restart),
+            tracker: Tracker {
+                pose_seq: SequenceTracker::new(restart),
+                obstacle_seq: SequenceTracker::new(restart),
+                clocks: HashMap::new(),
+                pose: None,
+                obstacles: None,
+            },
+            robot: Robot {
+                seq: SequenceTracker::new(restart),
+                clock: clock(),
+                sender: None,
+                last_echo_seq: None,
+                echo: None,
+            },
+            rejections: BTreeMap::new(),
+            sent_status: SentStamps::new(SENT_HISTORY),
+            sent_plans: SentStamps::new(SENT_HISTORY),
+            plan_seq: 0,
+            status_seq: 0,
+            compute_s: 0.0,
+            window: Vec::new(),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The configuration in force.
+    pub fn config(&self) -> &ServiceConfig {
+        &self.cfg
+    }
+
+    /// Counts a refusal made outside the controller (e.g. a full input queue).
+    pub fn count_rejection(&mut self, reason: &str, n: u64) {
+        if n > 0 {
+            *self.rejections.entry(reason.to_owned()).or_default() += n;
+        }
+    }
+
+    /// Refusals so far, by reason.
+    pub fn rejections(&self) -> &BTreeMap<String, u64> {
+        &self.rejections
+    }
+
+    /// The operator clock estimate from echoes, if any.
+    pub fn operator_estimate(&self) -> Option<PeerEstimate> {
+        self.operator.as_ref().and_then(|o| o.clock.estimate())
+    }
+
+    /// The robot clock estimate from echoes, if any.
+    pub fn robot_estimate(&self) -> Option<PeerEstimate> {
+        self.robot.clock.estimate()
+    }
+
+    /// Decodes, validates and takes in one payload received on `stream` at `received` (service
+    /// clock). Outputs of the service (plans, status) are not inputs and are refused.
+    pub fn ingest(&mut self, stream: Stream, payload: &[u8], received: f64) -> Verdict {
+        let result = match stream {
+            Stream::Joystick => self.joystick(payload, received),
+            Stream::Obstacles => self.obstacles(payload, received),
+            Stream::BoardPose => self.board_pose(payload, received),
+            Stream::JointState => self.joint_state(payload, received),
+            _ => Err("not_an_input"),
+        };
+        match result {
+            Ok(stamp_s) => Verdict::Accepted { stamp_s },
+            Err(why) => {
+                let reason = format!("{}/{why}", stream.chunk());
+                self.count_rejection(&reason, 1);
+                Verdict::Rejected { reason }
+            }
+        }
+    }
+
+    fn joystick(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
+        let msg = v1::JoystickSample::decode(payload).map_err(|_| "decode")?;
+        let h = check_header(&msg.header)?;
+        let stick = check_stick(&msg, self.cfg.limits.max_speed)?;
+        self.joystick_seq
+            .check(h.sender, h.seq, h.stamp_s, received)?;
+        let stale_after = self.cfg.mpc.stale_after;
+        let takes_over = match &self.operator {
+            None => true,
+            Some(op) if op.id == h.sender => false,
+            Some(op) if received - op.last_received > stale_after => true,
+            Some(_) => return Err("not_in_control"),
+        };
+        if takes_over {
+            self.operator = Some(Operator::new(h.sender, &self.cfg));
+        }
+        let limits = &self.cfg.limits;
+        let op = self.operator.as_mut().expect("set above");
+        if let Some(offset) = op.offset() {
+            if let Err(why) = check_fresh(
+                h.stamp_s - offset,
+                received,
+                limits.max_past_s,
+                limits.max_future_s,
+            ) {
+                op.receipt.refused();
+                return Err(why);
+            }
+        }
+        self.joystick_seq
+            .accept(h.sender, h.seq, h.stamp_s, received);
+        op.receipt.observe(h.stamp_s - received);
+        op.samples.push_back((h.stamp_s, stick.velocity));
+        op.deadman = stick.deadman;
+        op.last_received = received;
+        let keep = self.cfg.mpc.estimation.window + stale_after + 0.5;
+        while op.samples.front().is_some_and(|s| h.stamp_s - s.0 > keep) {
+            op.samples.pop_front();
+        }
+        // The echo of our status: t1 ours, t2 and t3 the operator's, t4 = receipt.
+        if let Some((t1, t2, seq)) = msg.status_echo.as_ref().and_then(echo_stamps) {
+            if op.last_echo_seq != Some(seq) {
+                op.last_echo_seq = Some(seq);
+                let echo = Echo {
+                    t1,
+                    t2,
+                    t3: h.stamp_s,
+                    t4: received,
+                };
+                let verdict = if self.sent_status.contains(seq, t1) {
+                    op.clock.add(echo).map_err(echo_reason)
+                } else {
+                    Err("echo_unknown")
+                };
+                if let Err(why) = verdict {
+                    self.count_rejection(&format!("joystick/{why}"), 1);
+                }
+            }
+        }
+        Ok(h.stamp_s)
+    }
+
+    /// Aligns a tracker stamp through that tracker's receipt clock and checks its freshness.
+    fn tracker_time(
+        &mut self,
+        sender: &str,
+        stamp: f64,
+        received: f64,
+    ) -> Result<f64, &'static str> {
+        let limits = &self.cfg.limits;
+        if !self.tracker.clocks.contains_key(sender) && self.tracker.clocks.len() >= 32 {
+            self.tracker.clocks.clear();
+        }
+        let clock = self
+            .tracker
+            .clocks
+            .entry(sender.to_owned())
+            .or_insert_with(|| ReceiptClock::new(RECEIPT_WINDOW));
+        let offset = clock.offset().unwrap_or(stamp - received);
+        let t = stamp - offset;
+        if let Err(why) = check_fresh(t, received, limits.max_past_s, limits.max_future_s) {
+            clock.refused();
+            return Err(why);
+        }
+        clock.observe(stamp - received);
+        Ok(t.min(received))
+    }
+
+    fn board_pose(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
+        let msg = v1::BoardPose::decode(payload).map_err(|_| "decode")?;
+        let h = check_header(&msg.header)?;
+        let pose = check_board_pose(&msg)?;
+        self.tracker
+            .pose_seq
+            .check(h.sender, h.seq, h.stamp_s, received)?;
+        let t = self.tracker_time(h.sender, h.stamp_s, received)?;
+        self.tracker
+            .pose_seq
+            .accept(h.sender, h.seq, h.stamp_s, received);
+        self.planner.set_frame(pose.frame);
+        self.tracker.pose = Some((t, pose.bounds));
+        Ok(h.stamp_s)
+    }
+
+    fn obstacles(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
+        let msg = v1::ObstacleUpdate::decode(payload).map_err(|_| "decode")?;
+        let h = check_header(&msg.header)?;
+        self.tracker
+            .obstacle_seq
+            .check(h.sender, h.seq, h.stamp_s, received)?;
+        // Shapes are checked before the stamp is taken into the tracker's clock.
+        let frame = *self.planner.frame();
+        let mut set = obstacle_set(&msg, received, &frame, self.cfg.limits.max_obstacles)?;
+        let t = self.tracker_time(h.sender, h.stamp_s, received)?;
+        set.circles.iter_mut().for_each(|c| c.stamp = t);
+        set.edges.iter_mut().for_each(|e| e.stamp = t);
+        self.tracker
+            .obstacle_seq
+            .accept(h.sender, h.seq, h.stamp_s, received);
+        self.tracker.obstacles = Some((set, t));
+        Ok(h.stamp_s)
+    }
+
+    fn joint_state(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
+        let msg = v1::JointState::decode(payload).map_err(|_| "decode")?;
+        let h = check_header(&msg.header)?;
+        check_joint_state(&msg)?;
+        self.robot.seq.check(h.sender, h.seq, h.stamp_s, received)?;
+        if self.robot.sender.as_deref() != Some(h.sender) {
+            // A new bridge: its clock is another one.
+            self.robot.sender = Some(h.sender.to_owned());
+            self.robot.clock.reset();
+            self.robot.last_echo_seq = None;
+        }
+        if let Some(est) = self.robot.clock.estimate() {
+            let limits = &self.cfg.limits;
+            check_fresh(
+                h.stamp_s - est.clock_offset_s,
+                received,
+                limits.max_past_s,
+                limits.max_future_s,
+            )?;
+        }
+        self.robot.seq.accept(h.sender, h.seq, h.stamp_s, received);
+        self.robot.echo = Some(v1::ClockEcho {
+            origin_stamp_s: h.stamp_s,
+            received_s: received,
+            origin_seq: h.seq,
+        });
+        if let Some((t1, t2, seq)) = msg.plan_echo.as_ref().and_then(echo_stamps) {
+            if self.robot.last_echo_seq != Some(seq) {
+                self.robot.last_echo_seq = Some(seq);
+                let echo = Echo {
+                    t1,
+                    t2,
+                    t3: h.stamp_s,
+                    t4: received,
+                };
+                let verdict = if self.sent_plans.contains(seq, t1) {
+                    self.robot.clock.add(echo).map_err(echo_reason)
+                } else {
+                    Err("echo_unknown")
+                };
+                if let Err(why) = verdict {
+                    self.count_rejection(&format!("joint_state/{why}"), 1);
+                }
+            }
+        }
+        Ok(h.stamp_s)
+    }
+
+    /// Why the shell holds (stale tracker data), if it does.
+    fn tracker_hold(&self, now: f64) -> Option<&'static str> {
+        let timeout = self.cfg.limits.tracker_timeout_s;
+        if self.tracker.pose.is_some_and(|(t, _)| now - t > timeout) {
+            return Some("board pose stale");
+        }
+        if self
+            .tracker
+            .obstacles
+            .as_ref()
+            .is_some_and(|(_, t)| now - t > timeout)
+        {
+            return Some("obstacles stale");
+        }
+        None
+    }
+
+    /// The environment: the board (config, tracked pose's bounds, obstacle bounds intersected)
+    /// and the newest obstacle set. `None` when the bounds do not overlap.
+    fn environment(&self) -> Option<Environment> {
+        let mut board = self
+            .tracker
+            .pose
+            .and_then(|(_, b)| b)
+            .unwrap_or_else(|| self.cfg.board.bounds());
+        let mut env = Environment::unconstrained();
+        if let Some((set, _)) = &self.tracker.obstacles {
+            if let Some(b) = set.bounds {
+                board = intersect(board, b)?;
+            }
+            env.half_planes.clone_from(&set.half_planes);
+            env.circles.clone_from(&set.circles);
+            env.edges.clone_from(&set.edges);
+        }
+        env.board = Some(board);
+        Some(env)
+    }
+
+    /// One control cycle at `now` (service clock). `clock` stamps the outgoing headers (it is
+    /// read after the computation, just before publication).
+    pub fn step(&mut self, now: f64, clock: &dyn Fn() -> f64) -> Cycle {
+        let begin = Instant::now();
+        let mut laps = Laps::start();
+        let offset = self.operator.as_ref().and_then(Operator::offset);
+        self.window.clear();
+        let mut enabled = false;
+        if let (Some(op), Some(offset)) = (&self.operator, offset) {
+            self.window
+                .extend(op.samples.iter().map(|&(stamp, h)| Sample {
+                    t: stamp - offset,
+                    h,
+                }));
+            enabled = op.deadman;
+        }
+        let tracker_hold = self.tracker_hold(now);
+        let env = self.environment();
+        let shell_hold = tracker_hold.or(env.is_none().then_some("empty board"));
+        let env = env.unwrap_or_default();
+        let input = MpcInput {
+            now,
+            samples: &self.window,
+            enabled,
+            hold: shell_hold.is_some(),
+            env: &env,
+        };
+        let out: MpcOutput = match self.mpc.step(&input, &mut laps) {
+            Ok(out) => out.clone(),
+            Err(e) => {
+                self.count_rejection("controller/step_error", 1);
+                tracing::warn!("MPC step refused its input: {e}");
+                self.mpc.last().clone()
+            }
+        };
+        let ik_start = Instant::now();
+        let ik_ok = self.planner.plan(&out.times, &out.positions).is_ok();
+        let ik_us = ik_start.elapsed().as_secs_f64() * 1e6;
+        let compute = begin.elapsed().as_secs_f64();
+        self.compute_s += COMPUTE_SMOOTHING * (compute - self.compute_s);
+
+        let hold_reason = match (ik_ok, out.hold_reason) {
+            (false, _) => "ik failed".to_owned(),
+            (true, Some(HoldReason::External)) => shell_hold.unwrap_or("external").to_owned(),
+            (true, Some(r)) if out.mode == Mode::Hold => r.as_str().to_owned(),
+            _ => String::new(),
+        };
+        let op_est = self.operator_estimate();
+        let robot_est = self.robot.clock.estimate();
+        let op_latency = match (&self.operator, op_est) {
+            (_, Some(e)) => Some(e),
+            (Some(_), None) => offset.map(|o| PeerEstimate {
+                clock_offset_s: o,
+                delay_s: 0.0,
+                samples: 0,
+            }),
+            _ => None,
+        };
+        let lead = op_latency.map_or(0.0, |e| e.delay_s)
+            + self.compute_s
+            + robot_est.map_or(0.0, |e| e.delay_s)
+            + self.period;
+        let lead_exceeds = lead > self.cfg.mpc.optimization.horizon;
+        let in_control = self
+            .operator
+            .as_ref()
+            .filter(|op| now - op.last_received <= self.cfg.mpc.stale_after)
+            .map(|op| op.id.clone())
+            .unwrap_or_default();
+
+        let stamp = clock();
+        self.plan_seq += 1;
+        self.status_seq += 1;
+        let plan = status::joint_plan(status::PlanParts {
+            seq: self.plan_seq,
+            stamp,
+            out: &out,
+            joints: ik_ok.then(|| self.planner.last()),
+            hold_at: self.planner.last().sample(now).map(|(q, _)| q),
+            now,
+            horizon: self.cfg.mpc.optimization.horizon,
+            skill_names: &self.skill_names,
+            robot_offset: robot_est.map_or(0.0, |e| e.clock_offset_s),
+            lead_exceeds,
+            joint_state_echo: self.robot.echo.clone(),
+        });
+        let status = status::controller_status(status::StatusParts {
+            seq: self.status_seq,
+            stamp,
+            out: &out,
+            ik_ok,
+            skill_names: &self.skill_names,
+            laps: &laps,
+            ik_us,
+            cycle_us: begin.elapsed().as_secs_f64() * 1e6,
+            operator: op_latency,
+            robot: robot_est,
+            lead,
+            lead_exceeds,
+            rejections: &self.rejections,
+            hold_reason,
+            in_control,
+        });
+        self.sent_plans.push(self.plan_seq, stamp);
+        self.sent_status.push(self.status_seq, stamp);
+        Cycle { plan, status }
+    }
+
+    /// The board frame in use (configured or tracked).
+    pub fn board_frame(&self) -> &BoardFrame {
+        self.planner.frame()
+    }
+
+    /// The configured board frame.
+    pub fn default_board_frame(&self) -> &BoardFrame {
+        &self.default_frame
+    }
+}
+
+fn echo_reason(e: EchoRejection) -> &'static str {
+    match e {
+        EchoRejection::NonFinite => "echo_non_finite",
+        EchoRejection::Acausal => "echo_acausal",
+        EchoRejection::TooOld => "echo_too_old",
+    }
+}

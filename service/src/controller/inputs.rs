@@ -1,0 +1,458 @@
+//! Decoding and validation of network inputs, and their conversion into core types.
+//!
+//! Every function here takes untrusted bytes or decoded messages and returns either a typed
+//! value or the reason it was refused (a short, stable word; the caller prefixes the stream).
+//! Nothing panics on any input.
+
+use std::collections::{HashMap, VecDeque};
+
+use control_core::constraints::{Board, Circle, HalfPlane, MovingEdge, Side};
+use control_core::ik::{BoardFrame, QUATERNION_NORM_TOLERANCE};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use proto::v1;
+
+/// Why an input was refused (the part after `<stream>/`).
+pub type Reason = &'static str;
+
+/// Longest accepted sender id.
+const MAX_SENDER_LEN: usize = 64;
+/// Most axes in a joystick sample.
+const MAX_AXES: usize = 32;
+/// How far a raw axis may exceed ±1 (rounding in clients).
+const AXIS_TOLERANCE: f64 = 1e-3;
+/// Tolerance on a half-plane normal's norm; within it the normal is normalised.
+const NORMAL_TOLERANCE: f64 = 1e-3;
+/// Shortest edge accepted (m), also after projection onto the board.
+const MIN_EDGE_LENGTH: f64 = 1e-6;
+/// Senders whose sequence numbers are remembered per stream.
+const MAX_SENDERS: usize = 32;
+
+/// A header that passed the basic checks.
+pub struct CheckedHeader<'a> {
+    pub stamp_s: f64,
+    pub seq: u64,
+    pub sender: &'a str,
+}
+
+/// Checks a header: present, finite stamp, plain sender id.
+pub fn check_header(header: &Option<v1::Header>) -> Result<CheckedHeader<'_>, Reason> {
+    let h = header.as_ref().ok_or("missing_header")?;
+    if !h.stamp_s.is_finite() {
+        return Err("non_finite");
+    }
+    let plain = !h.sender.is_empty()
+        && h.sender.len() <= MAX_SENDER_LEN
+        && h.sender.chars().all(|c| !c.is_control());
+    if !plain {
+        return Err("bad_sender");
+    }
+    Ok(CheckedHeader {
+        stamp_s: h.stamp_s,
+        seq: h.seq,
+        sender: &h.sender,
+    })
+}
+
+/// Sequence numbers and stamps per sender of one stream: each sender's `seq` and stamp must
+/// increase. A sender silent for longer than `restart_after` may start over (a restarted
+/// client). Bounded: the least recently heard sender is forgotten.
+#[derive(Debug)]
+pub struct SequenceTracker {
+    last: HashMap<String, (u64, f64, f64)>,
+    restart_after: f64,
+}
+
+impl SequenceTracker {
+    pub fn new(restart_after: f64) -> Self {
+        Self {
+            last: HashMap::new(),
+            restart_after,
+        }
+    }
+
+    /// Whether `(seq, stamp)` from `sender`, received at `received`, is newer than everything
+    /// seen from it.
+    pub fn check(&self, sender: &str, seq: u64, stamp: f64, received: f64) -> Result<(), Reason> {
+        match self.last.get(sender) {
+            Some(&(_, _, heard)) if received - heard > self.restart_after => Ok(()),
+            Some(&(last_seq, _, _)) if seq == last_seq => Err("duplicate"),
+            Some(&(last_seq, last_stamp, _)) if seq < last_seq || stamp <= last_stamp => {
+                Err("out_of_order")
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Remembers an accepted message.
+    pub fn accept(&mut self, sender: &str, seq: u64, stamp: f64, received: f64) {
+        if !self.last.contains_key(sender) && self.last.len() >= MAX_SENDERS {
+            if let Some(oldest) = self
+                .last
+                .iter()
+                .min_by(|a, b| a.1 .2.total_cmp(&b.1 .2))
+                .map(|(k, _)| k.clone())
+            {
+                self.last.remove(&oldest);
+            }
+        }
+        self.last.insert(sender.to_owned(), (seq, stamp, received));
+    }
+}
+
+/// Clock alignment without echoes, from receipt times alone: `d = stamp − received` is the
+/// offset minus the (unknown, positive) delay, so the largest `d` of a recent window is the
+/// offset minus the smallest delay. Aligning with it puts every sample at or before its receipt
+/// (ages are never negative) and treats the fastest delivery as instantaneous; the one-way delay
+/// itself is not observable this way (it reads as 0).
+#[derive(Clone, Debug)]
+pub struct ReceiptClock {
+    window: VecDeque<f64>,
+    capacity: usize,
+    refused_in_a_row: usize,
+}
+
+/// After this many consecutive refusals by freshness, the receipt clock starts over (it may have
+/// been seeded by a bad first sample).
+const RECEIPT_RESET_AFTER: usize = 16;
+
+impl ReceiptClock {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            window: VecDeque::with_capacity(capacity.max(1)),
+            capacity: capacity.max(1),
+            refused_in_a_row: 0,
+        }
+    }
+
+    /// The offset estimate (peer clock − ours), if any sample was seen.
+    pub fn offset(&self) -> Option<f64> {
+        self.window.iter().copied().reduce(f64::max)
+    }
+
+    /// An accepted sample's `stamp − received`.
+    pub fn observe(&mut self, d: f64) {
+        if self.window.len() == self.capacity {
+            self.window.pop_front();
+        }
+        self.window.push_back(d);
+        self.refused_in_a_row = 0;
+    }
+
+    /// A sample refused as stale or from the future; enough in a row reset the estimate.
+    pub fn refused(&mut self) {
+        self.refused_in_a_row += 1;
+        if self.refused_in_a_row >= RECEIPT_RESET_AFTER {
+            self.window.clear();
+            self.refused_in_a_row = 0;
+        }
+    }
+}
+
+/// Refuses a message whose aligned stamp `t` (service clock) is too old or in the future at its
+/// receipt.
+pub fn check_fresh(t: f64, received: f64, max_past: f64, max_future: f64) -> Result<(), Reason> {
+    if received - t > max_past {
+        Err("stale")
+    } else if t - received > max_future {
+        Err("future")
+    } else {
+        Ok(())
+    }
+}
+
+/// A joystick sample's content, validated.
+pub struct Stick {
+    pub velocity: [f64; 2],
+    pub deadman: bool,
+}
+
+/// Checks the content of a joystick sample (the header is checked separately).
+pub fn check_stick(msg: &v1::JoystickSample, max_speed: f64) -> Result<Stick, Reason> {
+    let v = msg.velocity.as_ref().ok_or("missing_velocity")?;
+    if !(v.x.is_finite() && v.y.is_finite()) || !msg.axes.iter().all(|a| a.is_finite()) {
+        return Err("non_finite");
+    }
+    if msg.axes.len() > MAX_AXES
+        || msg
+            .axes
+            .iter()
+            .any(|a| f64::from(a.abs()) > 1.0 + AXIS_TOLERANCE)
+    {
+        return Err("axis_range");
+    }
+    if v.x.hypot(v.y) > max_speed {
+        return Err("too_fast");
+    }
+    Ok(Stick {
+        velocity: [v.x, v.y],
+        deadman: msg.deadman,
+    })
+}
+
+/// The echo's four stamps, if it is complete and finite.
+pub fn echo_stamps(echo: &v1::ClockEcho) -> Option<(f64, f64, u64)> {
+    (echo.origin_stamp_s.is_finite() && echo.received_s.is_finite()).then_some((
+        echo.origin_stamp_s,
+        echo.received_s,
+        echo.origin_seq,
+    ))
+}
+
+/// Stamps of our own recent messages, to check that an echo echoes something we sent.
+#[derive(Debug)]
+pub struct SentStamps {
+    sent: VecDeque<(u64, f64)>,
+    capacity: usize,
+}
+
+impl SentStamps {
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            sent: VecDeque::with_capacity(capacity),
+            capacity,
+        }
+    }
+
+    pub fn push(&mut self, seq: u64, stamp: f64) {
+        if self.sent.len() == self.capacity {
+            self.sent.pop_front();
+        }
+        self.sent.push_back((seq, stamp));
+    }
+
+    /// Whether `(seq, stamp)` is one of ours (exactly: it is the same double on the wire).
+    pub fn contains(&self, seq: u64, stamp: f64) -> bool {
+        let first = self.sent.front().map_or(u64::MAX, |s| s.0);
+        seq >= first
+            && self
+                .sent
+                .get((seq - first) as usize)
+                .is_some_and(|&(s, t)| s == seq && t == stamp)
+    }
+}
+
+/// A validated board pose.
+pub struct CheckedBoardPose {
+    pub frame: BoardFrame,
+    pub bounds: Option<Board>,
+}
+
+fn vec2(v: &Option<v1::Vec2>) -> Result<[f64; 2], Reason> {
+    let v = v.as_ref().ok_or("missing_field")?;
+    if v.x.is_finite() && v.y.is_finite() {
+        Ok([v.x, v.y])
+    } else {
+        Err("non_finite")
+    }
+}
+
+fn vec2_or_zero(v: &Option<v1::Vec2>) -> Result<[f64; 2], Reason> {
+    if v.is_some() {
+        vec2(v)
+    } else {
+        Ok([0.0; 2])
+    }
+}
+
+fn vec3_or_zero(v: &Option<v1::Vec3>) -> Result<Vector3<f64>, Reason> {
+    match v {
+        None => Ok(Vector3::zeros()),
+        Some(v) if v.x.is_finite() && v.y.is_finite() && v.z.is_finite() => {
+            Ok(Vector3::new(v.x, v.y, v.z))
+        }
+        Some(_) => Err("non_finite"),
+    }
+}
+
+fn finite_number(x: f64) -> Result<f64, Reason> {
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err("non_finite")
+    }
+}
+
+fn bounds(b: &v1::BoardBounds) -> Result<Board, Reason> {
+    let (min, max) = (vec2(&b.min)?, vec2(&b.max)?);
+    if min[0] < max[0] && min[1] < max[1] {
+        Ok(Board { min, max })
+    } else {
+        Err("empty_bounds")
+    }
+}
+
+/// A pose's position and rotation; the quaternion must be unit within the core's tolerance.
+fn pose(p: &Option<v1::Pose>) -> Result<([f64; 3], [f64; 4]), Reason> {
+    let p = p.as_ref().ok_or("missing_field")?;
+    let pos = p.position.as_ref().ok_or("missing_field")?;
+    let q = p.orientation.as_ref().ok_or("missing_field")?;
+    let position = [pos.x, pos.y, pos.z];
+    let quaternion = [q.w, q.x, q.y, q.z];
+    if !position.iter().chain(&quaternion).all(|v| v.is_finite()) {
+        return Err("non_finite");
+    }
+    let norm = quaternion.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+        return Err("non_unit_quaternion");
+    }
+    Ok((position, quaternion))
+}
+
+/// Checks a board pose message's content.
+pub fn check_board_pose(msg: &v1::BoardPose) -> Result<CheckedBoardPose, Reason> {
+    let (position, quaternion) = pose(&msg.pose)?;
+    let frame = BoardFrame::from_pose(position, quaternion).map_err(|_| "non_unit_quaternion")?;
+    let bounds = msg.bounds.as_ref().map(bounds).transpose()?;
+    Ok(CheckedBoardPose { frame, bounds })
+}
+
+/// An obstacle set in core terms, stamps in the service clock.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ObstacleSet {
+    pub bounds: Option<Board>,
+    pub half_planes: Vec<HalfPlane>,
+    pub circles: Vec<Circle>,
+    pub edges: Vec<MovingEdge>,
+}
+
+fn side(s: i32) -> Result<Side, Reason> {
+    match s {
+        1 => Ok(Side::Left),
+        -1 => Ok(Side::Right),
+        _ => Err("bad_side"),
+    }
+}
+
+fn margin(m: f64) -> Result<f64, Reason> {
+    let m = finite_number(m)?;
+    if m >= 0.0 {
+        Ok(m)
+    } else {
+        Err("negative_margin")
+    }
+}
+
+/// Intersection of two board rectangles (`None` when they do not overlap).
+pub fn intersect(a: Board, b: Board) -> Option<Board> {
+    let min = [a.min[0].max(b.min[0]), a.min[1].max(b.min[1])];
+    let max = [a.max[0].min(b.max[0]), a.max[1].min(b.max[1])];
+    (min[0] < max[0] && min[1] < max[1]).then_some(Board { min, max })
+}
+
+/// Converts a full obstacle update (validated shape by shape; any bad shape refuses the update).
+/// `stamp` is the update's time in the service clock; `frame` projects tracked edges.
+pub fn obstacle_set(
+    msg: &v1::ObstacleUpdate,
+    stamp: f64,
+    frame: &BoardFrame,
+    max_obstacles: usize,
+) -> Result<ObstacleSet, Reason> {
+    use v1::obstacle::Shape;
+    if msg.obstacles.len() > max_obstacles {
+        return Err("too_many");
+    }
+    let mut ids = Vec::with_capacity(msg.obstacles.len());
+    let mut set = ObstacleSet::default();
+    for ob in &msg.obstacles {
+        if ids.contains(&ob.id) {
+            return Err("duplicate_id");
+        }
+        ids.push(ob.id);
+        match ob.shape.as_ref().ok_or("empty_obstacle")? {
+            Shape::Bounds(b) => {
+                let b = bounds(b)?;
+                set.bounds = match set.bounds {
+                    None => Some(b),
+                    Some(old) => Some(intersect(old, b).ok_or("empty_bounds")?),
+                };
+            }
+            Shape::HalfPlane(h) => {
+                let n = vec2(&h.normal)?;
+                let offset = finite_number(h.offset)?;
+                let norm = n[0].hypot(n[1]);
+                if (norm - 1.0).abs() > NORMAL_TOLERANCE {
+                    return Err("non_unit_normal");
+                }
+                set.half_planes.push(HalfPlane {
+                    normal: [n[0] / norm, n[1] / norm],
+                    offset: offset / norm,
+                });
+            }
+            Shape::Circle(c) => {
+                let radius = finite_number(c.radius)?;
+                if radius < 0.0 {
+                    return Err("negative_radius");
+                }
+                set.circles.push(Circle {
+                    centre: vec2(&c.center)?,
+                    radius,
+                    velocity: vec2_or_zero(&c.velocity)?,
+                    stamp,
+                });
+            }
+            Shape::Segment(s) => {
+                let (a, b) = (vec2(&s.a)?, vec2(&s.b)?);
+                if (b[0] - a[0]).hypot(b[1] - a[1]) < MIN_EDGE_LENGTH {
+                    return Err("zero_length");
+                }
+                set.edges.push(MovingEdge {
+                    a,
+                    b,
+                    stamp,
+                    velocity: vec2_or_zero(&s.velocity)?,
+                    angular_velocity: finite_number(s.angular_velocity)?,
+                    side: side(s.side)?,
+                    margin: margin(s.margin)?,
+                });
+            }
+            Shape::TrackedEdge(e) => set.edges.push(project_edge(e, stamp, frame)?),
+        }
+    }
+    Ok(set)
+}
+
+/// A tracked 3-D edge on the board: its end points `p ± (L/2) R x̂` in board coordinates, its
+/// linear velocity's in-plane part and its angular velocity about the board normal.
+pub fn project_edge(
+    e: &v1::TrackedEdge,
+    stamp: f64,
+    frame: &BoardFrame,
+) -> Result<MovingEdge, Reason> {
+    let (position, [w, x, y, z]) = pose(&e.pose)?;
+    let length = finite_number(e.length)?;
+    if length < MIN_EDGE_LENGTH {
+        return Err("zero_length");
+    }
+    let rotation = UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z));
+    let dir = rotation * Vector3::x();
+    let centre = Vector3::from(position);
+    let (a, _) = frame.board_coordinates(&(centre - 0.5 * length * dir));
+    let (b, _) = frame.board_coordinates(&(centre + 0.5 * length * dir));
+    if (b[0] - a[0]).hypot(b[1] - a[1]) < MIN_EDGE_LENGTH {
+        return Err("zero_length");
+    }
+    let v = vec3_or_zero(&e.linear_velocity)?;
+    let omega = vec3_or_zero(&e.angular_velocity)?;
+    Ok(MovingEdge {
+        a,
+        b,
+        stamp,
+        velocity: [v.dot(&frame.e1()), v.dot(&frame.e2())],
+        angular_velocity: omega.dot(&frame.normal()),
+        side: side(e.side)?,
+        margin: margin(e.margin)?,
+    })
+}
+
+/// Checks a joint state's joints (empty is allowed: a bridge may not know them yet).
+pub fn check_joint_state(msg: &v1::JointState) -> Result<(), Reason> {
+    for q in [&msg.q_measured, &msg.q_commanded] {
+        if !(q.is_empty() || q.len() == control_core::lwr::N_JOINTS) {
+            return Err("wrong_length");
+        }
+        if !q.iter().all(|v| v.is_finite()) {
+            return Err("non_finite");
+        }
+    }
+    Ok(())
+}

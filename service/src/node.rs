@@ -1,0 +1,454 @@
+//! `service run`: the [`Controller`] on zenoh, its loop on its own thread at a fixed rate.
+//!
+//! The problem: run a cycle every `Δ = 1 / rate_hz` on the newest data, whatever the network
+//! does. Cycle `k` starts at the absolute deadline `t_0 + k Δ` (no drift: a late cycle does not
+//! push the later ones); a cycle later than one whole period skips the deadlines it missed and
+//! counts them as overruns. Zenoh's callbacks only push `(receive time, payload)` into one bounded
+//! queue per input stream (a full queue drops the payload and counts it; the payload still goes
+//! to the recording as a `RejectedInput`); the loop drains the queues, lets the controller
+//! decode, validate and take them in, steps it, and publishes the plan and the status with the
+//! control QoS. Nothing in the loop waits on the network.
+//!
+//! Contract: [`ServiceNode::start`] opens the session and declares everything (subscribers,
+//! publishers, liveliness token `alive/service`, the queryable on `query` answering
+//! `{"config": …, "status": …}` as JSON) or fails with a message; [`ServiceNode::shutdown`]
+//! undeclares the inputs, lets the loop take in what is queued, stops it, closes the session and
+//! the recording (every input, accepted or refused, and every output is in it).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use proto::keys::{RobotKeys, Stream, ROOT};
+use proto::net::{control_publisher, now_s};
+use proto::v1;
+use proto::Message;
+use zenoh::Wait;
+
+use crate::config::ServiceConfig;
+use crate::controller::{status_json, Controller, Verdict};
+use crate::recorder::{secs_to_ns, Record, RecorderThread};
+
+/// The input streams the service subscribes to.
+pub const INPUTS: [Stream; 4] = [
+    Stream::Joystick,
+    Stream::Obstacles,
+    Stream::BoardPose,
+    Stream::JointState,
+];
+
+/// Fully qualified name of the recorded refusals' message.
+const REJECTED_MESSAGE: &str = "skillctl.v1.RejectedInput";
+
+/// Recording topic of refused inputs (`skillctl/<robot>/rejected`, as the schema says).
+/// `proto::keys` has no method for it yet; this is the one place it is spelled.
+pub fn rejected_topic(keys: &RobotKeys) -> String {
+    format!("{ROOT}/{}/rejected", keys.robot_id())
+}
+
+/// What the loop shares with the rest of the node.
+struct Shared {
+    stop: AtomicBool,
+    /// The newest status, for the queryable.
+    status: Mutex<Option<v1::ControllerStatus>>,
+    /// Payloads dropped by full queues, per input stream (same order as [`INPUTS`]).
+    dropped: [AtomicU64; 4],
+    /// The recorder, for payloads dropped in callbacks; taken at shutdown.
+    recorder: Mutex<Option<mpsc::Sender<Record>>>,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunSummary {
+    pub cycles: u64,
+    pub overruns: u64,
+    pub inputs_accepted: u64,
+    pub inputs_rejected: u64,
+    /// Records written to the recording (0 without one).
+    pub recorded: u64,
+}
+
+/// A running service.
+pub struct ServiceNode {
+    session: zenoh::Session,
+    shared: Arc<Shared>,
+    subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    token: Option<zenoh::liveliness::LivelinessToken>,
+    query_task: tokio::task::JoinHandle<()>,
+    loop_thread: Option<JoinHandle<RunSummary>>,
+    recorder: Option<RecorderThread>,
+}
+
+fn rejected_record(topic: &str, key: &str, reason: &str, payload: &[u8], received: f64) -> Record {
+    let msg = v1::RejectedInput {
+        key: key.to_owned(),
+        reason: reason.to_owned(),
+        payload: payload.to_vec(),
+        received_s: received,
+    };
+    Record {
+        topic: topic.to_owned(),
+        message_name: REJECTED_MESSAGE,
+        log_time_ns: secs_to_ns(received),
+        publish_time_ns: secs_to_ns(received),
+        data: msg.encode_to_vec(),
+    }
+}
+
+impl ServiceNode {
+    /// Opens the session and starts the loop. `record` overrides the configured recording.
+    pub async fn start(cfg: ServiceConfig, record: Option<PathBuf>) -> Result<Self, String> {
+        cfg.validate().map_err(|e| e.to_string())?;
+        let keys = RobotKeys::new(&cfg.robot_id).map_err(|e| e.to_string())?;
+        let controller = Controller::new(&cfg, now_s()).map_err(|e| e.to_string())?;
+        let recording = record.or_else(|| cfg.recording.as_ref().map(PathBuf::from));
+        let recorder = recording
+            .as_deref()
+            .map(RecorderThread::create)
+            .transpose()?;
+        let zcfg = cfg.net.zenoh_config().map_err(|e| e.to_string())?;
+        let session = zenoh::open(zcfg)
+            .await
+            .map_err(|e| format!("cannot open the zenoh session: {e}"))?;
+        let shared = Arc::new(Shared {
+            stop: AtomicBool::new(false),
+            status: Mutex::new(None),
+            dropped: Default::default(),
+            recorder: Mutex::new(recorder.as_ref().and_then(RecorderThread::sender)),
+        });
+
+        let mut subscribers = Vec::new();
+        let mut queues = Vec::new();
+        for (i, stream) in INPUTS.into_iter().enumerate() {
+            let (tx, rx): (SyncSender<(f64, Vec<u8>)>, Receiver<_>) =
+                mpsc::sync_channel(cfg.limits.queue_capacity);
+            let key = keys.stream(stream);
+            let rejected = rejected_topic(&keys);
+            let reason = format!("{}/queue_full", stream.chunk());
+            let shared_cb = shared.clone();
+            let sub = session
+                .declare_subscriber(key.clone())
+                .callback(move |sample| {
+                    let received = now_s();
+                    let payload = sample.payload().to_bytes().into_owned();
+                    if let Err(TrySendError::Full((t, payload))) = tx.try_send((received, payload))
+                    {
+                        shared_cb.dropped[i].fetch_add(1, Ordering::Relaxed);
+                        if let Ok(guard) = shared_cb.recorder.lock() {
+                            if let Some(rec) = guard.as_ref() {
+                                let _ = rec
+                                    .send(rejected_record(&rejected, &key, &reason, &payload, t));
+                            }
+                        }
+                    }
+                })
+                .await
+                .map_err(|e| format!("cannot subscribe to {}: {e}", keys.stream(stream)))?;
+            subscribers.push(sub);
+            queues.push((stream, rx));
+        }
+
+        let token = session
+            .liveliness()
+            .declare_token(keys.alive("service"))
+            .await
+            .map_err(|e| format!("cannot declare the liveliness token: {e}"))?;
+
+        let queryable = session
+            .declare_queryable(keys.query())
+            .await
+            .map_err(|e| format!("cannot declare the queryable: {e}"))?;
+        let config_json = cfg.to_json();
+        let query_key = keys.query();
+        let shared_q = shared.clone();
+        let query_task = tokio::spawn(async move {
+            while let Ok(query) = queryable.recv_async().await {
+                let status = shared_q
+                    .status
+                    .lock()
+                    .ok()
+                    .and_then(|s| s.as_ref().map(status_json));
+                let body = serde_json::json!({"config": config_json, "status": status});
+                if let Err(e) = query.reply(query_key.clone(), body.to_string()).await {
+                    tracing::debug!("query reply failed: {e}");
+                }
+            }
+        });
+
+        let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
+        let context = LoopContext {
+            controller,
+            keys,
+            session: session.clone(),
+            runtime: tokio::runtime::Handle::current(),
+            queues,
+            shared: shared.clone(),
+            recorder: recorder.as_ref().and_then(RecorderThread::sender),
+            rate_hz: cfg.rate_hz,
+        };
+        let loop_thread = std::thread::Builder::new()
+            .name("control-loop".into())
+            .spawn(move || control_loop(context, ready_tx))
+            .map_err(|e| format!("cannot start the control loop: {e}"))?;
+        let ready = tokio::task::spawn_blocking(move || ready_rx.recv())
+            .await
+            .map_err(|e| e.to_string())?;
+        match ready {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Err(e),
+            Err(_) => return Err("the control loop ended at start".into()),
+        }
+        tracing::info!(
+            robot = %cfg.robot_id,
+            mode = %cfg.net.mode,
+            listen = ?cfg.net.listen,
+            connect = ?cfg.net.connect,
+            rate_hz = cfg.rate_hz,
+            recording = ?recording,
+            "service running"
+        );
+        Ok(Self {
+            session,
+            shared,
+            subscribers,
+            token: Some(token),
+            query_task,
+            loop_thread: Some(loop_thread),
+            recorder,
+        })
+    }
+
+    /// The newest status.
+    pub fn latest_status(&self) -> Option<v1::ControllerStatus> {
+        self.shared.status.lock().ok().and_then(|s| s.clone())
+    }
+
+    /// The session (for tests that want to look around).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// Stops everything in order and closes the recording.
+    pub async fn shutdown(mut self) -> Result<RunSummary, String> {
+        for sub in self.subscribers.drain(..) {
+            if let Err(e) = sub.undeclare().await {
+                tracing::warn!("undeclaring a subscriber: {e}");
+            }
+        }
+        if let Ok(mut rec) = self.shared.recorder.lock() {
+            rec.take();
+        }
+        self.shared.stop.store(true, Ordering::SeqCst);
+        let handle = self.loop_thread.take();
+        let mut summary = match handle {
+            Some(h) => tokio::task::spawn_blocking(move || h.join())
+                .await
+                .map_err(|e| e.to_string())?
+                .map_err(|_| "the control loop panicked".to_string())?,
+            None => RunSummary::default(),
+        };
+        self.query_task.abort();
+        if let Some(token) = self.token.take() {
+            let _ = token.undeclare().await;
+        }
+        if let Err(e) = self.session.close().await {
+            tracing::warn!("closing the session: {e}");
+        }
+        if let Some(rec) = self.recorder.take() {
+            summary.recorded = tokio::task::spawn_blocking(move || rec.finish())
+                .await
+                .map_err(|e| e.to_string())??;
+        }
+        Ok(summary)
+    }
+}
+
+/// What the loop thread owns.
+struct LoopContext {
+    controller: Controller,
+    keys: RobotKeys,
+    session: zenoh::Session,
+    runtime: tokio::runtime::Handle,
+    queues: Vec<(Stream, Receiver<(f64, Vec<u8>)>)>,
+    shared: Arc<Shared>,
+    recorder: Option<mpsc::Sender<Record>>,
+    rate_hz: f64,
+}
+
+impl LoopContext {
+    fn record(
+        &self,
+        topic: String,
+        message_name: &'static str,
+        log: f64,
+        publish: f64,
+        data: Vec<u8>,
+    ) {
+        if let Some(rec) = &self.recorder {
+            let _ = rec.send(Record {
+                topic,
+                message_name,
+                log_time_ns: secs_to_ns(log),
+                publish_time_ns: secs_to_ns(publish),
+                data,
+            });
+        }
+    }
+
+    /// Takes in what is queued (at most one queue's capacity per stream and cycle).
+    fn drain(&mut self, summary: &mut RunSummary) {
+        let rejected = rejected_topic(&self.keys);
+        for q in 0..self.queues.len() {
+            let stream = self.queues[q].0;
+            let key = self.keys.stream(stream);
+            let mut taken = 0;
+            while let Ok((received, payload)) = self.queues[q].1.try_recv() {
+                match self.controller.ingest(stream, &payload, received) {
+                    Verdict::Accepted { stamp_s } => {
+                        summary.inputs_accepted += 1;
+                        self.record(
+                            key.clone(),
+                            stream.message_name(),
+                            received,
+                            stamp_s,
+                            payload,
+                        );
+                    }
+                    Verdict::Rejected { reason } => {
+                        summary.inputs_rejected += 1;
+                        if let Some(rec) = &self.recorder {
+                            let _ = rec.send(rejected_record(
+                                &rejected, &key, &reason, &payload, received,
+                            ));
+                        }
+                    }
+                }
+                taken += 1;
+                if taken >= self.controller.config().limits.queue_capacity {
+                    break;
+                }
+            }
+            let dropped = self.shared.dropped[q].swap(0, Ordering::Relaxed);
+            summary.inputs_rejected += dropped;
+            self.controller
+                .count_rejection(&format!("{}/queue_full", stream.chunk()), dropped);
+        }
+    }
+}
+
+fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -> RunSummary {
+    let session = ctx.session.clone();
+    let plan_key = ctx.keys.stream(Stream::JointPlan);
+    let status_key = ctx.keys.stream(Stream::Status);
+    let publishers = ctx.runtime.block_on(async {
+        let plan = control_publisher(&session, plan_key.clone()).await?;
+        let status = control_publisher(&session, status_key.clone()).await?;
+        zenoh::Result::Ok((plan, status))
+    });
+    let (plan_pub, status_pub) = match publishers {
+        Ok(p) => {
+            let _ = ready.send(Ok(()));
+            p
+        }
+        Err(e) => {
+            let _ = ready.send(Err(format!("cannot declare the publishers: {e}")));
+            return RunSummary::default();
+        }
+    };
+    drop(ready);
+
+    let period = Duration::from_secs_f64(1.0 / ctx.rate_hz);
+    let period_ns = period.as_nanos() as u64;
+    let at = |k: u64| Duration::from_nanos(period_ns.saturating_mul(k));
+    let start = Instant::now();
+    let mut summary = RunSummary::default();
+    let mut k: u64 = 0;
+    let mut next_line = start + Duration::from_secs(1);
+    let (mut cycles_since_line, mut overruns_since_line) = (0u64, 0u64);
+    loop {
+        let deadline = start + at(k);
+        let now = Instant::now();
+        if deadline > now {
+            std::thread::sleep(deadline - now);
+        }
+        if ctx.shared.stop.load(Ordering::SeqCst) {
+            // The subscribers are gone: take in (and record) what is still queued.
+            ctx.drain(&mut summary);
+            break;
+        }
+        ctx.drain(&mut summary);
+        let cycle = ctx.controller.step(now_s(), &now_s);
+        let plan_bytes = cycle.plan.encode_to_vec();
+        let status_bytes = cycle.status.encode_to_vec();
+        if let Err(e) = plan_pub.put(plan_bytes.clone()).wait() {
+            tracing::warn!("publishing the plan: {e}");
+        }
+        if let Err(e) = status_pub.put(status_bytes.clone()).wait() {
+            tracing::warn!("publishing the status: {e}");
+        }
+        let stamp = cycle.plan.header.as_ref().map_or(0.0, |h| h.stamp_s);
+        ctx.record(
+            plan_key.clone(),
+            Stream::JointPlan.message_name(),
+            stamp,
+            stamp,
+            plan_bytes,
+        );
+        ctx.record(
+            status_key.clone(),
+            Stream::Status.message_name(),
+            stamp,
+            stamp,
+            status_bytes,
+        );
+        if let Ok(mut s) = ctx.shared.status.lock() {
+            *s = Some(cycle.status.clone());
+        }
+        summary.cycles += 1;
+        cycles_since_line += 1;
+
+        k += 1;
+        let late = Instant::now().saturating_duration_since(start + at(k));
+        if late > period {
+            let skipped = (late.as_secs_f64() / period.as_secs_f64()).floor() as u64;
+            k += skipped;
+            summary.overruns += skipped;
+            overruns_since_line += skipped;
+        }
+        if Instant::now() >= next_line {
+            tracing::info!(target: "service::status", "{}", status_line(&cycle.status, cycles_since_line, overruns_since_line));
+            next_line += Duration::from_secs(1);
+            cycles_since_line = 0;
+            overruns_since_line = 0;
+        }
+    }
+    summary
+}
+
+/// The one-line summary printed every second.
+pub fn status_line(s: &v1::ControllerStatus, cycles: u64, overruns: u64) -> String {
+    let mode = status_json(s)["mode"].as_str().unwrap_or("?").to_owned();
+    let ms = |l: &Option<v1::PeerLatency>| match l {
+        Some(l) if l.samples > 0 => {
+            format!("{:.1} ms ({:+.3} s)", 1e3 * l.delay_s, l.clock_offset_s)
+        }
+        Some(l) => format!("? ms ({:+.3} s, receipt times)", l.clock_offset_s),
+        None => "-".into(),
+    };
+    let rejected: u64 = s.rejections.iter().map(|r| r.count).sum();
+    let times = s.times.unwrap_or_default();
+    format!(
+        "{mode}{skill}{hold} | {cycles} cycles/s, {overruns} overruns, cycle {:.2} ms | operator {} {} robot {} | lead {:.0} ms{} | rejected {rejected}",
+        times.cycle_us / 1e3,
+        if s.operator_in_control.is_empty() { "-" } else { &s.operator_in_control },
+        ms(&s.operator),
+        ms(&s.robot),
+        1e3 * s.lead_s,
+        if s.lead_exceeds_horizon { " EXCEEDS HORIZON" } else { "" },
+        skill = if s.chosen_skill.is_empty() { String::new() } else { format!(" {}", s.chosen_skill) },
+        hold = if s.hold_reason.is_empty() { String::new() } else { format!(" ({})", s.hold_reason) },
+    )
+}
