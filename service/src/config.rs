@@ -212,7 +212,22 @@ impl ServiceConfig {
             ));
         }
         cfg.mpc.assist = cfg.assist;
-        cfg.validate()?;
+        // The core's messages name its fields loosely: point at what the user set.
+        cfg.validate().map_err(|e| match e {
+            ConfigError::Field { field, message }
+                if field == "mpc"
+                    || field.starts_with("mpc.")
+                    || field == "ik"
+                    || field.starts_with("ik.") =>
+            {
+                let prefix = field.split('.').next().unwrap_or("").to_owned();
+                ConfigError::Field {
+                    field: core_field(&prefix, &message, Some(&user)),
+                    message,
+                }
+            }
+            e => e,
+        })?;
         Ok(cfg)
     }
 
@@ -232,8 +247,10 @@ impl ServiceConfig {
         let mut mpc = self.mpc.clone();
         mpc.assist = self.assist;
         mpc.validate()
-            .map_err(|e| field_error(&format!("mpc.{}", core_field(&e.to_string())), e))?;
-        self.ik.validate().map_err(|e| field_error("ik", e))?;
+            .map_err(|e| field_error(&core_field("mpc", &e.to_string(), None), e))?;
+        self.ik
+            .validate()
+            .map_err(|e| field_error(&core_field("ik", &e.to_string(), None), e))?;
         self.board.validate()?;
         self.limits.validate()
     }
@@ -348,19 +365,40 @@ impl InputLimits {
     }
 }
 
-/// The first word of a core validation message is the field it is about, when it is one.
-fn core_field(message: &str) -> String {
-    let word: String = message
-        .split_whitespace()
-        .next()
-        .unwrap_or("")
-        .chars()
-        .filter(|c| c.is_ascii_alphanumeric() || *c == '_')
+/// The field under `prefix` a core validation message is about: a leaf the user set whose name
+/// is a word of the message, else any such leaf of the defaults, else the only leaf the user set
+/// there, else `prefix` itself.
+fn core_field(prefix: &str, message: &str, user: Option<&toml::Table>) -> String {
+    let words: Vec<&str> = message
+        .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+        .filter(|w| !w.is_empty())
         .collect();
-    if word.contains('_') || word.chars().all(|c| c.is_ascii_lowercase()) && !word.is_empty() {
-        word
-    } else {
-        "*".into()
+    let under = |table: &toml::Table| {
+        let mut all = Vec::new();
+        if let Some(toml::Value::Table(t)) = table.get(prefix) {
+            leaves(t, prefix, &mut all);
+        }
+        all.into_iter()
+            .map(|(dotted, path, _)| (dotted, path))
+            .collect::<Vec<_>>()
+    };
+    let named = |leaves: &[(String, Vec<String>)]| {
+        leaves
+            .iter()
+            .find(|(_, path)| path.last().is_some_and(|k| words.contains(&k.as_str())))
+            .map(|(dotted, _)| dotted.clone())
+    };
+    let user_leaves = user.map(under).unwrap_or_default();
+    if let Some(f) = named(&user_leaves) {
+        return f;
+    }
+    let defaults = toml::Table::try_from(ServiceConfig::default()).unwrap_or_default();
+    if let Some(f) = named(&under(&defaults)) {
+        return f;
+    }
+    match user_leaves.as_slice() {
+        [(only, _)] => only.clone(),
+        _ => prefix.to_owned(),
     }
 }
 
@@ -524,12 +562,10 @@ mod tests {
             field_of("[limits]\nqueue_capacity = 0"),
             "limits.queue_capacity"
         );
-        let message = ServiceConfig::from_toml("[ik]\ndamping = 5.0")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            message.contains("`ik`") && message.contains("damping"),
-            "{message}"
+        assert_eq!(field_of("[ik]\ndamping = 5.0"), "ik.damping");
+        assert_eq!(
+            field_of("[mpc.optimization]\nsteps = 0"),
+            "mpc.optimization.steps"
         );
     }
 }

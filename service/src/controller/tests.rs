@@ -1,1 +1,575 @@
+//! The controller on a simulated network: virtual time, fixed one-way delays, clock offsets.
 
+use super::*;
+use control_core::operator_model::{NoviceProfile, OperatorScript, SimOperator};
+use control_core::skill::builtin_skill;
+
+const DT: f64 = 0.02;
+
+fn header(stamp_s: f64, seq: u64, sender: &str) -> Option<v1::Header> {
+    Some(v1::Header {
+        stamp_s,
+        seq,
+        sender: sender.into(),
+    })
+}
+
+fn stick(stamp_s: f64, seq: u64, h: [f64; 2], deadman: bool) -> v1::JoystickSample {
+    v1::JoystickSample {
+        header: header(stamp_s, seq, "op"),
+        velocity: Some(v1::Vec2 { x: h[0], y: h[1] }),
+        deadman,
+        ..Default::default()
+    }
+}
+
+/// Operator and robot behind fixed delays, with their own clocks; the service at 50 Hz.
+struct Net {
+    ctl: Controller,
+    t: f64,
+    d_op: f64,
+    d_r: f64,
+    off_op: f64,
+    off_r: f64,
+    echo: bool,
+    op_seq: u64,
+    js_seq: u64,
+    /// (arrival at the service, stream, payload)
+    to_service: Vec<(f64, Stream, Vec<u8>)>,
+    /// (arrival at the operator, status header)
+    to_operator: Vec<(f64, v1::Header)>,
+    /// (arrival at the robot, plan)
+    to_robot: Vec<(f64, v1::JointPlan)>,
+    op_has: Option<v1::ClockEcho>,
+    robot_has: Option<(f64, v1::JointPlan)>,
+}
+
+impl Net {
+    fn new(cfg: &ServiceConfig, d_op: f64, d_r: f64, off_op: f64, off_r: f64) -> Self {
+        let t = 1000.0;
+        Self {
+            ctl: Controller::new(cfg, t).unwrap(),
+            t,
+            d_op,
+            d_r,
+            off_op,
+            off_r,
+            echo: true,
+            op_seq: 0,
+            js_seq: 0,
+            to_service: Vec::new(),
+            to_operator: Vec::new(),
+            to_robot: Vec::new(),
+            op_has: None,
+            robot_has: None,
+        }
+    }
+
+    /// One cycle: the operator sends `h` (if any), the robot reports, the service steps.
+    fn cycle(&mut self, h: Option<([f64; 2], bool)>) -> Cycle {
+        let t = self.t;
+        for (arrive, hd) in self.to_operator.iter() {
+            if *arrive <= t {
+                self.op_has = Some(v1::ClockEcho {
+                    origin_stamp_s: hd.stamp_s,
+                    received_s: arrive + self.off_op,
+                    origin_seq: hd.seq,
+                });
+            }
+        }
+        self.to_operator.retain(|(a, _)| *a > t);
+        for (arrive, plan) in self.to_robot.iter() {
+            if *arrive <= t {
+                self.robot_has = Some((arrive + self.off_r, plan.clone()));
+            }
+        }
+        self.to_robot.retain(|(a, _)| *a > t);
+        if let Some((h, deadman)) = h {
+            self.op_seq += 1;
+            let mut msg = stick(t + self.off_op, self.op_seq, h, deadman);
+            if self.echo {
+                msg.status_echo = self.op_has.clone();
+            }
+            self.to_service
+                .push((t + self.d_op, Stream::Joystick, msg.encode_to_vec()));
+        }
+        self.js_seq += 1;
+        let js = v1::JointState {
+            header: header(t + self.off_r, self.js_seq, "bridge"),
+            plan_echo: self.robot_has.as_ref().map(|(received, p)| {
+                let h = p.header.clone().unwrap();
+                v1::ClockEcho {
+                    origin_stamp_s: h.stamp_s,
+                    received_s: *received,
+                    origin_seq: h.seq,
+                }
+            }),
+            ..Default::default()
+        };
+        self.to_service
+            .push((t + self.d_r, Stream::JointState, js.encode_to_vec()));
+        let mut due: Vec<_> = self
+            .to_service
+            .iter()
+            .filter(|m| m.0 <= t)
+            .cloned()
+            .collect();
+        due.sort_by(|a, b| a.0.total_cmp(&b.0));
+        self.to_service.retain(|m| m.0 > t);
+        for (arrive, stream, bytes) in due {
+            self.ctl.ingest(stream, &bytes, arrive);
+        }
+        let cycle = self.ctl.step(t, &|| t);
+        self.to_operator
+            .push((t + self.d_op, cycle.status.header.clone().unwrap()));
+        self.to_robot.push((t + self.d_r, cycle.plan.clone()));
+        self.t += DT;
+        cycle
+    }
+}
+
+/// A novice drawing the standard wave (as in `service bench`).
+fn wave_operator() -> SimOperator {
+    let script =
+        OperatorScript::single(builtin_skill("wave").unwrap(), 11, NoviceProfile::novice());
+    SimOperator::new(script).unwrap()
+}
+
+fn mode(m: i32) -> v1::Mode {
+    v1::Mode::try_from(m).unwrap()
+}
+
+#[test]
+fn a_wave_through_delays_gives_shared_plans_over_the_full_lead() {
+    let cfg = ServiceConfig::default();
+    let (d_op, d_r, off_op, off_r) = (0.1, 0.05, 5.0, -3.0);
+    let mut net = Net::new(&cfg, d_op, d_r, off_op, off_r);
+    let mut op = wave_operator();
+    let mut modes = Vec::new();
+    let mut last = None;
+    let mut chosen = Vec::new();
+    for k in 0..400 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        let c = net.cycle(Some((s.h, true)));
+        modes.push(mode(c.plan.mode));
+        if mode(c.plan.mode) == v1::Mode::Shared {
+            assert_eq!(c.status.chosen_skill, c.plan.skill);
+            chosen.push(c.status.chosen_skill.clone());
+        }
+        for p in &c.plan.points {
+            assert_eq!(p.q.len(), 7);
+            assert!(p.q.iter().chain(&p.qd).all(|v| v.is_finite()));
+        }
+        last = Some(c);
+    }
+    let c = last.unwrap();
+    let first_active = modes.iter().position(|m| *m != v1::Mode::Hold).unwrap();
+    assert_eq!(modes[first_active], v1::Mode::MinimalIntervention);
+    assert!(
+        modes.iter().rev().take(50).all(|m| *m == v1::Mode::Shared),
+        "{modes:?}"
+    );
+    assert!(chosen.len() > 150);
+    // The core's identifier settles on the wave most of the time (it wavers towards the
+    // cycloid now and then; that is the core's identification accuracy, not the shell's).
+    let waves = chosen.iter().filter(|s| *s == "wave").count();
+    assert!(waves * 2 > chosen.len(), "{waves} of {}", chosen.len());
+    let op_lat = c.status.operator.unwrap();
+    let robot = c.status.robot.unwrap();
+    assert!((op_lat.clock_offset_s - off_op).abs() < 1e-6, "{op_lat:?}");
+    assert!((op_lat.delay_s - d_op).abs() < 1e-6, "{op_lat:?}");
+    assert!((robot.clock_offset_s - off_r).abs() < 1e-6, "{robot:?}");
+    assert!((robot.delay_s - d_r).abs() < 1e-6, "{robot:?}");
+    assert!((c.plan.robot_clock_offset_s - off_r).abs() < 1e-6);
+    // Lead: both delays, one cycle, and the (small, measured) computation.
+    assert!(c.status.lead_s > d_op + d_r + DT && c.status.lead_s < d_op + d_r + DT + 0.05);
+    assert!(!c.status.lead_exceeds_horizon);
+    // The plan starts at the newest sample's time in the service clock and covers the moment
+    // the robot will execute it, until the next plan arrives.
+    // (The newest sample arrived this cycle or, by rounding of the virtual times, the last.)
+    let newest_sample_time = net.t - DT - d_op;
+    let first = c.plan.points.first().unwrap().t_s;
+    let last_t = c.plan.points.last().unwrap().t_s;
+    assert!(
+        (first - newest_sample_time).abs() < 1e-9 || (first - newest_sample_time + DT).abs() < 1e-9,
+        "{first} vs {newest_sample_time}"
+    );
+    assert!(last_t >= first + c.status.lead_s);
+    assert_eq!(c.status.operator_in_control, "op");
+    assert!(c.status.rejections.is_empty(), "{:?}", c.status.rejections);
+}
+
+#[test]
+fn without_echoes_the_operator_clock_comes_from_receipt_times() {
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.1, 0.0, 2.0, 0.0);
+    net.echo = false;
+    let mut op = wave_operator();
+    let mut c = None;
+    for k in 0..100 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        c = Some(net.cycle(Some((s.h, true))));
+    }
+    let c = c.unwrap();
+    let op_lat = c.status.operator.unwrap();
+    assert_eq!(
+        op_lat.samples, 0,
+        "receipt-time estimate is marked by zero echoes"
+    );
+    // Offset minus the (unobservable) delay: samples are put at their receipt.
+    assert!(
+        (op_lat.clock_offset_s - (2.0 - 0.1)).abs() < 1e-9,
+        "{op_lat:?}"
+    );
+    assert_eq!(op_lat.delay_s, 0.0);
+    assert_ne!(mode(c.plan.mode), v1::Mode::Hold);
+}
+
+#[test]
+fn deadman_and_a_stopped_stream_hold_and_the_plan_stops() {
+    let cfg = ServiceConfig::default();
+    for release in [true, false] {
+        let mut net = Net::new(&cfg, 0.0, 0.0, 0.0, 0.0);
+        let mut op = wave_operator();
+        for k in 0..100 {
+            let s = op.sample(k as f64 * DT).unwrap();
+            net.cycle(Some((s.h, true)));
+        }
+        let mut held = Vec::new();
+        for k in 100..200 {
+            let s = op.sample(k as f64 * DT).unwrap();
+            let input = release.then_some((s.h, false));
+            held.push(net.cycle(input));
+        }
+        let reason = if release {
+            "deadman released"
+        } else {
+            "input stale"
+        };
+        let tail = &held[50..];
+        assert!(tail.iter().all(|c| mode(c.plan.mode) == v1::Mode::Hold));
+        assert!(
+            tail.iter().all(|c| c.status.hold_reason == reason),
+            "{}",
+            tail[0].status.hold_reason
+        );
+        // Stopped: zero joint velocity and the same place, cycle after cycle.
+        let end = |c: &Cycle| c.plan.points.last().unwrap().q.clone();
+        for c in tail {
+            assert!(c
+                .plan
+                .points
+                .iter()
+                .all(|p| p.qd.iter().all(|v| v.abs() < 1e-9)));
+            assert_eq!(end(c), end(&tail[0]));
+        }
+    }
+}
+
+fn rejections(ctl: &Controller) -> Vec<(String, u64)> {
+    ctl.rejections()
+        .iter()
+        .map(|(k, v)| (k.clone(), *v))
+        .collect()
+}
+
+#[test]
+fn bad_joystick_samples_are_refused_by_reason() {
+    let cfg = ServiceConfig::default();
+    let mut ctl = Controller::new(&cfg, 100.0).unwrap();
+    let ok = |ctl: &mut Controller, stamp: f64, seq: u64| {
+        ctl.ingest(
+            Stream::Joystick,
+            &stick(stamp, seq, [0.1, 0.0], true).encode_to_vec(),
+            stamp,
+        )
+    };
+    assert_eq!(ok(&mut ctl, 100.0, 1), Verdict::Accepted { stamp_s: 100.0 });
+    let cases: Vec<(Vec<u8>, f64, &str)> = vec![
+        (vec![0xff, 0x13, 0x37], 100.1, "joystick/decode"),
+        (
+            stick(100.1, 2, [f64::NAN, 0.0], true).encode_to_vec(),
+            100.1,
+            "joystick/non_finite",
+        ),
+        (
+            stick(f64::INFINITY, 2, [0.0, 0.0], true).encode_to_vec(),
+            100.1,
+            "joystick/non_finite",
+        ),
+        (
+            stick(100.1, 2, [3.0, 0.0], true).encode_to_vec(),
+            100.1,
+            "joystick/too_fast",
+        ),
+        (
+            stick(100.1, 1, [0.1, 0.0], true).encode_to_vec(),
+            100.1,
+            "joystick/duplicate",
+        ),
+        (
+            stick(100.1, 0, [0.1, 0.0], true).encode_to_vec(),
+            100.1,
+            "joystick/out_of_order",
+        ),
+        (
+            stick(99.0, 5, [0.1, 0.0], true).encode_to_vec(),
+            100.1,
+            "joystick/out_of_order",
+        ),
+        (
+            stick(100.1 - 30.0 + 99.9, 6, [0.1, 0.0], true).encode_to_vec(),
+            100.1,
+            "joystick/future",
+        ),
+        (
+            v1::JoystickSample::default().encode_to_vec(),
+            100.1,
+            "joystick/missing_header",
+        ),
+    ];
+    for (bytes, at, reason) in &cases {
+        assert_eq!(
+            ctl.ingest(Stream::Joystick, bytes, *at),
+            Verdict::Rejected {
+                reason: (*reason).into()
+            }
+        );
+    }
+    // A sample far in the past (aligned by the receipt clock), then a good one still works.
+    let old = stick(100.2, 7, [0.1, 0.0], true).encode_to_vec();
+    assert_eq!(
+        ctl.ingest(Stream::Joystick, &old, 105.0),
+        Verdict::Rejected {
+            reason: "joystick/stale".into()
+        }
+    );
+    assert!(matches!(ok(&mut ctl, 100.3, 8), Verdict::Accepted { .. }));
+    // Another operator cannot take over while the first one is fresh.
+    let mut other = stick(100.31, 1, [0.1, 0.0], true);
+    other.header.as_mut().unwrap().sender = "intruder".into();
+    assert_eq!(
+        ctl.ingest(Stream::Joystick, &other.encode_to_vec(), 100.31),
+        Verdict::Rejected {
+            reason: "joystick/not_in_control".into()
+        }
+    );
+    // An echo of a status we never sent is counted, the sample itself is fine.
+    let mut echoing = stick(100.32, 9, [0.1, 0.0], true);
+    echoing.status_echo = Some(v1::ClockEcho {
+        origin_stamp_s: 1.0,
+        received_s: 2.0,
+        origin_seq: 77,
+    });
+    assert!(matches!(
+        ctl.ingest(Stream::Joystick, &echoing.encode_to_vec(), 100.32),
+        Verdict::Accepted { .. }
+    ));
+    let r = rejections(&ctl);
+    let count = |k: &str| r.iter().find(|(n, _)| n == k).map_or(0, |e| e.1);
+    assert_eq!(count("joystick/non_finite"), 2);
+    assert_eq!(count("joystick/out_of_order"), 2);
+    assert_eq!(count("joystick/echo_unknown"), 1);
+    assert_eq!(count("joystick/stale"), 1);
+    // Status lists them.
+    let c = ctl.step(100.33, &|| 100.33);
+    assert_eq!(c.status.rejections.len(), r.len());
+}
+
+fn segment(a: [f64; 2], b: [f64; 2]) -> v1::Obstacle {
+    v1::Obstacle {
+        id: 1,
+        shape: Some(v1::obstacle::Shape::Segment(v1::Segment {
+            a: Some(v1::Vec2 { x: a[0], y: a[1] }),
+            b: Some(v1::Vec2 { x: b[0], y: b[1] }),
+            side: -1,
+            margin: 0.01,
+            ..Default::default()
+        })),
+    }
+}
+
+fn update(stamp: f64, seq: u64, obstacles: Vec<v1::Obstacle>) -> Vec<u8> {
+    v1::ObstacleUpdate {
+        header: header(stamp, seq, "tracker"),
+        obstacles,
+    }
+    .encode_to_vec()
+}
+
+#[test]
+fn obstacles_and_board_poses_are_validated_and_converted() {
+    let cfg = ServiceConfig::default();
+    let mut ctl = Controller::new(&cfg, 10.0).unwrap();
+    let refuse = |ctl: &mut Controller, s: Stream, b: &[u8], why: &str| {
+        assert_eq!(
+            ctl.ingest(s, b, 10.0),
+            Verdict::Rejected {
+                reason: format!("{}/{why}", s.chunk())
+            }
+        )
+    };
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, vec![segment([0.1, 0.0], [0.1, 0.0])]),
+        "zero_length",
+    );
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, vec![segment([f64::NAN, 0.0], [0.1, 0.0])]),
+        "non_finite",
+    );
+    let mut two = vec![
+        segment([0.0, 0.0], [0.1, 0.0]),
+        segment([0.0, 0.0], [0.1, 0.0]),
+    ];
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, two.clone()),
+        "duplicate_id",
+    );
+    two[1].id = 2;
+    // A tracked edge lying in the demo board's plane, along the robot's y axis (board −x1).
+    let frame = BoardFrame::demo();
+    let centre = frame.point([0.1, 0.05], 0.0);
+    let edge = |w: f64| v1::Obstacle {
+        id: 3,
+        shape: Some(v1::obstacle::Shape::TrackedEdge(v1::TrackedEdge {
+            pose: Some(v1::Pose {
+                position: Some(v1::Vec3 {
+                    x: centre.x,
+                    y: centre.y,
+                    z: centre.z,
+                }),
+                // Identity rotation: the edge runs along base x̂... rotated about z by 90°.
+                orientation: Some(v1::Quaternion {
+                    w,
+                    x: 0.0,
+                    y: 0.0,
+                    z: w,
+                }),
+            }),
+            length: 0.2,
+            linear_velocity: Some(v1::Vec3 {
+                x: 0.0,
+                y: -0.1,
+                z: 0.0,
+            }),
+            side: 1,
+            margin: 0.01,
+            ..Default::default()
+        })),
+    };
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, vec![edge(1.0)]),
+        "non_unit_quaternion",
+    );
+    let half = std::f64::consts::FRAC_1_SQRT_2;
+    two.push(edge(half));
+    assert!(matches!(
+        ctl.ingest(Stream::Obstacles, &update(10.0, 1, two), 10.0),
+        Verdict::Accepted { .. }
+    ));
+    let (set, _) = ctl.tracker.obstacles.clone().unwrap();
+    assert_eq!(set.edges.len(), 3);
+    let e = set.edges[2];
+    // Base ŷ is board −e1: the edge runs along x1 through (0.1, 0.05), and the tracker's
+    // −y velocity is +x1 on the board.
+    let mid = [(e.a[0] + e.b[0]) / 2.0, (e.a[1] + e.b[1]) / 2.0];
+    assert!(
+        (mid[0] - 0.1).abs() < 1e-9 && (mid[1] - 0.05).abs() < 1e-9,
+        "{e:?}"
+    );
+    assert!(((e.b[0] - e.a[0]).abs() - 0.2).abs() < 1e-9 && (e.b[1] - e.a[1]).abs() < 1e-9);
+    assert!((e.velocity[0] - 0.1).abs() < 1e-9 && e.velocity[1].abs() < 1e-9);
+    assert_eq!(e.side, control_core::constraints::Side::Left);
+
+    // Board pose: a non-unit quaternion is refused; a good one moves the board frame.
+    let pose = |q: [f64; 4], seq: u64| {
+        v1::BoardPose {
+            header: header(10.0 + seq as f64 * 0.01, seq, "tracker"),
+            pose: Some(v1::Pose {
+                position: Some(v1::Vec3 {
+                    x: 0.7,
+                    y: 0.0,
+                    z: 0.2,
+                }),
+                orientation: Some(v1::Quaternion {
+                    w: q[0],
+                    x: q[1],
+                    y: q[2],
+                    z: q[3],
+                }),
+            }),
+            bounds: Some(v1::BoardBounds {
+                min: Some(v1::Vec2 { x: -0.2, y: -0.1 }),
+                max: Some(v1::Vec2 { x: 0.2, y: 0.1 }),
+            }),
+        }
+        .encode_to_vec()
+    };
+    refuse(
+        &mut ctl,
+        Stream::BoardPose,
+        &pose([1.0, 1.0, 0.0, 0.0], 1),
+        "non_unit_quaternion",
+    );
+    assert!(matches!(
+        ctl.ingest(Stream::BoardPose, &pose([0.5, 0.5, -0.5, -0.5], 1), 10.0),
+        Verdict::Accepted { .. }
+    ));
+    assert!((ctl.board_frame().origin().x - 0.7).abs() < 1e-12);
+    assert_eq!(ctl.environment().unwrap().board.unwrap().max, [0.2, 0.1]);
+}
+
+#[test]
+fn stale_tracker_data_holds_but_no_tracker_at_all_does_not() {
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.0, 0.0, 0.0, 0.0);
+    let mut op = wave_operator();
+    // No tracker: the configured board serves and the plan runs.
+    for k in 0..50 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        net.cycle(Some((s.h, true)));
+    }
+    assert_eq!(
+        net.ctl.environment().unwrap().board.unwrap(),
+        cfg.board.bounds()
+    );
+    let t = net.t;
+    let bytes = update(t, 1, vec![segment([-0.25, -0.2], [-0.25, 0.2])]);
+    assert!(matches!(
+        net.ctl.ingest(Stream::Obstacles, &bytes, t),
+        Verdict::Accepted { .. }
+    ));
+    let mut last = None;
+    for k in 50..100 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        last = Some(net.cycle(Some((s.h, true))));
+    }
+    let c = last.unwrap();
+    assert_eq!(mode(c.plan.mode), v1::Mode::Hold);
+    assert_eq!(c.status.hold_reason, "obstacles stale");
+}
+
+#[test]
+fn a_lead_longer_than_the_horizon_is_flagged() {
+    // Samples 0.6 s old on arrival: the deadman timeout must allow for the link.
+    let mut cfg = ServiceConfig::default();
+    cfg.mpc.stale_after = 1.5;
+    let mut net = Net::new(&cfg, 0.6, 0.5, 0.0, 0.0);
+    let mut op = wave_operator();
+    let mut c = None;
+    for k in 0..200 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        c = Some(net.cycle(Some((s.h, true))));
+    }
+    let c = c.unwrap();
+    assert!(c.status.lead_s > 1.1, "{}", c.status.lead_s);
+    assert!(c.status.lead_exceeds_horizon && c.plan.lead_exceeds_horizon);
+}
