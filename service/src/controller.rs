@@ -268,8 +268,7 @@ impl Controller {
         let msg = v1::JoystickSample::decode(payload).map_err(|_| "decode")?;
         let h = check_header(&msg.header)?;
         let stick = check_stick(&msg, self.cfg.limits.max_speed)?;
-        self.joystick_seq
-            .check(h.sender, h.seq, h.stamp_s, received)?;
+        self.joystick_seq.check(h.sender, h.seq, received)?;
         let stale_after = self.cfg.mpc.stale_after;
         let takes_over = match &self.operator {
             None => true,
@@ -293,6 +292,8 @@ impl Controller {
                 return Err(why);
             }
         }
+        self.joystick_seq
+            .check_stamp(h.sender, h.stamp_s, received)?;
         self.joystick_seq
             .accept(h.sender, h.seq, h.stamp_s, received);
         op.receipt.observe(h.stamp_s - received);
@@ -356,10 +357,11 @@ impl Controller {
         let msg = v1::BoardPose::decode(payload).map_err(|_| "decode")?;
         let h = check_header(&msg.header)?;
         let pose = check_board_pose(&msg)?;
+        self.tracker.pose_seq.check(h.sender, h.seq, received)?;
+        let t = self.tracker_time(h.sender, h.stamp_s, received)?;
         self.tracker
             .pose_seq
-            .check(h.sender, h.seq, h.stamp_s, received)?;
-        let t = self.tracker_time(h.sender, h.stamp_s, received)?;
+            .check_stamp(h.sender, h.stamp_s, received)?;
         self.tracker
             .pose_seq
             .accept(h.sender, h.seq, h.stamp_s, received);
@@ -371,13 +373,14 @@ impl Controller {
     fn obstacles(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
         let msg = v1::ObstacleUpdate::decode(payload).map_err(|_| "decode")?;
         let h = check_header(&msg.header)?;
-        self.tracker
-            .obstacle_seq
-            .check(h.sender, h.seq, h.stamp_s, received)?;
+        self.tracker.obstacle_seq.check(h.sender, h.seq, received)?;
         // Shapes are checked before the stamp is taken into the tracker's clock.
         let frame = *self.planner.frame();
         let mut set = obstacle_set(&msg, received, &frame, self.cfg.limits.max_obstacles)?;
         let t = self.tracker_time(h.sender, h.stamp_s, received)?;
+        self.tracker
+            .obstacle_seq
+            .check_stamp(h.sender, h.stamp_s, received)?;
         set.circles.iter_mut().for_each(|c| c.stamp = t);
         set.edges.iter_mut().for_each(|e| e.stamp = t);
         self.tracker
@@ -391,7 +394,7 @@ impl Controller {
         let msg = v1::JointState::decode(payload).map_err(|_| "decode")?;
         let h = check_header(&msg.header)?;
         check_joint_state(&msg)?;
-        self.robot.seq.check(h.sender, h.seq, h.stamp_s, received)?;
+        self.robot.seq.check(h.sender, h.seq, received)?;
         if self.robot.sender.as_deref() != Some(h.sender) {
             // A new bridge: its clock is another one.
             self.robot.sender = Some(h.sender.to_owned());
@@ -407,6 +410,7 @@ impl Controller {
                 limits.max_future_s,
             )?;
         }
+        self.robot.seq.check_stamp(h.sender, h.stamp_s, received)?;
         self.robot.seq.accept(h.sender, h.seq, h.stamp_s, received);
         self.robot.echo = Some(v1::ClockEcho {
             origin_stamp_s: h.stamp_s,

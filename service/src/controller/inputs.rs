@@ -70,15 +70,23 @@ impl SequenceTracker {
         }
     }
 
-    /// Whether `(seq, stamp)` from `sender`, received at `received`, is newer than everything
-    /// seen from it.
-    pub fn check(&self, sender: &str, seq: u64, stamp: f64, received: f64) -> Result<(), Reason> {
+    /// Whether `seq` from `sender`, received at `received`, is newer than everything seen from
+    /// it (`duplicate`, `out_of_order` otherwise).
+    pub fn check(&self, sender: &str, seq: u64, received: f64) -> Result<(), Reason> {
         match self.last.get(sender) {
             Some(&(_, _, heard)) if received - heard > self.restart_after => Ok(()),
             Some(&(last_seq, _, _)) if seq == last_seq => Err("duplicate"),
-            Some(&(last_seq, last_stamp, _)) if seq < last_seq || stamp <= last_stamp => {
-                Err("out_of_order")
-            }
+            Some(&(last_seq, _, _)) if seq < last_seq => Err("out_of_order"),
+            _ => Ok(()),
+        }
+    }
+
+    /// Whether `stamp` is later than the sender's last accepted one (checked after freshness,
+    /// so that a stamp far in the past reads as `stale`).
+    pub fn check_stamp(&self, sender: &str, stamp: f64, received: f64) -> Result<(), Reason> {
+        match self.last.get(sender) {
+            Some(&(_, _, heard)) if received - heard > self.restart_after => Ok(()),
+            Some(&(_, last_stamp, _)) if stamp <= last_stamp => Err("out_of_order"),
             _ => Ok(()),
         }
     }

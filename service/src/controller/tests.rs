@@ -313,7 +313,7 @@ fn bad_joystick_samples_are_refused_by_reason() {
             "joystick/out_of_order",
         ),
         (
-            stick(99.0, 5, [0.1, 0.0], true).encode_to_vec(),
+            stick(99.5, 5, [0.1, 0.0], true).encode_to_vec(),
             100.1,
             "joystick/out_of_order",
         ),

@@ -1,0 +1,673 @@
+//! `service run` over real zenoh sessions on loopback (multicast off, explicit endpoints from
+//! `free_tcp_endpoint()`), with the simulated operator and bridge of `service::peers`.
+//!
+//! The tests run one at a time (`SERIAL`): each starts a service whose loop must keep its rate
+//! on a shared 2-core machine, and timing margins are generous. Nothing asserts wall-clock speed.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use control_core::operator_model::{NoviceProfile, SimOperator};
+use control_core::scenario::Scenario;
+use proto::keys::{RobotKeys, Stream};
+use proto::net::{free_tcp_endpoint, now_s, NetConfig};
+use proto::v1;
+use proto::Message;
+use service::config::ServiceConfig;
+use service::node::ServiceNode;
+use service::peers::{
+    put_control, BridgePeer, BridgeSettings, OperatorPeer, OperatorSettings, StatusWatcher, Stick,
+};
+use service::relay::DelayRelay;
+
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+fn config(endpoint: &str, rate_hz: f64) -> ServiceConfig {
+    ServiceConfig {
+        rate_hz,
+        net: NetConfig {
+            listen: vec![endpoint.to_owned()],
+            ..NetConfig::default()
+        },
+        ..ServiceConfig::default()
+    }
+}
+
+async fn session(net: NetConfig) -> zenoh::Session {
+    zenoh::open(net.zenoh_config().unwrap()).await.unwrap()
+}
+
+async fn peer(endpoint: &str) -> zenoh::Session {
+    session(NetConfig::connecting(&[endpoint])).await
+}
+
+fn keys() -> RobotKeys {
+    RobotKeys::new("lwr").unwrap()
+}
+
+/// The standard session's practised operator (wave first, no pauses).
+fn wave() -> SimOperator {
+    SimOperator::new(Scenario::default().operator(11, NoviceProfile::expert())).unwrap()
+}
+
+fn mode(m: i32) -> v1::Mode {
+    v1::Mode::try_from(m).unwrap_or(v1::Mode::Unspecified)
+}
+
+fn rejections(s: &v1::ControllerStatus) -> BTreeMap<String, u64> {
+    s.rejections
+        .iter()
+        .map(|r| (r.reason.clone(), r.count))
+        .collect()
+}
+
+/// Waits for the service's status to flow to `watcher` (links up, subscriptions known).
+async fn wait_until_up(watcher: &StatusWatcher) {
+    assert!(watcher
+        .wait_for(Duration::from_secs(10), |_| true)
+        .await
+        .is_some());
+    tokio::time::sleep(Duration::from_millis(300)).await;
+}
+
+fn plan_is_valid_joints(p: &v1::JointPlan) -> bool {
+    !p.points.is_empty()
+        && p.points.iter().all(|pt| {
+            pt.q.len() == 7
+                && pt.qd.len() == 7
+                && pt.q.iter().chain(&pt.qd).all(|v| v.is_finite())
+                && pt.q.iter().all(|q| q.abs() < 3.0)
+        })
+        && p.points.windows(2).all(|w| w[0].t_s < w[1].t_s)
+}
+
+/// The plan has stopped: zero joint velocity at every point, one posture throughout.
+fn plan_is_stopped(p: &v1::JointPlan) -> bool {
+    let first = &p.points[0].q;
+    p.points.iter().all(|pt| {
+        pt.qd.iter().all(|v| v.abs() < 1e-9)
+            && pt.q.iter().zip(first).all(|(a, b)| (a - b).abs() < 1e-9)
+    })
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn samples_in_plans_out_then_the_deadman_and_a_stopped_stream_hold() {
+    let _serial = SERIAL.lock().await;
+    let endpoint = free_tcp_endpoint().unwrap();
+    let node = ServiceNode::start(config(&endpoint, 50.0), None)
+        .await
+        .unwrap();
+    let (op_session, bridge_session) = (peer(&endpoint).await, peer(&endpoint).await);
+    let watcher = StatusWatcher::start(&bridge_session, &keys())
+        .await
+        .unwrap();
+    let bridge = BridgePeer::start(&bridge_session, &keys(), BridgeSettings::default())
+        .await
+        .unwrap();
+    wait_until_up(&watcher).await;
+
+    // The node is alive and answers queries with its config and status.
+    let alive = bridge_session
+        .liveliness()
+        .get(keys().alive("service"))
+        .await
+        .unwrap();
+    assert!(alive.recv_async().await.is_ok(), "liveliness token");
+    let replies = bridge_session.get(keys().query()).await.unwrap();
+    let reply = replies.recv_async().await.unwrap();
+    let body: serde_json::Value =
+        serde_json::from_slice(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert_eq!(body["config"]["robot_id"], "lwr");
+    assert_eq!(body["config"]["rate_hz"], 50.0);
+    assert_eq!(body["status"]["mode"], "hold");
+    assert_eq!(body["status"]["hold_reason"], "no input");
+
+    // 0–4 s: the wave with the deadman held; 4–5 s: released; 5–5.6 s: held; then silence.
+    let mut sim = wave();
+    let operator = OperatorPeer::start(
+        &op_session,
+        &keys(),
+        OperatorSettings::default(),
+        move |t| {
+            let h = sim.sample(t).unwrap().h;
+            match t {
+                t if t < 4.0 => Stick::Sample {
+                    velocity: h,
+                    deadman: true,
+                },
+                t if t < 5.0 => Stick::Sample {
+                    velocity: h,
+                    deadman: false,
+                },
+                t if t < 5.6 => Stick::Sample {
+                    velocity: h,
+                    deadman: true,
+                },
+                t if t < 7.0 => Stick::Silent,
+                _ => Stick::End,
+            }
+        },
+    )
+    .await
+    .unwrap();
+    let start = now_s();
+    tokio::time::sleep(Duration::from_secs_f64(6.8)).await;
+    let sent = operator.stop();
+    let (plans, _) = bridge.stop();
+    let statuses = watcher.all();
+    node.shutdown().await.unwrap();
+
+    assert!(sent.len() > 250, "{}", sent.len());
+    assert!(plans.iter().all(|r| plan_is_valid_joints(&r.plan)));
+    let phase = |r: f64, from: f64, to: f64| r >= start + from && r < start + to;
+    // Streaming: warm-up (minimal intervention) first, then shared control.
+    let streaming: Vec<v1::Mode> = plans
+        .iter()
+        .filter(|r| phase(r.wall_s, 0.0, 4.0))
+        .map(|r| mode(r.plan.mode))
+        .collect();
+    let first_active = streaming
+        .iter()
+        .position(|m| *m != v1::Mode::Hold)
+        .expect("active plans while streaming");
+    assert!(matches!(
+        streaming[first_active],
+        v1::Mode::MinimalIntervention | v1::Mode::Direct
+    ));
+    let shared = streaming.iter().filter(|m| **m == v1::Mode::Shared).count();
+    assert!(shared > 50, "{shared} shared plans of {}", streaming.len());
+    // Status names the skill in shared control; the wave is the one chosen most.
+    let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
+    for (_, s) in statuses
+        .iter()
+        .filter(|(_, s)| mode(s.mode) == v1::Mode::Shared)
+    {
+        assert!(["line", "wave", "cycloid"].contains(&s.chosen_skill.as_str()));
+        *chosen.entry(s.chosen_skill.clone()).or_default() += 1;
+    }
+    let top = chosen.iter().max_by_key(|e| e.1).map(|e| e.0.clone());
+    assert_eq!(top.as_deref(), Some("wave"), "{chosen:?}");
+    assert!(statuses
+        .iter()
+        .filter(|(t, _)| phase(*t, 2.5, 4.0))
+        .all(|(_, s)| s.operator_in_control == "op-1"));
+
+    // Deadman released: hold plans that come to a stop.
+    let released: Vec<_> = statuses
+        .iter()
+        .filter(|(t, _)| phase(*t, 4.5, 5.0))
+        .collect();
+    assert!(!released.is_empty());
+    assert!(released
+        .iter()
+        .all(|(_, s)| mode(s.mode) == v1::Mode::Hold && s.hold_reason == "deadman released"));
+    // Stream stopped: hold for stale input, stopped.
+    let silent: Vec<_> = statuses
+        .iter()
+        .filter(|(t, _)| phase(*t, 6.2, 6.8))
+        .collect();
+    assert!(!silent.is_empty());
+    assert!(silent
+        .iter()
+        .all(|(_, s)| mode(s.mode) == v1::Mode::Hold && s.hold_reason == "input stale"));
+    for window in [(4.6, 5.0), (6.2, 6.8)] {
+        let held: Vec<_> = plans
+            .iter()
+            .filter(|r| phase(r.wall_s, window.0, window.1))
+            .collect();
+        assert!(!held.is_empty());
+        assert!(held.iter().all(|r| mode(r.plan.mode) == v1::Mode::Hold));
+        assert!(held.iter().all(|r| plan_is_stopped(&r.plan)), "{window:?}");
+    }
+    let _ = op_session.close().await;
+    let _ = bridge_session.close().await;
+}
+
+fn sample(sender: &str, seq: u64, stamp_s: f64, h: [f64; 2]) -> Vec<u8> {
+    v1::JoystickSample {
+        header: Some(v1::Header {
+            stamp_s,
+            seq,
+            sender: sender.into(),
+        }),
+        velocity: Some(v1::Vec2 { x: h[0], y: h[1] }),
+        deadman: true,
+        ..Default::default()
+    }
+    .encode_to_vec()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn bad_inputs_are_rejected_and_counted_and_a_flood_does_not_slow_the_loop() {
+    let _serial = SERIAL.lock().await;
+    let endpoint = free_tcp_endpoint().unwrap();
+    let rate = 50.0;
+    let node = ServiceNode::start(config(&endpoint, rate), None)
+        .await
+        .unwrap();
+    let s = peer(&endpoint).await;
+    let watcher = StatusWatcher::start(&s, &keys()).await.unwrap();
+    wait_until_up(&watcher).await;
+    let joystick = keys().stream(Stream::Joystick);
+    let put = |bytes: Vec<u8>| put_control(&s, &joystick, bytes).unwrap();
+    let pause = || tokio::time::sleep(Duration::from_millis(30));
+
+    // One good sample first: the sender is known, its clock aligned.
+    put(sample("op", 10, now_s(), [0.05, 0.0]));
+    pause().await;
+    put(vec![0xde, 0xad, 0xbe, 0xef, 0x01]);
+    pause().await;
+    put(sample("op", 11, now_s(), [f64::NAN, 0.0]));
+    pause().await;
+    put(sample("op", 10, now_s(), [0.05, 0.0]));
+    pause().await;
+    put(sample("op", 9, now_s(), [0.05, 0.0]));
+    pause().await;
+    put(sample("op", 12, now_s() - 30.0, [0.05, 0.0]));
+    pause().await;
+    put(sample("op", 13, now_s() + 30.0, [0.05, 0.0]));
+    pause().await;
+    put(sample("op", 14, now_s(), [5.0, 0.0]));
+    pause().await;
+    // Tracker: a zero-length segment and a non-unit board quaternion.
+    let obstacles = v1::ObstacleUpdate {
+        header: Some(v1::Header {
+            stamp_s: now_s(),
+            seq: 1,
+            sender: "tracker".into(),
+        }),
+        obstacles: vec![v1::Obstacle {
+            id: 1,
+            shape: Some(v1::obstacle::Shape::Segment(v1::Segment {
+                a: Some(v1::Vec2 { x: 0.1, y: 0.1 }),
+                b: Some(v1::Vec2 { x: 0.1, y: 0.1 }),
+                side: 1,
+                ..Default::default()
+            })),
+        }],
+    };
+    put_control(
+        &s,
+        &keys().stream(Stream::Obstacles),
+        obstacles.encode_to_vec(),
+    )
+    .unwrap();
+    let pose = v1::BoardPose {
+        header: Some(v1::Header {
+            stamp_s: now_s(),
+            seq: 1,
+            sender: "tracker".into(),
+        }),
+        pose: Some(v1::Pose {
+            position: Some(v1::Vec3::default()),
+            orientation: Some(v1::Quaternion {
+                w: 2.0,
+                ..Default::default()
+            }),
+        }),
+        bounds: None,
+    };
+    put_control(&s, &keys().stream(Stream::BoardPose), pose.encode_to_vec()).unwrap();
+    let counted = watcher
+        .wait_for(Duration::from_secs(3), |st| {
+            let r = rejections(st);
+            r.len() >= 9
+        })
+        .await
+        .expect("every bad input counted");
+    let r = rejections(&counted);
+    for (reason, n) in [
+        ("joystick/decode", 1),
+        ("joystick/non_finite", 1),
+        ("joystick/duplicate", 1),
+        ("joystick/out_of_order", 1),
+        ("joystick/stale", 1),
+        ("joystick/future", 1),
+        ("joystick/too_fast", 1),
+        ("obstacles/zero_length", 1),
+        ("board_pose/non_unit_quaternion", 1),
+    ] {
+        assert_eq!(r.get(reason), Some(&n), "{reason}: {r:?}");
+    }
+    // The tracker was never accepted, so nothing holds for it.
+    assert_ne!(counted.hold_reason, "obstacles stale");
+
+    // A 10 kHz flood of garbage for 2 s: 10 messages every millisecond.
+    let before = watcher.latest().unwrap();
+    let t0 = now_s();
+    let flood_session = s.clone();
+    let flood = std::thread::spawn(move || {
+        let key = keys().stream(Stream::Joystick);
+        let start = std::time::Instant::now();
+        let mut sent = 0u64;
+        for ms in 0..2000u64 {
+            let due = start + Duration::from_millis(ms);
+            if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
+                std::thread::sleep(wait);
+            }
+            for _ in 0..10 {
+                let _ = put_control(&flood_session, &key, vec![0xff; 24]);
+                sent += 1;
+            }
+        }
+        sent
+    });
+    let sent = tokio::task::spawn_blocking(move || flood.join().unwrap())
+        .await
+        .unwrap();
+    let t1 = now_s();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let after = watcher.latest().unwrap();
+    let statuses: Vec<_> = watcher
+        .all()
+        .into_iter()
+        .filter(|(t, _)| *t >= t0 && *t <= t1)
+        .collect();
+    node.shutdown().await.unwrap();
+
+    let cycles = after.header.as_ref().unwrap().seq - before.header.as_ref().unwrap().seq;
+    let elapsed = t1 - t0 + 0.3;
+    let observed_rate = cycles as f64 / elapsed;
+    eprintln!(
+        "flood: {sent} garbage messages in {:.2} s; status seq advanced {cycles} in {elapsed:.2} s ({observed_rate:.1} Hz); {} statuses received during the flood",
+        t1 - t0,
+        statuses.len()
+    );
+    assert!(
+        observed_rate > 0.7 * rate && observed_rate < 1.2 * rate,
+        "{observed_rate}"
+    );
+    let r = rejections(&after);
+    let garbage = r.get("joystick/decode").copied().unwrap_or(0) - 1
+        + r.get("joystick/queue_full").copied().unwrap_or(0);
+    eprintln!("flood: rejected as garbage or dropped by a full queue: {garbage} of {sent}: {r:?}");
+    assert!(garbage as f64 > 0.5 * sent as f64, "{garbage} of {sent}");
+    assert!(garbage <= sent);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() {
+    let _serial = SERIAL.lock().await;
+    let endpoint = free_tcp_endpoint().unwrap();
+    let node = ServiceNode::start(config(&endpoint, 50.0), None)
+        .await
+        .unwrap();
+    // Operator and bridge are clients behind their own delaying TCP relays (100 ms each way),
+    // with clocks 3.7 s ahead and 2.1 s behind the service's.
+    let delay = Duration::from_millis(100);
+    let op_relay = DelayRelay::start(&free_tcp_endpoint().unwrap(), &endpoint, delay).unwrap();
+    let robot_relay = DelayRelay::start(&free_tcp_endpoint().unwrap(), &endpoint, delay).unwrap();
+    let client = |e: &str| NetConfig {
+        mode: "client".into(),
+        connect: vec![e.to_owned()],
+        ..NetConfig::default()
+    };
+    let op_session = session(client(op_relay.endpoint())).await;
+    let bridge_session = session(client(robot_relay.endpoint())).await;
+    let watcher = StatusWatcher::start(&bridge_session, &keys())
+        .await
+        .unwrap();
+    let (op_offset, robot_offset) = (3.7, -2.1);
+    let bridge = BridgePeer::start(
+        &bridge_session,
+        &keys(),
+        BridgeSettings {
+            clock_offset_s: robot_offset,
+            ..BridgeSettings::default()
+        },
+    )
+    .await
+    .unwrap();
+    wait_until_up(&watcher).await;
+    let mut sim = wave();
+    let operator = OperatorPeer::start(
+        &op_session,
+        &keys(),
+        OperatorSettings {
+            clock_offset_s: op_offset,
+            ..OperatorSettings::default()
+        },
+        move |t| match t {
+            t if t < 6.0 => Stick::Sample {
+                velocity: sim.sample(t).unwrap().h,
+                deadman: true,
+            },
+            _ => Stick::End,
+        },
+    )
+    .await
+    .unwrap();
+    let start = now_s();
+    tokio::time::sleep(Duration::from_secs_f64(6.0)).await;
+    let status = node.latest_status().unwrap();
+    operator.stop();
+    let (_, executions) = bridge.stop();
+    node.shutdown().await.unwrap();
+
+    let op = status.operator.unwrap();
+    let robot = status.robot.unwrap();
+    eprintln!(
+        "operator: delay {:.2} ms offset {:+.4} s ({} echoes); robot: delay {:.2} ms offset {:+.4} s ({} echoes); lead {:.1} ms",
+        1e3 * op.delay_s, op.clock_offset_s, op.samples,
+        1e3 * robot.delay_s, robot.clock_offset_s, robot.samples, 1e3 * status.lead_s
+    );
+    assert!(op.samples > 10 && robot.samples > 10);
+    assert!((op.delay_s - 0.1).abs() < 0.01, "{op:?}");
+    assert!((robot.delay_s - 0.1).abs() < 0.01, "{robot:?}");
+    assert!((op.clock_offset_s - op_offset).abs() < 0.01, "{op:?}");
+    assert!(
+        (robot.clock_offset_s - robot_offset).abs() < 0.01,
+        "{robot:?}"
+    );
+    assert!(
+        status.lead_s > 0.22 && status.lead_s < 0.3,
+        "{}",
+        status.lead_s
+    );
+    assert!(!status.lead_exceeds_horizon);
+    assert_ne!(mode(status.mode), v1::Mode::Hold, "{}", status.hold_reason);
+
+    // Once the robot clock is known (the first second), every control tick of the bridge finds
+    // its time inside the plan it executes: never past the end (it would hold), never before
+    // the start.
+    let settled: Vec<_> = executions
+        .iter()
+        .filter(|e| e.robot_s - robot_offset > start + 2.0)
+        .collect();
+    assert!(settled.len() > 300, "{}", settled.len());
+    let outside: Vec<_> = settled
+        .iter()
+        .filter(|e| e.plan_s < e.plan_first_s || e.plan_s > e.plan_last_s)
+        .collect();
+    let margin_to_end = settled
+        .iter()
+        .map(|e| e.plan_last_s - e.plan_s)
+        .fold(f64::INFINITY, f64::min);
+    let since_start = settled
+        .iter()
+        .map(|e| e.plan_s - e.plan_first_s)
+        .fold(0.0, f64::max);
+    eprintln!(
+        "executed {} ticks: {} outside their plan; plan time used up to {:.0} ms after its start, at least {:.0} ms of plan left",
+        settled.len(), outside.len(), 1e3 * since_start, 1e3 * margin_to_end
+    );
+    assert!(outside.is_empty(), "{:?}", outside.first());
+    // The executed motion is continuous across plan switches (no jumps at a new plan).
+    let jump = settled
+        .windows(2)
+        .map(|w| {
+            w[0].q
+                .iter()
+                .zip(&w[1].q)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max);
+    eprintln!("largest joint step between 10 ms ticks: {jump:.4} rad");
+    assert!(jump < 0.05, "{jump}");
+    let _ = op_session.close().await;
+    let _ = bridge_session.close().await;
+    drop((op_relay, robot_relay));
+}
+
+/// Every message of an MCAP file by topic.
+fn read_mcap(bytes: &[u8]) -> BTreeMap<String, Vec<Vec<u8>>> {
+    assert!(
+        mcap::Summary::read(bytes).unwrap().is_some(),
+        "the file has its summary: it was closed cleanly"
+    );
+    let mut by_topic: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "protobuf");
+        by_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(m.data.to_vec());
+    }
+    by_topic
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_recording_holds_every_input_accepted_or_not_and_every_output() {
+    let _serial = SERIAL.lock().await;
+    let dir = std::env::temp_dir().join(format!("svc-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("session.mcap");
+    let endpoint = free_tcp_endpoint().unwrap();
+    let node = ServiceNode::start(config(&endpoint, 100.0), Some(path.clone()))
+        .await
+        .unwrap();
+    let s = peer(&endpoint).await;
+    let watcher = StatusWatcher::start(&s, &keys()).await.unwrap();
+    let bridge = BridgePeer::start(&s, &keys(), BridgeSettings::default())
+        .await
+        .unwrap();
+    wait_until_up(&watcher).await;
+    let mut sim = wave();
+    let operator =
+        OperatorPeer::start(&s, &keys(), OperatorSettings::default(), move |t| match t {
+            t if t < 1.5 => Stick::Sample {
+                velocity: sim.sample(t).unwrap().h,
+                deadman: true,
+            },
+            _ => Stick::End,
+        })
+        .await
+        .unwrap();
+    let joystick = keys().stream(Stream::Joystick);
+    let garbage = vec![0x42u8, 0x00, 0xff, 0x17];
+    for _ in 0..5 {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        put_control(&s, &joystick, garbage.clone()).unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(1200)).await;
+    let sent = operator.stop();
+    let _ = bridge.stop();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let summary = node.shutdown().await.unwrap();
+    let _ = s.close().await;
+
+    let by_topic = read_mcap(&std::fs::read(&path).unwrap());
+    let count = |topic: &str| by_topic.get(topic).map_or(0, Vec::len) as u64;
+    let k = keys();
+    let rejected_topic = service::node::rejected_topic(&k);
+    let inputs: u64 = service::node::INPUTS
+        .iter()
+        .map(|s| count(&k.stream(*s)))
+        .sum();
+    eprintln!(
+        "recording: {:?}",
+        by_topic
+            .iter()
+            .map(|(t, m)| (t.clone(), m.len()))
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(inputs, summary.inputs_accepted);
+    assert_eq!(count(&rejected_topic), summary.inputs_rejected);
+    assert_eq!(count(&k.stream(Stream::JointPlan)), summary.cycles);
+    assert_eq!(count(&k.stream(Stream::Status)), summary.cycles);
+    assert_eq!(
+        by_topic.values().map(Vec::len).sum::<usize>() as u64,
+        summary.recorded
+    );
+    // Every operator sample is there, in order, and so is every garbage payload, whole.
+    let recorded_seqs: Vec<u64> = by_topic[&joystick]
+        .iter()
+        .map(|b| {
+            v1::JoystickSample::decode(&b[..])
+                .unwrap()
+                .header
+                .unwrap()
+                .seq
+        })
+        .collect();
+    let sent_seqs: Vec<u64> = sent.iter().map(|s| s.seq).collect();
+    assert_eq!(recorded_seqs, sent_seqs);
+    let refused: Vec<v1::RejectedInput> = by_topic[&rejected_topic]
+        .iter()
+        .map(|b| v1::RejectedInput::decode(&b[..]).unwrap())
+        .collect();
+    let garbage_seen = refused
+        .iter()
+        .filter(|r| r.payload == garbage && r.reason == "joystick/decode" && r.key == joystick)
+        .count();
+    assert_eq!(garbage_seen, 5);
+    assert!(by_topic[&k.stream(Stream::JointState)].len() > 100);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_binary_refuses_a_bad_config_and_closes_its_recording_on_sigterm() {
+    let _serial = SERIAL.lock().await;
+    let exe = env!("CARGO_BIN_EXE_service");
+    let dir = std::env::temp_dir().join(format!("svc-bin-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[limits]\nmax_past_s = -1.0\n").unwrap();
+    let out = std::process::Command::new(exe)
+        .args(["run", "--config"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("limits.max_past_s"), "{stderr}");
+
+    let endpoint = free_tcp_endpoint().unwrap();
+    let good = dir.join("good.toml");
+    std::fs::write(&good, format!("[net]\nlisten = [\"{endpoint}\"]\n")).unwrap();
+    let recording = dir.join("run.mcap");
+    let mut child = std::process::Command::new(exe)
+        .args(["run", "--config"])
+        .arg(&good)
+        .arg("--record")
+        .arg(&recording)
+        .env("RUST_LOG", "warn")
+        .spawn()
+        .unwrap();
+    let s = peer(&endpoint).await;
+    let watcher = StatusWatcher::start(&s, &keys()).await.unwrap();
+    wait_until_up(&watcher).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let exit = tokio::task::spawn_blocking(move || child.wait())
+        .await
+        .unwrap()
+        .unwrap();
+    assert!(exit.success(), "{exit:?}");
+    let received = watcher.all().len();
+    let _ = s.close().await;
+    let by_topic = read_mcap(&std::fs::read(&recording).unwrap());
+    let statuses = by_topic[&keys().stream(Stream::Status)].len();
+    assert!(
+        statuses >= received,
+        "{statuses} recorded, {received} received"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
