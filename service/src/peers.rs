@@ -225,6 +225,8 @@ pub struct Execution {
     pub plan_last_s: f64,
     /// The commanded (and, here, measured) joints.
     pub q: [f64; N_JOINTS],
+    /// The plan's board point at that time (linear between points).
+    pub board: [f64; 2],
 }
 
 /// Settings of a simulated bridge.
@@ -270,6 +272,22 @@ pub fn plan_joints(plan: &v1::JointPlan, t: f64) -> Option<[f64; N_JOINTS]> {
     let qd: Vec<[f64; N_JOINTS]> = plan.points.iter().map(|p| to7(&p.qd)).collect();
     let (mut qo, mut qdo) = ([0.0; N_JOINTS], [0.0; N_JOINTS]);
     sample_hermite(&times, &q, &qd, t, &mut qo, &mut qdo).then_some(qo)
+}
+
+/// A plan's board point at plan time `t` (linear between points; holds at the ends).
+pub fn plan_board(plan: &v1::JointPlan, t: f64) -> [f64; 2] {
+    let b = |p: &v1::JointPoint| p.board.map_or([0.0; 2], |v| [v.x, v.y]);
+    let pts = &plan.points;
+    match pts.iter().position(|p| p.t_s > t) {
+        None => pts.last().map_or([0.0; 2], b),
+        Some(0) => b(&pts[0]),
+        Some(j) => {
+            let (p0, p1) = (&pts[j - 1], &pts[j]);
+            let s = (t - p0.t_s) / (p1.t_s - p0.t_s);
+            let (a, c) = (b(p0), b(p1));
+            [a[0] + s * (c[0] - a[0]), a[1] + s * (c[1] - a[1])]
+        }
+    }
 }
 
 impl BridgePeer {
@@ -327,6 +345,7 @@ impl BridgePeer {
                             plan_first_s: first.t_s,
                             plan_last_s: last.t_s,
                             q,
+                            board: plan_board(plan, plan_s),
                         });
                     }
                 }
