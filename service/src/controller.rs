@@ -561,7 +561,7 @@ impl Controller {
             skill_names: &self.skill_names,
             robot_offset: robot_est.map_or(0.0, |e| e.clock_offset_s),
             lead_exceeds,
-            joint_state_echo: self.robot.echo.clone(),
+            joint_state_echo: self.robot.echo,
         });
         let status = status::controller_status(status::StatusParts {
             seq: self.status_seq,

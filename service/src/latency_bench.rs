@@ -45,6 +45,8 @@ pub struct RateFigures {
     pub cycle_p50_ms: f64,
     pub cycle_p99_ms: f64,
     pub overruns: u64,
+    /// Fraction of the statuses in shared control (the rest warm-up, holds).
+    pub shared_fraction: f64,
 }
 
 /// Runs the service at `rate_hz` for `seconds` and measures.
@@ -139,6 +141,10 @@ pub async fn measure(rate_hz: f64, seconds: f64) -> Result<RateFigures, String> 
         .filter_map(|(_, s)| s.times.map(|t| t.cycle_us / 1e3))
         .collect();
     let cyc = Percentiles::of(&mut cycles);
+    let shared = all_status
+        .iter()
+        .filter(|(_, s)| s.mode == v1::Mode::Shared as i32)
+        .count();
     Ok(RateFigures {
         rate_hz,
         seconds,
@@ -151,5 +157,6 @@ pub async fn measure(rate_hz: f64, seconds: f64) -> Result<RateFigures, String> 
         cycle_p50_ms: cyc.p50,
         cycle_p99_ms: cyc.p99,
         overruns: summary.overruns,
+        shared_fraction: shared as f64 / all_status.len().max(1) as f64,
     })
 }

@@ -182,9 +182,9 @@ fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64) -> ExitCode {
         match rt.block_on(service::latency_bench::measure(rate, seconds)) {
             Ok(f) => {
                 println!(
-                    "{:>6.0} Hz: {} samples, {} matched, latency p50 {:.2} ms p99 {:.2} ms max {:.2} ms (cycle p50 {:.2} ms p99 {:.2} ms, {} overruns)",
+                    "{:>6.0} Hz: {} samples, {} matched, latency p50 {:.2} ms p99 {:.2} ms max {:.2} ms (cycle p50 {:.2} ms p99 {:.2} ms, {} overruns, {:.0} % shared)",
                     f.rate_hz, f.samples_sent, f.samples_matched, f.p50_ms, f.p99_ms, f.max_ms,
-                    f.cycle_p50_ms, f.cycle_p99_ms, f.overruns
+                    f.cycle_p50_ms, f.cycle_p99_ms, f.overruns, 100.0 * f.shared_fraction
                 );
                 figures.push(f);
             }

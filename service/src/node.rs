@@ -266,13 +266,16 @@ impl ServiceNode {
     }
 }
 
+/// An input stream's queue end: `(receive time, payload)`.
+type InputQueue = (Stream, Receiver<(f64, Vec<u8>)>);
+
 /// What the loop thread owns.
 struct LoopContext {
     controller: Controller,
     keys: RobotKeys,
     session: zenoh::Session,
     runtime: tokio::runtime::Handle,
-    queues: Vec<(Stream, Receiver<(f64, Vec<u8>)>)>,
+    queues: Vec<InputQueue>,
     shared: Arc<Shared>,
     recorder: Option<mpsc::Sender<Record>>,
     rate_hz: f64,

@@ -164,7 +164,7 @@ impl OperatorPeer {
                 buttons: u32::from(deadman),
                 deadman,
                 status_echo: if settings.echo {
-                    echo.lock().ok().and_then(|e| e.clone())
+                    echo.lock().ok().and_then(|e| *e)
                 } else {
                     None
                 },

@@ -245,6 +245,60 @@ async fn samples_in_plans_out_then_the_deadman_and_a_stopped_stream_hold() {
     let _ = bridge_session.close().await;
 }
 
+#[tokio::test(flavor = "multi_thread")]
+async fn the_loop_runs_at_500_hz_with_shared_control() {
+    let _serial = SERIAL.lock().await;
+    let endpoint = free_tcp_endpoint().unwrap();
+    let rate = 500.0;
+    let node = ServiceNode::start(config(&endpoint, rate), None)
+        .await
+        .unwrap();
+    let s = peer(&endpoint).await;
+    let watcher = StatusWatcher::start(&s, &keys()).await.unwrap();
+    let bridge = BridgePeer::start(&s, &keys(), BridgeSettings::default())
+        .await
+        .unwrap();
+    wait_until_up(&watcher).await;
+    let mut sim = wave();
+    let operator = OperatorPeer::start(
+        &s,
+        &keys(),
+        OperatorSettings {
+            rate_hz: rate,
+            ..OperatorSettings::default()
+        },
+        move |t| Stick::Sample {
+            velocity: sim.sample(t).unwrap().h,
+            deadman: true,
+        },
+    )
+    .await
+    .unwrap();
+    let (t0, seq0) = (now_s(), watcher.latest().unwrap().header.unwrap().seq);
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (t1, seq1) = (now_s(), watcher.latest().unwrap().header.unwrap().seq);
+    operator.stop();
+    let (plans, _) = bridge.stop();
+    let summary = node.shutdown().await.unwrap();
+    let _ = s.close().await;
+    let observed = (seq1 - seq0) as f64 / (t1 - t0);
+    let shared = plans
+        .iter()
+        .filter(|r| mode(r.plan.mode) == v1::Mode::Shared)
+        .count();
+    eprintln!(
+        "500 Hz: {observed:.0} cycles/s observed, {} cycles and {} overruns in the run, {shared} shared plans of {}",
+        summary.cycles, summary.overruns, plans.len()
+    );
+    // Generous: a loaded 2-core machine skips deadlines now and then (counted as overruns).
+    assert!(
+        observed > 0.5 * rate && observed < 1.05 * rate,
+        "{observed}"
+    );
+    assert!(shared > 200, "{shared}");
+    assert!(plans.iter().all(|r| plan_is_valid_joints(&r.plan)));
+}
+
 fn sample(sender: &str, seq: u64, stamp_s: f64, h: [f64; 2]) -> Vec<u8> {
     v1::JoystickSample {
         header: Some(v1::Header {

@@ -177,7 +177,7 @@ pub struct Stick {
 /// Checks the content of a joystick sample (the header is checked separately).
 pub fn check_stick(msg: &v1::JoystickSample, max_speed: f64) -> Result<Stick, Reason> {
     let v = msg.velocity.as_ref().ok_or("missing_velocity")?;
-    if !(v.x.is_finite() && v.y.is_finite()) || !msg.axes.iter().all(|a| a.is_finite()) {
+    if !(v.x.is_finite() && v.y.is_finite() && msg.axes.iter().all(|a| a.is_finite())) {
         return Err("non_finite");
     }
     if msg.axes.len() > MAX_AXES

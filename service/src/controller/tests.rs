@@ -88,7 +88,7 @@ impl Net {
             self.op_seq += 1;
             let mut msg = stick(t + self.off_op, self.op_seq, h, deadman);
             if self.echo {
-                msg.status_echo = self.op_has.clone();
+                msg.status_echo = self.op_has;
             }
             self.to_service
                 .push((t + self.d_op, Stream::Joystick, msg.encode_to_vec()));
