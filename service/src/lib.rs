@@ -1,8 +1,11 @@
 //! # service: the skill-based shared-control service
 //!
-//! The imperative shell around `control-core`: configuration, the zenoh node, input validation,
-//! the control loop, recording and the benchmark. Pure parts (latency estimation, the standard
-//! scenario) are plain modules with tests; clocks, files and the network live in the others.
+//! The imperative shell around `control-core`: [`config`] (TOML over defaults), [`controller`]
+//! (input validation, clock alignment and the cycle, without the network), [`node`] (the zenoh
+//! node and its fixed-rate loop), [`recorder`] (MCAP), [`latency`] (clock estimation from
+//! echoes), the benchmarks ([`bench`], [`latency_bench`]) and simulated peers for tests and demos
+//! ([`peers`], [`relay`]). Pure parts are plain modules with tests; clocks, files and the network
+//! live in `node`, `recorder`, `peers` and `relay`.
 
 pub mod bench;
 pub mod config;

@@ -7,88 +7,18 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use control_core::operator_model::{NoviceProfile, SimOperator};
-use control_core::scenario::Scenario;
-use proto::keys::{RobotKeys, Stream};
+use proto::keys::Stream;
 use proto::net::{free_tcp_endpoint, now_s, NetConfig};
 use proto::v1;
 use proto::Message;
-use service::config::ServiceConfig;
 use service::node::ServiceNode;
 use service::peers::{
     put_control, BridgePeer, BridgeSettings, OperatorPeer, OperatorSettings, StatusWatcher, Stick,
 };
 use service::relay::DelayRelay;
 
-static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn config(endpoint: &str, rate_hz: f64) -> ServiceConfig {
-    ServiceConfig {
-        rate_hz,
-        net: NetConfig {
-            listen: vec![endpoint.to_owned()],
-            ..NetConfig::default()
-        },
-        ..ServiceConfig::default()
-    }
-}
-
-async fn session(net: NetConfig) -> zenoh::Session {
-    zenoh::open(net.zenoh_config().unwrap()).await.unwrap()
-}
-
-async fn peer(endpoint: &str) -> zenoh::Session {
-    session(NetConfig::connecting(&[endpoint])).await
-}
-
-fn keys() -> RobotKeys {
-    RobotKeys::new("lwr").unwrap()
-}
-
-/// The standard session's practised operator (wave first, no pauses).
-fn wave() -> SimOperator {
-    SimOperator::new(Scenario::default().operator(11, NoviceProfile::expert())).unwrap()
-}
-
-fn mode(m: i32) -> v1::Mode {
-    v1::Mode::try_from(m).unwrap_or(v1::Mode::Unspecified)
-}
-
-fn rejections(s: &v1::ControllerStatus) -> BTreeMap<String, u64> {
-    s.rejections
-        .iter()
-        .map(|r| (r.reason.clone(), r.count))
-        .collect()
-}
-
-/// Waits for the service's status to flow to `watcher` (links up, subscriptions known).
-async fn wait_until_up(watcher: &StatusWatcher) {
-    assert!(watcher
-        .wait_for(Duration::from_secs(10), |_| true)
-        .await
-        .is_some());
-    tokio::time::sleep(Duration::from_millis(300)).await;
-}
-
-fn plan_is_valid_joints(p: &v1::JointPlan) -> bool {
-    !p.points.is_empty()
-        && p.points.iter().all(|pt| {
-            pt.q.len() == 7
-                && pt.qd.len() == 7
-                && pt.q.iter().chain(&pt.qd).all(|v| v.is_finite())
-                && pt.q.iter().all(|q| q.abs() < 3.0)
-        })
-        && p.points.windows(2).all(|w| w[0].t_s < w[1].t_s)
-}
-
-/// The plan has stopped: zero joint velocity at every point, one posture throughout.
-fn plan_is_stopped(p: &v1::JointPlan) -> bool {
-    let first = &p.points[0].q;
-    p.points.iter().all(|pt| {
-        pt.qd.iter().all(|v| v.abs() < 1e-9)
-            && pt.q.iter().zip(first).all(|(a, b)| (a - b).abs() < 1e-9)
-    })
-}
+mod common;
+use common::*;
 
 #[tokio::test(flavor = "multi_thread")]
 async fn samples_in_plans_out_then_the_deadman_and_a_stopped_stream_hold() {
@@ -297,20 +227,6 @@ async fn the_loop_runs_at_500_hz_with_shared_control() {
     );
     assert!(shared > 200, "{shared}");
     assert!(plans.iter().all(|r| plan_is_valid_joints(&r.plan)));
-}
-
-fn sample(sender: &str, seq: u64, stamp_s: f64, h: [f64; 2]) -> Vec<u8> {
-    v1::JoystickSample {
-        header: Some(v1::Header {
-            stamp_s,
-            seq,
-            sender: sender.into(),
-        }),
-        velocity: Some(v1::Vec2 { x: h[0], y: h[1] }),
-        deadman: true,
-        ..Default::default()
-    }
-    .encode_to_vec()
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -594,25 +510,6 @@ async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() 
     let _ = op_session.close().await;
     let _ = bridge_session.close().await;
     drop((op_relay, robot_relay));
-}
-
-/// Every message of an MCAP file by topic.
-fn read_mcap(bytes: &[u8]) -> BTreeMap<String, Vec<Vec<u8>>> {
-    assert!(
-        mcap::Summary::read(bytes).unwrap().is_some(),
-        "the file has its summary: it was closed cleanly"
-    );
-    let mut by_topic: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(bytes).unwrap() {
-        let m = m.unwrap();
-        let schema = m.channel.schema.as_ref().unwrap();
-        assert_eq!(schema.encoding, "protobuf");
-        by_topic
-            .entry(m.channel.topic.clone())
-            .or_default()
-            .push(m.data.to_vec());
-    }
-    by_topic
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -1,0 +1,118 @@
+//! Helpers of the zenoh integration tests.
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use control_core::operator_model::{NoviceProfile, SimOperator};
+use control_core::scenario::Scenario;
+use proto::keys::RobotKeys;
+use proto::net::NetConfig;
+use proto::v1;
+use proto::Message;
+use service::config::ServiceConfig;
+use service::peers::StatusWatcher;
+
+/// The tests run one at a time.
+pub static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+pub fn config(endpoint: &str, rate_hz: f64) -> ServiceConfig {
+    ServiceConfig {
+        rate_hz,
+        net: NetConfig {
+            listen: vec![endpoint.to_owned()],
+            ..NetConfig::default()
+        },
+        ..ServiceConfig::default()
+    }
+}
+
+pub async fn session(net: NetConfig) -> zenoh::Session {
+    zenoh::open(net.zenoh_config().unwrap()).await.unwrap()
+}
+
+pub async fn peer(endpoint: &str) -> zenoh::Session {
+    session(NetConfig::connecting(&[endpoint])).await
+}
+
+pub fn keys() -> RobotKeys {
+    RobotKeys::new("lwr").unwrap()
+}
+
+/// The standard session's practised operator (wave first, no pauses).
+pub fn wave() -> SimOperator {
+    SimOperator::new(Scenario::default().operator(11, NoviceProfile::expert())).unwrap()
+}
+
+pub fn mode(m: i32) -> v1::Mode {
+    v1::Mode::try_from(m).unwrap_or(v1::Mode::Unspecified)
+}
+
+pub fn rejections(s: &v1::ControllerStatus) -> BTreeMap<String, u64> {
+    s.rejections
+        .iter()
+        .map(|r| (r.reason.clone(), r.count))
+        .collect()
+}
+
+/// Waits for the service's status to flow to `watcher` (links up, subscriptions known).
+pub async fn wait_until_up(watcher: &StatusWatcher) {
+    assert!(watcher
+        .wait_for(Duration::from_secs(10), |_| true)
+        .await
+        .is_some());
+    tokio::time::sleep(Duration::from_millis(300)).await;
+}
+
+pub fn plan_is_valid_joints(p: &v1::JointPlan) -> bool {
+    !p.points.is_empty()
+        && p.points.iter().all(|pt| {
+            pt.q.len() == 7
+                && pt.qd.len() == 7
+                && pt.q.iter().chain(&pt.qd).all(|v| v.is_finite())
+                && pt.q.iter().all(|q| q.abs() < 3.0)
+        })
+        && p.points.windows(2).all(|w| w[0].t_s < w[1].t_s)
+}
+
+/// The plan has stopped: zero joint velocity at every point, one posture throughout.
+pub fn plan_is_stopped(p: &v1::JointPlan) -> bool {
+    let first = &p.points[0].q;
+    p.points.iter().all(|pt| {
+        pt.qd.iter().all(|v| v.abs() < 1e-9)
+            && pt.q.iter().zip(first).all(|(a, b)| (a - b).abs() < 1e-9)
+    })
+}
+
+/// Every message of an MCAP file by topic.
+pub fn read_mcap(bytes: &[u8]) -> BTreeMap<String, Vec<Vec<u8>>> {
+    assert!(
+        mcap::Summary::read(bytes).unwrap().is_some(),
+        "the file has its summary: it was closed cleanly"
+    );
+    let mut by_topic: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "protobuf");
+        by_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(m.data.to_vec());
+    }
+    by_topic
+}
+
+pub fn sample(sender: &str, seq: u64, stamp_s: f64, h: [f64; 2]) -> Vec<u8> {
+    v1::JoystickSample {
+        header: Some(v1::Header {
+            stamp_s,
+            seq,
+            sender: sender.into(),
+        }),
+        velocity: Some(v1::Vec2 { x: h[0], y: h[1] }),
+        deadman: true,
+        ..Default::default()
+    }
+    .encode_to_vec()
+}
