@@ -18,6 +18,7 @@
 pub mod constraints;
 pub mod error;
 pub mod estimate;
+pub mod experiments;
 pub mod identify;
 pub mod ik;
 pub mod intervention;
