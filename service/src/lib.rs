@@ -5,5 +5,6 @@
 //! scenario) are plain modules with tests; clocks, files and the network live in the others.
 
 pub mod bench;
+pub mod eval;
 pub mod latency;
 pub mod recorder;

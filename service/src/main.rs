@@ -32,11 +32,14 @@ enum Command {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// Reproduce the paper's experiments (IV-B to IV-E) and a latency sweep in simulation.
+    Eval(service::eval::EvalArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
+        Command::Eval(args) => service::eval::main(args),
         Command::Bench {
             json,
             cycles,

@@ -16,9 +16,9 @@
 //! |---|---|---|
 //! | [`SwitchExperiment`] (IV-B) | wave → cycloid at 20 s, SC, seeds | recognition delay, settled identification accuracy |
 //! | [`BoundaryExperiment`] (IV-C) | a pattern 2 cm over a static edge, DC / MI / SC | violations, `F_x`, amplitude kept |
-//! | [`EdgeExperiment`] (IV-D) | the scenario's moving edge, DC / MI / SC | violations, minimum clearance |
+//! | [`EdgeExperiment`] (IV-D) | the scenario with an edge sweeping to the board's centre, DC / MI / SC | violations, minimum clearance |
 //! | [`UserStudy`] (IV-E) | 11 novices × wave, cycloid × DC, SC | `F_h`, `F_x` |
-//! | [`LatencySweep`] | 0–200 ms each way, compensated or not, SC | velocity and plan errors, plan jumps, violations |
+//! | [`LatencySweep`] | 0–200 ms each way, compensated or not, SC, IV-D's scenario | velocity and plan errors, plan jumps, violations |
 //!
 //! Each experiment lists its sessions (`sessions()`) and measures their traces (`evaluate()`),
 //! so a shell may run the sessions in any order or in parallel; [`Suite`] bundles them.

@@ -1,5 +1,7 @@
 //! IV-B: the skill switch. The standard wave, then the standard cycloid from `switch_at_s`, in
-//! shared control on the scenario's board (no edge), over several seeds.
+//! shared control on the scenario's board (no edge), over several seeds. The operators keep to
+//! the board with turns of [`GENTLE_TURNS`] curvature; [`SwitchExperiment::tight_turns`] is the
+//! same with the standard steering, which the identifier cannot follow (see there).
 //!
 //! ```text
 //! t_s      = the operator's command switch time (script switch + reaction lag)
@@ -84,8 +86,13 @@ impl SwitchExperiment {
                 {
                     region.max_curvature = k;
                 }
+                let turns = if self.steering_max_curvature.is_some() {
+                    ""
+                } else {
+                    " tight turns"
+                };
                 SessionSpec::new(
-                    format!("switch seed {seed}"),
+                    format!("switch{turns} seed {seed}"),
                     script,
                     Assist::Shared,
                     World::Scenario(sc.clone()),

@@ -1,0 +1,490 @@
+//! A small SVG plotter: panels with linear or log axes, lines, points, rectangles, box plots,
+//! bars and legends, written as text (no dependency).
+
+use std::fmt::Write;
+
+/// Colours used throughout, by role.
+pub const GREY: &str = "#7f7f7f";
+pub const BLUE: &str = "#1f77b4";
+pub const ORANGE: &str = "#ff7f0e";
+pub const GREEN: &str = "#2ca02c";
+pub const RED: &str = "#d62728";
+pub const PURPLE: &str = "#9467bd";
+
+/// Something drawn in data coordinates.
+#[derive(Clone, Debug)]
+pub enum Mark {
+    Line {
+        points: Vec<[f64; 2]>,
+        color: &'static str,
+        width: f64,
+        dashed: bool,
+    },
+    Points {
+        points: Vec<[f64; 2]>,
+        color: &'static str,
+        radius: f64,
+    },
+    Rect {
+        min: [f64; 2],
+        max: [f64; 2],
+        fill: &'static str,
+        opacity: f64,
+        stroke: Option<&'static str>,
+    },
+    VLine {
+        x: f64,
+        color: &'static str,
+        dashed: bool,
+    },
+    /// A box plot at `x` of `values` (min, quartiles, max).
+    BoxPlot {
+        x: f64,
+        half_width: f64,
+        values: Vec<f64>,
+        color: &'static str,
+    },
+    Text {
+        at: [f64; 2],
+        text: String,
+        color: &'static str,
+    },
+}
+
+/// One set of axes.
+#[derive(Clone, Debug, Default)]
+pub struct Panel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub log_y: bool,
+    /// Same scale on both axes (board plots).
+    pub equal_aspect: bool,
+    /// Category names at x = 0, 1, 2, … instead of numeric ticks.
+    pub categories: Vec<String>,
+    pub marks: Vec<Mark>,
+    pub legend: Vec<(String, &'static str)>,
+    /// Legend in the top-right corner instead of the top-left.
+    pub legend_right: bool,
+    /// Fixed ranges; computed from the marks when `None`.
+    pub x_range: Option<(f64, f64)>,
+    pub y_range: Option<(f64, f64)>,
+}
+
+/// Quartiles (linear interpolation) of non-empty sorted `v`.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let pos = q * (sorted.len() - 1) as f64;
+    let (i, frac) = (pos.floor() as usize, pos.fract());
+    let j = (i + 1).min(sorted.len() - 1);
+    sorted[i] + frac * (sorted[j] - sorted[i])
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// Ticks at 1-2-5 steps covering `[lo, hi]`.
+fn linear_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let span = (hi - lo).max(1e-12);
+    let raw = span / 6.0;
+    let mag = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
+    let first = (lo / step).ceil() as i64;
+    let last = (hi / step).floor() as i64;
+    (first..=last).map(|k| k as f64 * step).collect()
+}
+
+fn fmt_tick(v: f64) -> String {
+    if v == 0.0 {
+        return "0".into();
+    }
+    let a = v.abs();
+    if !(1e-3..1e5).contains(&a) {
+        format!("{v:.0e}")
+    } else {
+        let s = format!("{v:.4}");
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    }
+}
+
+impl Panel {
+    fn extent(&self) -> ((f64, f64), (f64, f64)) {
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        let mut add = |p: [f64; 2]| {
+            if p[0].is_finite() && p[1].is_finite() && (!self.log_y || p[1] > 0.0) {
+                x0 = x0.min(p[0]);
+                x1 = x1.max(p[0]);
+                y0 = y0.min(p[1]);
+                y1 = y1.max(p[1]);
+            }
+        };
+        for m in &self.marks {
+            match m {
+                Mark::Line { points, .. } | Mark::Points { points, .. } => {
+                    points.iter().for_each(|p| add(*p))
+                }
+                Mark::Rect { min, max, .. } => {
+                    add(*min);
+                    add(*max);
+                }
+                Mark::BoxPlot {
+                    x,
+                    half_width,
+                    values,
+                    ..
+                } => {
+                    for v in values {
+                        add([x - half_width, *v]);
+                        add([x + half_width, *v]);
+                    }
+                }
+                Mark::VLine { .. } | Mark::Text { .. } => {}
+            }
+        }
+        if !self.categories.is_empty() {
+            x0 = -0.5;
+            x1 = self.categories.len() as f64 - 0.5;
+        }
+        if !x0.is_finite() {
+            (x0, x1, y0, y1) = (0.0, 1.0, if self.log_y { 1.0 } else { 0.0 }, 10.0);
+        }
+        let pad = |a: f64, b: f64, log: bool| {
+            if log {
+                let (la, lb) = (a.log10(), b.log10());
+                let p = 0.05 * (lb - la).max(0.5);
+                (10f64.powf(la - p), 10f64.powf(lb + p))
+            } else {
+                let p = 0.05 * (b - a).max(1e-9);
+                (a - p, b + p)
+            }
+        };
+        let xr = self.x_range.unwrap_or(if self.categories.is_empty() {
+            pad(x0, x1, false)
+        } else {
+            (x0, x1)
+        });
+        let yr = self.y_range.unwrap_or_else(|| pad(y0, y1, self.log_y));
+        (xr, yr)
+    }
+
+    /// Renders the panel into a `w × h` box at `(ox, oy)`.
+    fn render(&self, out: &mut String, ox: f64, oy: f64, w: f64, h: f64) {
+        let (ml, mr, mt, mb) = (62.0, 14.0, 28.0, 46.0);
+        let (pw, ph) = (w - ml - mr, h - mt - mb);
+        let ((mut x0, mut x1), (mut y0, mut y1)) = self.extent();
+        if self.equal_aspect {
+            let sx = (x1 - x0) / pw;
+            let sy = (y1 - y0) / ph;
+            let s = sx.max(sy);
+            let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+            (x0, x1) = (cx - 0.5 * s * pw, cx + 0.5 * s * pw);
+            (y0, y1) = (cy - 0.5 * s * ph, cy + 0.5 * s * ph);
+        }
+        let log = self.log_y;
+        let fy = |y: f64| {
+            let t = if log {
+                (y.max(1e-300).log10() - y0.log10()) / (y1.log10() - y0.log10())
+            } else {
+                (y - y0) / (y1 - y0)
+            };
+            oy + mt + ph * (1.0 - t)
+        };
+        let fx = |x: f64| ox + ml + pw * (x - x0) / (x1 - x0);
+        let clip = format!("clip{}_{}", ox as i64, oy as i64);
+        let _ = writeln!(
+            out,
+            r#"<defs><clipPath id="{clip}"><rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}"/></clipPath></defs>"#,
+            ox + ml,
+            oy + mt
+        );
+        let _ = writeln!(
+            out,
+            r##"<rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}" fill="white" stroke="#333"/>"##,
+            ox + ml,
+            oy + mt
+        );
+        // Ticks and grid.
+        let xt: Vec<(f64, String)> = if self.categories.is_empty() {
+            linear_ticks(x0, x1)
+                .into_iter()
+                .map(|v| (v, fmt_tick(v)))
+                .collect()
+        } else {
+            self.categories
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (i as f64, c.clone()))
+                .collect()
+        };
+        for (v, label) in xt {
+            let x = fx(v);
+            let _ = writeln!(
+                out,
+                r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="#ddd"/><text x="{x:.1}" y="{:.1}" font-size="11" text-anchor="middle">{}</text>"##,
+                oy + mt,
+                oy + mt + ph,
+                oy + mt + ph + 15.0,
+                esc(&label)
+            );
+        }
+        let yt: Vec<f64> = if log {
+            let (a, b) = (y0.log10().ceil() as i32, y1.log10().floor() as i32);
+            (a..=b).map(|e| 10f64.powi(e)).collect()
+        } else {
+            linear_ticks(y0, y1)
+        };
+        for v in yt {
+            let y = fy(v);
+            let _ = writeln!(
+                out,
+                r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#ddd"/><text x="{:.1}" y="{:.1}" font-size="11" text-anchor="end">{}</text>"##,
+                ox + ml,
+                ox + ml + pw,
+                ox + ml - 5.0,
+                y + 4.0,
+                fmt_tick(v)
+            );
+        }
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}" font-size="13" font-weight="bold" text-anchor="middle">{}</text>"#,
+            ox + ml + 0.5 * pw,
+            oy + 18.0,
+            esc(&self.title)
+        );
+        let _ = writeln!(
+            out,
+            r#"<text x="{:.1}" y="{:.1}" font-size="12" text-anchor="middle">{}</text>"#,
+            ox + ml + 0.5 * pw,
+            oy + h - 8.0,
+            esc(&self.x_label)
+        );
+        let _ = writeln!(
+            out,
+            r#"<text transform="translate({:.1},{:.1}) rotate(-90)" font-size="12" text-anchor="middle">{}</text>"#,
+            ox + 14.0,
+            oy + mt + 0.5 * ph,
+            esc(&self.y_label)
+        );
+        let _ = writeln!(out, r#"<g clip-path="url(#{clip})">"#);
+        for m in &self.marks {
+            match m {
+                Mark::Line {
+                    points,
+                    color,
+                    width,
+                    dashed,
+                } => {
+                    let mut d = String::new();
+                    let mut pen_up = true;
+                    for p in points {
+                        if !(p[0].is_finite() && p[1].is_finite()) || (log && p[1] <= 0.0) {
+                            pen_up = true;
+                            continue;
+                        }
+                        let _ = write!(
+                            d,
+                            "{}{:.1},{:.1} ",
+                            if pen_up { "M" } else { "L" },
+                            fx(p[0]),
+                            fy(p[1])
+                        );
+                        pen_up = false;
+                    }
+                    let dash = if *dashed {
+                        r#" stroke-dasharray="5,4""#
+                    } else {
+                        ""
+                    };
+                    let _ = writeln!(
+                        out,
+                        r#"<path d="{d}" fill="none" stroke="{color}" stroke-width="{width}" stroke-linejoin="round"{dash}/>"#
+                    );
+                }
+                Mark::Points {
+                    points,
+                    color,
+                    radius,
+                } => {
+                    for p in points.iter().filter(|p| !log || p[1] > 0.0) {
+                        let _ = writeln!(
+                            out,
+                            r#"<circle cx="{:.1}" cy="{:.1}" r="{radius}" fill="{color}" fill-opacity="0.7"/>"#,
+                            fx(p[0]),
+                            fy(p[1])
+                        );
+                    }
+                }
+                Mark::Rect {
+                    min,
+                    max,
+                    fill,
+                    opacity,
+                    stroke,
+                } => {
+                    let (xa, xb) = (fx(min[0]), fx(max[0]));
+                    let (ya, yb) = (fy(max[1]), fy(min[1]));
+                    let stroke = stroke.map_or(String::new(), |s| {
+                        format!(r#" stroke="{s}" stroke-width="1.5""#)
+                    });
+                    let _ = writeln!(
+                        out,
+                        r#"<rect x="{xa:.1}" y="{ya:.1}" width="{:.1}" height="{:.1}" fill="{fill}" fill-opacity="{opacity}"{stroke}/>"#,
+                        (xb - xa).max(0.0),
+                        (yb - ya).max(0.0)
+                    );
+                }
+                Mark::VLine { x, color, dashed } => {
+                    let dash = if *dashed {
+                        r#" stroke-dasharray="6,4""#
+                    } else {
+                        ""
+                    };
+                    let _ = writeln!(
+                        out,
+                        r#"<line x1="{0:.1}" y1="{1:.1}" x2="{0:.1}" y2="{2:.1}" stroke="{color}" stroke-width="1.5"{dash}/>"#,
+                        fx(*x),
+                        oy + mt,
+                        oy + mt + ph
+                    );
+                }
+                Mark::BoxPlot {
+                    x,
+                    half_width,
+                    values,
+                    color,
+                } => {
+                    let mut v: Vec<f64> = values
+                        .iter()
+                        .copied()
+                        .filter(|v| v.is_finite() && (!log || *v > 0.0))
+                        .collect();
+                    if v.is_empty() {
+                        continue;
+                    }
+                    v.sort_by(f64::total_cmp);
+                    let q = [0.0, 0.25, 0.5, 0.75, 1.0].map(|q| fy(quantile(&v, q)));
+                    let (xa, xb, xc) = (fx(x - half_width), fx(x + half_width), fx(*x));
+                    let _ = writeln!(
+                        out,
+                        r#"<line x1="{xc:.1}" y1="{:.1}" x2="{xc:.1}" y2="{:.1}" stroke="{color}"/><rect x="{xa:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="{color}" fill-opacity="0.25" stroke="{color}" stroke-width="1.5"/><line x1="{xa:.1}" y1="{:.1}" x2="{xb:.1}" y2="{:.1}" stroke="{color}" stroke-width="2.5"/>"#,
+                        q[0],
+                        q[4],
+                        q[3],
+                        xb - xa,
+                        (q[1] - q[3]).max(0.5),
+                        q[2],
+                        q[2]
+                    );
+                }
+                Mark::Text { at, text, color } => {
+                    let _ = writeln!(
+                        out,
+                        r#"<text x="{:.1}" y="{:.1}" font-size="11" fill="{color}" text-anchor="middle">{}</text>"#,
+                        fx(at[0]),
+                        fy(at[1]),
+                        esc(text)
+                    );
+                }
+            }
+        }
+        let _ = writeln!(out, "</g>");
+        for (i, (name, color)) in self.legend.iter().enumerate() {
+            let lx = if self.legend_right {
+                ox + ml + pw - 190.0
+            } else {
+                ox + ml + 10.0
+            };
+            let ly = oy + mt + 16.0 + 16.0 * i as f64;
+            let _ = writeln!(
+                out,
+                r#"<rect x="{:.1}" y="{:.1}" width="14" height="4" fill="{color}"/><text x="{:.1}" y="{:.1}" font-size="11">{}</text>"#,
+                lx,
+                ly - 4.0,
+                lx + 20.0,
+                ly + 1.0,
+                esc(name)
+            );
+        }
+    }
+}
+
+/// Panels on a grid of `columns`, each `panel_w × panel_h` pixels.
+pub fn figure(panels: &[Panel], columns: usize, panel_w: f64, panel_h: f64) -> String {
+    let columns = columns.max(1);
+    let rows = panels.len().div_ceil(columns);
+    let (w, h) = (panel_w * columns as f64, panel_h * rows as f64);
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        r#"<?xml version="1.0" encoding="UTF-8"?>
+<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="DejaVu Sans, Arial, sans-serif">
+<rect width="100%" height="100%" fill="white"/>"#
+    );
+    for (i, p) in panels.iter().enumerate() {
+        let (c, r) = (i % columns, i / columns);
+        p.render(
+            &mut out,
+            c as f64 * panel_w,
+            r as f64 * panel_h,
+            panel_w,
+            panel_h,
+        );
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_are_round_and_cover_the_range() {
+        let t = linear_ticks(-0.27, 0.27);
+        assert_eq!(t, vec![-0.2, -0.1, 0.0, 0.1, 0.2]);
+        assert_eq!(fmt_tick(0.1), "0.1");
+        assert_eq!(fmt_tick(2.0e-5), "2e-5");
+        assert_eq!(quantile(&[1.0, 2.0, 3.0, 4.0, 5.0], 0.25), 2.0);
+    }
+
+    #[test]
+    fn a_figure_is_one_svg_document_with_every_panel() {
+        let panel = Panel {
+            title: "a <title> & more".into(),
+            log_y: true,
+            marks: vec![
+                Mark::Line {
+                    points: vec![[0.0, 1.0], [1.0, 10.0], [2.0, 0.0]],
+                    color: BLUE,
+                    width: 1.0,
+                    dashed: false,
+                },
+                Mark::BoxPlot {
+                    x: 1.0,
+                    half_width: 0.2,
+                    values: vec![1.0, 2.0, 3.0],
+                    color: RED,
+                },
+            ],
+            ..Panel::default()
+        };
+        let svg = figure(&[panel.clone(), panel], 2, 300.0, 200.0);
+        assert!(svg.starts_with("<?xml"));
+        assert!(svg.trim_end().ends_with("</svg>"));
+        assert_eq!(svg.matches("<path").count(), 2);
+        assert!(svg.contains("a &lt;title&gt; &amp; more"));
+        assert!(!svg.contains("NaN") && !svg.contains("inf"));
+    }
+}
