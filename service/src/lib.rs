@@ -10,6 +10,7 @@
 pub mod bench;
 pub mod config;
 pub mod controller;
+pub mod eval;
 pub mod latency;
 pub mod latency_bench;
 pub mod node;

@@ -63,6 +63,8 @@ enum Command {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// Reproduce the paper's experiments (IV-B to IV-E) and a latency sweep in simulation.
+    Eval(service::eval::EvalArgs),
 }
 
 fn load_config(path: Option<&PathBuf>) -> Result<ServiceConfig, String> {
@@ -219,6 +221,7 @@ fn main() -> ExitCode {
             rates,
             seconds,
         } => bench_latency(json, rates, seconds),
+        Command::Eval(args) => service::eval::main(args),
         Command::Bench {
             json,
             cycles,
