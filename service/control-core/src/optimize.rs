@@ -29,8 +29,10 @@
 //!   [`PlanStatus::Infeasible`] with its largest violation; this is a status, not an error.
 //! - Errors only for bad input: wrong `θ̂` length, NaN/inf, an invalid environment or config.
 //!
-//! The constraints hold on the grid only: between grid points the pattern may bulge out by a
-//! little (about a millimetre at the default `M = 25` for the patterns of the benchmarks).
+//! The constraints hold on the grid, and at [`FIRST_INTERVAL_CHECKS`] more points inside its first
+//! interval (the part the robot executes before the next plan): between grid points the pattern
+//! may bulge out by a little (about a millimetre at the default `M = 25` for the patterns of the
+//! benchmarks).
 
 use crate::constraints::{ConstraintKind, Environment};
 use crate::error::{all_finite, finite, CoreError, CoreResult};
@@ -46,6 +48,16 @@ pub(crate) mod sqp;
 
 pub use sqp::SqpSettings;
 use sqp::{Nlp, Objective, Outcome, Rows, Workspace};
+
+/// Extra constraint points inside the grid's first interval `(0, T_f/M)`.
+///
+/// The robot executes only the start of each plan before the next one replaces it (0.02 s of a
+/// 0.04 s first interval at 50 Hz), and the heading at `t_c` is fixed (`α_c`), so a plan can leave
+/// a constraint only by curving away: quadratically in time. Checked only at `T_f/M`, such a
+/// plan meets an approaching edge there and is inside it before: in the moving-edge experiment
+/// the executed motion kept going 2.5 mm into the constraint while every grid point held. These
+/// points bound that to the bulge between them.
+pub const FIRST_INTERVAL_CHECKS: usize = 3;
 
 /// A plan is reported feasible only if every grid row holds to this.
 pub const PLAN_FEASIBILITY_TOL: f64 = 1e-6;
@@ -256,7 +268,11 @@ pub struct OptimizedPlan {
 #[derive(Clone, Debug)]
 pub struct TrajectoryOptimizer {
     config: OptimizerConfig,
+    /// The plan's grid after `t_c`.
     grid: Vec<f64>,
+    /// Where the constraints are imposed: the grid, plus [`FIRST_INTERVAL_CHECKS`] points inside
+    /// its first interval.
+    checks: Vec<f64>,
     path: PathEval,
     work: Workspace,
     /// The last plan's skill, time and `θ*`, to seed a cold start with the path's bend.
@@ -312,9 +328,15 @@ impl TrajectoryOptimizer {
         config.validate()?;
         let mut grid = config.grid();
         grid.remove(0);
+        let first = grid[0];
+        let checks = (1..=FIRST_INTERVAL_CHECKS)
+            .map(|i| first * i as f64 / (FIRST_INTERVAL_CHECKS + 1) as f64)
+            .chain(grid.iter().copied())
+            .collect();
         Ok(Self {
             config,
             grid,
+            checks,
             path: PathEval::default(),
             work: Workspace::default(),
             last: None,
@@ -378,7 +400,7 @@ impl TrajectoryOptimizer {
             env,
             x_c,
             t_c,
-            grid: &self.grid,
+            grid: &self.checks,
             path: &mut self.path,
             buf: Vec::with_capacity(env.n_position_rows() + env.n_speed_rows()),
         };
