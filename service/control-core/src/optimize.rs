@@ -115,6 +115,10 @@ impl Default for OptimizerConfig {
     }
 }
 
+/// Longest horizon the optimiser accepts (s): a plan is a short look ahead, and absolute plan
+/// times must stay representable after adding it to a UNIX stamp.
+pub const MAX_HORIZON_S: f64 = 10.0;
+
 /// Largest grid the optimiser accepts (keeps one cycle's work bounded).
 pub const MAX_STEPS: usize = 1000;
 
@@ -122,8 +126,13 @@ impl OptimizerConfig {
     /// Checks every field's range.
     pub fn validate(&self) -> CoreResult<()> {
         finite("horizon", self.horizon)?;
-        if self.horizon <= 0.0 {
-            return Err(CoreError::InvalidConfig("horizon must be positive".into()));
+        if !(self.horizon > 0.0 && self.horizon <= MAX_HORIZON_S) {
+            return Err(CoreError::OutOfRange {
+                what: "horizon (s)",
+                value: self.horizon,
+                min: 0.0,
+                max: MAX_HORIZON_S,
+            });
         }
         if self.steps == 0 || self.steps > MAX_STEPS {
             return Err(CoreError::OutOfRange {
