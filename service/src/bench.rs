@@ -187,6 +187,7 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
             enabled: true,
             hold: false,
             env: &env,
+            commit_until: None,
         };
         let out = mpc.step(&input, &mut laps).map_err(|e| e.to_string())?;
         let ik_start = Instant::now();

@@ -497,12 +497,16 @@ impl Controller {
         let env = self.environment();
         let shell_hold = tracker_hold.or(env.is_none().then_some("empty board"));
         let env = env.unwrap_or_default();
+        // The plan reaches the robot after this cycle's computation and the robot's delay; until
+        // then the robot goes on with the previous plan, so the new one takes over from there.
+        let robot_delay = self.robot.clock.estimate().map_or(0.0, |e| e.delay_s);
         let input = MpcInput {
             now,
             samples: &self.window,
             enabled,
             hold: shell_hold.is_some(),
             env: &env,
+            commit_until: Some(now + self.compute_s + robot_delay),
         };
         let out: MpcOutput = match self.mpc.step(&input, &mut laps) {
             Ok(out) => out.clone(),

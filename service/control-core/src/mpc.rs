@@ -13,8 +13,12 @@
 //! hold:         decelerate from the current motion to a stop and stay
 //! ```
 //!
-//! The plan always starts where the previous one was at `t_c` (`x_c` = previous plan at `t_c`),
-//! so positions never jump between cycles.
+//! The plan always starts where the previous one is at its start time, so positions never jump
+//! between cycles. Its start time is `t_c`, or later under latency: the robot goes on with the
+//! previous plan until the new one reaches it ([`MpcInput::commit_until`], `t_s`), so the new plan
+//! starts at `t_s` from the previous plan's state there, with the fits propagated from `t_c` to
+//! `t_s` (`θ̂(t_s) = propagate(θ̂, t_s − t_c)`): what the robot executes is continuous, and the
+//! optimiser plans what will actually be executed.
 //!
 //! States and transitions:
 //! - **Hold** (the start state, and whenever the input is unusable): no samples, the newest sample
@@ -219,6 +223,11 @@ pub struct MpcInput<'a> {
     pub hold: bool,
     /// The environment, with obstacles stamped in the service clock.
     pub env: &'a Environment,
+    /// The robot goes on executing the previous plan until this time (service clock): when this
+    /// cycle's plan reaches it (now + compute + the robot's delay). The new plan then starts
+    /// there, from where the previous plan is at that time, so replacing one plan by the next
+    /// never jumps. `None`: the plan starts at the newest sample's time `t_c`.
+    pub commit_until: Option<f64>,
 }
 
 /// A skill's fit this cycle.
@@ -312,6 +321,8 @@ pub struct MpcController {
     optimizer: TrajectoryOptimizer,
     phase: Phase,
     last: MpcOutput,
+    /// The newest sample time the last fits were anchored at (`t_c`).
+    anchor: f64,
     shared: Option<PreviousShared>,
     cold: bool,
 }
@@ -340,6 +351,7 @@ impl MpcController {
             optimizer,
             phase: Phase::Hold,
             last,
+            anchor: t0,
             shared: None,
             cold: true,
         })
@@ -376,11 +388,11 @@ impl MpcController {
         let out = match (hold, newest) {
             (Some(reason), _) => {
                 self.phase = Phase::Hold;
-                self.hold_plan(input.now, reason)
+                self.hold_plan(input, reason)
             }
             (None, None) => {
                 self.phase = Phase::Hold;
-                self.hold_plan(input.now, HoldReason::NoInput)
+                self.hold_plan(input, HoldReason::NoInput)
             }
             (None, Some(newest)) => {
                 let since = match self.phase {
@@ -410,9 +422,9 @@ impl MpcController {
                     &input.samples[first..]
                 };
                 let env = input.env.tightened(self.cfg.safety_margin);
-                match self.active_plan(mode, fresh, newest, &env, laps) {
+                match self.active_plan(mode, fresh, newest, input.commit_until, &env, laps) {
                     Ok(out) => out,
-                    Err(_) => self.hold_plan(input.now, HoldReason::NoPlan),
+                    Err(_) => self.hold_plan(input, HoldReason::NoPlan),
                 }
             }
         };
@@ -466,71 +478,91 @@ impl MpcController {
         self.last.sample(t)
     }
 
+    /// When the plan starts: `t_c`, or when it reaches the robot if that is later (never before
+    /// the previous plan's start, never more than a horizon after `t_c`).
+    fn plan_start(&self, t_c: f64, commit_until: Option<f64>) -> f64 {
+        let t_s = commit_until.filter(|c| c.is_finite()).unwrap_or(t_c);
+        t_s.min(t_c + self.cfg.optimization.horizon)
+            .max(t_c)
+            .max(self.last.t_c)
+    }
+
     fn active_plan(
         &mut self,
         mode: Assist,
         samples: &[Sample],
         newest: Sample,
+        commit_until: Option<f64>,
         env: &Environment,
         laps: &mut dyn StageLaps,
     ) -> CoreResult<MpcOutput> {
-        let t_c = newest.t.max(self.last.t_c);
-        let (x_c, _) = self.current_state(t_c);
+        let t_c = newest.t.max(self.anchor);
+        let t_s = self.plan_start(t_c, commit_until);
+        let (x_s, _) = self.current_state(t_s);
         let grid = self.cfg.optimization.grid();
-        match mode {
+        let out = match mode {
             Assist::Direct => {
                 self.shared = None;
-                let times: Vec<f64> = grid.iter().map(|&t| t_c + t).collect();
+                let times: Vec<f64> = grid.iter().map(|&t| t_s + t).collect();
                 let positions = grid
                     .iter()
-                    .map(|&t| [x_c[0] + t * newest.h[0], x_c[1] + t * newest.h[1]])
+                    .map(|&t| [x_s[0] + t * newest.h[0], x_s[1] + t * newest.h[1]])
                     .collect();
-                Ok(MpcOutput {
+                MpcOutput {
                     mode: Mode::Direct,
                     velocities: vec![newest.h; times.len()],
                     times,
                     positions,
-                    ..rest_plan(x_c, t_c)
-                })
+                    ..rest_plan(x_s, t_s)
+                }
             }
             Assist::MinimalIntervention => {
                 self.shared = None;
-                let plan = minimal_intervention(newest.h, x_c, t_c, env, &self.cfg.optimization)?;
+                let plan = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
                 laps.lap(Stage::Optimize);
-                Ok(from_horizon(Mode::MinimalIntervention, &plan))
+                from_horizon(Mode::MinimalIntervention, &plan)
             }
-            Assist::Shared => self.shared_plan(samples, t_c, x_c, newest, env, laps),
-        }
+            Assist::Shared => self.shared_plan(samples, t_c, t_s, x_s, newest, env, laps)?,
+        };
+        self.anchor = t_c;
+        Ok(out)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn shared_plan(
         &mut self,
         samples: &[Sample],
         t_c: f64,
-        x_c: [f64; 2],
+        t_s: f64,
+        x_s: [f64; 2],
         newest: Sample,
         env: &Environment,
         laps: &mut dyn StageLaps,
     ) -> CoreResult<MpcOutput> {
-        // The heading is tied to the previous plan's, propagated to t_c (paper, method §2).
+        // The previous θ*, propagated to this plan's start t_s (the warm start) and to the fits'
+        // anchor t_c (the heading tie, paper, method §2).
         let previous = self.shared.as_ref().map(|p| {
             let skill = self.skills[p.skill].as_ref();
-            (p.skill, model::propagate(skill, &p.theta_star, t_c - p.t_c))
+            (p.skill, model::propagate(skill, &p.theta_star, t_s - p.t_c))
         });
-        let heading = previous
+        let heading = self
+            .shared
             .as_ref()
             .filter(|_| self.cfg.tie_heading)
-            .map(|(_, th)| th[ALPHA]);
+            .map(|p| {
+                let skill = self.skills[p.skill].as_ref();
+                model::propagate(skill, &p.theta_star, t_c - p.t_c)[ALPHA]
+            });
         let fits = estimate_all(&mut self.estimators, samples, t_c, heading, self.cold);
         laps.lap(Stage::Estimate);
-        let dt = (t_c - self.last.t_c).max(0.0);
+        let dt = (t_c - self.anchor).max(0.0);
         let ident = self.identifier.update_results(&fits, dt)?;
         laps.lap(Stage::Identify);
         let chosen = match ident.chosen {
             Some(i) if fits[i].is_ok() => i,
             // No evidence yet or the chosen fit failed: keep the operator safe meanwhile.
             _ => {
-                let plan = minimal_intervention(newest.h, x_c, t_c, env, &self.cfg.optimization)?;
+                let plan = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
                 laps.lap(Stage::Optimize);
                 self.cold = true;
                 let mut out = from_horizon(Mode::MinimalIntervention, &plan);
@@ -540,20 +572,25 @@ impl MpcController {
             }
         };
         let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
-        let theta_hat = fit.theta.clone();
+        let skill = self.skills[chosen].clone();
+        // θ̂ from the anchor t_c to the plan's start t_s: the operator's pattern carried on.
+        let theta_hat = if t_s > t_c {
+            model::propagate(skill.as_ref(), &fit.theta, t_s - t_c)
+        } else {
+            fit.theta.clone()
+        };
         let warm = previous
             .as_ref()
             .filter(|(skill, _)| *skill == chosen)
             .map(|(_, th)| th.as_slice());
-        let skill = self.skills[chosen].clone();
         let opt = self
             .optimizer
-            .optimize_warm(skill.as_ref(), &theta_hat, x_c, t_c, env, warm)?;
+            .optimize_warm(skill.as_ref(), &theta_hat, x_s, t_s, env, warm)?;
         laps.lap(Stage::Optimize);
         self.cold = ident.switched;
         self.shared = Some(PreviousShared {
             skill: chosen,
-            t_c,
+            t_c: t_s,
             theta_star: opt.theta.clone(),
         });
         let mut out = from_horizon(Mode::Shared, &opt.plan);
@@ -566,10 +603,11 @@ impl MpcController {
         Ok(out)
     }
 
-    /// Brakes from the previous plan's motion at `max(now, t_c)` and stays.
-    fn hold_plan(&mut self, now: f64, reason: HoldReason) -> MpcOutput {
+    /// Brakes from the previous plan's motion at `max(now, t_c)` (or when the plan reaches the
+    /// robot, if later) and stays.
+    fn hold_plan(&mut self, input: &MpcInput, reason: HoldReason) -> MpcOutput {
         self.shared = None;
-        let t_h = now.max(self.last.t_c);
+        let t_h = self.plan_start(input.now, input.commit_until);
         let (p, v) = self.current_state(t_h);
         let horizon = self.cfg.optimization.horizon;
         let speed = v[0].hypot(v[1]);

@@ -184,17 +184,19 @@ fn a_wave_through_delays_gives_shared_plans_over_the_full_lead() {
     // Lead: both delays, one cycle, and the (small, measured) computation.
     assert!(c.status.lead_s > d_op + d_r + DT && c.status.lead_s < d_op + d_r + DT + 0.05);
     assert!(!c.status.lead_exceeds_horizon);
-    // The plan starts at the newest sample's time in the service clock and covers the moment
-    // the robot will execute it, until the next plan arrives.
-    // (The newest sample arrived this cycle or, by rounding of the virtual times, the last.)
+    // The plan starts when it reaches the robot (this cycle's time + computation + the robot's
+    // delay, in the service clock), from where the previous plan is then, and covers a horizon.
+    // (The cycle's time is the newest sample's time + the operator's delay, give or take a
+    // cycle by rounding of the virtual times.)
     let newest_sample_time = net.t - DT - d_op;
     let first = c.plan.points.first().unwrap().t_s;
     let last_t = c.plan.points.last().unwrap().t_s;
+    let arrival = newest_sample_time + d_op + d_r;
     assert!(
-        (first - newest_sample_time).abs() < 1e-9 || (first - newest_sample_time + DT).abs() < 1e-9,
-        "{first} vs {newest_sample_time}"
+        first > arrival - DT - 1e-9 && first < arrival + DT + 0.05,
+        "{first} vs {arrival}"
     );
-    assert!(last_t >= first + c.status.lead_s);
+    assert!(last_t >= first + 0.99);
     assert_eq!(c.status.operator_in_control, "op");
     assert!(c.status.rejections.is_empty(), "{:?}", c.status.rejections);
 }

@@ -357,6 +357,8 @@ pub fn run_session(spec: &SessionSpec, clock: &mut dyn StepClock) -> CoreResult<
             enabled: true,
             hold: false,
             env: &env,
+            // Compensated: the plan takes over from the previous one when it arrives.
+            commit_until: d.compensated.then_some(t + d.service_to_robot_s),
         };
         clock.step_begins();
         let stepped = mpc.step(&input, &mut ());

@@ -168,11 +168,15 @@ fn delays_hold_the_robot_until_a_plan_arrives_and_compensation_keeps_it_on_time(
     };
     assert_eq!(row(0.0, true).plan_error_rms, 0.0);
     // Played from their start, the plans run 2 × 100 ms late: the robot trails the newest plan
-    // and the operator's intention more than when it runs on the plans' time axis.
-    assert!(row(100.0, false).plan_error_rms > 2.0 * row(100.0, true).plan_error_rms);
-    assert!(row(100.0, false).velocity_error_rms > row(100.0, true).velocity_error_rms);
-    // Uncompensated plans follow each other without jumps.
+    // more than when it runs on the plans' time axis, and the late plans cross the edge's margin
+    // that the compensated ones keep.
+    assert!(row(100.0, false).plan_error_rms > 1.5 * row(100.0, true).plan_error_rms);
+    assert!(row(100.0, false).safety.violating_cycles > 0);
+    assert_eq!(row(100.0, true).safety.violating_cycles, 0);
+    // Either way plans follow each other without jumps: compensated ones take over from the
+    // previous plan at the time they reach the robot (`MpcInput::commit_until`).
     assert!(row(100.0, false).max_plan_jump_m < 1e-9);
+    assert!(row(100.0, true).max_plan_jump_m < 1e-9);
 }
 
 #[test]

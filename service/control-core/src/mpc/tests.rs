@@ -46,6 +46,7 @@ fn run(
             enabled: true,
             hold: false,
             env,
+            commit_until: None,
         };
         let out = mpc.step(&input, &mut ()).unwrap().clone();
         check(k, &before, &out);
@@ -144,6 +145,7 @@ fn deadman_and_external_holds() {
         enabled: false,
         hold: false,
         env: &env,
+        commit_until: None,
     };
     let out = mpc.step(&input, &mut ()).unwrap();
     assert_eq!(out.hold_reason, Some(HoldReason::DeadmanReleased));
@@ -299,6 +301,7 @@ fn bad_input_is_an_error_and_changes_nothing() {
             enabled: true,
             hold: false,
             env: &env,
+            commit_until: None,
         };
         assert!(mpc.step(&input, &mut ()).is_err());
     }
