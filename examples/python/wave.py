@@ -51,7 +51,8 @@ def main() -> int:
         with skillctl.Streamer(client, command, rate_hz=args.rate, obstacles=obstacles) as s:
             while (left := args.seconds - (time.monotonic() - start)) > 0:
                 time.sleep(min(0.5, left))
-                print(f"{time.monotonic() - start:5.1f} s  {skillctl.status_line(client.latest('status'))}")
+                line = skillctl.status_line(client.latest("status"))
+                print(f"{time.monotonic() - start:5.1f} s  {line}")
         stopped = time.time()
         print(f"stopped after {s.sent} samples")
         try:

@@ -107,13 +107,14 @@ def schema():
         if _schema is None:
             from grpc_tools import protoc  # noqa: PLC0415 - only needed here
 
-            out = Path(tempfile.mkdtemp(prefix="skillctl-pb2-"))
-            args = ["protoc", f"-I{PROTO_DIR}", f"--python_out={out}", str(PROTO_FILE)]
-            if protoc.main(args) != 0:
-                raise RuntimeError(f"protoc failed on {PROTO_FILE}")
-            spec = importlib.util.spec_from_file_location("skillctl_pb2", out / "skillctl_pb2.py")
-            module = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(module)
+            with tempfile.TemporaryDirectory(prefix="skillctl-pb2-") as out:
+                args = ["protoc", f"-I{PROTO_DIR}", f"--python_out={out}", str(PROTO_FILE)]
+                if protoc.main(args) != 0:
+                    raise RuntimeError(f"protoc failed on {PROTO_FILE}")
+                path = Path(out) / "skillctl_pb2.py"
+                spec = importlib.util.spec_from_file_location("skillctl_pb2", path)
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
             _schema = module
         return _schema
 
@@ -329,7 +330,10 @@ class Client:
     def publish(self, stream: str, msg_or_bytes):
         """Publishes a message (or raw bytes, e.g. garbage) on one of the robot's streams, with
         the control QoS for the joystick."""
-        payload = msg_or_bytes if isinstance(msg_or_bytes, bytes) else msg_or_bytes.SerializeToString()
+        if isinstance(msg_or_bytes, bytes):
+            payload = msg_or_bytes
+        else:
+            payload = msg_or_bytes.SerializeToString()
         if stream == "joystick":
             self._joystick.put(payload)
         elif stream == "obstacles":
@@ -375,7 +379,8 @@ class Client:
 def half_plane(normal: tuple[float, float], offset: float):
     """Keep-in half-plane `normal . x <= offset` (unit normal)."""
     pb = schema()
-    return pb.Obstacle(half_plane=pb.HalfPlane(normal=pb.Vec2(x=normal[0], y=normal[1]), offset=offset))
+    normal = pb.Vec2(x=normal[0], y=normal[1])
+    return pb.Obstacle(half_plane=pb.HalfPlane(normal=normal, offset=offset))
 
 
 def circle(center: tuple[float, float], radius: float, velocity=(0.0, 0.0)):
@@ -408,7 +413,8 @@ def segment(a, b, side: int, margin: float, velocity=(0.0, 0.0), angular_velocit
 def bounds(lo: tuple[float, float], hi: tuple[float, float]):
     """Board bounds (intersected with the board's own)."""
     pb = schema()
-    return pb.Obstacle(bounds=pb.BoardBounds(min=pb.Vec2(x=lo[0], y=lo[1]), max=pb.Vec2(x=hi[0], y=hi[1])))
+    box = pb.BoardBounds(min=pb.Vec2(x=lo[0], y=lo[1]), max=pb.Vec2(x=hi[0], y=hi[1]))
+    return pb.Obstacle(bounds=box)
 
 
 # --- Streaming. ---

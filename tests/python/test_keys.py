@@ -47,7 +47,8 @@ def test_every_stream_message_is_in_the_schema():
     assert pool.package == skillctl.PACKAGE
     for stream, message in skillctl.STREAMS.items():
         assert message in pool.message_types_by_name, f"{stream}: {message} not in the schema"
-        assert skillctl.message_class(stream).DESCRIPTOR.full_name == f"{skillctl.PACKAGE}.{message}"
+        full_name = skillctl.message_class(stream).DESCRIPTOR.full_name
+        assert full_name == f"{skillctl.PACKAGE}.{message}"
 
 
 def test_key_expressions_are_spelled_as_in_keys_rs(keys_rs):

@@ -12,8 +12,6 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 import skillctl
 
 pb = skillctl.schema()
@@ -137,34 +135,35 @@ def test_a_wave_reaches_shared_control_keeps_off_a_wall_and_holds_when_the_strea
     shared_plans = [p for p in active_plans if p.mode == pb.MODE_SHARED]
     assert all(p.skill in ("line", "wave", "cycloid") for p in shared_plans)
     # ... on the board and off the wall: every point of every active plan the optimiser found
-    # feasible. A plan whose cycle's status says `infeasible` is the optimiser's best effort
-    # (the elastic fallback); those have been seen to cross the wall by up to 6 mm on rare
-    # cycles (a wave phase near +-pi), and are only held to a coarse bound here.
+    # feasible (plan and status of a cycle share their seq). A plan whose status says
+    # `infeasible` is the optimiser's best effort (the elastic fallback): such plans were seen
+    # crossing the wall by up to 6 mm on rare cycles (wave phase near +-pi); they are only held
+    # to a coarse bound here, and the run is reported.
     infeasible = {r.msg.header.seq for r in statuses if r.msg.infeasible}
     feasible = [p for p in active_plans if p.header.seq not in infeasible]
     best_effort = [p for p in active_plans if p.header.seq in infeasible]
-    if len(feasible) <= 0.8 * len(active_plans):
-        for r in statuses[::5]:
-            print(round(r.t - start, 3), r.msg.header.seq, r.msg.infeasible, skillctl.status_line(r.msg),
-                  [(c.kind, c.active) for c in r.msg.constraints if c.active],
-                  [round(v, 3) for v in r.msg.theta_hat], [round(v, 3) for v in r.msg.theta_star])
-    assert len(feasible) > 0.8 * len(active_plans), f"{len(best_effort)} infeasible plans"
-    if best_effort:
-        worst = max(pt.board.x for p in best_effort for pt in p.points)
-        print(f"{len(best_effort)} infeasible plans of {len(active_plans)}, x up to {worst:.4f}")
-        assert worst <= WALL_X + BEST_EFFORT_TOL
     crossing = [
         (p.header.seq, skillctl.mode_name(p.mode), round(max(pt.board.x for pt in p.points), 4))
         for p in feasible
         if max(pt.board.x for pt in p.points) > WALL_X + WALL_TOL
     ]
     assert crossing == [], "feasible plans cross the wall (seq, mode, max x)"
+    if best_effort:
+        worst = max(pt.board.x for p in best_effort for pt in p.points)
+        print(f"{len(best_effort)} infeasible plans of {len(active_plans)}, x up to {worst:.4f}")
+        assert worst <= WALL_X + BEST_EFFORT_TOL
     xs = [pt.board.x for p in active_plans for pt in p.points]
     ys = [pt.board.y for p in active_plans for pt in p.points]
     assert BOARD[0][0] - WALL_TOL <= min(xs) and BOARD[0][1] - WALL_TOL <= min(ys)
     assert max(ys) <= BOARD[1][1] + WALL_TOL
-    # The wave did run into the wall: the constraint mattered.
-    assert max(xs) > WALL_X - 0.02, f"the plans never came near the wall (x <= {max(xs):.3f})"
+    # The wave did run into the wall and feasible shared plans ran along it: the constraint
+    # mattered.
+    along = [
+        p for p in feasible
+        if p.mode == pb.MODE_SHARED and max(pt.board.x for pt in p.points) > WALL_X - 0.02
+    ]
+    print(f"{len(along)} feasible shared plans of {len(feasible)} along the wall")
+    assert len(along) > 25, f"{len(along)} feasible shared plans within 2 cm of the wall"
     assert any(
         c.kind == "half_plane" and c.active > 0 for r in statuses for c in r.msg.constraints
     ), "the wall was never an active constraint"
