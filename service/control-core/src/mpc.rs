@@ -28,7 +28,9 @@
 //! - **Warm-up**: for the first `t_w` of fresh input after a hold there is no full window yet; the
 //!   plan is `warmup` (minimal intervention by default, which follows the stick but keeps the
 //!   constraints; the paper used direct control). Estimators and identifier restart cold.
-//! - **Active**: the configured assistance (`Assist`): SC, MI or DC.
+//! - **Active**: the configured assistance (`Assist`): SC, MI or DC. A shared-control cycle whose
+//!   optimiser finds no admissible plan falls back to minimal intervention for that cycle (its
+//!   plan, when admissible, or whichever violates less).
 //!
 //! Contract: pure and deterministic — time comes in as arguments, stage timing comes through
 //! the caller's [`StageLaps`], bad input is a [`CoreError`] (the state is then unchanged).
@@ -593,6 +595,20 @@ impl MpcController {
             t_c: t_s,
             theta_star: opt.theta.clone(),
         });
+        if opt.plan.status == PlanStatus::Infeasible {
+            // No admissible bend of the skill this cycle (budget spent, a poor basin): the
+            // minimal-intervention plan keeps the constraints where it can. The skill's θ* stays
+            // the warm start of the next cycle.
+            let mi = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
+            laps.lap(Stage::Optimize);
+            if mi.status != PlanStatus::Infeasible || mi.max_violation < opt.plan.max_violation {
+                let mut out = from_horizon(Mode::MinimalIntervention, &mi);
+                out.posterior = ident.posterior;
+                out.fits = summarise(&fits);
+                out.theta_hat = Some(theta_hat);
+                return Ok(out);
+            }
+        }
         let mut out = from_horizon(Mode::Shared, &opt.plan);
         out.skill = Some(chosen);
         out.posterior = ident.posterior;
