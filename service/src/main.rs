@@ -65,6 +65,9 @@ enum Command {
     },
     /// Reproduce the paper's experiments (IV-B to IV-E) and a latency sweep in simulation.
     Eval(service::eval::EvalArgs),
+    /// Relay TCP connections with delay, jitter and loss (a bad long link, for tests);
+    /// SIGUSR1 cuts the link, SIGUSR2 restores it.
+    Relay(service::relay::RelayArgs),
 }
 
 fn load_config(path: Option<&PathBuf>) -> Result<ServiceConfig, String> {
@@ -222,6 +225,7 @@ fn main() -> ExitCode {
             seconds,
         } => bench_latency(json, rates, seconds),
         Command::Eval(args) => service::eval::main(args),
+        Command::Relay(args) => service::relay::main(args),
         Command::Bench {
             json,
             cycles,

@@ -15,6 +15,7 @@
 //!
 //! [`LinkRelay::cut`] closes every connection and refuses new ones until [`LinkRelay::restore`]:
 //! to the nodes on both sides the link is down, as when a cable or a site's uplink fails.
+//! `service relay` ([`main`]) runs one as a command (SIGUSR1 cuts, SIGUSR2 restores).
 
 use std::io::{Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
@@ -25,6 +26,9 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+
+mod cli;
+pub use cli::{main, RelayArgs};
 
 /// What the link does to the bytes, each direction.
 #[derive(Clone, Copy, Debug, PartialEq)]
