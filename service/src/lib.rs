@@ -4,7 +4,7 @@
 //! (input validation, clock alignment and the cycle, without the network), [`node`] (the zenoh
 //! node and its fixed-rate loop), [`recorder`] (MCAP), [`latency`] (clock estimation from
 //! echoes), the benchmarks ([`bench`], [`latency_bench`]) and simulated peers for tests and demos
-//! ([`peers`], [`relay`]). Pure parts are plain modules with tests; clocks, files and the network
+//! ([`peers`], [`relay`]), and a site's zenoh router ([`router`]). Pure parts are plain modules with tests; clocks, files and the network
 //! live in `node`, `recorder`, `peers` and `relay`.
 
 pub mod bench;
@@ -17,3 +17,4 @@ pub mod node;
 pub mod peers;
 pub mod recorder;
 pub mod relay;
+pub mod router;

@@ -68,6 +68,8 @@ enum Command {
     /// Relay TCP connections with delay, jitter and loss (a bad long link, for tests);
     /// SIGUSR1 cuts the link, SIGUSR2 restores it.
     Relay(service::relay::RelayArgs),
+    /// A zenoh router for a site (router mode, these endpoints, an optional zenoh JSON5 file).
+    Router(service::router::RouterArgs),
 }
 
 fn load_config(path: Option<&PathBuf>) -> Result<ServiceConfig, String> {
@@ -226,6 +228,7 @@ fn main() -> ExitCode {
         } => bench_latency(json, rates, seconds),
         Command::Eval(args) => service::eval::main(args),
         Command::Relay(args) => service::relay::main(args),
+        Command::Router(args) => service::router::main(args),
         Command::Bench {
             json,
             cycles,
