@@ -11,7 +11,8 @@
 //! | `skillctl/<robot>/joint_plan` | `JointPlan` | service |
 //! | `skillctl/<robot>/joint_state` | `JointState` | robot bridge |
 //! | `skillctl/<robot>/status` | `ControllerStatus` | service |
-//! | `skillctl/<robot>/bridge_status` | `JointState` | robot bridge |
+//! | `skillctl/<robot>/bridge_status` | `BridgeStatus` | robot bridge |
+//! | `skillctl/<robot>/rejected` | `RejectedInput` | robot bridge (refused plans); the service records its refusals under this key |
 //! | `skillctl/<robot>/query` | queryable: active config and status | service |
 //! | `skillctl/<robot>/alive/<role>` | liveliness tokens | each node |
 
@@ -28,11 +29,13 @@ pub enum Stream {
     JointState,
     Status,
     BridgeStatus,
+    /// Refused inputs (`RejectedInput`).
+    Rejected,
 }
 
 impl Stream {
     /// Every stream, in a fixed order.
-    pub const ALL: [Stream; 7] = [
+    pub const ALL: [Stream; 8] = [
         Stream::Joystick,
         Stream::Obstacles,
         Stream::BoardPose,
@@ -40,6 +43,7 @@ impl Stream {
         Stream::JointState,
         Stream::Status,
         Stream::BridgeStatus,
+        Stream::Rejected,
     ];
 
     /// The key's last chunk.
@@ -52,6 +56,7 @@ impl Stream {
             Stream::JointState => "joint_state",
             Stream::Status => "status",
             Stream::BridgeStatus => "bridge_status",
+            Stream::Rejected => "rejected",
         }
     }
 
@@ -62,7 +67,9 @@ impl Stream {
             Stream::Obstacles => "skillctl.v1.ObstacleUpdate",
             Stream::BoardPose => "skillctl.v1.BoardPose",
             Stream::JointPlan => "skillctl.v1.JointPlan",
-            Stream::JointState | Stream::BridgeStatus => "skillctl.v1.JointState",
+            Stream::JointState => "skillctl.v1.JointState",
+            Stream::BridgeStatus => "skillctl.v1.BridgeStatus",
+            Stream::Rejected => "skillctl.v1.RejectedInput",
             Stream::Status => "skillctl.v1.ControllerStatus",
         }
     }
@@ -144,6 +151,15 @@ mod tests {
             let k = keys.stream(s);
             assert!(k.starts_with("skillctl/lwr-1/"));
             assert_eq!(k.rsplit('/').next(), Some(s.chunk()));
+        }
+    }
+
+    #[test]
+    fn every_stream_names_a_message_of_the_schema() {
+        for s in Stream::ALL {
+            let name = s.message_name().strip_prefix("skillctl.v1.").unwrap();
+            let declared = format!("\nmessage {name} {{");
+            assert!(crate::SCHEMA_SOURCE.contains(&declared), "{s:?}");
         }
     }
 

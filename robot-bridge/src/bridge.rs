@@ -124,6 +124,43 @@ pub enum Activity {
     Holding,
 }
 
+/// Why the bridge is not tracking a plan (see [`BridgeStatus::reason`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum IdleReason {
+    /// It is tracking.
+    #[default]
+    None,
+    /// No plan accepted yet (or the plans were dropped).
+    NoPlan,
+    /// An accepted plan waits for its first knot, and none runs.
+    PlanPending,
+    /// The running plan's last knot is past.
+    PlanEnded,
+    /// No measurement within the link timeout.
+    LinkLost,
+    /// The safety filter refused the plan's sample (not finite) and brakes.
+    SafetyStop,
+    /// The controller is in monitor mode (no handshake yet).
+    MonitorMode,
+    /// The controller forced monitor mode; the request is withdrawn until the re-arm.
+    ControllerFallback,
+    /// Drive power is off.
+    PowerOff,
+    /// A graceful shutdown is under way.
+    ShuttingDown,
+}
+
+/// The plan being played, as of the last cycle.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PlanProgress {
+    /// `seq` of the newest accepted plan (0 before any).
+    pub seq: u64,
+    /// Robot time left of the plan being played (s, 0 without one).
+    pub remaining_s: f64,
+    /// A newer accepted plan waits for its first knot.
+    pub pending: bool,
+}
+
 /// Counts of what the core received and did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct BridgeCounters {
@@ -145,8 +182,12 @@ pub struct BridgeCounters {
     pub non_finite_demands: u64,
     /// Plan samples outside the position bound (clamped).
     pub clamped_targets: u64,
-    /// Cycles where a velocity, acceleration or braking bound was active.
+    /// Cycles where a velocity, acceleration or braking bound was active, and by which bound
+    /// (a cycle may count for several).
     pub limited_cycles: u64,
+    pub velocity_limited_cycles: u64,
+    pub acceleration_limited_cycles: u64,
+    pub braking_limited_cycles: u64,
     /// Times the controller left command mode while the bridge still asked for it (a forced
     /// fallback: bad timing or a limit).
     pub fallbacks: u64,
@@ -162,6 +203,28 @@ impl BridgeCounters {
         self.dropped_by_kind.iter().sum()
     }
 }
+
+/// Why a `Stop` demand: the player has nothing to follow.
+fn idle_reason(shutting_down: bool, player: &PlanPlayer) -> IdleReason {
+    if shutting_down {
+        IdleReason::ShuttingDown
+    } else if player.current().is_some() {
+        IdleReason::PlanEnded
+    } else if player.pending().is_some() {
+        IdleReason::PlanPending
+    } else {
+        IdleReason::NoPlan
+    }
+}
+
+/// Every codec error kind, in the order of [`BridgeCounters::dropped_by_kind`].
+pub const DROP_KINDS: [FriErrorKind; 5] = [
+    FriErrorKind::WrongSize,
+    FriErrorKind::WrongDatagramId,
+    FriErrorKind::WrongPacketSize,
+    FriErrorKind::UnknownEnum,
+    FriErrorKind::NonFinite,
+];
 
 fn kind_index(kind: FriErrorKind) -> usize {
     match kind {
@@ -185,7 +248,12 @@ pub struct BridgeStatus {
     pub krl_ack: bool,
     /// The bridge asks for command mode.
     pub requesting: bool,
+    /// The last answer carried the safety filter's target (not a mirror).
+    pub commanding: bool,
     pub activity: Activity,
+    /// Why it is not tracking ([`IdleReason::None`] while it tracks).
+    pub reason: IdleReason,
+    pub plan: PlanProgress,
     /// Robot time of the last cycle (cycle clock, s).
     pub robot_time_s: f64,
     /// Controller cycle time (s).
@@ -296,6 +364,8 @@ impl BridgeCore {
         }
         self.status.link_up = false;
         self.status.activity = Activity::Mirroring;
+        self.status.reason = IdleReason::LinkLost;
+        self.status.commanding = false;
         self.filter = None;
         self.clock = None;
         self.last_seq = None;
@@ -381,6 +451,7 @@ impl BridgeCore {
             self.status.activity = Activity::Mirroring;
             None
         };
+        let power_on = m.robot.is_power_on();
 
         // A forced fallback (command mode lost while asked for): withdraw, which acknowledges the
         // fault, and ask again after the re-arm delay.
@@ -391,6 +462,17 @@ impl BridgeCore {
         }
         if self.withdrawn_until.is_some_and(|until| t >= until) {
             self.withdrawn_until = None;
+        }
+        if target.is_none() {
+            self.status.reason = if !power_on {
+                IdleReason::PowerOff
+            } else if self.shutting_down {
+                IdleReason::ShuttingDown
+            } else if self.withdrawn_until.is_some() {
+                IdleReason::ControllerFallback
+            } else {
+                IdleReason::MonitorMode
+            };
         }
         // While shutting down, keep command mode only as long as the robot is still braking.
         self.status.requesting = self.withdrawn_until.is_none()
@@ -413,11 +495,14 @@ impl BridgeCore {
         self.last_reply = Some(command);
         self.status.counters.answers += 1;
 
+        let progress = self.progress(t);
         let s = &mut self.status;
         s.link_up = true;
         s.fri_state = m.intf.state;
         s.quality = m.intf.quality;
-        s.power_on = m.robot.is_power_on();
+        s.power_on = power_on;
+        s.commanding = target.is_some();
+        s.plan = progress;
         s.krl_ack = self.config.krl.is_acknowledged(&m.krl);
         s.robot_time_s = t;
         s.cycle_time_s = period;
@@ -457,14 +542,36 @@ impl BridgeCore {
             c.non_finite_demands += u64::from(step.rejected_non_finite);
             c.clamped_targets += u64::from(step.clamped_target);
             c.limited_cycles += u64::from(step.limited);
-            self.status.activity = match demand {
-                Demand::Track { .. } => Activity::Tracking,
-                Demand::Stop if step.at_rest => Activity::Holding,
-                Demand::Stop => Activity::Stopping,
+            c.velocity_limited_cycles += u64::from(step.velocity_limited);
+            c.acceleration_limited_cycles += u64::from(step.acceleration_limited);
+            c.braking_limited_cycles += u64::from(step.braking_limited);
+            let (activity, reason) = match demand {
+                _ if step.rejected_non_finite => (Activity::Stopping, IdleReason::SafetyStop),
+                Demand::Track { .. } => (Activity::Tracking, IdleReason::None),
+                Demand::Stop => (
+                    if step.at_rest {
+                        Activity::Holding
+                    } else {
+                        Activity::Stopping
+                    },
+                    idle_reason(self.shutting_down, &self.player),
+                ),
             };
+            self.status.activity = activity;
+            self.status.reason = reason;
             last = Some(step.q);
         }
         last
+    }
+
+    /// The plan being played at robot time `t`.
+    fn progress(&self, t: f64) -> PlanProgress {
+        let (current, pending) = (self.player.current(), self.player.pending());
+        PlanProgress {
+            seq: pending.or(current).map_or(0, |p| p.seq),
+            remaining_s: current.map_or(0.0, |p| (p.end_robot_s() - t).max(0.0)),
+            pending: pending.is_some(),
+        }
     }
 
     /// The cycle clock (see the module docs).

@@ -14,3 +14,4 @@ pub mod node;
 pub mod plan;
 pub mod safety;
 pub mod sim;
+pub mod status;

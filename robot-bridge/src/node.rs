@@ -1,28 +1,41 @@
-//! The bridge as a zenoh node: `JointPlan`s in, `JointState` (with the plan echo) and the bridge
-//! status out, a liveliness token `alive/bridge`, and the FRI link (to a robot or to the built-in
-//! simulated controller) on its own threads.
+//! The bridge as a zenoh node: `JointPlan`s (and the tracker's `BoardPose`) in; `JointState`
+//! (with the plan echo and the board point), `BridgeStatus` and refused plans out; a liveliness
+//! token `alive/bridge`; and the FRI link (to a robot or to the built-in simulated controller)
+//! on its own threads.
 //!
 //! Data flow: the plan subscriber's callback copies the payload and the receive time into a
-//! bounded channel (never blocks; a full channel drops the plan and counts it); the FRI thread
-//! takes plans between answers; the FRI thread hands its status to this task through another
-//! bounded channel; this task stamps and publishes. `JointState` goes out every `state_every`
-//! measurements on [`Stream::JointState`], the same message every `status_period` on
-//! [`Stream::BridgeStatus`] (the schema carries bridge status as a `JointState`), and the
-//! counters are logged with `tracing` at the same period.
+//! bounded channel (never blocks; a full channel drops the plan, counts it and reports it as
+//! refused, `joint_plan/inbox_full`); the FRI thread takes plans between answers and hands its
+//! status and each refused plan to this task through bounded channels; this task stamps and
+//! publishes (see [`crate::status`] for the messages). `JointState` goes out every
+//! `state_every` measurements on [`Stream::JointState`], `BridgeStatus` every `status_period`
+//! on [`Stream::BridgeStatus`] (the counters are logged with `tracing` at the same period), and
+//! each refused plan as a `RejectedInput` on [`Stream::Rejected`], at most
+//! [`REJECTED_RATE_HZ`] a second on average (bursts of [`REJECTED_BURST`]; the rest is only
+//! counted). With a real-time priority the FRI threads run under `SCHED_FIFO` and the process's
+//! memory is locked.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use control_core::ik::BoardFrame;
+use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, now_s, NetConfig};
-use proto::v1::{ClockEcho, Header, JointState};
+use proto::v1::{self, Header};
 use proto::Message;
 
 use crate::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
-use crate::link::{FriLink, LatencyStats, LinkReport, SimLink, SimReport};
+use crate::link::{last_allowed_cpu, lock_memory, FriLink, LinkReport, Realtime, SimLink, SimReport};
+use crate::plan::PlanRejection;
 use crate::sim::SimConfig;
+use crate::status::{self, BoardPoseCheck, NodeCounters, RateLimit};
+
+/// Average rate (per second) and burst of refused plans published on [`Stream::Rejected`].
+pub const REJECTED_RATE_HZ: f64 = 10.0;
+pub const REJECTED_BURST: u32 = 20;
 
 /// Where the FRI link goes.
 #[derive(Clone, Debug)]
@@ -106,18 +119,60 @@ pub async fn run(
         .await
         .map_err(zerr)?;
 
+    let rejected_pub = session
+        .declare_publisher(keys.stream(Stream::Rejected))
+        .await
+        .map_err(zerr)?;
+    let plan_key = keys.stream(Stream::JointPlan);
+
+    // Refused plans, from the FRI thread and the plan callback: (why, payload, receipt).
+    type Refused = (Option<PlanRejection>, Vec<u8>, f64);
+    let (refused_tx, mut refused_rx) = tokio::sync::mpsc::channel::<Refused>(64);
+    let not_published = Arc::new(AtomicU64::new(0));
     let (plan_tx, plan_rx) = std::sync::mpsc::sync_channel(64);
     let dropped_full = Arc::new(AtomicU64::new(0));
-    let dropped = dropped_full.clone();
+    let (dropped, refused_cb, unpublished_cb) = (
+        dropped_full.clone(),
+        refused_tx.clone(),
+        not_published.clone(),
+    );
     let subscriber = session
-        .declare_subscriber(keys.stream(Stream::JointPlan))
+        .declare_subscriber(plan_key.clone())
         .callback(move |sample| {
             let received = now_s();
-            if plan_tx
-                .try_send((sample.payload().to_bytes().into_owned(), received))
-                .is_err()
+            let payload = sample.payload().to_bytes().into_owned();
+            if let Err(std::sync::mpsc::TrySendError::Full((payload, t))) =
+                plan_tx.try_send((payload, received))
             {
                 dropped.fetch_add(1, Ordering::Relaxed);
+                if refused_cb.try_send((None, payload, t)).is_err() {
+                    unpublished_cb.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        })
+        .await
+        .map_err(zerr)?;
+
+    // The tracker's board pose (validated in the callback; the newest valid one is used).
+    let board = Arc::new(Mutex::new((BoardPoseCheck::default(), BoardFrame::demo())));
+    let board_counts = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
+    let (board_cb, counts_cb) = (board.clone(), board_counts.clone());
+    let board_subscriber = session
+        .declare_subscriber(keys.stream(Stream::BoardPose))
+        .callback(move |sample| {
+            let payload = sample.payload().to_bytes();
+            if let Ok(mut guard) = board_cb.lock() {
+                let (check, frame) = &mut *guard;
+                match check.check(&payload) {
+                    Ok(f) => {
+                        *frame = f;
+                        counts_cb[0].fetch_add(1, Ordering::Relaxed);
+                    }
+                    Err(why) => {
+                        counts_cb[1].fetch_add(1, Ordering::Relaxed);
+                        tracing::debug!(why, "board pose refused");
+                    }
+                }
             }
         })
         .await
@@ -130,24 +185,49 @@ pub async fn run(
             Some(**c),
         ),
     };
-    let (status_tx, mut status_rx) = tokio::sync::mpsc::channel::<BridgeStatus>(16);
-    let on_status = Box::new(move |s: &BridgeStatus, _: &LatencyStats| {
-        let _ = status_tx.try_send(s.clone()); // a full channel skips a state, never blocks
+    if options.rt_priority.is_some() {
+        if let Err(e) = lock_memory() {
+            tracing::warn!("memory not locked: {e}");
+        }
+    }
+    let (status_tx, mut status_rx) =
+        tokio::sync::mpsc::channel::<(BridgeStatus, v1::AnswerLatency)>(16);
+    let on_status = Box::new(move |s: &BridgeStatus, l: &crate::link::LatencyStats| {
+        // A full channel skips a state, never blocks.
+        let _ = status_tx.try_send((s.clone(), status::answer_latency(l)));
     });
+    let unpublished_fri = not_published.clone();
+    let on_rejected = Box::new(move |why: PlanRejection, payload: Vec<u8>, t: f64| {
+        if refused_tx.try_send((Some(why), payload, t)).is_err() {
+            unpublished_fri.fetch_add(1, Ordering::Relaxed);
+        }
+    });
+    // With real-time priority and the simulated controller, both FRI threads share one CPU
+    // (see `link::pin_to_cpu`); the controller stands for a hard real-time one: a notch above.
+    let cpu = options
+        .rt_priority
+        .and(sim_config.as_ref())
+        .and_then(|_| last_allowed_cpu());
+    let bridge_rt = Realtime {
+        priority: options.rt_priority,
+        cpu,
+    };
+    let sim_rt = Realtime {
+        priority: options.rt_priority.map(|p| (p + 1).min(99)),
+        cpu,
+    };
     let link = FriLink::spawn(
         socket,
         core,
         plan_rx,
         options.state_every,
-        options.rt_priority,
+        bridge_rt,
         on_status,
+        on_rejected,
     )
     .map_err(NodeError::Io)?;
     let sim = match sim_config {
-        Some(c) => Some(
-            SimLink::spawn(c, link.local_addr(), false, options.rt_priority)
-                .map_err(NodeError::Io)?,
-        ),
+        Some(c) => Some(SimLink::spawn(c, link.local_addr(), false, sim_rt).map_err(NodeError::Io)?),
         None => None,
     };
     tracing::info!(
@@ -158,31 +238,60 @@ pub async fn run(
     );
 
     let sender = keys.robot_id().to_owned();
-    let (mut state_seq, mut status_seq) = (0u64, 0u64);
-    let mut last: Option<BridgeStatus> = None;
+    let header = |seq: u64| Header {
+        stamp_s: now_s(),
+        seq,
+        sender: sender.clone(),
+    };
+    let model = LwrModel::default();
+    let (mut state_seq, mut status_seq, mut rejected_seq) = (0u64, 0u64, 0u64);
+    let mut limit = RateLimit::new(REJECTED_RATE_HZ, REJECTED_BURST);
+    let mut last: Option<(BridgeStatus, v1::AnswerLatency)> = None;
     let mut ticker = tokio::time::interval(options.status_period);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             s = status_rx.recv() => {
-                let Some(s) = s else { break };
-                if last.as_ref().is_none_or(|l| changed(l, &s)) {
+                let Some((s, latency)) = s else { break };
+                if last.as_ref().is_none_or(|(l, _)| changed(l, &s)) {
                     tracing::info!(state = ?s.fri_state, quality = ?s.quality,
-                        activity = ?s.activity, link = s.link_up, "FRI");
+                        activity = ?s.activity, reason = ?s.reason, link = s.link_up, "FRI");
                 }
                 state_seq += 1;
-                let msg = joint_state(&s, &sender, state_seq);
+                let frame = board.lock().map_or_else(|_| BoardFrame::demo(), |b| b.1);
+                let msg = status::joint_state(&s, header(state_seq), &model, &frame);
                 let _ = state_pub.put(msg.encode_to_vec()).await;
-                last = Some(s);
+                last = Some((s, latency));
+            }
+            r = refused_rx.recv() => {
+                let Some((why, payload, received)) = r else { continue };
+                let reason = status::plan_refusal_reason(why);
+                if limit.allow(now_s()) {
+                    rejected_seq += 1;
+                    let msg = status::rejected_input(
+                        header(rejected_seq), &plan_key, reason, &payload, received);
+                    let _ = rejected_pub.put(msg.encode_to_vec()).await;
+                } else {
+                    not_published.fetch_add(1, Ordering::Relaxed);
+                }
+                tracing::debug!(reason, bytes = payload.len(), "plan refused");
             }
             _ = ticker.tick() => {
-                if let Some(s) = &last {
+                if let Some((s, latency)) = &last {
                     status_seq += 1;
-                    let msg = joint_state(s, &sender, status_seq);
+                    let node = NodeCounters {
+                        plans_dropped_full: dropped_full.load(Ordering::Relaxed),
+                        rejections_not_published: not_published.load(Ordering::Relaxed),
+                        board_poses_accepted: board_counts[0].load(Ordering::Relaxed),
+                        board_poses_rejected: board_counts[1].load(Ordering::Relaxed),
+                    };
+                    let snapshot = sim.as_ref().map(SimLink::snapshot);
+                    let msg = status::bridge_status(
+                        s, header(status_seq), latency.clone(), &node, snapshot.as_ref());
                     let _ = status_pub.put(msg.encode_to_vec()).await;
                     tracing::debug!(counters = ?s.counters, plans = ?s.plan_counters,
-                        controller = ?s.controller_stats, "bridge counters");
+                        controller = ?s.controller_stats, ?node, "bridge counters");
                 }
             }
         }
@@ -201,6 +310,7 @@ pub async fn run(
         None => None,
     };
     drop(subscriber);
+    drop(board_subscriber);
     drop(token);
     let _ = session.close().await;
     Ok(NodeReport {
@@ -214,26 +324,6 @@ fn changed(a: &BridgeStatus, b: &BridgeStatus) -> bool {
     a.fri_state != b.fri_state
         || a.quality != b.quality
         || a.activity != b.activity
+        || a.reason != b.reason
         || a.link_up != b.link_up
-}
-
-/// The `JointState` message of a status.
-pub fn joint_state(s: &BridgeStatus, sender: &str, seq: u64) -> JointState {
-    JointState {
-        header: Some(Header {
-            stamp_s: now_s(),
-            seq,
-            sender: sender.to_owned(),
-        }),
-        q_measured: s.q_measured.to_vec(),
-        q_commanded: s.q_commanded.to_vec(),
-        fri_state: u32::from(s.fri_state.to_wire()),
-        fri_quality: u32::from(s.quality.to_wire()),
-        plan_echo: s.plan_echo.map(|e| ClockEcho {
-            origin_stamp_s: e.origin_stamp_s,
-            received_s: e.received_s,
-            origin_seq: e.origin_seq,
-        }),
-        board: None,
-    }
 }

@@ -118,6 +118,11 @@ pub struct SafetyStep {
     /// A velocity, acceleration or braking bound changed the wanted velocity (by more than
     /// rounding).
     pub limited: bool,
+    /// Which bound that was, for some joint: the velocity limit, the acceleration limit, the
+    /// braking distance to the position bound (several when joints differ).
+    pub velocity_limited: bool,
+    pub acceleration_limited: bool,
+    pub braking_limited: bool,
     /// Every joint is at rest.
     pub at_rest: bool,
 }
@@ -173,6 +178,7 @@ impl SafetyFilter {
         let c = &self.config;
         let t = c.cycle_time;
         let (mut clamped_target, mut limited, mut at_rest) = (false, false, true);
+        let (mut by_velocity, mut by_acceleration, mut by_braking) = (false, false, false);
         for j in 0..N_JOINTS {
             let (q, v) = (self.q[j], self.v[j]);
             let (bound, vmax, amax) = (c.bound(j), c.limits.vel[j], c.limits.acc[j]);
@@ -202,11 +208,27 @@ impl SafetyFilter {
                     ((amax * t).powi(2) + 2.0 * amax * d).sqrt() - amax * t
                 }
             };
-            let lower = (v - amax * t).max(-vmax).max(-brake(bound + q));
-            let upper = (v + amax * t).min(vmax).min(brake(bound - q));
+            let (acc_lo, acc_hi) = (v - amax * t, v + amax * t);
+            let (brake_lo, brake_hi) = (-brake(bound + q), brake(bound - q));
+            let lower = acc_lo.max(-vmax).max(brake_lo);
+            let upper = acc_hi.min(vmax).min(brake_hi);
             // Should rounding ever make the interval empty, the upper (braking) bound wins.
             let next = wanted.max(lower).min(upper);
-            limited |= (next - wanted).abs() > 1e-12 * (1.0 + wanted.abs());
+            if (next - wanted).abs() > 1e-12 * (1.0 + wanted.abs()) {
+                limited = true;
+                // The bound that decided `next` (the first in the order acceleration,
+                // velocity, braking when several coincide).
+                let side = if next < wanted {
+                    [acc_hi, vmax, brake_hi]
+                } else {
+                    [acc_lo, -vmax, brake_lo]
+                };
+                match side.iter().position(|&b| b == next) {
+                    Some(0) => by_acceleration = true,
+                    Some(1) => by_velocity = true,
+                    _ => by_braking = true,
+                }
+            }
             self.v[j] = next;
             self.q[j] = q + t * next;
             at_rest &= next == 0.0;
@@ -217,6 +239,9 @@ impl SafetyFilter {
             rejected_non_finite,
             clamped_target,
             limited,
+            velocity_limited: by_velocity,
+            acceleration_limited: by_acceleration,
+            braking_limited: by_braking,
             at_rest,
         }
     }
@@ -299,6 +324,26 @@ mod tests {
             assert!((q.last().unwrap()[j] - c.bound(j)).abs() < 1e-9);
         }
         assert!(f.v().iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
+    fn the_active_bound_is_named() {
+        // Rush towards a target beyond the limit: first the acceleration bound, then the
+        // velocity bound, then the braking distance to the position bound decide the step.
+        let mut f = filter([0.0; N_JOINTS]);
+        let demand = Demand::Track {
+            q: [10.0; N_JOINTS],
+            qd: [10.0; N_JOINTS],
+        };
+        let steps: Vec<SafetyStep> = (0..5000).map(|_| f.step(&demand)).collect();
+        let first = |p: fn(&SafetyStep) -> bool| steps.iter().position(p).unwrap();
+        let acc = first(|s| s.acceleration_limited);
+        let vel = first(|s| s.velocity_limited);
+        let brk = first(|s| s.braking_limited);
+        assert_eq!(acc, 0);
+        assert!(acc < vel && vel < brk, "{acc} {vel} {brk}");
+        assert!(steps.iter().all(|s| s.clamped_target && s.limited
+            == (s.velocity_limited || s.acceleration_limited || s.braking_limited)));
     }
 
     #[test]

@@ -22,7 +22,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use proto::keys::{RobotKeys, Stream, ROOT};
+use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, now_s};
 use proto::v1;
 use proto::Message;
@@ -40,13 +40,9 @@ pub const INPUTS: [Stream; 4] = [
     Stream::JointState,
 ];
 
-/// Fully qualified name of the recorded refusals' message.
-const REJECTED_MESSAGE: &str = "skillctl.v1.RejectedInput";
-
-/// Recording topic of refused inputs (`skillctl/<robot>/rejected`, as the schema says).
-/// `proto::keys` has no method for it yet; this is the one place it is spelled.
+/// Recording topic of refused inputs ([`Stream::Rejected`]: `skillctl/<robot>/rejected`).
 pub fn rejected_topic(keys: &RobotKeys) -> String {
-    format!("{ROOT}/{}/rejected", keys.robot_id())
+    keys.stream(Stream::Rejected)
 }
 
 /// What the loop shares with the rest of the node.
@@ -91,7 +87,7 @@ fn rejected_record(topic: &str, key: &str, reason: &str, payload: &[u8], receive
     };
     Record {
         topic: topic.to_owned(),
-        message_name: REJECTED_MESSAGE,
+        message_name: Stream::Rejected.message_name(),
         log_time_ns: secs_to_ns(received),
         publish_time_ns: secs_to_ns(received),
         data: msg.encode_to_vec(),

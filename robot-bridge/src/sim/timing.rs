@@ -173,19 +173,21 @@ impl Timing {
         }
     }
 
+    /// The window's statistics (no allocation: a real controller computes them every cycle).
     pub(crate) fn statistics(&self) -> TimingStatistics {
         let n = self.window.len();
-        let lat: Vec<f64> = self.window.iter().flatten().copied().collect();
+        let answered = || self.window.iter().flatten().copied();
+        let count = answered().count();
         let answer_rate = if n == 0 {
             0.0
         } else {
-            lat.len() as f64 / n as f64
+            count as f64 / n as f64
         };
-        let (latency, jitter) = if lat.is_empty() {
+        let (latency, jitter) = if count == 0 {
             (0.0, 0.0)
         } else {
-            let m = lat.iter().sum::<f64>() / lat.len() as f64;
-            let var = lat.iter().map(|l| (l - m) * (l - m)).sum::<f64>() / lat.len() as f64;
+            let m = answered().sum::<f64>() / count as f64;
+            let var = answered().map(|l| (l - m) * (l - m)).sum::<f64>() / count as f64;
             (m, var.sqrt())
         };
         TimingStatistics {
