@@ -673,8 +673,7 @@ mod rt {
     pub(super) fn last_allowed_cpu() -> Option<usize> {
         let mut mask = [0u64; MASK_WORDS];
         // SAFETY: the kernel writes at most the size passed into the live array.
-        let rc =
-            unsafe { sched_getaffinity(0, std::mem::size_of_val(&mask), mask.as_mut_ptr()) };
+        let rc = unsafe { sched_getaffinity(0, std::mem::size_of_val(&mask), mask.as_mut_ptr()) };
         if rc < 0 {
             return None;
         }

@@ -28,7 +28,9 @@ use proto::v1::{self, Header};
 use proto::Message;
 
 use crate::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
-use crate::link::{last_allowed_cpu, lock_memory, FriLink, LinkReport, Realtime, SimLink, SimReport};
+use crate::link::{
+    last_allowed_cpu, lock_memory, FriLink, LinkReport, Realtime, SimLink, SimReport,
+};
 use crate::plan::PlanRejection;
 use crate::sim::SimConfig;
 use crate::status::{self, BoardPoseCheck, NodeCounters, RateLimit};
@@ -227,7 +229,9 @@ pub async fn run(
     )
     .map_err(NodeError::Io)?;
     let sim = match sim_config {
-        Some(c) => Some(SimLink::spawn(c, link.local_addr(), false, sim_rt).map_err(NodeError::Io)?),
+        Some(c) => {
+            Some(SimLink::spawn(c, link.local_addr(), false, sim_rt).map_err(NodeError::Io)?)
+        }
         None => None,
     };
     tracing::info!(

@@ -342,8 +342,8 @@ mod tests {
         let brk = first(|s| s.braking_limited);
         assert_eq!(acc, 0);
         assert!(acc < vel && vel < brk, "{acc} {vel} {brk}");
-        assert!(steps.iter().all(|s| s.clamped_target && s.limited
-            == (s.velocity_limited || s.acceleration_limited || s.braking_limited)));
+        assert!(steps.iter().all(|s| s.clamped_target
+            && s.limited == (s.velocity_limited || s.acceleration_limited || s.braking_limited)));
     }
 
     #[test]

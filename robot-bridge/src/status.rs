@@ -259,7 +259,11 @@ pub struct RateLimit {
 impl RateLimit {
     /// A full bucket (non-finite or negative figures count as zero: nothing passes).
     pub fn new(rate_hz: f64, burst: u32) -> Self {
-        let rate_hz = if rate_hz.is_finite() { rate_hz.max(0.0) } else { 0.0 };
+        let rate_hz = if rate_hz.is_finite() {
+            rate_hz.max(0.0)
+        } else {
+            0.0
+        };
         Self {
             rate_hz,
             burst: f64::from(burst),
@@ -326,5 +330,117 @@ impl BoardPoseCheck {
             .map_err(|_| "board_pose/non_unit_quaternion")?;
         self.last = Some((header.sender.clone(), header.seq));
         Ok(frame)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use control_core::ik::{DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION, DEMO_PREFERRED_POSTURE};
+
+    #[test]
+    fn the_rate_limit_passes_a_burst_then_the_rate() {
+        let mut r = RateLimit::new(10.0, 3);
+        let passed = (0..10).filter(|_| r.allow(100.0)).count();
+        assert_eq!(passed, 3, "the burst");
+        assert!(!r.allow(100.05), "half a token");
+        assert!(r.allow(100.2), "a token again after 0.2 s");
+        let later = (0..100)
+            .filter(|i| r.allow(101.0 + f64::from(*i) * 0.01))
+            .count();
+        assert!((10..=13).contains(&later), "{later} in 1 s");
+        let mut none = RateLimit::new(f64::NAN, 0);
+        assert!(!none.allow(1.0));
+        let _ = r.allow(f64::NAN); // never panics
+    }
+
+    fn pose(seq: u64, sender: &str, position: [f64; 3], q: [f64; 4]) -> Vec<u8> {
+        v1::BoardPose {
+            header: Some(v1::Header {
+                stamp_s: 1.0,
+                seq,
+                sender: sender.into(),
+            }),
+            pose: Some(v1::Pose {
+                position: Some(v1::Vec3 {
+                    x: position[0],
+                    y: position[1],
+                    z: position[2],
+                }),
+                orientation: Some(v1::Quaternion {
+                    w: q[0],
+                    x: q[1],
+                    y: q[2],
+                    z: q[3],
+                }),
+            }),
+            bounds: None,
+        }
+        .encode_to_vec()
+    }
+
+    #[test]
+    fn board_poses_are_validated() {
+        let (p, q) = (DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION);
+        let mut check = BoardPoseCheck::default();
+        assert_eq!(check.check(&pose(1, "t", p, q)), Ok(BoardFrame::demo()));
+        assert_eq!(
+            check.check(&pose(1, "t", p, q)),
+            Err("board_pose/out_of_order")
+        );
+        assert!(
+            check.check(&pose(1, "other", p, q)).is_ok(),
+            "another sender"
+        );
+        assert_eq!(
+            check.check(&pose(5, "t", p, [0.9, 0.0, 0.0, 0.0])),
+            Err("board_pose/non_unit_quaternion")
+        );
+        assert_eq!(
+            check.check(&pose(6, "t", [f64::NAN, 0.0, 0.0], q)),
+            Err("board_pose/non_finite")
+        );
+        assert_eq!(check.check(b"\xff\xff"), Err("board_pose/decode"));
+        let no_header = v1::BoardPose::default().encode_to_vec();
+        assert_eq!(check.check(&no_header), Err("board_pose/header"));
+    }
+
+    #[test]
+    fn the_board_point_is_the_projection_of_the_forward_kinematics() {
+        let model = LwrModel::default();
+        let frame = BoardFrame::demo();
+        let q = DEMO_PREFERRED_POSTURE;
+        let b = board_point(&model, &frame, &q).unwrap();
+        // Back to the base frame: on the board's normal through the tool point.
+        let p = model.fk(&q).unwrap().translation.vector;
+        let (x, height) = frame.board_coordinates(&p);
+        assert!((frame.point([b.x, b.y], height) - p).norm() < 1e-12);
+        assert_eq!([b.x, b.y], x);
+        assert!(board_point(&model, &frame, &[f64::NAN; 7]).is_none());
+        assert!(board_point(&model, &frame, &[0.0; 6]).is_none());
+    }
+
+    #[test]
+    fn refused_payloads_are_passed_on_whole_or_by_size() {
+        let plan = v1::JointPlan {
+            header: Some(v1::Header {
+                stamp_s: 1.0,
+                seq: 3,
+                sender: "service".into(),
+            }),
+            ..v1::JointPlan::default()
+        }
+        .encode_to_vec();
+        let h = v1::Header::default();
+        let r = rejected_input(h.clone(), "k", "joint_plan/length", &plan, 2.0);
+        assert_eq!(
+            (r.payload.as_slice(), r.origin_sender.as_str()),
+            (&plan[..], "service")
+        );
+        assert_eq!(r.payload_size, plan.len() as u64);
+        let big = vec![0u8; MAX_REJECTED_PAYLOAD + 1];
+        let r = rejected_input(h, "k", INBOX_FULL, &big, 2.0);
+        assert!(r.payload.is_empty() && r.origin_sender.is_empty());
+        assert_eq!(r.payload_size, big.len() as u64);
     }
 }

@@ -8,7 +8,7 @@
 use control_core::lwr::N_JOINTS;
 use proto::v1::{Header, JointPlan, JointPoint};
 use proto::Message;
-use robot_bridge::bridge::{Activity, BridgeConfig, BridgeCore};
+use robot_bridge::bridge::{Activity, BridgeConfig, BridgeCore, IdleReason};
 use robot_bridge::fri::{FriErrorKind, State, COMMAND_SIZE};
 use robot_bridge::safety::SafetyConfig;
 use robot_bridge::sim::{Answer, SimConfig, SimController};
@@ -178,11 +178,15 @@ fn mirrors_in_monitor_mode_then_reaches_command_mode_and_holds() {
     assert_eq!(l.sim.state(), State::Monitor);
     assert!(l.commanded.is_empty(), "no target before command mode");
     assert!(l.core.status().requesting);
+    assert_eq!(l.core.status().reason, IdleReason::MonitorMode);
+    assert!(!l.core.status().commanding);
     l.cycles(100);
     assert_eq!(l.sim.state(), State::Command);
     assert!(l.core.status().krl_ack);
     // No plan: holds where it is.
     assert_eq!(l.core.status().activity, Activity::Holding);
+    assert_eq!(l.core.status().reason, IdleReason::NoPlan);
+    assert!(l.core.status().commanding);
     let (_, last) = l.commanded.last().unwrap();
     for j in 0..N_JOINTS {
         assert!((last[j] - HOME[j]).abs() < 1e-6);
@@ -199,6 +203,19 @@ fn tracks_a_plan_and_stops_at_its_end_within_the_acceleration_limits() {
         let t = l.now();
         l.offer(&plan(i + 1, t, 26, 0.04, wave));
         l.cycles(10);
+        let s = l.core.status();
+        assert_eq!(
+            (s.activity, s.reason),
+            (Activity::Tracking, IdleReason::None)
+        );
+        // 26 knots 40 ms apart: 1 s from the plan's start, 10 cycles of it played.
+        assert_eq!(s.plan.seq, i + 1);
+        assert!(
+            (s.plan.remaining_s - (1.0 - 10.0 * T)).abs() < 0.01,
+            "{:?}",
+            s.plan
+        );
+        assert!(!s.plan.pending);
     }
     let cut = l.k;
     l.cycles(1500);
@@ -214,6 +231,8 @@ fn tracks_a_plan_and_stops_at_its_end_within_the_acceleration_limits() {
     assert!(worst < 2e-3, "tracking error {worst}");
     // After the cut the last plan runs out ~1 s later; then a stop within the limits and a hold.
     assert_eq!(l.core.status().activity, Activity::Holding);
+    assert_eq!(l.core.status().reason, IdleReason::PlanEnded);
+    assert_eq!(l.core.status().plan.remaining_s, 0.0);
     let c = l.core.config().safety;
     check_limits(&l.in_command, 0, &c).unwrap();
     assert!(l.sim.qd().iter().all(|v| v.abs() < 1e-3), "at rest");
@@ -231,6 +250,7 @@ fn link_loss_stops_commanding_and_restarts_from_the_controllers_position() {
     // Silence longer than the link timeout (the controller is not cycled).
     l.core.link_lost();
     assert!(!l.core.status().link_up);
+    assert_eq!(l.core.status().reason, IdleReason::LinkLost);
     assert_eq!(l.core.status().counters.link_losses, 1);
     // Three lost answers in a row: the controller falls back, the bridge mirrors.
     for _ in 0..4 {
@@ -239,6 +259,7 @@ fn link_loss_stops_commanding_and_restarts_from_the_controllers_position() {
     l.cycles(5);
     assert_eq!(l.sim.state(), State::Monitor);
     assert_eq!(l.core.status().activity, Activity::Mirroring);
+    assert_eq!(l.core.status().reason, IdleReason::ControllerFallback);
     assert_eq!(l.sim.counters().faults, 1);
 }
 
@@ -250,6 +271,8 @@ fn shutdown_brakes_then_releases_command_mode() {
     l.offer(&plan(1, t, 100, 0.04, wave));
     l.cycles(300);
     l.core.begin_shutdown();
+    l.cycle(true);
+    assert_eq!(l.core.status().reason, IdleReason::ShuttingDown);
     let mut n = 0;
     while !l.core.shutdown_complete() && n < 2000 {
         l.cycle(true);

@@ -17,8 +17,8 @@ use proto::Message;
 use robot_bridge::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use robot_bridge::fri::State;
 use robot_bridge::link::{
-    last_allowed_cpu, lock_memory, set_realtime_priority, FriLink, LinkReport, PlanBytes,
-    Realtime, SimLink, SimReport, SimSample,
+    last_allowed_cpu, lock_memory, set_realtime_priority, FriLink, LinkReport, PlanBytes, Realtime,
+    SimLink, SimReport, SimSample,
 };
 use robot_bridge::plan::PlanRejection;
 use robot_bridge::safety::SafetyConfig;
@@ -378,7 +378,10 @@ fn out_of_limit_and_nan_targets_never_reach_the_controller() {
     assert!(reference_acceleration_ratio(&sim.log, &c) <= 1.0 + 1e-6);
     assert_eq!(sim.snapshot.counters.faults, 0, "{:?}", sim.snapshot);
     assert!(status.counters.clamped_targets > 0);
-    assert!(status.counters.braking_limited_cycles > 0, "braked into the bound");
+    assert!(
+        status.counters.braking_limited_cycles > 0,
+        "braked into the bound"
+    );
 }
 
 /// Whether this process may run threads under `SCHED_FIFO` (tried on a throw-away thread).
@@ -493,7 +496,10 @@ fn sixty_seconds_at_2ms_without_missed_answers() {
         assert_eq!(s.stats.miss_counter, 0, "missed answers");
         assert_eq!(s.counters.faults, 0, "forced fallbacks");
     } else if realtime {
-        assert!(unexplained.is_empty(), "misses without a stall at {unexplained:?}");
+        assert!(
+            unexplained.is_empty(),
+            "misses without a stall at {unexplained:?}"
+        );
     } else {
         assert!(
             (s.stats.miss_counter as f64) < 0.02 * s.cycles as f64,

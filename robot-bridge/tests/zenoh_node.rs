@@ -1,14 +1,45 @@
 //! The `robot-bridge --sim` binary on zenoh (loopback, a free port): its liveliness token
 //! appears, JointPlans published to it make the simulated arm move, and it publishes JointState
-//! with the plan echo the service needs for its clock estimate.
+//! with the plan echo the service needs for its clock estimate and the board point on the
+//! tracker's board, a BridgeStatus with its counters, and each refused plan on `rejected`.
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use control_core::ik::{BoardFrame, DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION};
+use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, free_tcp_endpoint, now_s, NetConfig};
-use proto::v1::{Header, JointPlan, JointPoint, JointState, Mode};
+use proto::v1::{
+    BoardPose, BridgeStatus, Header, JointPlan, JointPoint, JointState, Mode, PlaybackPhase,
+    PlaybackReason, Pose, Quaternion, RejectedInput, Vec3,
+};
 use proto::Message;
+
+/// The demo board moved 0.1 m along its first axis (which is the base frame's −y).
+const SHIFT: f64 = 0.1;
+
+fn board_pose(seq: u64, quaternion: [f64; 4]) -> BoardPose {
+    let [x, y, z] = DEMO_BOARD_POSITION;
+    let [qw, qx, qy, qz] = quaternion;
+    BoardPose {
+        header: Some(Header {
+            stamp_s: now_s(),
+            seq,
+            sender: "tracker".into(),
+        }),
+        pose: Some(Pose {
+            position: Some(Vec3 { x, y: y - SHIFT, z }),
+            orientation: Some(Quaternion {
+                w: qw,
+                x: qx,
+                y: qy,
+                z: qz,
+            }),
+        }),
+        bounds: None,
+    }
+}
 
 const HOME: [f64; 7] = [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0];
 
@@ -70,6 +101,14 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
         .declare_subscriber(keys.stream(Stream::BridgeStatus))
         .await
         .unwrap();
+    let rejected = session
+        .declare_subscriber(keys.stream(Stream::Rejected))
+        .await
+        .unwrap();
+    let tracker = session
+        .declare_publisher(keys.stream(Stream::BoardPose))
+        .await
+        .unwrap();
     let alive = session
         .liveliness()
         .declare_subscriber(keys.alive("bridge"))
@@ -108,6 +147,21 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     };
     assert_eq!(start.q_measured.len(), 7);
     assert!((start.q_measured[0] - HOME[0]).abs() < 1e-3);
+    // Before any tracker: the board point on the demo board.
+    let on_demo = start.board.clone().expect("board point");
+    let fk = LwrModel::default().fk(&start.q_measured).unwrap();
+    let (expected, _) = BoardFrame::demo().board_coordinates(&fk.translation.vector);
+    assert!((on_demo.x - expected[0]).abs() < 1e-9 && (on_demo.y - expected[1]).abs() < 1e-9);
+
+    // A tracker moves the board; a pose with a non-unit quaternion is refused.
+    tracker
+        .put(board_pose(1, DEMO_BOARD_QUATERNION).encode_to_vec())
+        .await
+        .unwrap();
+    tracker
+        .put(board_pose(2, [0.9, 0.0, 0.0, 0.0]).encode_to_vec())
+        .await
+        .unwrap();
 
     // Stream plans for 3 s at 50 Hz.
     let epoch = now_s();
@@ -156,11 +210,78 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     assert!(echo.received_s >= stamp && echo.received_s <= header.stamp_s);
     assert_eq!(last.q_commanded.len(), 7);
     assert_eq!(header.sender, robot);
-    let st = tokio::time::timeout(Duration::from_secs(2), status.recv_async())
-        .await
-        .expect("bridge status")
-        .unwrap();
-    assert_eq!(decode(st).fri_state, 2);
+    // The board point is on the tracked board: shifted by SHIFT along e1 (base −y) from where
+    // the demo board puts it.
+    let board = last.board.clone().expect("board point");
+    let fk = LwrModel::default().fk(&last.q_measured).unwrap();
+    let (on_demo, _) = BoardFrame::demo().board_coordinates(&fk.translation.vector);
+    assert!(
+        (board.x - (on_demo[0] - SHIFT)).abs() < 1e-9 && (board.y - on_demo[1]).abs() < 1e-9,
+        "{board:?} vs demo {on_demo:?}"
+    );
+
+    // Two bad plans: a NaN and one that ended long ago; both are published as refused.
+    let mut nan = plan(151, now_s(), epoch);
+    nan.points[3].q[2] = f64::NAN;
+    publisher.put(nan.encode_to_vec()).await.unwrap();
+    let stale = plan(152, now_s() - 100.0, epoch);
+    let stale_bytes = stale.encode_to_vec();
+    publisher.put(stale_bytes.clone()).await.unwrap();
+    let mut refused = Vec::new();
+    while refused.len() < 2 {
+        let r = tokio::time::timeout(Duration::from_secs(2), rejected.recv_async())
+            .await
+            .expect("refused plans")
+            .unwrap();
+        refused.push(RejectedInput::decode(&*r.payload().to_bytes()).unwrap());
+    }
+    let reasons: Vec<&str> = refused.iter().map(|r| r.reason.as_str()).collect();
+    assert_eq!(reasons, ["joint_plan/non_finite", "joint_plan/stale"]);
+    let r = &refused[1];
+    assert_eq!(r.key, keys.stream(Stream::JointPlan));
+    assert_eq!(
+        (r.payload.clone(), r.payload_size),
+        (stale_bytes.clone(), stale_bytes.len() as u64)
+    );
+    assert_eq!(r.origin_sender, "service");
+    assert_eq!(r.header.as_ref().unwrap().sender, robot);
+
+    // The bridge status counts all of it.
+    let until = Instant::now() + Duration::from_secs(5);
+    let bs = loop {
+        let st = tokio::time::timeout(Duration::from_secs(2), status.recv_async())
+            .await
+            .expect("bridge status")
+            .unwrap();
+        let bs = BridgeStatus::decode(&*st.payload().to_bytes()).unwrap();
+        let refusals: u64 = bs
+            .plans
+            .as_ref()
+            .map_or(0, |p| p.rejections.iter().map(|r| r.count).sum());
+        // The last plan ends 1 s after it was sent: then the bridge holds.
+        if refusals >= 2 && bs.phase() == PlaybackPhase::Holding {
+            break bs;
+        }
+        assert!(
+            Instant::now() < until,
+            "refusals not counted, or not holding: {bs:?}"
+        );
+    };
+    println!("bridge status: {bs:?}");
+    assert_eq!(bs.header.as_ref().unwrap().sender, robot);
+    assert!(bs.link_up && bs.fri_state == 2 && bs.commanding && bs.krl_ack);
+    assert_eq!(bs.reason(), PlaybackReason::PlanEnded);
+    let plans = bs.plans.as_ref().unwrap();
+    assert!(plans.accepted >= 140);
+    assert_eq!(plans.dropped_inbox_full, 0);
+    let fri = bs.fri.as_ref().unwrap();
+    assert!(fri.answers > 1000 && fri.answers == fri.measurements);
+    assert!(fri.dropped.is_empty());
+    assert!(bs.safety.as_ref().unwrap().commanded_cycles > 1000);
+    assert!(bs.latency.as_ref().unwrap().count == fri.answers);
+    let sim = bs.sim.as_ref().expect("simulated controller statistics");
+    assert!(sim.cycles > 1000);
+    assert_eq!((bs.board_poses_accepted, bs.board_poses_rejected), (1, 1));
 
     // It stops by itself (--duration-s), gracefully.
     let deadline = Instant::now() + Duration::from_secs(20);

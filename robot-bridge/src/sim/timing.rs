@@ -178,11 +178,7 @@ impl Timing {
         let n = self.window.len();
         let answered = || self.window.iter().flatten().copied();
         let count = answered().count();
-        let answer_rate = if n == 0 {
-            0.0
-        } else {
-            count as f64 / n as f64
-        };
+        let answer_rate = if n == 0 { 0.0 } else { count as f64 / n as f64 };
         let (latency, jitter) = if count == 0 {
             (0.0, 0.0)
         } else {
