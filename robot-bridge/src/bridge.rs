@@ -28,6 +28,11 @@
 //! acknowledges the fault, and asks again after `rearm_delay_s`; the robot then restarts from
 //! rest where the controller stopped it.
 //!
+//! The status says what the bridge does ([`Activity`]) and, when it does not track, why
+//! ([`IdleReason`]: no plan, a plan pending, the plan ended, link lost, a safety stop on a
+//! non-finite sample, monitor mode, a controller fallback, power off, shutdown), how much of the
+//! plan is left ([`PlanProgress`]), and counts every safety intervention by kind.
+//!
 //! Contract: pure and deterministic; no input makes it panic or command outside the limits.
 
 use control_core::lwr::N_JOINTS;

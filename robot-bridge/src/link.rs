@@ -12,10 +12,15 @@
 //! [`SPIN_BEFORE_SLOT`] busy-waited, so cycles start on time), takes the answers queued on its
 //! socket without waiting, stamped with the kernel's arrival time (so that when the controller
 //! thread itself runs late, an answer that came in time still counts as in time, as on a real
-//! controller that never runs late), runs [`SimController::cycle`] and sends.
+//! controller that never runs late), runs [`SimController::cycle`] and sends. Its clock is the
+//! wall clock ([`now_s`], the clock of the kernel's stamps) from its start. It keeps the times
+//! of missed cycles and of its own stalls ([`SimReport`]), and the FRI thread the times of
+//! answers that left more than 1 ms after their measurement arrived ([`LatencyStats`]), so that
+//! a miss can be told from a machine that did not run the threads.
 //!
 //! Real time: with a priority both threads run under `SCHED_FIFO` ([`set_realtime_priority`]),
-//! and the process's memory is locked ([`lock_memory`]) so that no page fault stalls them.
+//! optionally on one CPU ([`pin_to_cpu`]), and the process's memory is locked
+//! ([`lock_memory`], by the caller) so that no page fault stalls them.
 //!
 //! Contract: no panics on any datagram; the threads end when asked (the FRI thread after a
 //! graceful shutdown of command mode, bounded in time).
@@ -603,7 +608,7 @@ mod stamp {
         // the pointer, which points to a live, properly laid out value; the fd is open (borrowed
         // from the socket).
         let rc = unsafe { ioctl(socket.as_raw_fd(), SIOCGSTAMPNS, &mut ts as *mut Timespec) };
-        (rc == 0).then(|| ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
+        (rc == 0).then_some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
     }
 
     /// Turns stamping on for the socket (the first query does).

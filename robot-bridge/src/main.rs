@@ -72,8 +72,9 @@ struct Cli {
     /// Period (ms) of the bridge status.
     #[arg(long, default_value_t = 500)]
     status_period_ms: u64,
-    /// Run the FRI thread (and the simulated controller) under SCHED_FIFO with this priority
-    /// (1-99; needs CAP_SYS_NICE). Recommended at a 2 ms cycle.
+    /// Run the FRI thread (and the simulated controller, one higher, on the same CPU) under
+    /// SCHED_FIFO with this priority and lock the process's memory (1-99; needs CAP_SYS_NICE
+    /// and CAP_IPC_LOCK, e.g. root). Recommended at a 2 ms cycle.
     #[arg(long, value_name = "1-99")]
     rt_priority: Option<i32>,
     /// Stop gracefully after this many seconds (demos, tests); default: run until signalled.

@@ -59,7 +59,8 @@ pub struct NodeOptions {
     pub state_every: u32,
     /// Period of the bridge status and the counter log.
     pub status_period: Duration,
-    /// Real-time (`SCHED_FIFO`) priority of the FRI thread (and of the simulated controller).
+    /// Real-time (`SCHED_FIFO`) priority of the FRI thread (the simulated controller gets one
+    /// more, and both share one CPU); with it the process's memory is locked.
     pub rt_priority: Option<i32>,
 }
 
@@ -292,7 +293,7 @@ pub async fn run(
                     };
                     let snapshot = sim.as_ref().map(SimLink::snapshot);
                     let msg = status::bridge_status(
-                        s, header(status_seq), latency.clone(), &node, snapshot.as_ref());
+                        s, header(status_seq), *latency, &node, snapshot.as_ref());
                     let _ = status_pub.put(msg.encode_to_vec()).await;
                     tracing::debug!(counters = ?s.counters, plans = ?s.plan_counters,
                         controller = ?s.controller_stats, ?node, "bridge counters");

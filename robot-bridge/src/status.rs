@@ -318,8 +318,8 @@ impl BoardPoseCheck {
         }
         let pose = msg.pose.as_ref().ok_or("board_pose/no_pose")?;
         let (p, o) = (
-            pose.position.clone().unwrap_or_default(),
-            pose.orientation.clone().ok_or("board_pose/no_pose")?,
+            pose.position.unwrap_or_default(),
+            pose.orientation.ok_or("board_pose/no_pose")?,
         );
         let position = [p.x, p.y, p.z];
         let quaternion = [o.w, o.x, o.y, o.z];

@@ -148,7 +148,7 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     assert_eq!(start.q_measured.len(), 7);
     assert!((start.q_measured[0] - HOME[0]).abs() < 1e-3);
     // Before any tracker: the board point on the demo board.
-    let on_demo = start.board.clone().expect("board point");
+    let on_demo = start.board.expect("board point");
     let fk = LwrModel::default().fk(&start.q_measured).unwrap();
     let (expected, _) = BoardFrame::demo().board_coordinates(&fk.translation.vector);
     assert!((on_demo.x - expected[0]).abs() < 1e-9 && (on_demo.y - expected[1]).abs() < 1e-9);
@@ -212,7 +212,7 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     assert_eq!(header.sender, robot);
     // The board point is on the tracked board: shifted by SHIFT along e1 (base −y) from where
     // the demo board puts it.
-    let board = last.board.clone().expect("board point");
+    let board = last.board.expect("board point");
     let fk = LwrModel::default().fk(&last.q_measured).unwrap();
     let (on_demo, _) = BoardFrame::demo().board_coordinates(&fk.translation.vector);
     assert!(

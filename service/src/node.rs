@@ -84,6 +84,8 @@ fn rejected_record(topic: &str, key: &str, reason: &str, payload: &[u8], receive
         reason: reason.to_owned(),
         payload: payload.to_vec(),
         received_s: received,
+        payload_size: payload.len() as u64,
+        ..v1::RejectedInput::default()
     };
     Record {
         topic: topic.to_owned(),
