@@ -437,12 +437,14 @@ fn sim_loop(
     let mut stalled_at = Vec::with_capacity(EVENTS_KEPT);
     let mut snap = SimSnapshot::default();
     let mut last_now = -1.0;
+    // Slot k is at phase + k·T (the phase moves only after a stall of this thread).
+    let mut phase = 0.0;
     while !stop.load(Ordering::Relaxed) && nonblocking.is_ok() {
         let mut now = clock();
         if now <= last_now {
             now = last_now + 1e-9; // the controller's cycle times must increase
         }
-        let late = now - f64::from(k) * period;
+        let late = now - (phase + f64::from(k) * period);
         snap.max_late_s = snap.max_late_s.max(late);
         // Half a cycle late already halves the bridge's time to answer before the next cycle.
         if late > 0.5 * period && stalled_at.len() < EVENTS_KEPT {
@@ -450,7 +452,7 @@ fn sim_loop(
         }
         if late > period {
             snap.overruns += 1;
-            k = (now / period) as u32; // skip the missed slots
+            k = ((now - phase) / period) as u32; // skip the missed slots
         }
         let n = drain_answers(&socket, epoch, &mut bufs, &mut got);
         if got[..n].iter().any(|&(_, arrival)| arrival < last_now) && stalled_at.len() < EVENTS_KEPT
@@ -464,11 +466,21 @@ fn sim_loop(
         let in_time = sim.counters().in_time;
         let missed = sim.statistics().miss_counter;
         if let Ok(out) = sim.cycle(now, &answers[..n]) {
+            // Before the send: no answer can arrive before it.
+            let sending = now_s() - epoch;
             let _ = socket.send_to(&out.datagram, remote);
             let wall = now_s();
             let slow_send = wall - epoch - now > 0.5 * period;
             if slow_send && late <= 0.5 * period && stalled_at.len() < EVENTS_KEPT {
                 stalled_at.push(wall);
+            }
+            // Held up past half a cycle (this thread's stall, not the bridge's): latency counts
+            // from the actual send, and the schedule shifts so that the bridge still has a
+            // full cycle to answer, as a controller that is never late would give it.
+            let slot = phase + f64::from(k) * period;
+            if sending - slot > 0.5 * period {
+                sim.mark_sent(sending);
+                phase += sending - slot;
             }
             if let Some(t) = out.transition {
                 snap.transitions.push((wall, t));
@@ -504,7 +516,7 @@ fn sim_loop(
             }
         }
         k += 1;
-        sleep_until(f64::from(k) * period, &clock);
+        sleep_until(phase + f64::from(k) * period, &clock);
     }
     if let Ok(mut s) = shared.lock() {
         s.clone_from(&snap);

@@ -271,6 +271,17 @@ impl SimController {
     pub fn fault(&self) -> Option<Fault> {
         self.fault
     }
+    /// The last measurement actually left at `t` (s, the cycle's clock), later than its cycle's
+    /// time (a controller whose own thread was held up after the cycle began): its answer's
+    /// latency counts from then. Earlier or non-finite times are ignored.
+    pub fn mark_sent(&mut self, t: f64) {
+        let last = self.send_seq.wrapping_sub(1);
+        let slot = &mut self.sent[usize::from(last) % SEND_HISTORY];
+        if self.last_now.is_some() && slot.0 == last && t.is_finite() && t > slot.1 {
+            slot.1 = t;
+        }
+    }
+
     pub fn counters(&self) -> SimCounters {
         self.counters
     }
