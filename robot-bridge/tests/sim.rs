@@ -709,3 +709,31 @@ mod random_answers {
         }
     }
 }
+
+#[test]
+fn latency_counts_from_the_actual_send_when_the_controller_was_held_up() {
+    let answer_to = |out: &CycleOutput| {
+        let remote = RemoteState {
+            send_seq_count: 0,
+            cmd_flags: CmdFlags::JOINT_POSITION,
+        };
+        encode_command(&build_reply(&out.measurement, &remote, &ReplyIntent::default()).0)
+    };
+    let t = SimConfig::default().cycle_time;
+    for held_up in [false, true] {
+        let mut sim = SimController::new(SimConfig::default()).unwrap();
+        let out = sim.cycle(0.0, &[]).unwrap();
+        if held_up {
+            sim.mark_sent(0.6 * t); // the measurement left late
+        }
+        // The answer comes 1.25 cycles after the cycle's time (0.65 after the late send).
+        let bytes = answer_to(&out);
+        let answer = Answer {
+            bytes: &bytes,
+            arrival: 1.25 * t,
+        };
+        sim.cycle(1.6 * t, &[answer]).unwrap();
+        let c = sim.counters();
+        assert_eq!((c.in_time, c.late), if held_up { (1, 0) } else { (0, 1) });
+    }
+}

@@ -413,10 +413,12 @@ fn steal_s() -> f64 {
 ///
 /// With real-time priority (root or CAP_SYS_NICE, as in CI), the test asserts zero missed
 /// answers and no forced fallback, unless the machine itself stalled the real-time threads
-/// during the run: a controller cycle started more than a cycle late or sent half a cycle late,
-/// or a bridge answer left more than 1 ms after its measurement arrived (the answer path takes
-/// tens of µs and neither allocates nor locks: such an answer is a thread the kernel did not
-/// run, on a VM typically a virtual CPU the hypervisor descheduled). Then it asserts that every
+/// during the run: a controller cycle started or sent more than half a cycle late, an answer
+/// the kernel delivered late, or a bridge answer left more than 1 ms after its measurement
+/// arrived (the answer path takes tens of µs and neither allocates nor locks: such an answer is
+/// a thread the kernel did not run, on a VM typically a virtual CPU the hypervisor
+/// descheduled; the controller and the bridge share one CPU, so one such stall holds both).
+/// Then it asserts that every
 /// missed answer coincides (within 25 ms) with such a stall: the bridge misses nothing while it
 /// is run. Without real-time priority the test says so and asserts the lenient bound: misses
 /// below 2 % of the cycles and every forced fallback re-armed. The figures are printed always.
