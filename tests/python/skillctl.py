@@ -60,7 +60,8 @@ STREAMS: dict[str, str] = {
     "joint_plan": "JointPlan",
     "joint_state": "JointState",
     "status": "ControllerStatus",
-    "bridge_status": "JointState",
+    "bridge_status": "BridgeStatus",
+    "rejected": "RejectedInput",
 }
 
 #: The protobuf package of the schema.
