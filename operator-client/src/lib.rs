@@ -8,10 +8,14 @@
 //! scenario's board and moving edge ([`tracker`]); and shows the service's state live
 //! ([`view`] is the view-model, [`render`] its pure ratatui rendering, [`ui`] the terminal).
 //!
+//! The [`joystick`] module needs the default feature `joystick` (gilrs, which links libudev);
+//! everything else builds without it (`default-features = false`).
+//!
 //! Contract: the mapping, sources, tracker messages, view-model and rendering are pure (time is
 //! an argument); the zenoh plumbing takes an open session so tests and the integration run the
 //! same code as the binary; inputs from the network are decoded and checked, never trusted.
 
+#[cfg(feature = "joystick")]
 pub mod joystick;
 pub mod mapping;
 pub mod render;

@@ -10,11 +10,16 @@ use std::time::Duration;
 use clap::{Args, Parser, Subcommand};
 use control_core::ik::BoardFrame;
 use control_core::scenario::Scenario;
+#[cfg(feature = "joystick")]
 use operator_client::joystick::{self, parse_axis, parse_button};
-use operator_client::mapping::{AxisBinding, KeyboardStick, StickMapping};
+use operator_client::mapping::KeyboardStick;
+#[cfg(feature = "joystick")]
+use operator_client::mapping::{AxisBinding, StickMapping};
 use operator_client::replay::{load_file, McapSelection, ReplaySource};
 use operator_client::script::{ProfilePreset, ScriptConfig, ScriptSource};
-use operator_client::source::{CommandSource, KeyboardSource, RateSchedule, SharedSource};
+#[cfg(feature = "joystick")]
+use operator_client::source::SharedSource;
+use operator_client::source::{CommandSource, KeyboardSource, RateSchedule};
 use operator_client::stream::{
     monitor, open_session, stream_commands, stream_tracker, ClientError, StreamOptions,
     TrackerOptions,
@@ -85,6 +90,7 @@ enum Command {
 }
 
 #[derive(Args, Debug)]
+#[cfg_attr(not(feature = "joystick"), allow(dead_code))]
 struct JoystickArgs {
     /// List the connected devices and exit.
     #[arg(long)]
@@ -193,6 +199,7 @@ fn stop_on_ctrl_c(stop: watch::Sender<bool>) {
     });
 }
 
+#[cfg(feature = "joystick")]
 fn mapping_of(a: &JoystickArgs) -> Result<StickMapping, ClientError> {
     let mapping = StickMapping {
         x: AxisBinding {
@@ -375,6 +382,7 @@ async fn run(cli: Cli) -> Result<(), ClientError> {
     let keys = RobotKeys::new(&common.robot).map_err(fail)?;
     let rate = common.rate.unwrap_or(50.0);
     match &cli.command {
+        #[cfg(feature = "joystick")]
         Command::Joystick(a) => {
             let wait = Duration::from_secs_f64(a.device_wait_s.max(0.0));
             if a.list {
@@ -396,6 +404,11 @@ async fn run(cli: Cli) -> Result<(), ClientError> {
             drop(device);
             result
         }
+        #[cfg(not(feature = "joystick"))]
+        Command::Joystick(_) => Err(fail(
+            "this operator-client was built without joystick support (the `joystick` feature, \
+             gilrs + libudev): rebuild it with default features",
+        )),
         Command::Keyboard(a) => {
             if common.headless {
                 return Err(fail("keyboard control needs the live view (no --headless)"));

@@ -6,13 +6,11 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{ArgGroup, Parser, ValueEnum};
-use control_core::lwr::JointLimits;
 use proto::keys::RobotKeys;
 use proto::net::NetConfig;
 use robot_bridge::bridge::BridgeConfig;
 use robot_bridge::fri::{CmdFlags, KrlRequest};
-use robot_bridge::node::{FriTarget, NodeOptions};
-use robot_bridge::plan::PlanConfig;
+use robot_bridge::node::{FriTarget, NodeOptions, DEFAULT_STATE_EVERY, DEFAULT_STATUS_PERIOD_MS};
 use robot_bridge::safety::SafetyConfig;
 use robot_bridge::sim::SimConfig;
 
@@ -48,29 +46,29 @@ struct Cli {
     zenoh_config: Option<String>,
     /// Cycle time (ms) of the simulated controller, and the nominal cycle until the controller
     /// reports its own; in [1, 100].
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 1e3 * SimConfig::default().cycle_time)]
     cycle_ms: f64,
     /// How to ask the KRL program for command mode: `int:INDEX:REQUEST:IDLE` (intData[INDEX])
-    /// or `bool:BIT` (boolData bit).
-    #[arg(long, default_value = "int:1:1:0", value_parser = parse_krl)]
-    krl: KrlRequest,
-    /// Control strategy the commands are for.
-    #[arg(long, value_enum, default_value_t = Control::Position)]
-    control: Control,
+    /// or `bool:BIT` (boolData bit). Default: the bridge's (intData[1], 1 to request, 0 idle).
+    #[arg(long, value_parser = parse_krl)]
+    krl: Option<KrlRequest>,
+    /// Control strategy the commands are for. Default: the bridge's (position).
+    #[arg(long, value_enum)]
+    control: Option<Control>,
     /// Cycles from a measurement to the controller reaching the answered target.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = BridgeConfig::default().lead_cycles)]
     lead_cycles: f64,
-    /// Margin kept inside the joint position limits (deg).
-    #[arg(long, default_value_t = 0.5)]
-    margin_deg: f64,
+    /// Margin kept inside the joint position limits (deg). Default: the bridge's (0.5°).
+    #[arg(long)]
+    margin_deg: Option<f64>,
     /// Silence (ms) after which the FRI link counts as lost.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 1e3 * BridgeConfig::default().link_timeout_s)]
     link_timeout_ms: f64,
     /// Publish JointState every this many FRI cycles.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = DEFAULT_STATE_EVERY)]
     state_every: u32,
     /// Period (ms) of the bridge status.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = DEFAULT_STATUS_PERIOD_MS)]
     status_period_ms: u64,
     /// Run the FRI thread (and the simulated controller) under SCHED_FIFO with this priority
     /// (1-99; needs CAP_SYS_NICE). Recommended at a 2 ms cycle.
@@ -123,24 +121,24 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
         }
     }
     let cycle_time = cli.cycle_ms / 1000.0;
+    let defaults = BridgeConfig::default();
     let core = BridgeConfig {
-        krl: cli.krl,
+        krl: cli.krl.unwrap_or(defaults.krl),
         cmd_flags: match cli.control {
-            Control::Position => CmdFlags::JOINT_POSITION,
-            Control::JointImpedance => CmdFlags::JOINT_IMPEDANCE,
+            None => defaults.cmd_flags,
+            Some(Control::Position) => CmdFlags::JOINT_POSITION,
+            Some(Control::JointImpedance) => CmdFlags::JOINT_IMPEDANCE,
         },
         safety: SafetyConfig {
-            position_margin: cli.margin_deg.to_radians(),
+            position_margin: cli
+                .margin_deg
+                .map_or(defaults.safety.position_margin, f64::to_radians),
             cycle_time,
-            ..SafetyConfig::default()
-        },
-        plan: PlanConfig {
-            limits: JointLimits::conservative(),
-            ..PlanConfig::default()
+            ..defaults.safety
         },
         lead_cycles: cli.lead_cycles,
         link_timeout_s: cli.link_timeout_ms / 1000.0,
-        ..BridgeConfig::default()
+        ..defaults
     };
     core.validate()
         .map_err(|e| format!("bridge configuration: {e}"))?;
@@ -150,7 +148,7 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
             let sim = SimConfig {
                 cycle_time,
                 answer_deadline: cycle_time,
-                krl_request: cli.krl,
+                krl_request: core.krl,
                 ..SimConfig::default()
             };
             sim.validate()
@@ -168,13 +166,11 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
     };
     net.zenoh_config().map_err(|e| e.to_string())?;
     Ok(NodeOptions {
-        robot,
-        net,
-        target,
         core,
         state_every: cli.state_every,
         status_period: Duration::from_millis(cli.status_period_ms),
         rt_priority: cli.rt_priority,
+        ..NodeOptions::new(robot, net, target)
     })
 }
 

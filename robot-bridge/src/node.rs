@@ -48,6 +48,29 @@ pub struct NodeOptions {
     pub rt_priority: Option<i32>,
 }
 
+/// Default of [`NodeOptions::state_every`].
+pub const DEFAULT_STATE_EVERY: u32 = 5;
+/// Default of [`NodeOptions::status_period`] (ms).
+pub const DEFAULT_STATUS_PERIOD_MS: u64 = 500;
+
+impl NodeOptions {
+    /// The `robot-bridge` command's defaults (the one definition, also used by the service's
+    /// demo): the default bridge core ([`BridgeConfig::default`]), joint state every
+    /// [`DEFAULT_STATE_EVERY`] measurements, status every [`DEFAULT_STATUS_PERIOD_MS`], no
+    /// real-time priority.
+    pub fn new(robot: RobotKeys, net: NetConfig, target: FriTarget) -> Self {
+        Self {
+            robot,
+            net,
+            target,
+            core: BridgeConfig::default(),
+            state_every: DEFAULT_STATE_EVERY,
+            status_period: Duration::from_millis(DEFAULT_STATUS_PERIOD_MS),
+            rt_priority: None,
+        }
+    }
+}
+
 /// Why the node could not run.
 #[derive(Debug)]
 pub enum NodeError {

@@ -3,10 +3,10 @@
 //!
 //! The sessions and their measures are the core's (`control_core::experiments`); this shell
 //! runs the sessions on worker threads, times every MPC step with the wall clock, writes the
-//! figures and the metrics, and builds the one-line summary. No network.
+//! figures (drawn with [`crate::plot`]) and the metrics, and builds the one-line summary. No
+//! network.
 
 mod plots;
-mod svg;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -1,5 +1,6 @@
-//! The `service` command: `run` (the node), `print-config`, `bench` (the control cycle without
-//! the network) and `bench-latency` (end to end over zenoh on loopback).
+//! The `service` command: `run` (the node), `demo` (the whole system on loopback with a
+//! report), `print-config`, `bench` (the control cycle without the network), `bench-latency`
+//! (end to end over zenoh on loopback) and `eval` (the experiments in simulation).
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -29,6 +30,10 @@ enum Command {
         #[arg(long)]
         record: Option<PathBuf>,
     },
+    /// The whole system on loopback for about 40 s: the service, the robot bridge against the
+    /// simulated LWR, a simulated operator (wave, then cycloid) and a moving edge; writes the
+    /// recording, an HTML/SVG report and metrics.json.
+    Demo(service::demo::DemoArgs),
     /// Print the configuration that would run (defaults merged with --config), as TOML.
     PrintConfig {
         #[arg(long)]
@@ -222,6 +227,7 @@ fn main() -> ExitCode {
             seconds,
         } => bench_latency(json, rates, seconds),
         Command::Eval(args) => service::eval::main(args),
+        Command::Demo(args) => service::demo::main(args),
         Command::Bench {
             json,
             cycles,

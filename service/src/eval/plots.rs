@@ -6,7 +6,7 @@ use control_core::experiments::{
 };
 use control_core::scenario::Scenario;
 
-use super::svg::{figure, Mark, Panel, BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
+use crate::plot::{board_rect, figure, line, Mark, Panel, BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
 
 fn path(trace: &SessionTrace, until: f64) -> Vec<[f64; 2]> {
     trace
@@ -15,25 +15,6 @@ fn path(trace: &SessionTrace, until: f64) -> Vec<[f64; 2]> {
         .take_while(|c| c.t <= until)
         .map(|c| c.executed)
         .collect()
-}
-
-fn board_rect(b: &Board) -> Mark {
-    Mark::Rect {
-        min: b.min,
-        max: b.max,
-        fill: "#f4f4f4",
-        opacity: 1.0,
-        stroke: Some("#222"),
-    }
-}
-
-fn line(points: Vec<[f64; 2]>, color: &'static str, width: f64) -> Mark {
-    Mark::Line {
-        points,
-        color,
-        width,
-        dashed: false,
-    }
 }
 
 /// Board trajectories: the moving edge (DC vs SC) and the static boundary (DC, MI, SC).

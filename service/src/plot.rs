@@ -1,5 +1,6 @@
-//! A small SVG plotter: panels with linear or log axes, lines, points, rectangles, box plots,
-//! bars and legends, written as text (no dependency).
+//! A small SVG plotter, shared by `service eval` and `service demo`: panels with linear or log
+//! axes, lines, points, rectangles, box plots, bars and legends, written as text (no
+//! dependency). [`figure`] lays panels out on a grid as one standalone SVG document.
 
 use std::fmt::Write;
 
@@ -69,6 +70,27 @@ pub struct Panel {
     /// Fixed ranges; computed from the marks when `None`.
     pub x_range: Option<(f64, f64)>,
     pub y_range: Option<(f64, f64)>,
+}
+
+/// A solid line.
+pub fn line(points: Vec<[f64; 2]>, color: &'static str, width: f64) -> Mark {
+    Mark::Line {
+        points,
+        color,
+        width,
+        dashed: false,
+    }
+}
+
+/// A board's usable area: light fill, dark outline.
+pub fn board_rect(b: &control_core::constraints::Board) -> Mark {
+    Mark::Rect {
+        min: b.min,
+        max: b.max,
+        fill: "#f4f4f4",
+        opacity: 1.0,
+        stroke: Some("#222"),
+    }
 }
 
 /// Quartiles (linear interpolation) of non-empty sorted `v`.

@@ -1,0 +1,539 @@
+//! `service demo`: the whole system in one process, on loopback, for about 40 s, then a report.
+//!
+//! What runs, each node with its own zenoh session on an explicit free loopback endpoint
+//! (`proto::net::free_tcp_endpoint`, so a demo never meets a running service; multicast off):
+//!
+//! - the service ([`ServiceNode`]) on the embedded default configuration (`config/default.toml`)
+//!   with only its listen endpoint changed, recording to `DIR/session.mcap`;
+//! - the robot bridge (`robot_bridge::node::run`, the binary's defaults [`NodeOptions::new`])
+//!   against the simulated LWR controller over FRI/UDP; the simulated arm starts at rest over
+//!   the configured start point (the IK of `board.start`), as an operator would place it;
+//! - the stand-in tracker (`operator_client::stream::stream_tracker`, the standard scenario's
+//!   board and moving edge);
+//! - the simulated operator (`operator_client::stream::stream_commands` on the scripted source
+//!   of `operator_client::script`: wave, cycloid from `switch_s`, novice, `seed`).
+//!
+//! The session: start the service and the bridge, wait until the service hears the bridge's
+//! plan echoes, start the tracker, then the operator; a progress line on stderr while the
+//! operator streams; when the script ends the service holds (stale joystick), and once the
+//! robot is at rest the tracker stops, the bridge brakes and leaves command mode, and the
+//! service closes the recording. [`analysis`] then reads the recording back and measures;
+//! [`report`] writes the figures, `report.html` and `metrics.json`.
+//!
+//! Contract: [`run`] returns the report or an error message (nothing panics on bad input); every
+//! node it started is stopped before it returns, error or not.
+
+mod analysis;
+mod progress;
+mod report;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use control_core::ik::IkSolver;
+use control_core::lwr::LwrModel;
+use operator_client::script::{ScriptConfig, ScriptSource};
+use operator_client::stream::{
+    open_session, stream_commands, stream_tracker, StreamOptions, StreamReport, TrackerOptions,
+};
+use operator_client::tracker::TrackerScene;
+use proto::keys::RobotKeys;
+use proto::net::{free_tcp_endpoint, NetConfig};
+use proto::v1;
+use robot_bridge::bridge::BridgeConfig;
+use robot_bridge::node::{FriTarget, NodeOptions, NodeReport};
+use robot_bridge::sim::SimConfig;
+use tokio::sync::{oneshot, watch};
+
+use crate::config::{ServiceConfig, DEFAULT_TOML};
+use crate::node::{RunSummary, ServiceNode};
+pub use analysis::{BridgeFigures, DemoMetrics, Recording};
+pub use progress::ProgressMode;
+
+/// How long to wait for a node to appear (generous: a loaded 2-core machine).
+const COME_UP: Duration = Duration::from_secs(20);
+/// Longest wait for the robot to come to rest after the operator stops.
+const SETTLE: Duration = Duration::from_secs(6);
+/// File names in the output directory.
+pub const RECORDING_FILE: &str = "session.mcap";
+pub const REPORT_FILE: &str = "report.html";
+pub const METRICS_FILE: &str = "metrics.json";
+
+/// Settings of a demo run.
+#[derive(Clone, Debug)]
+pub struct DemoSettings {
+    /// Directory for the recording, the report and `metrics.json`.
+    pub out: PathBuf,
+    /// Length of the operator's session (s).
+    pub duration_s: f64,
+    /// Seed of the simulated operator.
+    pub seed: u64,
+    /// When the operator switches from the wave to the cycloid (s of the session).
+    pub switch_s: f64,
+    /// The progress line on stderr.
+    pub progress: ProgressMode,
+    /// Real-time priority of the bridge's FRI thread and the simulated controller (the
+    /// bridge's `--rt-priority`; none by default, as there).
+    pub rt_priority: Option<i32>,
+}
+
+impl Default for DemoSettings {
+    /// The paper's IV-B session (the operator script's defaults): 40 s, seed 1, switch at 20 s.
+    fn default() -> Self {
+        let script = ScriptConfig::default();
+        Self {
+            out: PathBuf::from("demo-out"),
+            duration_s: script.duration_s.unwrap_or(40.0),
+            seed: script.seed,
+            switch_s: script.switch_s,
+            progress: ProgressMode::Auto,
+            rt_priority: None,
+        }
+    }
+}
+
+impl DemoSettings {
+    fn validate(&self) -> Result<(), String> {
+        if !(self.duration_s.is_finite() && self.duration_s >= 2.0 && self.duration_s <= 600.0) {
+            return Err(format!(
+                "--duration {} s must be in [2, 600]",
+                self.duration_s
+            ));
+        }
+        if !(self.switch_s.is_finite() && self.switch_s > 0.0) {
+            return Err(format!("--switch-s {} s must be positive", self.switch_s));
+        }
+        if let Some(p) = self.rt_priority {
+            if !(1..=99).contains(&p) {
+                return Err(format!("--rt-priority {p} is outside 1-99"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The simulated operator's script.
+    pub fn script(&self) -> ScriptConfig {
+        ScriptConfig {
+            switch_s: self.switch_s,
+            seed: self.seed,
+            duration_s: Some(self.duration_s),
+            ..ScriptConfig::default()
+        }
+    }
+}
+
+/// Arguments of `service demo`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct DemoArgs {
+    /// Directory for session.mcap, report.html, the SVG figures and metrics.json.
+    #[arg(long, default_value_os_t = DemoSettings::default().out)]
+    pub out: PathBuf,
+    /// Length of the operator's session (s).
+    #[arg(long, default_value_t = DemoSettings::default().duration_s)]
+    pub duration: f64,
+    /// Seed of the simulated operator.
+    #[arg(long, default_value_t = DemoSettings::default().seed)]
+    pub seed: u64,
+    /// When the operator switches from the wave to the cycloid (s).
+    #[arg(long, default_value_t = DemoSettings::default().switch_s)]
+    pub switch_s: f64,
+    /// Run the bridge's FRI thread and the simulated controller under SCHED_FIFO with this
+    /// priority (1-99; needs CAP_SYS_NICE, a refusal is logged). On a loaded machine it keeps
+    /// the 2 ms FRI cycle from falling back to monitor mode.
+    #[arg(long, value_name = "1-99")]
+    pub rt_priority: Option<i32>,
+    /// No progress line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct DemoReport {
+    pub metrics: DemoMetrics,
+    /// The HTML report.
+    pub report: PathBuf,
+    /// Every file written, the recording first.
+    pub files: Vec<PathBuf>,
+    /// The one-line summary.
+    pub summary: String,
+}
+
+/// `service demo`: runs, prints the report's path and the summary; non-zero exit on error.
+pub fn main(args: DemoArgs) -> ExitCode {
+    let settings = DemoSettings {
+        out: args.out,
+        duration_s: args.duration,
+        seed: args.seed,
+        switch_s: args.switch_s,
+        rt_priority: args.rt_priority,
+        progress: if args.quiet {
+            ProgressMode::Off
+        } else {
+            ProgressMode::Auto
+        },
+    };
+    // The nodes' own logs would scribble over the progress line: warnings only, unless RUST_LOG
+    // (and not zenoh's notice that a peer with no one to connect to stopped scouting early).
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+        tracing_subscriber::EnvFilter::new("warn,zenoh::net::runtime::orchestrator=error")
+    });
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(run(&settings)) {
+        Ok(report) => {
+            println!("report: {}", report.report.display());
+            println!("{}", report.summary);
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The simulated arm's start: the IK of the configured start point (seeded with the preferred
+/// posture), so the executed path begins where the service's plans begin.
+fn start_posture(cfg: &ServiceConfig) -> Result<[f64; 7], String> {
+    let frame = cfg.board.frame().map_err(|e| e.to_string())?;
+    let target = frame
+        .tool_target(cfg.board.start, cfg.board.standoff)
+        .map_err(|e| e.to_string())?;
+    let solver = IkSolver::new(LwrModel::default(), cfg.ik).map_err(|e| e.to_string())?;
+    solver
+        .solve(&target, &cfg.ik.preferred_posture)
+        .map(|s| s.q)
+        .map_err(|e| format!("no joint posture for the start point: {e}"))
+}
+
+/// The service, its configuration and what the other nodes need to join it.
+struct Plant {
+    cfg: ServiceConfig,
+    keys: RobotKeys,
+    endpoint: String,
+    scene: TrackerScene,
+}
+
+/// What the live part of the session leaves behind.
+struct Session {
+    stream: StreamReport,
+    tracker_ticks: u64,
+}
+
+/// Runs the demo into `settings.out` (see the module docs).
+pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
+    settings.validate()?;
+    let script = settings.script();
+    // Refuse a bad script before anything starts.
+    ScriptSource::new(&script).map_err(|e| format!("operator script: {e}"))?;
+    std::fs::create_dir_all(&settings.out)
+        .map_err(|e| format!("creating {}: {e}", settings.out.display()))?;
+    let recording = settings.out.join(RECORDING_FILE);
+
+    let endpoint = free_tcp_endpoint().map_err(|e| format!("no free loopback port: {e}"))?;
+    let mut cfg = ServiceConfig::from_toml(DEFAULT_TOML)
+        .map_err(|e| format!("the embedded default configuration: {e}"))?;
+    cfg.net.listen = vec![endpoint.clone()];
+    cfg.net.connect.clear();
+    cfg.recording = None;
+    let keys = RobotKeys::new(&cfg.robot_id).map_err(|e| e.to_string())?;
+    let sim = SimConfig {
+        krl_request: BridgeConfig::default().krl,
+        initial_q: start_posture(&cfg)?,
+        ..SimConfig::default()
+    };
+    let bridge_options = NodeOptions {
+        rt_priority: settings.rt_priority,
+        ..NodeOptions::new(
+            keys.clone(),
+            NetConfig::connecting(&[&endpoint]),
+            FriTarget::Sim(Box::new(sim)),
+        )
+    };
+    let plant = Plant {
+        cfg: cfg.clone(),
+        keys,
+        endpoint,
+        scene: TrackerScene::default(),
+    };
+
+    let started = Instant::now();
+    let node = ServiceNode::start(cfg, Some(recording.clone()))
+        .await
+        .map_err(|e| format!("the service did not start: {e}"))?;
+    let (bridge_stop, bridge_stop_rx) = oneshot::channel::<()>();
+    let bridge = tokio::spawn(robot_bridge::node::run(bridge_options, async move {
+        let _ = bridge_stop_rx.await;
+    }));
+
+    let session = drive(&node, &bridge, &plant, settings).await;
+
+    // Shut down in order whatever happened: the bridge brakes and leaves command mode while
+    // the service still records, then the service closes the recording.
+    let _ = bridge_stop.send(());
+    let bridge_result = match bridge.await {
+        Ok(Ok(report)) => Ok(report),
+        Ok(Err(e)) => Err(format!("robot bridge: {e}")),
+        Err(e) => Err(format!("robot bridge task: {e}")),
+    };
+    let service_result = node.shutdown().await;
+    let bridge_report = match (&session, bridge_result) {
+        // A bridge error is the better explanation of a failed session.
+        (_, Err(e)) => return Err(e),
+        (_, Ok(r)) => r,
+    };
+    let session = session?;
+    let summary = service_result.map_err(|e| format!("service shutdown: {e}"))?;
+    let wall_s = started.elapsed().as_secs_f64();
+
+    finish(
+        settings,
+        &plant,
+        &script,
+        &recording,
+        Facts {
+            summary,
+            bridge: bridge_report,
+            session,
+            wall_s,
+        },
+    )
+}
+
+/// Everything known about the run besides the recording.
+struct Facts {
+    summary: RunSummary,
+    bridge: NodeReport,
+    session: Session,
+    wall_s: f64,
+}
+
+/// Reads the recording back, measures, writes the report.
+fn finish(
+    settings: &DemoSettings,
+    plant: &Plant,
+    script: &ScriptConfig,
+    recording: &Path,
+    facts: Facts,
+) -> Result<DemoReport, String> {
+    let rec = Recording::read(recording, &plant.keys)?;
+    let context = analysis::Context::new(&plant.cfg, &plant.scene, script)?;
+    let run = analysis::RunFacts {
+        cycles: facts.summary.cycles,
+        overruns: facts.summary.overruns,
+        inputs_accepted: facts.summary.inputs_accepted,
+        recorded: facts.summary.recorded,
+        samples_sent: facts.session.stream.published,
+        stream_s: facts.session.stream.elapsed_s,
+        tracker_ticks: facts.session.tracker_ticks,
+        wall_s: facts.wall_s,
+        bridge: BridgeFigures::of(&facts.bridge),
+    };
+    let (metrics, series) = analysis::measure(&rec, &context, &run)?;
+    let summary = analysis::summary_line(&metrics);
+    let mut files = vec![recording.to_path_buf()];
+    let report = report::write(
+        &settings.out,
+        &metrics,
+        &series,
+        &context,
+        &summary,
+        &mut files,
+    )?;
+    let json = serde_json::to_string_pretty(&metrics).map_err(|e| e.to_string())?;
+    let path = settings.out.join(METRICS_FILE);
+    std::fs::write(&path, json + "\n").map_err(|e| format!("writing {}: {e}", path.display()))?;
+    files.push(path);
+    Ok(DemoReport {
+        metrics,
+        report,
+        files,
+        summary,
+    })
+}
+
+/// Polls the service's status until `ready` holds, failing after `wait` or when the bridge
+/// stops.
+async fn wait_for(
+    node: &ServiceNode,
+    bridge: &tokio::task::JoinHandle<Result<NodeReport, robot_bridge::node::NodeError>>,
+    wait: Duration,
+    what: &str,
+    mut ready: impl FnMut(&v1::ControllerStatus) -> bool,
+) -> Result<(), String> {
+    let deadline = Instant::now() + wait;
+    loop {
+        if bridge.is_finished() {
+            return Err("the robot bridge stopped early".into());
+        }
+        if node.latest_status().as_ref().is_some_and(&mut ready) {
+            return Ok(());
+        }
+        if Instant::now() >= deadline {
+            return Err(format!("{what} after {:.0} s", wait.as_secs_f64()));
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+/// The live part: bridge up, tracker, operator, progress, hold and rest.
+async fn drive(
+    node: &ServiceNode,
+    bridge: &tokio::task::JoinHandle<Result<NodeReport, robot_bridge::node::NodeError>>,
+    plant: &Plant,
+    settings: &DemoSettings,
+) -> Result<Session, String> {
+    wait_for(
+        node,
+        bridge,
+        COME_UP,
+        "the service hears no plan echo from the robot bridge",
+        |s| s.robot.as_ref().is_some_and(|r| r.samples > 0),
+    )
+    .await?;
+
+    let net = NetConfig::connecting(&[&plant.endpoint]);
+    let tracker_session = open_session(&net).await.map_err(|e| e.to_string())?;
+    let (tracker_stop, tracker_stop_rx) = watch::channel(false);
+    let ticks = Arc::new(AtomicU64::new(0));
+    let tracker = {
+        let (keys, scene, ticks) = (plant.keys.clone(), plant.scene.clone(), ticks.clone());
+        tokio::spawn(async move {
+            let options = TrackerOptions {
+                wait_for_subscriber: Some(COME_UP),
+                ..TrackerOptions::default()
+            };
+            let mut on_tick = move |_: &v1::ObstacleUpdate| {
+                ticks.fetch_add(1, Ordering::Relaxed);
+            };
+            let r = stream_tracker(
+                &tracker_session,
+                &keys,
+                &scene,
+                &options,
+                tracker_stop_rx,
+                &mut on_tick,
+            )
+            .await;
+            let _ = tracker_session.close().await;
+            r
+        })
+    };
+    let deadline = Instant::now() + COME_UP;
+    while ticks.load(Ordering::Relaxed) < 5 {
+        if tracker.is_finished() || Instant::now() >= deadline {
+            return Err(match tracker.await {
+                Ok(Err(e)) => format!("tracker: {e}"),
+                _ => "the tracker did not start".into(),
+            });
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+
+    let op_session = open_session(&net).await.map_err(|e| e.to_string())?;
+    let (op_stop, op_stop_rx) = watch::channel(false);
+    let mut source =
+        ScriptSource::new(&settings.script()).map_err(|e| format!("operator script: {e}"))?;
+    let operator = {
+        let keys = plant.keys.clone();
+        tokio::spawn(async move {
+            let options = StreamOptions {
+                operator_id: "op1".into(),
+                wait_for_subscriber: Some(COME_UP),
+            };
+            let mut on_sample = |_: &v1::JoystickSample, _: String| {};
+            let r = stream_commands(
+                &op_session,
+                &keys,
+                &options,
+                &mut source,
+                op_stop_rx,
+                &mut on_sample,
+            )
+            .await;
+            let _ = op_session.close().await;
+            r
+        })
+    };
+
+    let mut line = progress::Progress::new(settings.progress, settings.duration_s);
+    let began = Instant::now();
+    let ctrl_c = tokio::signal::ctrl_c();
+    tokio::pin!(ctrl_c);
+    let mut interrupted = false;
+    while !operator.is_finished() {
+        tokio::select! {
+            _ = tokio::time::sleep(line.period()) => {}
+            _ = &mut ctrl_c, if !interrupted => {
+                interrupted = true;
+                let _ = op_stop.send(true);
+            }
+        }
+        if let Some(status) = node.latest_status() {
+            line.update(began.elapsed().as_secs_f64(), &status);
+        }
+        if bridge.is_finished() {
+            let _ = op_stop.send(true);
+        }
+    }
+    line.finish();
+    let stream = match operator.await {
+        Ok(Ok(r)) => r,
+        Ok(Err(e)) => return Err(format!("operator: {e}")),
+        Err(e) => return Err(format!("operator task: {e}")),
+    };
+    if interrupted {
+        eprintln!("interrupted: stopping cleanly");
+    }
+
+    // The operator is gone: the service holds; wait for the plan's start to come to rest.
+    let mut last: Option<[f64; 2]> = None;
+    let mut still = 0;
+    let settle = wait_for(
+        node,
+        bridge,
+        SETTLE,
+        "the robot did not come to rest",
+        |s| {
+            let held = s.mode == v1::Mode::Hold as i32;
+            let p = s.board_position.map(|p| [p.x, p.y]);
+            let rest =
+                matches!((last, p), (Some(a), Some(b)) if (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6);
+            last = p;
+            still = if held && rest { still + 1 } else { 0 };
+            still >= 25
+        },
+    )
+    .await;
+    if let Err(e) = settle {
+        tracing::warn!("{e}");
+    }
+    // A little longer, so that the recording holds the arm at rest.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let _ = tracker_stop.send(true);
+    let tracker_ticks = match tracker.await {
+        Ok(Ok(r)) => r.ticks,
+        Ok(Err(e)) => return Err(format!("tracker: {e}")),
+        Err(e) => return Err(format!("tracker task: {e}")),
+    };
+    Ok(Session {
+        stream,
+        tracker_ticks,
+    })
+}

@@ -1,0 +1,104 @@
+//! `service demo` end to end, shortened: the service, the robot bridge against the simulated
+//! LWR, the tracker and the scripted novice (the wave part only) over zenoh on loopback, then
+//! the report read back. The run takes about 13 s of wall time.
+
+use std::collections::BTreeSet;
+
+use proto::keys::{RobotKeys, Stream};
+use service::demo::{DemoSettings, ProgressMode, METRICS_FILE, RECORDING_FILE, REPORT_FILE};
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
+    let out = std::env::temp_dir().join(format!("skillctl-demo-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let settings = DemoSettings {
+        out: out.clone(),
+        duration_s: 11.0,
+        progress: ProgressMode::Off,
+        ..DemoSettings::default()
+    };
+    let report = service::demo::run(&settings).await.expect("the demo runs");
+    println!("{}", report.summary);
+
+    for name in [
+        RECORDING_FILE,
+        REPORT_FILE,
+        METRICS_FILE,
+        "trajectory.svg",
+        "posterior.svg",
+        "timing.svg",
+    ] {
+        let path = out.join(name);
+        let len = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{} is missing or empty", path.display());
+    }
+    let html = std::fs::read_to_string(out.join(REPORT_FILE)).unwrap();
+    assert_eq!(html.matches("<svg").count(), 3, "three inline figures");
+
+    // metrics.json parses and says what the run did.
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(METRICS_FILE)).unwrap()).unwrap();
+    println!("{}", serde_json::to_string_pretty(&m).unwrap());
+    let num = |k: &str| m[k].as_f64().unwrap_or_else(|| panic!("{k} in {m}"));
+    assert!(num("duration_s") >= 10.5, "{m}");
+    assert!(num("plans_published") > 100.0, "{m}");
+    // The bridge takes (nearly) every plan: at most the few in flight at its start and stop.
+    assert!(
+        num("plans_received_by_bridge") > 0.9 * num("plans_published"),
+        "{m}"
+    );
+    assert_eq!(num("plans_rejected_by_bridge"), 0.0, "{m}");
+    assert_eq!(num("rejected_inputs_total"), 0.0, "{m}");
+    assert!(
+        m["mode_shares"]["shared"].as_f64().unwrap_or(0.0) > 0.5,
+        "shared control reached: {m}"
+    );
+    assert_eq!(m["switch_at_s"], serde_json::Value::Null, "wave only: {m}");
+    let v = &m["violations"];
+    assert!(v["samples"].as_u64().unwrap() > 500, "{v}");
+    // The executed trajectory keeps to the board and the edge's margin whenever the FRI link
+    // works. (On a loaded machine the simulated controller may fall back to monitor mode for a
+    // missed answer: it then holds the arm still for about a second and the edge may move over
+    // it; those cycles are counted apart. The hold after the operator stops is reported too.)
+    assert_eq!(
+        v["violating_cycles_outside_fallbacks"], 0,
+        "executed trajectory: {v}"
+    );
+    println!(
+        "violating cycles: {} in the session, {} after it; {} FRI fallbacks",
+        v["violating_cycles_session"],
+        v["violating_cycles_after_session"],
+        m["bridge"]["fallbacks_to_monitor"]
+    );
+    assert!(
+        v["min_edge_clearance_m"].as_f64().unwrap() >= v["edge_margin_m"].as_f64().unwrap(),
+        "{v}"
+    );
+    assert!(num("cycle_us_p50") > 0.0, "{m}");
+    assert!(m["plan_latency"]["p50_ms"].as_f64().unwrap() > 0.0, "{m}");
+    assert_eq!(m["robot_stopped_at_end"], true, "{m}");
+    assert_eq!(m["bridge"]["left_command_mode"], true, "{m}");
+    assert_eq!(m["final_mode"], "hold", "{m}");
+
+    // The recording opens with every stream of the session, protobuf schemas embedded.
+    let bytes = std::fs::read(out.join(RECORDING_FILE)).unwrap();
+    let mut topics = BTreeSet::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let message = message.expect("a readable MCAP");
+        let schema = message.channel.schema.as_ref().expect("a schema");
+        assert_eq!(schema.encoding, "protobuf");
+        topics.insert(message.channel.topic.clone());
+    }
+    let keys = RobotKeys::new("lwr").unwrap();
+    for stream in [
+        Stream::Joystick,
+        Stream::Obstacles,
+        Stream::BoardPose,
+        Stream::JointPlan,
+        Stream::JointState,
+        Stream::Status,
+    ] {
+        assert!(topics.contains(&keys.stream(stream)), "{topics:?}");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
