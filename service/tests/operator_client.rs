@@ -1,6 +1,6 @@
 //! The operator client against the real service over zenoh on loopback: a scripted novice's
 //! samples take the service from hold through the warm-up into shared control, and none of
-//! them is rejected.
+//! them is rejected. (Moved from operator-client/tests, which no longer depends on the service.)
 
 use std::time::Duration;
 

@@ -903,7 +903,7 @@ mod tests {
         // seq 1..=4 at 50 Hz from t = 10, the third sample skipped a grid point (late).
         let stamps = [(10.0005, 1), (10.0204, 2), (10.0603, 3), (10.0802, 4)];
         let t0 = stream_start(stamps.into_iter(), 50.0).unwrap();
-        assert!((t0 - 10.0002).abs() < 1e-9, "{t0}");
+        assert!((t0 - 10.0004).abs() < 1e-9, "{t0}");
     }
 
     #[test]

@@ -1,5 +1,6 @@
-//! Replay reads the service's MCAP recordings (written here by the service's own recorder):
-//! the joystick channel of one robot and one sender, timed by the operator's stamps.
+//! The operator client's replay reads the service's MCAP recordings (written here by the
+//! service's own recorder): the joystick channel of one robot and one sender, timed by the
+//! operator's stamps. (Moved from operator-client/tests, which no longer depends on the service.)
 
 use operator_client::replay::{load_file, load_mcap, McapSelection};
 use proto::keys::{RobotKeys, Stream};
