@@ -92,6 +92,10 @@ pub struct InputLimits {
     pub max_past_s: f64,
     /// Once a tracker has been seen, board pose or obstacles older than this hold the robot (s).
     pub tracker_timeout_s: f64,
+    /// The operator lease: an operator in control keeps it while its liveliness token lives and
+    /// it is silent for no longer than this (s); past `mpc.stale_after` the robot already holds,
+    /// past this another operator may take over. At least `mpc.stale_after`.
+    pub lease_timeout_s: f64,
     /// Capacity of each input queue between the network and the loop (messages).
     pub queue_capacity: usize,
     /// Most obstacles in one update.
@@ -147,6 +151,7 @@ impl Default for InputLimits {
             max_future_s: 0.1,
             max_past_s: 1.0,
             tracker_timeout_s: 0.5,
+            lease_timeout_s: 3.0,
             queue_capacity: 1024,
             max_obstacles: 64,
             echo_window: 64,
@@ -252,7 +257,17 @@ impl ServiceConfig {
             .validate()
             .map_err(|e| field_error(&core_field("ik", &e.to_string(), None), e))?;
         self.board.validate()?;
-        self.limits.validate()
+        self.limits.validate()?;
+        if self.limits.lease_timeout_s < self.mpc.stale_after {
+            return Err(field_error(
+                "limits.lease_timeout_s",
+                format!(
+                    "must be at least mpc.stale_after ({} s), got {}",
+                    self.mpc.stale_after, self.limits.lease_timeout_s
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// The configured skills, in order.
@@ -343,6 +358,7 @@ impl InputLimits {
             ("limits.max_future_s", self.max_future_s),
             ("limits.max_past_s", self.max_past_s),
             ("limits.tracker_timeout_s", self.tracker_timeout_s),
+            ("limits.lease_timeout_s", self.lease_timeout_s),
             ("limits.max_echo_rtt_s", self.max_echo_rtt_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
@@ -547,6 +563,10 @@ mod tests {
         );
         assert_eq!(field_of("[ik]\ndampng = 0.1"), "ik.dampng");
         assert_eq!(field_of("[mpc]\nstale_after = -1.0"), "mpc.stale_after");
+        assert_eq!(
+            field_of("[limits]\nlease_timeout_s = 0.1"),
+            "limits.lease_timeout_s"
+        );
         assert_eq!(field_of("[mpc]\nassist = \"direct\""), "mpc.assist");
         assert_eq!(field_of("skills = [\"wave\", \"spiral\"]"), "skills");
         assert_eq!(field_of("skills = []"), "skills");

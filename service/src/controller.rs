@@ -30,9 +30,12 @@
 //! stamps the headers. Holds: no/stale joystick input or deadman released (the core decides from
 //! the sample ages and flags), and — once a tracker has been seen — stale board pose or
 //! obstacles (`limits.tracker_timeout_s`). Until a tracker reports, the configured board pose and
-//! bounds serve.
+//! bounds serve. One operator holds control at a time, under a lease (see [`lease`]): the shell
+//! reports liveliness with [`Controller::operator_joined`] / [`Controller::operator_left`] and
+//! publishes [`Controller::take_notices`], the refusals that tell a sender why.
 
 mod inputs;
+pub mod lease;
 mod status;
 #[cfg(test)]
 mod tests;
@@ -58,6 +61,8 @@ use inputs::{
     obstacle_set, ReceiptClock, SentStamps, SequenceTracker,
 };
 pub use inputs::{intersect, ObstacleSet};
+pub use lease::RefusalNotice;
+use lease::{sender_of, Departures, Notices};
 pub use status::status_json;
 
 /// Sender id of the service in every header.
@@ -147,7 +152,10 @@ pub struct Controller {
     planner: JointPlanner,
     default_frame: BoardFrame,
     skill_names: Vec<String>,
+    /// The lease holder (its lease may have timed out: see [`Controller::operator_in_control`]).
     operator: Option<Operator>,
+    departures: Departures,
+    notices: Notices,
     joystick_seq: SequenceTracker,
     tracker: Tracker,
     robot: Robot,
@@ -191,6 +199,8 @@ impl Controller {
             default_frame,
             skill_names,
             operator: None,
+            departures: Departures::default(),
+            notices: Notices::default(),
             joystick_seq: SequenceTracker::new(restart),
             tracker: Tracker {
                 pose_seq: SequenceTracker::new(restart),
@@ -259,9 +269,50 @@ impl Controller {
             Err(why) => {
                 let reason = format!("{}/{why}", stream.chunk());
                 self.count_rejection(&reason, 1);
+                let detail = match (why, &self.operator) {
+                    ("not_in_control", Some(op)) => format!("held by {}", op.id),
+                    _ => String::new(),
+                };
+                self.notices.offer(RefusalNotice {
+                    stream,
+                    reason: reason.clone(),
+                    sender: sender_of(stream, payload),
+                    detail,
+                    received_s: received,
+                });
                 Verdict::Rejected { reason }
             }
         }
+    }
+
+    /// The liveliness token of operator `id` appeared: its samples are welcome again.
+    pub fn operator_joined(&mut self, id: &str) {
+        self.departures.joined(id);
+    }
+
+    /// The liveliness token of operator `id` went away at `now`: if it holds the lease, the lease
+    /// ends at once (returns true); its samples are refused for `limits.lease_timeout_s` unless
+    /// it comes back.
+    pub fn operator_left(&mut self, id: &str, now: f64) -> bool {
+        self.departures.left(id, now);
+        let held = self.operator.as_ref().is_some_and(|op| op.id == id);
+        if held {
+            self.operator = None;
+        }
+        held
+    }
+
+    /// Who holds the lease at `now`, if anyone.
+    pub fn operator_in_control(&self, now: f64) -> Option<&str> {
+        self.operator
+            .as_ref()
+            .filter(|op| now - op.last_received <= self.cfg.limits.lease_timeout_s)
+            .map(|op| op.id.as_str())
+    }
+
+    /// The refusals to publish since the last call (rate-limited, see [`lease`]).
+    pub fn take_notices(&mut self) -> Vec<RefusalNotice> {
+        self.notices.take()
     }
 
     fn joystick(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
@@ -270,10 +321,14 @@ impl Controller {
         let stick = check_stick(&msg, self.cfg.limits.max_speed)?;
         self.joystick_seq.check(h.sender, h.seq, received)?;
         let stale_after = self.cfg.mpc.stale_after;
+        let lease_timeout = self.cfg.limits.lease_timeout_s;
+        if self.departures.refuses(h.sender, received, lease_timeout) {
+            return Err("operator_left");
+        }
         let takes_over = match &self.operator {
             None => true,
             Some(op) if op.id == h.sender => false,
-            Some(op) if received - op.last_received > stale_after => true,
+            Some(op) if received - op.last_received > lease_timeout => true,
             Some(_) => return Err("not_in_control"),
         };
         if takes_over {
@@ -541,10 +596,8 @@ impl Controller {
             + self.period;
         let lead_exceeds = lead > self.cfg.mpc.optimization.horizon;
         let in_control = self
-            .operator
-            .as_ref()
-            .filter(|op| now - op.last_received <= self.cfg.mpc.stale_after)
-            .map(|op| op.id.clone())
+            .operator_in_control(now)
+            .map(str::to_owned)
             .unwrap_or_default();
 
         let stamp = clock();

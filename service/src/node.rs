@@ -7,10 +7,15 @@
 //! queue per input stream (a full queue drops the payload and counts it; the payload still goes
 //! to the recording as a `RejectedInput`); the loop drains the queues, lets the controller
 //! decode, validate and take them in, steps it, and publishes the plan and the status with the
-//! control QoS. Nothing in the loop waits on the network.
+//! control QoS. Nothing in the loop waits on the network. Operators' liveliness tokens
+//! (`alive/operator-<id>`) come in the same way, through a liveliness subscriber and a queue, and
+//! are handed to the controller's lease ([`Controller::operator_joined`] / `operator_left`, with
+//! their receive time); the controller's refusal notices are published on the rejected key as
+//! `RejectedInput`s (no payload) so that a refused sender — a second operator — is told why.
 //!
 //! Contract: [`ServiceNode::start`] opens the session and declares everything (subscribers,
-//! publishers, liveliness token `alive/service`, the queryable on `query` answering
+//! publishers, liveliness token `alive/service`, the operators' liveliness subscriber, the
+//! queryable on `query` answering
 //! `{"config": …, "status": …}` as JSON) or fails with a message; [`ServiceNode::shutdown`]
 //! undeclares the inputs, lets the loop take in what is queued, stops it, closes the session and
 //! the recording (every input, accepted or refused, and every output is in it).
@@ -58,6 +63,22 @@ struct Shared {
     dropped: [AtomicU64; 4],
     /// The recorder, for payloads dropped in callbacks; taken at shutdown.
     recorder: Mutex<Option<mpsc::Sender<Record>>>,
+    /// Liveliness events dropped by a full queue.
+    liveliness_dropped: AtomicU64,
+}
+
+/// An operator's liveliness token appeared (`joined`) or went away, at `received` (our clock).
+struct Presence {
+    received: f64,
+    operator_id: String,
+    joined: bool,
+}
+
+/// The operator id of a liveliness key `.../alive/operator-<id>`, if it is one.
+fn operator_of(keys: &RobotKeys, key: &str) -> Option<String> {
+    key.strip_prefix(&keys.alive("operator-"))
+        .filter(|id| !id.is_empty())
+        .map(str::to_owned)
 }
 
 /// What a run did.
@@ -88,6 +109,7 @@ fn rejected_record(topic: &str, key: &str, reason: &str, payload: &[u8], receive
         reason: reason.to_owned(),
         payload: payload.to_vec(),
         received_s: received,
+        ..Default::default()
     };
     Record {
         topic: topic.to_owned(),
@@ -118,6 +140,7 @@ impl ServiceNode {
             status: Mutex::new(None),
             dropped: Default::default(),
             recorder: Mutex::new(recorder.as_ref().and_then(RecorderThread::sender)),
+            liveliness_dropped: AtomicU64::new(0),
         });
 
         let mut subscribers = Vec::new();
@@ -150,6 +173,29 @@ impl ServiceNode {
             subscribers.push(sub);
             queues.push((stream, rx));
         }
+
+        let (presence_tx, presence) = mpsc::sync_channel::<Presence>(cfg.limits.queue_capacity);
+        let (keys_cb, shared_cb) = (keys.clone(), shared.clone());
+        let presence_sub = session
+            .liveliness()
+            .declare_subscriber(keys.alive_any())
+            .history(true)
+            .callback(move |sample| {
+                let Some(operator_id) = operator_of(&keys_cb, sample.key_expr().as_str()) else {
+                    return;
+                };
+                let event = Presence {
+                    received: now_s(),
+                    operator_id,
+                    joined: sample.kind() == zenoh::sample::SampleKind::Put,
+                };
+                if presence_tx.try_send(event).is_err() {
+                    shared_cb.liveliness_dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .await
+            .map_err(|e| format!("cannot subscribe to liveliness {}: {e}", keys.alive_any()))?;
+        subscribers.push(presence_sub);
 
         let token = session
             .liveliness()
@@ -185,6 +231,7 @@ impl ServiceNode {
             session: session.clone(),
             runtime: tokio::runtime::Handle::current(),
             queues,
+            presence,
             shared: shared.clone(),
             recorder: recorder.as_ref().and_then(RecorderThread::sender),
             rate_hz: cfg.rate_hz,
@@ -276,6 +323,7 @@ struct LoopContext {
     session: zenoh::Session,
     runtime: tokio::runtime::Handle,
     queues: Vec<InputQueue>,
+    presence: Receiver<Presence>,
     shared: Arc<Shared>,
     recorder: Option<mpsc::Sender<Record>>,
     rate_hz: f64,
@@ -301,8 +349,44 @@ impl LoopContext {
         }
     }
 
+    /// Hands the operators' comings and goings to the lease (before their samples: a sample
+    /// queued behind a departure must not give the lease back).
+    fn drain_presence(&mut self) {
+        while let Ok(p) = self.presence.try_recv() {
+            if p.joined {
+                self.controller.operator_joined(&p.operator_id);
+                tracing::info!(operator = %p.operator_id, "operator present");
+            } else if self.controller.operator_left(&p.operator_id, p.received) {
+                tracing::info!(operator = %p.operator_id, "operator left: lease ended, holding");
+            } else {
+                tracing::info!(operator = %p.operator_id, "operator left");
+            }
+        }
+        let dropped = self.shared.liveliness_dropped.swap(0, Ordering::Relaxed);
+        self.controller
+            .count_rejection("liveliness/queue_full", dropped);
+    }
+
+    /// Publishes the controller's refusal notices on the rejected key.
+    fn publish_notices(&mut self, publisher: &zenoh::pubsub::Publisher<'_>) {
+        for n in self.controller.take_notices() {
+            let msg = v1::RejectedInput {
+                key: self.keys.stream(n.stream),
+                reason: n.reason,
+                payload: Vec::new(),
+                received_s: n.received_s,
+                sender: n.sender,
+                detail: n.detail,
+            };
+            if let Err(e) = publisher.put(msg.encode_to_vec()).wait() {
+                tracing::warn!("publishing a refusal: {e}");
+            }
+        }
+    }
+
     /// Takes in what is queued (at most one queue's capacity per stream and cycle).
     fn drain(&mut self, summary: &mut RunSummary) {
+        self.drain_presence();
         let rejected = rejected_topic(&self.keys);
         for q in 0..self.queues.len() {
             let stream = self.queues[q].0;
@@ -349,9 +433,10 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
     let publishers = ctx.runtime.block_on(async {
         let plan = control_publisher(&session, plan_key.clone()).await?;
         let status = control_publisher(&session, status_key.clone()).await?;
-        zenoh::Result::Ok((plan, status))
+        let rejected = session.declare_publisher(rejected_topic(&ctx.keys)).await?;
+        zenoh::Result::Ok((plan, status, rejected))
     });
-    let (plan_pub, status_pub) = match publishers {
+    let (plan_pub, status_pub, rejected_pub) = match publishers {
         Ok(p) => {
             let _ = ready.send(Ok(()));
             p
@@ -383,6 +468,7 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
             break;
         }
         ctx.drain(&mut summary);
+        ctx.publish_notices(&rejected_pub);
         let cycle = ctx.controller.step(now_s(), &now_s);
         let plan_bytes = cycle.plan.encode_to_vec();
         let status_bytes = cycle.status.encode_to_vec();
