@@ -16,8 +16,8 @@ use operator_client::replay::{load_file, McapSelection, ReplaySource};
 use operator_client::script::{ProfilePreset, ScriptConfig, ScriptSource};
 use operator_client::source::{CommandSource, KeyboardSource, RateSchedule, SharedSource};
 use operator_client::stream::{
-    monitor, open_session, stream_commands, stream_tracker, ClientError, StreamOptions,
-    TrackerOptions,
+    monitor, open_session, stream_commands, stream_tracker, watch_refusals, ClientError,
+    StreamOptions, TrackerOptions,
 };
 use operator_client::tracker::{EdgeReport, TrackerScene};
 use operator_client::ui;
@@ -227,6 +227,13 @@ async fn run_operator(
     let session = open_session(&net_config(common)).await?;
     let view = Arc::new(Mutex::new(ViewModel::new(keys.robot_id(), &operator_id)));
     let _monitor = monitor(&session, &keys, view.clone()).await?;
+    let view_refused = view.clone();
+    let _refusals = watch_refusals(&session, &keys, &operator_id, move |r| {
+        if let Ok(mut vm) = view_refused.lock() {
+            vm.on_refusal(r, proto::net::now_s());
+        }
+    })
+    .await?;
     let (stop_tx, stop_rx) = watch::channel(false);
     let done = Arc::new(AtomicBool::new(false));
     let ui_task = if live {

@@ -226,6 +226,12 @@ fn render_panel(frame: &mut Frame, area: Rect, vm: &ViewModel, now_s: f64) {
             if !s.operator_in_control.is_empty() {
                 lines.push(Line::from(format!("in control: {}", s.operator_in_control)));
             }
+            if let Some(r) = vm.recent_refusal(now_s) {
+                lines.push(Line::from(Span::styled(
+                    r.to_string(),
+                    Style::default().fg(Color::Red),
+                )));
+            }
             for (name, p) in &s.posterior {
                 lines.push(Line::from(format!("{name:<8} {} {p:.2}", bar(*p))));
             }

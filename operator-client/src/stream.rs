@@ -8,7 +8,11 @@
 //! `ControllerStatus` received (`status_echo`: its stamp, its seq, our receive time), for the
 //! service's clock estimate. The tracker's `BoardPose` and `ObstacleUpdate` also use the control
 //! QoS: each message carries the full state, so a dropped one is replaced by the next. Each
-//! node holds a liveliness token (`alive/operator-<id>`, `alive/<tracker id>`) while it streams.
+//! node holds a liveliness token (`alive/operator-<id>`, `alive/<tracker id>`) while it streams:
+//! the service's operator lease ends at once when the operator's token goes away.
+//! [`watch_refusals`] listens to the service's refusal notices (`RejectedInput` on the rejected
+//! key) and hands on those addressed to this operator — e.g. `joystick/not_in_control`,
+//! `held by op-1` when another operator holds the lease.
 //!
 //! Contract: streams stop when the source ends, when `stop` turns true or its sender is dropped,
 //! or on the first zenoh error (returned, with the key). Incoming messages are decoded and
@@ -17,11 +21,11 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use proto::keys::{RobotKeys, Stream};
+use proto::keys::{RobotKeys, Stream, ROOT};
 use proto::net::{control_publisher, now_s, NetConfig};
 use proto::v1::{
     BoardPose, ClockEcho, ControllerStatus, Header, JointPlan, JointState, JoystickSample,
-    ObstacleUpdate, Vec2,
+    ObstacleUpdate, RejectedInput, Vec2,
 };
 use proto::Message;
 use tokio::sync::watch;
@@ -264,6 +268,75 @@ pub async fn stream_commands(
     }
     report.elapsed_s = start.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Key of the service's refusal notices (`skillctl/<robot>/rejected`). The same spelling as
+/// `service::node::rejected_topic`, until `proto::keys` has it.
+pub fn rejected_key(keys: &RobotKeys) -> String {
+    format!("{ROOT}/{}/rejected", keys.robot_id())
+}
+
+/// A refusal of one of our messages, as the service explained it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Refusal {
+    /// Key the refused message arrived on.
+    pub key: String,
+    /// `<stream>/<why>`, e.g. `joystick/not_in_control`.
+    pub reason: String,
+    /// e.g. `held by op-1`, or "".
+    pub detail: String,
+    /// Service clock at receipt (s).
+    pub received_s: f64,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "refused by the service: {}", self.reason)?;
+        if !self.detail.is_empty() {
+            write!(f, " ({})", self.detail)?;
+        }
+        Ok(())
+    }
+}
+
+/// The refusal notice in `payload` if it decodes and concerns `sender`.
+pub fn refusal_for(payload: &[u8], sender: &str) -> Option<Refusal> {
+    let n = RejectedInput::decode(payload).ok()?;
+    (n.sender == sender).then(|| Refusal {
+        key: n.key,
+        reason: n.reason,
+        detail: n.detail,
+        received_s: n.received_s,
+    })
+}
+
+/// The subscription of [`watch_refusals`]; dropping it unsubscribes.
+pub struct RefusalWatch {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+/// Calls `on_refusal` (from zenoh's callback: keep it short) for every refusal notice the
+/// service publishes about `operator_id`'s messages.
+pub async fn watch_refusals(
+    session: &zenoh::Session,
+    keys: &RobotKeys,
+    operator_id: &str,
+    on_refusal: impl Fn(Refusal) + Send + Sync + 'static,
+) -> Result<RefusalWatch, ClientError> {
+    let key = rejected_key(keys);
+    let id = operator_id.to_owned();
+    let subscriber = session
+        .declare_subscriber(&key)
+        .callback(move |sample| {
+            if let Some(r) = refusal_for(&sample.payload().to_bytes(), &id) {
+                on_refusal(r);
+            }
+        })
+        .await
+        .map_err(zerr("subscriber", &key))?;
+    Ok(RefusalWatch {
+        _subscriber: subscriber,
+    })
 }
 
 /// How the stand-in tracker runs.

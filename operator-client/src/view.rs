@@ -90,6 +90,8 @@ pub struct ViewModel {
     pub received: [u64; 5],
     /// Messages ignored as malformed.
     pub ignored: u64,
+    /// The newest refusal of our samples by the service and when it arrived (client clock).
+    pub refused: Option<(crate::stream::Refusal, f64)>,
     /// Receive time (client clock) of the newest status.
     pub last_status_rx_s: Option<f64>,
 }
@@ -132,6 +134,7 @@ impl ViewModel {
             command: CommandView::default(),
             received: [0; 5],
             ignored: 0,
+            refused: None,
             last_status_rx_s: None,
         }
     }
@@ -335,9 +338,29 @@ impl ViewModel {
             }
             _ => line.push_str(" | no status from the service yet"),
         }
+        if let Some(r) = self.recent_refusal(now_s) {
+            line.push_str(&format!(" | {r}"));
+        }
         line
     }
+
+    /// A refusal notice about our samples arrived at `rx_s` (client clock).
+    pub fn on_refusal(&mut self, r: crate::stream::Refusal, rx_s: f64) {
+        self.refused = Some((r, rx_s));
+    }
+
+    /// The newest refusal if it arrived within [`REFUSAL_SHOWN_S`] of `now_s`.
+    pub fn recent_refusal(&self, now_s: f64) -> Option<&crate::stream::Refusal> {
+        self.refused
+            .as_ref()
+            .filter(|(_, at)| now_s - at <= REFUSAL_SHOWN_S)
+            .map(|(r, _)| r)
+    }
 }
+
+/// How long a refusal stays on screen after its last notice (s); the service repeats notices
+/// at most every 0.5 s while the refusals go on.
+pub const REFUSAL_SHOWN_S: f64 = 2.0;
 
 #[cfg(test)]
 mod tests {
