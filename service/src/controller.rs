@@ -285,36 +285,6 @@ impl Controller {
         }
     }
 
-    /// The liveliness token of operator `id` appeared: its samples are welcome again.
-    pub fn operator_joined(&mut self, id: &str) {
-        self.departures.joined(id);
-    }
-
-    /// The liveliness token of operator `id` went away at `now`: if it holds the lease, the lease
-    /// ends at once (returns true); its samples are refused for `limits.lease_timeout_s` unless
-    /// it comes back.
-    pub fn operator_left(&mut self, id: &str, now: f64) -> bool {
-        self.departures.left(id, now);
-        let held = self.operator.as_ref().is_some_and(|op| op.id == id);
-        if held {
-            self.operator = None;
-        }
-        held
-    }
-
-    /// Who holds the lease at `now`, if anyone.
-    pub fn operator_in_control(&self, now: f64) -> Option<&str> {
-        self.operator
-            .as_ref()
-            .filter(|op| now - op.last_received <= self.cfg.limits.lease_timeout_s)
-            .map(|op| op.id.as_str())
-    }
-
-    /// The refusals to publish since the last call (rate-limited, see [`lease`]).
-    pub fn take_notices(&mut self) -> Vec<RefusalNotice> {
-        self.notices.take()
-    }
-
     fn joystick(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
         let msg = v1::JoystickSample::decode(payload).map_err(|_| "decode")?;
         let h = check_header(&msg.header)?;

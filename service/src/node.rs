@@ -313,6 +313,21 @@ impl ServiceNode {
     }
 }
 
+impl Drop for ServiceNode {
+    /// Dropped without [`ServiceNode::shutdown`] (a failing test, an early return): the loop is
+    /// stopped first, since the recording's writer waits for every sender to go (it would wait
+    /// forever for the loop's).
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::SeqCst);
+        if let Ok(mut rec) = self.shared.recorder.lock() {
+            rec.take();
+        }
+        if let Some(h) = self.loop_thread.take() {
+            let _ = h.join();
+        }
+    }
+}
+
 /// An input stream's queue end: `(receive time, payload)`.
 type InputQueue = (Stream, Receiver<(f64, Vec<u8>)>);
 

@@ -111,11 +111,7 @@ fn make_certs(dir: &Path) {
     std::fs::create_dir_all(&rogue_dir).unwrap();
     let (_, rogue_ca) = new_ca("skillctl test CA");
     issue(&rogue_dir, &rogue_ca, "operator-alice");
-    std::fs::rename(
-        rogue_dir.join("operator-alice.pem"),
-        dir.join("eve.pem"),
-    )
-    .unwrap();
+    std::fs::rename(rogue_dir.join("operator-alice.pem"), dir.join("eve.pem")).unwrap();
     std::fs::rename(
         rogue_dir.join("operator-alice-key.pem"),
         dir.join("eve-key.pem"),
@@ -231,6 +227,16 @@ impl Intruder {
     }
 }
 
+impl Drop for Intruder {
+    /// A failing test must not leave it streaming (and the test hanging).
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// Plans received on `session`, counted by `Header.sender`.
 type PlanCounts = Arc<Mutex<BTreeMap<String, u64>>>;
 
@@ -266,7 +272,11 @@ fn recorded_joystick_senders(recording: &[u8]) -> (BTreeMap<String, u64>, BTreeM
             .map_or_else(|| "?".into(), |h| h.sender)
     };
     let mut accepted = BTreeMap::new();
-    for m in by_topic.get(&k.stream(Stream::Joystick)).into_iter().flatten() {
+    for m in by_topic
+        .get(&k.stream(Stream::Joystick))
+        .into_iter()
+        .flatten()
+    {
         *accepted.entry(sender(m)).or_default() += 1;
     }
     let mut refused = BTreeMap::new();
@@ -307,10 +317,12 @@ async fn only_the_authorised_operator_reaches_the_service_across_three_tls_sites
 
     // The control site: the service as a router behind TLS and access control, recording.
     let recording = dir.join("service.mcap");
-    let cfg = ServiceConfig {
-        net: net("router", &[&control], &[], Some(&service_file)),
-        ..ServiceConfig::default()
-    };
+    let toml = std::fs::read_to_string(deploy_dir().join("control-site/service.toml"))
+        .unwrap()
+        .replace("/etc/skillctl/control-site/service.json5", &service_file);
+    let mut cfg = ServiceConfig::from_toml(&toml).unwrap();
+    assert_eq!(cfg.net.mode, "router");
+    cfg.net.listen = vec![control.clone()];
     let node = ServiceNode::start(cfg, Some(recording.clone()))
         .await
         .unwrap();
@@ -354,7 +366,10 @@ async fn only_the_authorised_operator_reaches_the_service_across_three_tls_sites
             .await
             .expect("open returns");
         assert!(result.is_err(), "{what} opened a session");
-        refused_opens.push(format!("{what}: refused in {:.0} ms", start.elapsed().as_secs_f64() * 1e3));
+        refused_opens.push(format!(
+            "{what}: refused in {:.0} ms",
+            start.elapsed().as_secs_f64() * 1e3
+        ));
     }
 
     // The robot site: the bridge, a subscriber counting plans by sender, and a rogue node on
@@ -393,9 +408,18 @@ async fn only_the_authorised_operator_reaches_the_service_across_three_tls_sites
 
     // The intruders stream first: one arrival and they would hold the lease.
     let intruders = vec![
-        ("mallory@operator-site", Intruder::start(mallory_here.clone(), "mallory")),
-        ("mallory@control-site", Intruder::start(mallory_there.clone(), "mallory-direct")),
-        ("rogue@robot-cell", Intruder::start(rogue_session.clone(), "rogue")),
+        (
+            "mallory@operator-site",
+            Intruder::start(mallory_here.clone(), "mallory"),
+        ),
+        (
+            "mallory@control-site",
+            Intruder::start(mallory_there.clone(), "mallory-direct"),
+        ),
+        (
+            "rogue@robot-cell",
+            Intruder::start(rogue_session.clone(), "rogue"),
+        ),
     ];
     tokio::time::sleep(Duration::from_secs(1)).await;
     let before_alice = node.latest_status().unwrap();
@@ -459,20 +483,30 @@ async fn only_the_authorised_operator_reaches_the_service_across_three_tls_sites
     );
 
     // Alice reached shared control on her samples, nothing of hers refused.
-    assert!(shared > 50, "{shared} shared statuses of {}", statuses.len());
+    assert!(
+        shared > 50,
+        "{shared} shared statuses of {}",
+        statuses.len()
+    );
     assert!(accepted.get("op-1").copied().unwrap_or(0) * 10 >= alice_sent * 9);
     // No intruder sample arrived: none recorded, accepted or refused; nobody else in control;
     // no joystick refusal counted at all.
     assert_eq!(accepted.keys().collect::<Vec<_>>(), ["op-1"]);
     assert!(refused.is_empty(), "{refused:?}");
-    assert!(holders.keys().all(|h| h.is_empty() || h == "op-1"), "{holders:?}");
+    assert!(
+        holders.keys().all(|h| h.is_empty() || h == "op-1"),
+        "{holders:?}"
+    );
     assert!(
         !rejections(last).keys().any(|r| r.starts_with("joystick/")),
         "{:?}",
         last.rejections
     );
     // The bridge side received the service's plans only.
-    assert!(plans.get("service").copied().unwrap_or(0) > 100, "{plans:?}");
+    assert!(
+        plans.get("service").copied().unwrap_or(0) > 100,
+        "{plans:?}"
+    );
     assert_eq!(plans.keys().collect::<Vec<_>>(), ["service"], "{plans:?}");
     // The intruders did stream all along, and the rogue's samples were really sent.
     for (who, (samples, forged)) in &sent {
@@ -480,7 +514,13 @@ async fn only_the_authorised_operator_reaches_the_service_across_three_tls_sites
     }
     assert!(rogue_matches);
 
-    for s in [alice, mallory_here, mallory_there, rogue_session, bridge_session] {
+    for s in [
+        alice,
+        mallory_here,
+        mallory_there,
+        rogue_session,
+        bridge_session,
+    ] {
         let _ = s.close().await;
     }
     let _ = op_router.close().await;

@@ -25,6 +25,7 @@ use proto::v1;
 use proto::Message;
 
 use super::inputs::check_header;
+use super::Controller;
 
 /// Shortest interval between two notices of one sender and reason (s, receive time).
 pub const NOTICE_INTERVAL_S: f64 = 0.5;
@@ -34,6 +35,38 @@ pub const MAX_PENDING_NOTICES: usize = 64;
 const MAX_NOTICE_KEYS: usize = 256;
 /// Departed operators remembered.
 const MAX_DEPARTED: usize = 32;
+
+impl Controller {
+    /// The liveliness token of operator `id` appeared: its samples are welcome again.
+    pub fn operator_joined(&mut self, id: &str) {
+        self.departures.joined(id);
+    }
+
+    /// The liveliness token of operator `id` went away at `now`: if it holds the lease, the lease
+    /// ends at once (returns true); its samples are refused for `limits.lease_timeout_s` unless
+    /// it comes back.
+    pub fn operator_left(&mut self, id: &str, now: f64) -> bool {
+        self.departures.left(id, now);
+        let held = self.operator.as_ref().is_some_and(|op| op.id == id);
+        if held {
+            self.operator = None;
+        }
+        held
+    }
+
+    /// Who holds the lease at `now`, if anyone.
+    pub fn operator_in_control(&self, now: f64) -> Option<&str> {
+        self.operator
+            .as_ref()
+            .filter(|op| now - op.last_received <= self.cfg.limits.lease_timeout_s)
+            .map(|op| op.id.as_str())
+    }
+
+    /// The refusals to publish since the last call (rate-limited: see the module docs).
+    pub fn take_notices(&mut self) -> Vec<RefusalNotice> {
+        self.notices.take()
+    }
+}
 
 /// A refusal to tell its sender about (published as a `RejectedInput` without payload).
 #[derive(Clone, Debug, PartialEq)]
@@ -147,7 +180,7 @@ pub fn sender_of(stream: Stream, payload: &[u8]) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{Controller, Verdict};
+    use super::super::Verdict;
     use super::*;
     use crate::config::ServiceConfig;
 

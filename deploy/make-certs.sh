@@ -1,0 +1,44 @@
+#!/bin/sh
+# A CA and the certificates of deploy/'s three-site layout, with openssl (EC P-256, PKCS#8 keys,
+# each certificate good for both ends of a link: serverAuth + clientAuth).
+#
+#   deploy/make-certs.sh OUT_DIR
+#
+# Host names (the subjectAltName that verify_name_on_connect checks) and the operator's
+# identity come from the environment:
+#   CONTROL_HOST          control site's router (the service)   [control.example.net]
+#   OPERATOR_ROUTER_HOST  operator site's router                 [operator-router.example.net]
+#   OPERATOR              the authorised operator's common name  [operator-alice]
+#   DAYS                  validity of the site/operator certificates [365]
+# The common names (control-site, operator-site, robot-site, $OPERATOR) are the identities the
+# access-control rules of the JSON5 files name. Keep ca-key.pem offline; copy to each machine
+# only ca.pem and its own certificate and key.
+set -eu
+out=${1:?usage: make-certs.sh OUT_DIR}
+CONTROL_HOST=${CONTROL_HOST:-control.example.net}
+OPERATOR_ROUTER_HOST=${OPERATOR_ROUTER_HOST:-operator-router.example.net}
+OPERATOR=${OPERATOR:-operator-alice}
+DAYS=${DAYS:-365}
+mkdir -p "$out"
+cd "$out"
+ec="-newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes"
+# shellcheck disable=SC2086
+openssl req -x509 $ec -keyout ca-key.pem -out ca.pem -days 3650 -subj "/CN=skillctl CA" \
+  -addext "basicConstraints=critical,CA:TRUE" -addext "keyUsage=critical,keyCertSign,cRLSign" \
+  2>/dev/null
+leaf() {
+  cn=$1
+  san=$2
+  # shellcheck disable=SC2086
+  openssl req $ec -keyout "$cn-key.pem" -out "$cn.csr" -subj "/CN=$cn" 2>/dev/null
+  printf 'basicConstraints=CA:FALSE\nkeyUsage=critical,digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\nsubjectAltName=%s\n' \
+    "$san" >"$cn.ext"
+  openssl x509 -req -in "$cn.csr" -CA ca.pem -CAkey ca-key.pem -CAcreateserial \
+    -out "$cn.pem" -days "$DAYS" -extfile "$cn.ext" 2>/dev/null
+  rm -f "$cn.csr" "$cn.ext"
+  echo "$out/$cn.pem"
+}
+leaf control-site "DNS:$CONTROL_HOST"
+leaf operator-site "DNS:$OPERATOR_ROUTER_HOST"
+leaf robot-site "DNS:robot-site"
+leaf "$OPERATOR" "DNS:$OPERATOR"
