@@ -20,6 +20,7 @@
 //! undeclares the inputs, lets the loop take in what is queued, stops it, closes the session and
 //! the recording (every input, accepted or refused, and every output is in it).
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
@@ -232,6 +233,7 @@ impl ServiceNode {
             runtime: tokio::runtime::Handle::current(),
             queues,
             presence,
+            pending_presence: VecDeque::new(),
             shared: shared.clone(),
             recorder: recorder.as_ref().and_then(RecorderThread::sender),
             rate_hz: cfg.rate_hz,
@@ -339,6 +341,8 @@ struct LoopContext {
     runtime: tokio::runtime::Handle,
     queues: Vec<InputQueue>,
     presence: Receiver<Presence>,
+    /// Presence events taken from the queue, not yet applied (see [`LoopContext::apply_presence`]).
+    pending_presence: VecDeque<Presence>,
     shared: Arc<Shared>,
     recorder: Option<mpsc::Sender<Record>>,
     rate_hz: f64,
@@ -364,10 +368,15 @@ impl LoopContext {
         }
     }
 
-    /// Hands the operators' comings and goings to the lease (before their samples: a sample
-    /// queued behind a departure must not give the lease back).
-    fn drain_presence(&mut self) {
-        while let Ok(p) = self.presence.try_recv() {
+    /// Hands the operators' comings and goings received up to `until` to the lease, in order of
+    /// receipt: a sample received before its operator's token went is taken in as the operator's
+    /// last one, a sample received after is refused (it must not give the lease back).
+    fn apply_presence(&mut self, until: f64) {
+        while let Some(p) = self.pending_presence.front() {
+            if p.received > until {
+                break;
+            }
+            let p = self.pending_presence.pop_front().expect("front exists");
             if p.joined {
                 self.controller.operator_joined(&p.operator_id);
                 tracing::info!(operator = %p.operator_id, "operator present");
@@ -377,9 +386,6 @@ impl LoopContext {
                 tracing::info!(operator = %p.operator_id, "operator left");
             }
         }
-        let dropped = self.shared.liveliness_dropped.swap(0, Ordering::Relaxed);
-        self.controller
-            .count_rejection("liveliness/queue_full", dropped);
     }
 
     /// Publishes the controller's refusal notices on the rejected key.
@@ -401,13 +407,19 @@ impl LoopContext {
 
     /// Takes in what is queued (at most one queue's capacity per stream and cycle).
     fn drain(&mut self, summary: &mut RunSummary) {
-        self.drain_presence();
+        while let Ok(p) = self.presence.try_recv() {
+            self.pending_presence.push_back(p);
+        }
+        let dropped = self.shared.liveliness_dropped.swap(0, Ordering::Relaxed);
+        self.controller
+            .count_rejection("liveliness/queue_full", dropped);
         let rejected = rejected_topic(&self.keys);
         for q in 0..self.queues.len() {
             let stream = self.queues[q].0;
             let key = self.keys.stream(stream);
             let mut taken = 0;
             while let Ok((received, payload)) = self.queues[q].1.try_recv() {
+                self.apply_presence(received);
                 match self.controller.ingest(stream, &payload, received) {
                     Verdict::Accepted { stamp_s } => {
                         summary.inputs_accepted += 1;
@@ -438,6 +450,7 @@ impl LoopContext {
             self.controller
                 .count_rejection(&format!("{}/queue_full", stream.chunk()), dropped);
         }
+        self.apply_presence(f64::INFINITY);
     }
 }
 
