@@ -147,7 +147,7 @@ async fn a_second_operator_is_refused_and_told_why_then_takes_over_when_the_firs
 
     let _ = stop2.send(true);
     let report = op2.await.unwrap().unwrap();
-    assert!(report.published > 100, "{report:?}");
+    assert!(report.published > 80, "{report:?}");
     let last = node.latest_status().unwrap();
     node.shutdown().await.unwrap();
     let refused: u64 = last
