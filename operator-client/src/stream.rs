@@ -8,7 +8,11 @@
 //! `ControllerStatus` received (`status_echo`: its stamp, its seq, our receive time), for the
 //! service's clock estimate. The tracker's `BoardPose` and `ObstacleUpdate` also use the control
 //! QoS: each message carries the full state, so a dropped one is replaced by the next. Each
-//! node holds a liveliness token (`alive/operator-<id>`, `alive/<tracker id>`) while it streams.
+//! node holds a liveliness token (`alive/operator-<id>`, `alive/<tracker id>`) while it streams:
+//! the service's operator lease ends at once when the operator's token goes away.
+//! [`watch_refusals`] listens to the service's refusal notices (`RejectedInput` on the rejected
+//! key) and hands on those addressed to this operator — e.g. `joystick/not_in_control`,
+//! `held by op-1` when another operator holds the lease.
 //!
 //! Contract: streams stop when the source ends, when `stop` turns true or its sender is dropped,
 //! or on the first zenoh error (returned, with the key). Incoming messages are decoded and
@@ -21,7 +25,7 @@ use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, now_s, NetConfig};
 use proto::v1::{
     BoardPose, ClockEcho, ControllerStatus, Header, JointPlan, JointState, JoystickSample,
-    ObstacleUpdate, Vec2,
+    ObstacleUpdate, RejectedInput, Vec2,
 };
 use proto::Message;
 use tokio::sync::watch;
@@ -212,7 +216,7 @@ pub async fn stream_commands(
         })
         .await
         .map_err(zerr("status subscriber", &status_key))?;
-    let alive_key = keys.alive(&format!("operator-{}", options.operator_id));
+    let alive_key = keys.operator_alive(&options.operator_id);
     let _token = session
         .liveliness()
         .declare_token(&alive_key)
@@ -264,6 +268,69 @@ pub async fn stream_commands(
     }
     report.elapsed_s = start.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// A refusal of one of our messages, as the service explained it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Refusal {
+    /// Key the refused message arrived on.
+    pub key: String,
+    /// `<stream>/<why>`, e.g. `joystick/not_in_control`.
+    pub reason: String,
+    /// e.g. `held by op-1`, or "".
+    pub detail: String,
+    /// Service clock at receipt (s).
+    pub received_s: f64,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "refused by the service: {}", self.reason)?;
+        if !self.detail.is_empty() {
+            write!(f, " ({})", self.detail)?;
+        }
+        Ok(())
+    }
+}
+
+/// The refusal notice in `payload` if it decodes and concerns `sender`.
+pub fn refusal_for(payload: &[u8], sender: &str) -> Option<Refusal> {
+    let n = RejectedInput::decode(payload).ok()?;
+    (n.origin_sender == sender).then_some(Refusal {
+        key: n.key,
+        reason: n.reason,
+        detail: n.detail,
+        received_s: n.received_s,
+    })
+}
+
+/// The subscription of [`watch_refusals`]; dropping it unsubscribes.
+pub struct RefusalWatch {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+/// Calls `on_refusal` (from zenoh's callback: keep it short) for every refusal notice the
+/// service publishes about `operator_id`'s messages.
+pub async fn watch_refusals(
+    session: &zenoh::Session,
+    keys: &RobotKeys,
+    operator_id: &str,
+    on_refusal: impl Fn(Refusal) + Send + Sync + 'static,
+) -> Result<RefusalWatch, ClientError> {
+    let key = keys.stream(Stream::Rejected);
+    let id = operator_id.to_owned();
+    let subscriber = session
+        .declare_subscriber(&key)
+        .callback(move |sample| {
+            if let Some(r) = refusal_for(&sample.payload().to_bytes(), &id) {
+                on_refusal(r);
+            }
+        })
+        .await
+        .map_err(zerr("subscriber", &key))?;
+    Ok(RefusalWatch {
+        _subscriber: subscriber,
+    })
 }
 
 /// How the stand-in tracker runs.
@@ -410,4 +477,34 @@ pub async fn monitor(
     Ok(Monitor {
         _subscribers: subscribers,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_refusals_of_our_own_samples_are_shown() {
+        let notice = |sender: &str| {
+            RejectedInput {
+                key: "skillctl/lwr/joystick".into(),
+                reason: "joystick/not_in_control".into(),
+                origin_sender: sender.into(),
+                detail: "held by op-1".into(),
+                ..Default::default()
+            }
+            .encode_to_vec()
+        };
+        let mine = refusal_for(&notice("op-2"), "op-2").unwrap();
+        assert_eq!(
+            mine.to_string(),
+            "refused by the service: joystick/not_in_control (held by op-1)"
+        );
+        assert_eq!(refusal_for(&notice("op-3"), "op-2"), None);
+        assert_eq!(refusal_for(&[0xff, 0xff, 0xff], "op-2"), None);
+        let mut view = ViewModel::new("lwr", "op-2");
+        view.on_refusal(mine, 10.0);
+        assert!(view.status_line(11.0).ends_with("(held by op-1)"));
+        assert!(!view.status_line(13.0).contains("refused"));
+    }
 }

@@ -19,6 +19,9 @@
 /// First chunk of every key.
 pub const ROOT: &str = "skillctl";
 
+/// Liveliness roles of operator clients start with this, followed by the operator id.
+pub const OPERATOR_ROLE_PREFIX: &str = "operator-";
+
 /// The data streams of one robot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Stream {
@@ -132,6 +135,17 @@ impl RobotKeys {
     /// Liveliness token key of a node in a role (`service`, `bridge`, `operator-<id>`).
     pub fn alive(&self, role: &str) -> String {
         format!("{ROOT}/{}/alive/{role}", self.robot_id)
+    }
+
+    /// Liveliness token key of the operator client `id` (`alive/operator-<id>`).
+    pub fn operator_alive(&self, id: &str) -> String {
+        self.alive(&format!("{OPERATOR_ROLE_PREFIX}{id}"))
+    }
+
+    /// The operator id of a liveliness key `.../alive/operator-<id>`, if it is one.
+    pub fn operator_of_alive<'k>(&self, key: &'k str) -> Option<&'k str> {
+        key.strip_prefix(&self.alive(OPERATOR_ROLE_PREFIX))
+            .filter(|id| !id.is_empty())
     }
 
     /// Liveliness selector for every node of this robot.

@@ -239,6 +239,7 @@ pub fn rejected_input(
         header: Some(header),
         origin_sender,
         payload_size: payload.len() as u64,
+        detail: String::new(),
     }
 }
 

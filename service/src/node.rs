@@ -7,14 +7,20 @@
 //! queue per input stream (a full queue drops the payload and counts it; the payload still goes
 //! to the recording as a `RejectedInput`); the loop drains the queues, lets the controller
 //! decode, validate and take them in, steps it, and publishes the plan and the status with the
-//! control QoS. Nothing in the loop waits on the network.
+//! control QoS. Nothing in the loop waits on the network. Operators' liveliness tokens
+//! (`alive/operator-<id>`) come in the same way, through a liveliness subscriber and a queue, and
+//! are handed to the controller's lease ([`Controller::operator_joined`] / `operator_left`, with
+//! their receive time); the controller's refusal notices are published on the rejected key as
+//! `RejectedInput`s (no payload) so that a refused sender — a second operator — is told why.
 //!
 //! Contract: [`ServiceNode::start`] opens the session and declares everything (subscribers,
-//! publishers, liveliness token `alive/service`, the queryable on `query` answering
+//! publishers, liveliness token `alive/service`, the operators' liveliness subscriber, the
+//! queryable on `query` answering
 //! `{"config": …, "status": …}` as JSON) or fails with a message; [`ServiceNode::shutdown`]
 //! undeclares the inputs, lets the loop take in what is queued, stops it, closes the session and
 //! the recording (every input, accepted or refused, and every output is in it).
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
@@ -54,6 +60,20 @@ struct Shared {
     dropped: [AtomicU64; 4],
     /// The recorder, for payloads dropped in callbacks; taken at shutdown.
     recorder: Mutex<Option<mpsc::Sender<Record>>>,
+    /// Liveliness events dropped by a full queue.
+    liveliness_dropped: AtomicU64,
+}
+
+/// An operator's liveliness token appeared (`joined`) or went away, at `received` (our clock).
+struct Presence {
+    received: f64,
+    operator_id: String,
+    joined: bool,
+}
+
+/// The operator id of a liveliness key `.../alive/operator-<id>`, if it is one.
+fn operator_of(keys: &RobotKeys, key: &str) -> Option<String> {
+    keys.operator_of_alive(key).map(str::to_owned)
 }
 
 /// What a run did.
@@ -116,6 +136,7 @@ impl ServiceNode {
             status: Mutex::new(None),
             dropped: Default::default(),
             recorder: Mutex::new(recorder.as_ref().and_then(RecorderThread::sender)),
+            liveliness_dropped: AtomicU64::new(0),
         });
 
         let mut subscribers = Vec::new();
@@ -148,6 +169,29 @@ impl ServiceNode {
             subscribers.push(sub);
             queues.push((stream, rx));
         }
+
+        let (presence_tx, presence) = mpsc::sync_channel::<Presence>(cfg.limits.queue_capacity);
+        let (keys_cb, shared_cb) = (keys.clone(), shared.clone());
+        let presence_sub = session
+            .liveliness()
+            .declare_subscriber(keys.alive_any())
+            .history(true)
+            .callback(move |sample| {
+                let Some(operator_id) = operator_of(&keys_cb, sample.key_expr().as_str()) else {
+                    return;
+                };
+                let event = Presence {
+                    received: now_s(),
+                    operator_id,
+                    joined: sample.kind() == zenoh::sample::SampleKind::Put,
+                };
+                if presence_tx.try_send(event).is_err() {
+                    shared_cb.liveliness_dropped.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .await
+            .map_err(|e| format!("cannot subscribe to liveliness {}: {e}", keys.alive_any()))?;
+        subscribers.push(presence_sub);
 
         let token = session
             .liveliness()
@@ -183,6 +227,8 @@ impl ServiceNode {
             session: session.clone(),
             runtime: tokio::runtime::Handle::current(),
             queues,
+            presence,
+            pending_presence: VecDeque::new(),
             shared: shared.clone(),
             recorder: recorder.as_ref().and_then(RecorderThread::sender),
             rate_hz: cfg.rate_hz,
@@ -264,6 +310,21 @@ impl ServiceNode {
     }
 }
 
+impl Drop for ServiceNode {
+    /// Dropped without [`ServiceNode::shutdown`] (a failing test, an early return): the loop is
+    /// stopped first, since the recording's writer waits for every sender to go (it would wait
+    /// forever for the loop's).
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::SeqCst);
+        if let Ok(mut rec) = self.shared.recorder.lock() {
+            rec.take();
+        }
+        if let Some(h) = self.loop_thread.take() {
+            let _ = h.join();
+        }
+    }
+}
+
 /// An input stream's queue end: `(receive time, payload)`.
 type InputQueue = (Stream, Receiver<(f64, Vec<u8>)>);
 
@@ -274,6 +335,9 @@ struct LoopContext {
     session: zenoh::Session,
     runtime: tokio::runtime::Handle,
     queues: Vec<InputQueue>,
+    presence: Receiver<Presence>,
+    /// Presence events taken from the queue, not yet applied (see [`LoopContext::apply_presence`]).
+    pending_presence: VecDeque<Presence>,
     shared: Arc<Shared>,
     recorder: Option<mpsc::Sender<Record>>,
     rate_hz: f64,
@@ -299,14 +363,59 @@ impl LoopContext {
         }
     }
 
+    /// Hands the operators' comings and goings received up to `until` to the lease, in order of
+    /// receipt: a sample received before its operator's token went is taken in as the operator's
+    /// last one, a sample received after is refused (it must not give the lease back).
+    fn apply_presence(&mut self, until: f64) {
+        while let Some(p) = self.pending_presence.front() {
+            if p.received > until {
+                break;
+            }
+            let p = self.pending_presence.pop_front().expect("front exists");
+            if p.joined {
+                self.controller.operator_joined(&p.operator_id);
+                tracing::info!(operator = %p.operator_id, "operator present");
+            } else if self.controller.operator_left(&p.operator_id, p.received) {
+                tracing::info!(operator = %p.operator_id, "operator left: lease ended, holding");
+            } else {
+                tracing::info!(operator = %p.operator_id, "operator left");
+            }
+        }
+    }
+
+    /// Publishes the controller's refusal notices on the rejected key.
+    fn publish_notices(&mut self, publisher: &zenoh::pubsub::Publisher<'_>) {
+        for n in self.controller.take_notices() {
+            let msg = v1::RejectedInput {
+                key: self.keys.stream(n.stream),
+                reason: n.reason,
+                payload: Vec::new(),
+                received_s: n.received_s,
+                origin_sender: n.sender,
+                detail: n.detail,
+                ..v1::RejectedInput::default()
+            };
+            if let Err(e) = publisher.put(msg.encode_to_vec()).wait() {
+                tracing::warn!("publishing a refusal: {e}");
+            }
+        }
+    }
+
     /// Takes in what is queued (at most one queue's capacity per stream and cycle).
     fn drain(&mut self, summary: &mut RunSummary) {
+        while let Ok(p) = self.presence.try_recv() {
+            self.pending_presence.push_back(p);
+        }
+        let dropped = self.shared.liveliness_dropped.swap(0, Ordering::Relaxed);
+        self.controller
+            .count_rejection("liveliness/queue_full", dropped);
         let rejected = rejected_topic(&self.keys);
         for q in 0..self.queues.len() {
             let stream = self.queues[q].0;
             let key = self.keys.stream(stream);
             let mut taken = 0;
             while let Ok((received, payload)) = self.queues[q].1.try_recv() {
+                self.apply_presence(received);
                 match self.controller.ingest(stream, &payload, received) {
                     Verdict::Accepted { stamp_s } => {
                         summary.inputs_accepted += 1;
@@ -337,6 +446,7 @@ impl LoopContext {
             self.controller
                 .count_rejection(&format!("{}/queue_full", stream.chunk()), dropped);
         }
+        self.apply_presence(f64::INFINITY);
     }
 }
 
@@ -347,9 +457,10 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
     let publishers = ctx.runtime.block_on(async {
         let plan = control_publisher(&session, plan_key.clone()).await?;
         let status = control_publisher(&session, status_key.clone()).await?;
-        zenoh::Result::Ok((plan, status))
+        let rejected = session.declare_publisher(rejected_topic(&ctx.keys)).await?;
+        zenoh::Result::Ok((plan, status, rejected))
     });
-    let (plan_pub, status_pub) = match publishers {
+    let (plan_pub, status_pub, rejected_pub) = match publishers {
         Ok(p) => {
             let _ = ready.send(Ok(()));
             p
@@ -381,6 +492,7 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
             break;
         }
         ctx.drain(&mut summary);
+        ctx.publish_notices(&rejected_pub);
         let cycle = ctx.controller.step(now_s(), &now_s);
         let plan_bytes = cycle.plan.encode_to_vec();
         let status_bytes = cycle.status.encode_to_vec();

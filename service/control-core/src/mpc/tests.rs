@@ -331,3 +331,41 @@ fn the_step_is_deterministic() {
     };
     assert_eq!(run_once(), run_once());
 }
+
+#[test]
+fn a_hold_at_the_board_edge_brakes_along_the_plan_and_stays_on_the_board() {
+    // The wave of `shared_control_keeps_the_board_and_the_pattern`, bent down at the top of
+    // every lap by the board's edge; the operator stops at different points of the lap.
+    let board = Board {
+        min: [-0.5, -0.2],
+        max: [0.5, 0.52],
+    };
+    let env = Environment {
+        board: Some(board),
+        ..Environment::unconstrained()
+    };
+    let th = vec![0.3, 0.0, 4.0, 0.0, 0.04, 6.0, 0.0];
+    let mut holds = 0;
+    for stop_at in (300..420).step_by(6) {
+        let mut mpc = controller(MpcConfig::default());
+        run(
+            &mut mpc,
+            &env,
+            stop_at + 80,
+            |k| (k < stop_at).then(|| operator(&Wave, &th, k as f64 * DT)),
+            |k, before, out| {
+                assert_continuous(before, out);
+                if k >= stop_at && out.mode == Mode::Hold {
+                    holds += 1;
+                    for p in &out.positions {
+                        assert!(
+                            board.min[1] - 1e-6 <= p[1] && p[1] <= board.max[1] + 1e-6,
+                            "hold after {stop_at}: {p:?}"
+                        );
+                    }
+                }
+            },
+        );
+    }
+    assert!(holds > 20 * 50, "{holds}");
+}
