@@ -1,21 +1,22 @@
-"""Fixtures: the real binaries (`service run`, `robot-bridge --sim`) on a free loopback port.
+"""Fixtures: the real binaries (`service run`, `robot-bridge --sim`, `service router`,
+`operator-client`) on free loopback ports or in network namespaces.
 
-Each test that asks for `system` gets its own service (listening on a free `tcp/127.0.0.1`
-port, multicast scouting off, otherwise the default configuration) and a bridge driving the
-built-in simulated LWR, connected to it. Both are stopped with SIGTERM (SIGKILL after a grace
-period) when the test ends, passed or failed; their logs are in the test's tmp_path and their
-last lines are printed at teardown (pytest shows them for a failed test).
+- `system`: its own service (a peer listening on a free `tcp/127.0.0.1` port, multicast
+  scouting off, otherwise the default configuration) and a bridge driving the built-in
+  simulated LWR, connected to it; `client`: an operator client connected to it.
+- `lab`: one loopback site (sites.Site): a router with the service, the bridge and a simulated
+  operator attached as clients, the operator in shared control and the robot moving; the fault
+  tests kill or freeze its nodes.
+- `multisite`: the three-site topology in network namespaces (sites.MultiSite), for the test to
+  start; skipped, with the reason, without root or iproute2.
 
-The binaries come from `target/release` (`cargo build --release --bins`), or from
-`$SKILLCTL_BIN_DIR`.
+Every node is stopped with SIGTERM (SIGKILL after a grace period) when the test ends, passed or
+failed; namespaces are deleted; logs are in the test's tmp_path and their last lines are printed
+at teardown (pytest shows them for a failed test). The binaries: nodes.BIN_DIR.
 """
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -26,76 +27,10 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import skillctl  # noqa: E402
 
-BIN_DIR = Path(os.environ.get("SKILLCTL_BIN_DIR", skillctl.REPO / "target" / "release"))
-#: How long a node may take to come up on a loaded machine.
-START_TIMEOUT_S = 20.0
-#: How long a node may take to stop after SIGTERM before it is killed.
-STOP_TIMEOUT_S = 10.0
-
-
-def binary(name: str) -> Path:
-    path = BIN_DIR / name
-    if not path.is_file():
-        pytest.fail(f"{path} is missing: build it with `cargo build --release --bins`")
-    return path
-
-
-def free_endpoint() -> tuple[str, int]:
-    """A loopback TCP port nobody listens on right now (the OS picks it; never 7447)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    return f"tcp/127.0.0.1:{port}", port
-
-
-class Node:
-    """A running binary with its output in a log file."""
-
-    def __init__(self, name: str, args: list, log: Path):
-        self.name = name
-        self.log = log
-        self.returncode: int | None = None
-        env = dict(os.environ, NO_COLOR="1")
-        env.setdefault("RUST_LOG", "info")
-        with open(log, "wb") as out:
-            self.proc = subprocess.Popen(
-                [str(a) for a in args], stdout=out, stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL, env=env,
-            )
-
-    def running(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self) -> int:
-        """SIGTERM, then SIGKILL after STOP_TIMEOUT_S; the exit code (negative: the signal)."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.returncode = self.proc.returncode
-        return self.returncode
-
-    def tail(self, lines: int = 30) -> str:
-        try:
-            text = self.log.read_text(errors="replace").splitlines()
-        except OSError:
-            return ""
-        return "\n".join(text[-lines:])
-
-
-def wait_listening(node: Node, port: int, timeout: float) -> bool:
-    """Whether the node accepts TCP connections on `port` before it exits or time runs out."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and node.running():
-        try:
-            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
-                return True
-        except OSError:
-            time.sleep(0.05)
-    return False
+import faults  # noqa: E402
+import motion  # noqa: E402
+import sites  # noqa: E402
+from nodes import START_TIMEOUT_S, Node, binary, free_endpoint, wait_listening  # noqa: E402
 
 
 @dataclass
@@ -155,3 +90,55 @@ def client(system):
     with skillctl.Client(system.endpoint, sender="py-op") as c:
         c.wait_for_nodes(["service", "bridge"], timeout=START_TIMEOUT_S)
         yield c
+
+
+@dataclass
+class Lab:
+    """One site on loopback (sites.Site): a router, the service, the bridge (simulated LWR) and
+    a simulated operator attached to it as clients, and `client`, this test's observer."""
+
+    site: sites.Site
+    service: Node
+    bridge: Node
+    operator: Node
+    client: skillctl.Client
+    config: dict
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """A loopback site with every node up, the operator in shared control and the robot moving
+    (see faults.wait_shared_and_moving). Everything is stopped at teardown, logs printed."""
+    site = sites.Site("lab", tmp_path)
+    try:
+        site.start_router()
+        service = site.start_service()
+        bridge = site.start_bridge()
+        operator = site.start_operator()
+        start = time.time()
+        watched = ("status", "joint_plan", "joint_state", "board_pose", "obstacles")
+        with skillctl.Client(site.endpoint, sender="observer", subscribe=watched) as client:
+            client.wait_for_nodes(["service", "bridge"], timeout=START_TIMEOUT_S)
+            lab_ = Lab(site, service, bridge, operator, client,
+                       motion.service_config(binary("service")))
+            shared_s = faults.wait_shared_and_moving(client, start)
+            print(f"shared control and moving {shared_s:.2f} s after the nodes started")
+            yield lab_
+    finally:
+        codes = site.stop()
+        site.report(codes)
+
+
+@pytest.fixture
+def multisite(tmp_path):
+    """Three sites in network namespaces (sites.MultiSite), started by the test; stopped and
+    deleted at teardown, logs printed. Skipped, saying why, without root or iproute2."""
+    why = sites.netns_unavailable()
+    if why:
+        pytest.skip(why)
+    topo = sites.MultiSite(tmp_path)
+    try:
+        yield topo
+    finally:
+        codes = topo.stop()
+        topo.report(codes)

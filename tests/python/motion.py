@@ -1,0 +1,319 @@
+"""The robot's motion as the bridge reports it (`joint_state`), and what the fault tests judge it
+by: joint limits, rest, stop times, staying on the plan.
+
+One definition of each number:
+
+- the joint limits are those of `control_core::lwr`, read from
+  `service/control-core/src/lwr.rs`: the commanded joints are held to
+  `JointLimits::conservative()` (the bridge's safety layer and plan check use it), the measured
+  joints to `JointLimits::controller()` (the controller's own rows, which the simulated
+  controller enforces on the arm: its servo lags the command and catches up faster than the
+  conservative row allows, up to ~1.1 of it when the bridge joins the first plan);
+- the bridge's braking fraction (`SafetyConfig::default().stop_fraction`) from
+  `robot-bridge/src/safety.rs`;
+- the service's timing (`mpc.stale_after`, `mpc.hold_deceleration`, the horizon, the rate, the
+  tracker timeout) from `service print-config`, the configuration it runs with.
+
+Times are the joint states' header stamps (`proto::net::now_s()` at publication, UNIX seconds,
+the same clock as this process's `time.time()` on one machine). They are publication times, not
+the controller's cycle clock, so they jitter by a few milliseconds: velocities and accelerations
+are taken as differences over samples at least `DIFF_SPACING_S` apart. Such differences are
+averages of the true values, so a figure above a limit means the limit was exceeded; brief
+excursions shorter than the spacing may be missed (the safety layer bounds every 2 ms cycle,
+its own unit tests check that).
+
+Rest: the robot is *at rest at t* when no joint moves more than `REST_TOL_RAD` over the
+`REST_WINDOW_S` after t (|Δq| over 100 ms below 1e-4 rad, i.e. under 1e-3 rad/s on average).
+It *holds* from t when every later joint position stays within `HOLD_TOL_RAD` of q(t).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import re
+import subprocess
+import tomllib
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Sequence
+
+import skillctl
+
+LWR_RS = skillctl.REPO / "service" / "control-core" / "src" / "lwr.rs"
+SAFETY_RS = skillctl.REPO / "robot-bridge" / "src" / "safety.rs"
+
+#: Rest: every joint moves less than this over REST_WINDOW_S (rad).
+REST_TOL_RAD = 1e-4
+REST_WINDOW_S = 0.1
+#: Holding: every later joint position stays this close to where the robot came to rest (rad).
+HOLD_TOL_RAD = 1e-3
+#: Moving again (after a recovery): some joint moves more than this over REST_WINDOW_S (rad).
+MOVING_TOL_RAD = 1e-3
+#: Least spacing of the samples that velocities and accelerations are differenced over (s).
+DIFF_SPACING_S = 0.05
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Symmetric joint limits (rad, rad/s, rad/s²)."""
+
+    pos: tuple[float, ...]
+    vel: tuple[float, ...]
+    acc: tuple[float, ...]
+
+
+def _rust_f64_array(source: str, name: str) -> tuple[float, ...]:
+    m = re.search(rf"pub const {name}: \[f64; N_JOINTS\] =\s*\[([^\]]*)\]", source)
+    assert m, f"{name} not found in {LWR_RS}"
+    return tuple(float(x) for x in m.group(1).replace("\n", " ").split(",") if x.strip())
+
+
+@cache
+def lwr_limits(row: str = "conservative") -> Limits:
+    """`JointLimits::conservative()` (or `::controller()`), as lwr.rs defines it (rows by name,
+    degrees → radians)."""
+    source = LWR_RS.read_text()
+    body = re.search(rf"pub const fn {row}\(\) -> Self \{{(.*?)\n    \}}", source, re.S)
+    assert body, f"JointLimits::{row} not found in {LWR_RS}"
+    rows = dict(re.findall(r"(pos|vel|acc): to_radians\((\w+)\)", body.group(1)))
+    assert set(rows) == {"pos", "vel", "acc"}, rows
+    return Limits(**{k: tuple(math.radians(d) for d in _rust_f64_array(source, v))
+                     for k, v in rows.items()})
+
+
+@cache
+def bridge_stop_fraction() -> float:
+    """The share of the acceleration limits the bridge brakes with (`SafetyConfig::default`)."""
+    body = re.search(r"impl Default for SafetyConfig \{(.*?)\n\}", SAFETY_RS.read_text(), re.S)
+    assert body, f"SafetyConfig::default not found in {SAFETY_RS}"
+    m = re.search(r"stop_fraction: ([0-9.]+)", body.group(1))
+    assert m, "stop_fraction not in SafetyConfig::default"
+    return float(m.group(1))
+
+
+@cache
+def service_config(service_binary: Path) -> dict:
+    """The service's default configuration (`service print-config`)."""
+    out = subprocess.run([str(service_binary), "print-config"], capture_output=True, text=True,
+                         check=True, timeout=30).stdout
+    return tomllib.loads(out)
+
+
+@cache
+def bridge_lead_s(bridge_binary: Path) -> float:
+    """How far ahead of a measurement the bridge commands (s): `--lead-cycles` × `--cycle-ms`,
+    their defaults as `robot-bridge --help` states them."""
+    text = subprocess.run([str(bridge_binary), "--help"], capture_output=True, text=True,
+                          check=True, timeout=30).stdout
+
+    def default(option: str) -> float:
+        m = re.search(rf"--{option} <\w+>.*?\[default: ([0-9.]+)\]", text, re.S)
+        assert m, f"no default of --{option} in robot-bridge --help"
+        return float(m.group(1))
+
+    return default("lead-cycles") * default("cycle-ms") / 1e3
+
+
+@dataclass(frozen=True)
+class State:
+    t: float
+    q: tuple[float, ...]
+    q_cmd: tuple[float, ...]
+    fri_state: int
+    board: tuple[float, float]
+    echo_seq: int
+    echo_stamp: float
+
+
+def states(received: Sequence) -> list[State]:
+    """Joint states (skillctl.Received) as a time series, ordered by stamp."""
+    out = [
+        State(r.msg.header.stamp_s, tuple(r.msg.q_measured), tuple(r.msg.q_commanded),
+              r.msg.fri_state, (r.msg.board.x, r.msg.board.y),
+              r.msg.plan_echo.origin_seq, r.msg.plan_echo.origin_stamp_s)
+        for r in received
+        if len(r.msg.q_measured) == 7
+    ]
+    return sorted(out, key=lambda s: s.t)
+
+
+def _decimate(series: list[State], spacing: float) -> list[State]:
+    out: list[State] = []
+    for s in series:
+        if not out or s.t - out[-1].t >= spacing:
+            out.append(s)
+    return out
+
+
+@dataclass
+class LimitCheck:
+    """Peaks of the motion against the limits, as shares of them (largest over the joints):
+    `cmd_*` the commanded joints against `JointLimits::conservative()` (what the bridge's safety
+    layer guarantees), `msr_*` the measured joints against `JointLimits::controller()` (what the
+    controller, here the simulated one, enforces on the arm). A violation is a sample above
+    `1 + JITTER_TOL` of its limit, or a position beyond its limit."""
+
+    cmd_vel: float
+    cmd_acc: float
+    msr_vel: float
+    msr_acc: float
+    pos: float
+    violations: int
+    samples: int
+
+    def figures(self) -> str:
+        return (f"violations={self.violations} of {self.samples} samples; peaks (share of the "
+                f"limits): pos {self.pos:.2f}, commanded vel {self.cmd_vel:.2f} acc "
+                f"{self.cmd_acc:.2f}, measured vel {self.msr_vel:.2f} acc {self.msr_acc:.2f}")
+
+
+#: Tolerance on velocity and acceleration figures for the stamps' jitter: the robot is driven at
+#: its limits at times (joining the first plan), where differences over publication stamps read
+#: up to a few per cent high.
+JITTER_TOL = 0.05
+
+
+def _derivative_peaks(series: list[State], field: str, lim: Limits) -> tuple[float, float, int]:
+    """Peak velocity and acceleration shares of `lim`, and how many differences exceed
+    `1 + JITTER_TOL` of them."""
+    d = _decimate(series, DIFF_SPACING_S)
+    vel_ratio = acc_ratio = 0.0
+    over = 0
+    vels = []
+    for a, b in zip(d, d[1:]):
+        qa, qb = getattr(a, field), getattr(b, field)
+        v = [(y - x) / (b.t - a.t) for x, y in zip(qa, qb)]
+        vels.append(((a.t + b.t) / 2, v))
+        r = max(abs(x) / m for x, m in zip(v, lim.vel))
+        vel_ratio, over = max(vel_ratio, r), over + (r > 1.0 + JITTER_TOL)
+    for (ta, va), (tb, vb) in zip(vels, vels[1:]):
+        r = max(abs((y - x) / (tb - ta)) / m for x, y, m in zip(va, vb, lim.acc))
+        acc_ratio, over = max(acc_ratio, r), over + (r > 1.0 + JITTER_TOL)
+    return vel_ratio, acc_ratio, over
+
+
+def check_limits(series: list[State]) -> LimitCheck:
+    """Positions (commanded and measured, against the position limits), velocities and
+    accelerations differenced over DIFF_SPACING_S (see LimitCheck)."""
+    series = [s for s in series if len(s.q_cmd) == len(s.q)]
+    cons, ctl = lwr_limits(), lwr_limits("controller")
+    pos = max((abs(q) / p for s in series for q, p in zip(s.q + s.q_cmd, cons.pos + cons.pos)),
+              default=0.0)
+    cmd_vel, cmd_acc, cmd_over = _derivative_peaks(series, "q_cmd", cons)
+    msr_vel, msr_acc, msr_over = _derivative_peaks(series, "q", ctl)
+    violations = sum(abs(q) >= p for s in series for q, p in zip(s.q + s.q_cmd, cons.pos * 2))
+    violations += cmd_over + msr_over
+    return LimitCheck(cmd_vel, cmd_acc, msr_vel, msr_acc, pos, violations, len(series))
+
+
+def _max_dq(a: State, b: State) -> float:
+    return max(abs(x - y) for x, y in zip(a.q, b.q))
+
+
+def _window_motion(series: list[State], i: int) -> float | None:
+    """Largest joint motion from sample i over the REST_WINDOW_S after it (None: window not
+    covered by the series)."""
+    end = series[i].t + REST_WINDOW_S
+    if series[-1].t < end:
+        return None
+    moved = 0.0
+    for s in series[i + 1:]:
+        moved = max(moved, _max_dq(series[i], s))
+        if s.t >= end:
+            break
+    return moved
+
+
+def first_rest(series: list[State], after: float) -> State | None:
+    """The first sample at or after `after` at which the robot is at rest (see module docs)."""
+    for i, s in enumerate(series):
+        if s.t >= after:
+            moved = _window_motion(series, i)
+            if moved is None:
+                return None
+            if moved < REST_TOL_RAD:
+                return s
+    return None
+
+
+def first_moving(series: list[State], after: float) -> State | None:
+    """The first sample at or after `after` from which some joint moves more than
+    MOVING_TOL_RAD over the next REST_WINDOW_S."""
+    for i, s in enumerate(series):
+        if s.t >= after:
+            moved = _window_motion(series, i)
+            if moved is None:
+                return None
+            if moved > MOVING_TOL_RAD:
+                return s
+    return None
+
+
+def drift_after(series: list[State], rest: State, until: float = math.inf) -> float:
+    """Largest joint distance from the rest position of the samples after it (up to `until`)."""
+    return max((_max_dq(rest, s) for s in series if rest.t < s.t <= until), default=0.0)
+
+
+def figure(name: str, **values) -> str:
+    """One line of figures, `FIGURE <name> key=value ...` (floats to 3 decimals); printed."""
+    parts = [f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items()]
+    line = f"FIGURE {name} " + " ".join(parts)
+    print(line)
+    return line
+
+
+@dataclass
+class PlanFollowing:
+    """How the commanded joints kept to the plans: `covered` is the share of command-mode
+    samples at which the plan in force (below) had not ended; `p95`/`worst` the commanded
+    joints' distance from it (rad, largest joint)."""
+
+    covered: float
+    p95: float
+    worst: float
+    samples: int
+
+
+def plan_following(series: list[State], plans: Sequence, lead_s: float = 0.0) -> PlanFollowing:
+    """Compares `q_commanded` with the plan in force at each command-mode sample: the newest plan
+    received (by this observer, next to the bridge) by the sample's time whose first knot is due
+    at the sample's plan time `t - robot_clock_offset_s` — the bridge's rule (plan.rs). The plan
+    is sampled by linear interpolation between its knots: a coarse cross-check (knots are
+    1/25 s apart), not the bridge's Hermite playback, at the commanded time (`lead_s` ahead,
+    `bridge_lead_s`)."""
+    plans = sorted(plans, key=lambda r: r.t)
+    times = [r.t for r in plans]
+    covered = 0
+    deviations = []
+    for s in series:
+        if s.fri_state != 2:
+            continue
+        k = bisect.bisect_right(times, s.t)
+        in_force = None
+        for r in reversed(plans[max(0, k - 200):k]):
+            tau = s.t - r.msg.robot_clock_offset_s
+            if r.msg.points and r.msg.points[0].t_s <= tau:
+                in_force = (r.msg, tau)
+                break
+        if in_force is None:
+            deviations.append(math.inf)
+            continue
+        plan, tau = in_force
+        tau += lead_s
+        pts = plan.points
+        if tau > pts[-1].t_s:
+            deviations.append(math.inf)
+            continue
+        covered += 1
+        j = bisect.bisect_right([p.t_s for p in pts], tau) - 1
+        a, b = pts[j], pts[min(j + 1, len(pts) - 1)]
+        w = 0.0 if b.t_s == a.t_s else (tau - a.t_s) / (b.t_s - a.t_s)
+        q = [x + w * (y - x) for x, y in zip(a.q, b.q)]
+        deviations.append(max(abs(x - y) for x, y in zip(q, s.q_cmd)))
+    n = len(deviations)
+    if n == 0:
+        return PlanFollowing(0.0, math.inf, math.inf, 0)
+    ordered = sorted(deviations)
+    return PlanFollowing(covered / n, ordered[min(n - 1, int(0.95 * n))], ordered[-1], n)
