@@ -92,6 +92,10 @@ def judge_stop(client: skillctl.Client, t_fault: float, bound_s: float, speed: f
     assert series and series[-1].t > end - 0.5, "joint states stopped arriving"
     rest = motion.first_rest(series, t_fault)
     trace = trace_after(client, series, t_fault)
+    drops = motion.fri_drops(series, t_fault)
+    if drops:
+        trace = f"the controller left command mode {drops} times (timing on a loaded machine?); " \
+            + trace
     assert rest is not None, \
         f"the robot did not come to rest within {end - t_fault:.2f} s; {trace}"
     stop_s = rest.t - t_fault

@@ -102,9 +102,9 @@ def service_config(service_binary: Path) -> dict:
 
 
 @cache
-def bridge_lead_s(bridge_binary: Path) -> float:
-    """How far ahead of a measurement the bridge commands (s): `--lead-cycles` × `--cycle-ms`,
-    their defaults as `robot-bridge --help` states them."""
+def bridge_lead_s(bridge_binary: Path, cycle_ms: float | None = None) -> float:
+    """How far ahead of a measurement the bridge commands (s): `--lead-cycles` × `--cycle-ms`
+    (`cycle_ms` if given), their defaults as `robot-bridge --help` states them."""
     text = subprocess.run([str(bridge_binary), "--help"], capture_output=True, text=True,
                           check=True, timeout=30).stdout
 
@@ -113,7 +113,7 @@ def bridge_lead_s(bridge_binary: Path) -> float:
         assert m, f"no default of --{option} in robot-bridge --help"
         return float(m.group(1))
 
-    return default("lead-cycles") * default("cycle-ms") / 1e3
+    return default("lead-cycles") * (cycle_ms or default("cycle-ms")) / 1e3
 
 
 @dataclass(frozen=True)
@@ -249,6 +249,12 @@ def first_moving(series: list[State], after: float) -> State | None:
             if moved > MOVING_TOL_RAD:
                 return s
     return None
+
+
+def fri_drops(series: list[State], after: float) -> int:
+    """How often the controller left command mode (FRI state 2 → 1) after `after`."""
+    return sum(a.fri_state == 2 and b.fri_state != 2
+               for a, b in zip(series, series[1:]) if b.t >= after)
 
 
 def drift_after(series: list[State], rest: State, until: float = math.inf) -> float:

@@ -47,6 +47,11 @@ RELAY_PORT = 7601
 #: Prefix of every namespace these tests create (then `<pid>-<n>-<site>`).
 NETNS_PREFIX = "skc"
 
+#: FRI cycle of the simulated controller (ms) and joint states per cycles: 4 ms (the LWR
+#: allows 1-100 ms) rather than the bridge's default 2 ms, so that the simulated controller
+#: misses fewer answers on a loaded 2-core machine; a joint state every 2 cycles (125 Hz).
+BRIDGE_CYCLE_MS = 4
+BRIDGE_STATE_EVERY = 2
 #: SCHED_FIFO priority of the bridge's FRI thread and simulated controller, as root.
 BRIDGE_RT_PRIORITY = 20
 
@@ -130,7 +135,8 @@ class Site:
         motion the fault tests would rightly count as not holding."""
         rt = ["--rt-priority", str(BRIDGE_RT_PRIORITY)] if os.geteuid() == 0 else []
         return self.run("bridge", [binary("robot-bridge"), "--sim", "--mode", "client",
-                                   "--connect", self.endpoint, *rt, *extra])
+                                   "--connect", self.endpoint, "--cycle-ms", BRIDGE_CYCLE_MS,
+                                   "--state-every", BRIDGE_STATE_EVERY, *rt, *extra])
 
     def start_operator(self, skills: str = "wave", *extra) -> Node:
         """A simulated operator (`operator-client script`), streaming until stopped."""

@@ -19,6 +19,7 @@ import pytest
 
 import faults
 import motion
+import sites
 import skillctl
 from nodes import START_TIMEOUT_S, binary
 
@@ -51,7 +52,7 @@ def bring_up(topo, robot_link=None):
 
 
 def lead_s() -> float:
-    return motion.bridge_lead_s(binary("robot-bridge"))
+    return motion.bridge_lead_s(binary("robot-bridge"), sites.BRIDGE_CYCLE_MS)
 
 
 def all_running(topo) -> list[str]:
@@ -187,12 +188,13 @@ def test_loss_and_jitter_on_the_robot_link_no_limit_exceeded_and_always_a_plan(m
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "under 200 ms jitter with 10% loss the commanded joints leave the plan in force by up to "
-    "0.1-0.2 rad (p95 0.06-0.08): the delays on the link are asymmetric (the relay's in-order "
-    "jitter inflates the busier robot->control direction), the service's NTP-style robot clock "
-    "offset assumes symmetry and is off by ~-50 ms (true offset 0, one machine), so the bridge "
-    "plays plans ~50 ms early, most new plans are already due on arrival and are joined mid-way "
-    "(FIGURE loss_jitter_tracking: robot_offset_est_ms, plan_late_*)"))
+    "under 200 ms jitter with 10% loss the commanded joints leave the plan in force by "
+    "0.03-0.12 rad (p95; max 0.08-0.45) against 0.002 on a clean link: most plans reach the "
+    "robot after their first knot is due by the plan's own clock offset (p50 40-70 ms late), "
+    "and that offset, the service's NTP-style estimate, is off by -20 to -70 ms (true 0: one "
+    "machine) since the link's delays are asymmetric (the relay's in-order jitter delays the "
+    "busier robot->control direction more); each late plan is joined mid-way from where the "
+    "previous one went. See FIGURE loss_jitter_tracking: robot_offset_est_ms, plan_late_*"))
 def test_loss_and_jitter_on_the_robot_link_the_robot_keeps_to_the_plan(multisite):
     """As above; and the commanded joints stay within 0.02 rad of the plan in force (p95; 0.002
     rad on the clean three-site link), i.e. plans arrive before they are due."""
