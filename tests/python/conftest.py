@@ -33,6 +33,14 @@ import sites  # noqa: E402
 from nodes import START_TIMEOUT_S, Node, binary, free_endpoint, wait_listening  # noqa: E402
 
 
+def pytest_terminal_summary(terminalreporter):
+    """The fault tests' figures (motion.figure), one line each, at the end of the run."""
+    if motion.FIGURES:
+        terminalreporter.section("figures")
+        for line in motion.FIGURES:
+            terminalreporter.write_line(line)
+
+
 @dataclass
 class System:
     endpoint: str

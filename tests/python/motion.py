@@ -16,8 +16,9 @@ One definition of each number:
 
 Times are the joint states' header stamps (`proto::net::now_s()` at publication, UNIX seconds,
 the same clock as this process's `time.time()` on one machine). They are publication times, not
-the controller's cycle clock, so they jitter by a few milliseconds: velocities and accelerations
-are taken as differences over samples at least `DIFF_SPACING_S` apart. Such differences are
+the controller's cycle clock: a late publishing thread adds milliseconds, which `dejitter` takes
+out (the lower envelope over the steady publication period); velocities and accelerations are
+then taken as differences over samples at least `DIFF_SPACING_S` apart. Such differences are
 averages of the true values, so a figure above a limit means the limit was exceeded; brief
 excursions shorter than the spacing may be missed (the safety layer bounds every 2 ms cycle,
 its own unit tests check that).
@@ -128,15 +129,39 @@ class State:
 
 
 def states(received: Sequence) -> list[State]:
-    """Joint states (skillctl.Received) as a time series, ordered by stamp."""
-    out = [
-        State(r.msg.header.stamp_s, tuple(r.msg.q_measured), tuple(r.msg.q_commanded),
-              r.msg.fri_state, (r.msg.board.x, r.msg.board.y),
-              r.msg.plan_echo.origin_seq, r.msg.plan_echo.origin_stamp_s)
-        for r in received
-        if len(r.msg.q_measured) == 7
+    """Joint states (skillctl.Received) as a time series in publication order, their times
+    de-jittered (see `dejitter`)."""
+    msgs = sorted((r.msg for r in received if len(r.msg.q_measured) == 7),
+                  key=lambda m: m.header.seq)
+    times = dejitter([m.header.stamp_s for m in msgs], [m.header.seq for m in msgs])
+    return [
+        State(t, tuple(m.q_measured), tuple(m.q_commanded), m.fri_state,
+              (m.board.x, m.board.y), m.plan_echo.origin_seq, m.plan_echo.origin_stamp_s)
+        for t, m in zip(times, msgs)
     ]
-    return sorted(out, key=lambda s: s.t)
+
+
+#: Neighbours on each side that `dejitter` looks at.
+DEJITTER_SPAN = 12
+
+
+def dejitter(stamps: Sequence[float], seqs: Sequence[int]) -> list[float]:
+    """The stamps with publication delays taken out. The bridge publishes every few controller
+    cycles (a steady period P, the controller's clock), and a stamp is the measurement time plus
+    a delay that is never negative (the publishing thread scheduled late), so the lower
+    envelope `t_i = min_j (stamp_j - (seq_j - seq_i) P)` over DEJITTER_SPAN neighbours is the
+    measurement time; P is the median stamp step per seq."""
+    n = len(stamps)
+    steps = sorted((stamps[i + 1] - stamps[i]) / (seqs[i + 1] - seqs[i])
+                   for i in range(n - 1) if seqs[i + 1] > seqs[i])
+    if not steps:
+        return list(stamps)
+    period = steps[len(steps) // 2]
+    out = []
+    for i in range(n):
+        lo, hi = max(0, i - DEJITTER_SPAN), min(n, i + DEJITTER_SPAN + 1)
+        out.append(min(stamps[j] - (seqs[j] - seqs[i]) * period for j in range(lo, hi)))
+    return out
 
 
 def _decimate(series: list[State], spacing: float) -> list[State]:
@@ -169,9 +194,9 @@ class LimitCheck:
                 f"{self.cmd_acc:.2f}, measured vel {self.msr_vel:.2f} acc {self.msr_acc:.2f}")
 
 
-#: Tolerance on velocity and acceleration figures for the stamps' jitter: the robot is driven at
-#: its limits at times (joining the first plan), where differences over publication stamps read
-#: up to a few per cent high.
+#: Tolerance on velocity and acceleration figures for the jitter left in the times: the robot is
+#: driven at its limits at times (joining the first plan), where differences read up to a few
+#: per cent high.
 JITTER_TOL = 0.05
 
 
@@ -262,11 +287,17 @@ def drift_after(series: list[State], rest: State, until: float = math.inf) -> fl
     return max((_max_dq(rest, s) for s in series if rest.t < s.t <= until), default=0.0)
 
 
+#: Every figure line of this run, in order (conftest prints them in pytest's summary).
+FIGURES: list[str] = []
+
+
 def figure(name: str, **values) -> str:
-    """One line of figures, `FIGURE <name> key=value ...` (floats to 3 decimals); printed."""
+    """One line of figures, `FIGURE <name> key=value ...` (floats to 3 decimals); printed, and
+    kept for the run's summary."""
     parts = [f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}" for k, v in values.items()]
     line = f"FIGURE {name} " + " ".join(parts)
     print(line)
+    FIGURES.append(line)
     return line
 
 
