@@ -189,12 +189,11 @@ def test_loss_and_jitter_on_the_robot_link_no_limit_exceeded_and_always_a_plan(m
 
 @pytest.mark.xfail(strict=True, reason=(
     "under 200 ms jitter with 10% loss the commanded joints leave the plan in force by "
-    "0.03-0.12 rad (p95; max 0.08-0.45) against 0.002 on a clean link: most plans reach the "
-    "robot after their first knot is due by the plan's own clock offset (p50 40-70 ms late), "
-    "and that offset, the service's NTP-style estimate, is off by -20 to -70 ms (true 0: one "
-    "machine) since the link's delays are asymmetric (the relay's in-order jitter delays the "
-    "busier robot->control direction more); each late plan is joined mid-way from where the "
-    "previous one went. See FIGURE loss_jitter_tracking: robot_offset_est_ms, plan_late_*"))
+    "0.03-0.17 rad (p95; max 0.08-0.45) against 0.002-0.006 on a clean link. Seen with it: the "
+    "service's NTP-style robot clock offset is off by -20 to -80 ms (true 0: one machine; the "
+    "relay's in-order jitter makes the link's delays asymmetric) and many plans reach the robot "
+    "after their first knot is due (p50 -10 to +70 ms), so they are joined mid-way from where "
+    "the previous plan went; not diagnosed further. FIGURE loss_jitter_tracking has the numbers"))
 def test_loss_and_jitter_on_the_robot_link_the_robot_keeps_to_the_plan(multisite):
     """As above; and the commanded joints stay within 0.02 rad of the plan in force (p95; 0.002
     rad on the clean three-site link), i.e. plans arrive before they are due."""
