@@ -41,9 +41,12 @@ use operator_client::stream::{
 };
 use operator_client::tracker::TrackerScene;
 use proto::keys::RobotKeys;
+use proto::keys::Stream;
 use proto::net::{free_tcp_endpoint, NetConfig};
 use proto::v1;
+use proto::Message;
 use robot_bridge::bridge::BridgeConfig;
+use robot_bridge::fri;
 use robot_bridge::node::{FriTarget, NodeOptions, NodeReport};
 use robot_bridge::sim::SimConfig;
 use tokio::sync::{oneshot, watch};
@@ -55,6 +58,8 @@ pub use progress::ProgressMode;
 
 /// How long to wait for a node to appear (generous: a loaded 2-core machine).
 const COME_UP: Duration = Duration::from_secs(20);
+/// The newest `JointState`'s FRI state and measured joints.
+type ArmState = (u32, Vec<f64>);
 /// Longest wait for the robot to come to rest after the operator stops.
 const SETTLE: Duration = Duration::from_secs(6);
 /// File names in the output directory.
@@ -502,8 +507,25 @@ async fn drive(
         eprintln!("interrupted: stopping cleanly");
     }
 
-    // The operator is gone: the service holds; wait for the plan's start to come to rest.
+    // The operator is gone: the service holds; wait for the plan's start to come to rest, and
+    // the arm with it, under command (after an FRI fallback the re-armed bridge first brings the
+    // arm back onto the held plan).
+    let arm: Arc<std::sync::Mutex<Option<ArmState>>> = Arc::default();
+    let arm_cb = arm.clone();
+    let _arm_watch = node
+        .session()
+        .declare_subscriber(plant.keys.stream(Stream::JointState))
+        .callback(move |sample| {
+            if let Ok(js) = v1::JointState::decode(&*sample.payload().to_bytes()) {
+                if let Ok(mut a) = arm_cb.lock() {
+                    *a = Some((js.fri_state, js.q_measured));
+                }
+            }
+        })
+        .await
+        .map_err(|e| format!("joint state subscriber: {e}"))?;
     let mut last: Option<[f64; 2]> = None;
+    let mut last_q: Option<Vec<f64>> = None;
     let mut still = 0;
     let settle = wait_for(
         node,
@@ -516,7 +538,17 @@ async fn drive(
             let rest =
                 matches!((last, p), (Some(a), Some(b)) if (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6);
             last = p;
-            still = if held && rest { still + 1 } else { 0 };
+            let (fri_state, q) = arm.lock().ok().and_then(|a| a.clone()).unwrap_or_default();
+            let arm_still = fri_state == u32::from(fri::State::Command.to_wire())
+                && last_q.as_ref().is_some_and(|l| {
+                    l.len() == q.len() && l.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-5)
+                });
+            last_q = Some(q);
+            still = if held && rest && arm_still {
+                still + 1
+            } else {
+                0
+            };
             still >= 25
         },
     )

@@ -40,7 +40,11 @@ def test_operator_lost_the_robot_stops_within_the_deadman_time_then_holds(lab, f
     stop = faults.judge_stop(lab.client, t_fault, bound, speed)
     held = lab.client.wait_for("status", lambda s: s.mode == pb.MODE_HOLD, since=t_fault + 0.5,
                                timeout=5)
-    assert held.hold_reason == "input stale", skillctl.status_line(held)
+    # Frozen: the samples stop, the session stays ("input stale"). Killed: the operator's
+    # liveliness token goes with its session, which ends its lease at once ("no input") — or the
+    # samples went stale first.
+    reasons = ("input stale", "no input") if fault == "killed" else ("input stale",)
+    assert held.hold_reason in reasons, skillctl.status_line(held)
     assert lab.service.running() and lab.bridge.running()
     motion.figure(f"operator_{fault}", **faults.stop_figures(stop, bound),
                   hold_reason=f'"{held.hold_reason}"')

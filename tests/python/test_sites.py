@@ -187,9 +187,10 @@ def test_loss_and_jitter_on_the_robot_link_no_limit_exceeded_and_always_a_plan(m
     assert run["stopped"] == []
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=False, reason=(
     "under 200 ms jitter with 10% loss the commanded joints leave the plan in force by "
-    "0.03-0.17 rad (p95; max 0.08-0.45) against 0.002-0.006 on a clean link. Seen with it: the "
+    "0.018-0.17 rad (p95; max 0.05-0.45) against 0.002-0.006 on a clean link: some runs pass, "
+    "most do not. Seen with it: the "
     "service's NTP-style robot clock offset is off by -20 to -80 ms (true 0: one machine; the "
     "relay's in-order jitter makes the link's delays asymmetric) and many plans reach the robot "
     "after their first knot is due (p50 -10 to +70 ms), so they are joined mid-way from where "
