@@ -64,6 +64,12 @@ struct Shared {
     liveliness_dropped: AtomicU64,
 }
 
+/// How long after its receipt an operator's departure (its liveliness token gone) ends its
+/// lease (s). Zenoh sends the undeclaration at control priority, ahead of the operator's last
+/// samples still in flight on the same link; they were sent before it left and are its own.
+/// The robot does not wait for it: without samples it holds after `mpc.stale_after` anyway.
+pub const DEPARTURE_GRACE_S: f64 = 0.1;
+
 /// An operator's liveliness token appeared (`joined`) or went away, at `received` (our clock).
 struct Presence {
     received: f64,
@@ -363,12 +369,18 @@ impl LoopContext {
         }
     }
 
-    /// Hands the operators' comings and goings received up to `until` to the lease, in order of
-    /// receipt: a sample received before its operator's token went is taken in as the operator's
-    /// last one, a sample received after is refused (it must not give the lease back).
+    /// Hands the operators' comings and goings that took effect by `until` to the lease, in
+    /// order of receipt: a sample received before its operator's departure took effect is taken
+    /// in as the operator's last one, a sample received after is refused (it must not give the
+    /// lease back). A departure takes effect [`DEPARTURE_GRACE_S`] after its receipt.
     fn apply_presence(&mut self, until: f64) {
         while let Some(p) = self.pending_presence.front() {
-            if p.received > until {
+            let effective = if p.joined {
+                p.received
+            } else {
+                p.received + DEPARTURE_GRACE_S
+            };
+            if effective > until {
                 break;
             }
             let p = self.pending_presence.pop_front().expect("front exists");
@@ -446,7 +458,7 @@ impl LoopContext {
             self.controller
                 .count_rejection(&format!("{}/queue_full", stream.chunk()), dropped);
         }
-        self.apply_presence(f64::INFINITY);
+        self.apply_presence(now_s());
     }
 }
 
