@@ -524,7 +524,8 @@ impl Controller {
         let env = env.unwrap_or_default();
         // The plan reaches the robot after this cycle's computation and the robot's delay; until
         // then the robot goes on with the previous plan, so the new one takes over from there.
-        let robot_delay = self.robot.clock.estimate().map_or(0.0, |e| e.delay_s);
+        let robot_est = self.robot.clock.estimate();
+        let robot_delay = robot_est.map_or(0.0, |e| e.delay_s);
         let input = MpcInput {
             now,
             samples: &self.window,
@@ -554,7 +555,6 @@ impl Controller {
             _ => String::new(),
         };
         let op_est = self.operator_estimate();
-        let robot_est = self.robot.clock.estimate();
         let op_latency = match (&self.operator, op_est) {
             (_, Some(e)) => Some(e),
             (Some(_), None) => offset.map(|o| PeerEstimate {

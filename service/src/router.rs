@@ -1,6 +1,6 @@
 //! `service router`: a zenoh router for a site (the stand-in for `zenohd` where it is not
 //! installed): a router-mode session with the project's session settings (`proto::net`), its
-//! endpoints and optional zenoh JSON5 file (TLS, access control), running until SIGTERM or Ctrl-C.
+//! endpoints and optional zenoh JSON5 file (TLS, access control), running until SIGTERM or Ctrl-C ([`crate::node::shutdown_signal`]).
 
 use std::process::ExitCode;
 
@@ -60,15 +60,7 @@ pub fn main(args: RouterArgs) -> ExitCode {
             args.listen,
             args.connect
         );
-        use tokio::signal::unix::{signal, SignalKind};
-        let Ok(mut term) = signal(SignalKind::terminate()) else {
-            eprintln!("error: cannot install a SIGTERM handler");
-            return ExitCode::from(1);
-        };
-        tokio::select! {
-            _ = tokio::signal::ctrl_c() => {}
-            _ = term.recv() => {}
-        }
+        crate::node::shutdown_signal().await;
         let _ = session.close().await;
         ExitCode::SUCCESS
     })

@@ -48,15 +48,7 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
         "{m}"
     );
     assert_eq!(num("plans_rejected_by_bridge"), 0.0, "{m}");
-    // Nothing refused, but for at most one `joystick/operator_left`: at shutdown the operator's
-    // liveliness undeclaration (sent at zenoh's control priority) can overtake its last sample.
-    let rejected = m["rejected_inputs"].as_object().expect("rejected_inputs");
-    let left = rejected
-        .get("joystick/operator_left")
-        .and_then(|v| v.as_f64())
-        .unwrap_or(0.0);
-    assert!(left <= 1.0, "{m}");
-    assert_eq!(num("rejected_inputs_total") - left, 0.0, "{m}");
+    assert_eq!(num("rejected_inputs_total"), 0.0, "{m}");
     assert!(
         m["mode_shares"]["shared"].as_f64().unwrap_or(0.0) > 0.5,
         "shared control reached: {m}"

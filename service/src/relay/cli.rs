@@ -85,18 +85,18 @@ pub fn main(args: RelayArgs) -> ExitCode {
     };
     runtime.block_on(async {
         use tokio::signal::unix::{signal, SignalKind};
-        let (Ok(mut term), Ok(mut cut), Ok(mut restore)) = (
-            signal(SignalKind::terminate()),
+        let (Ok(mut cut), Ok(mut restore)) = (
             signal(SignalKind::user_defined1()),
             signal(SignalKind::user_defined2()),
         ) else {
             eprintln!("error: cannot install signal handlers");
             return ExitCode::from(1);
         };
+        let shutdown = crate::node::shutdown_signal();
+        tokio::pin!(shutdown);
         loop {
             tokio::select! {
-                _ = tokio::signal::ctrl_c() => break,
-                _ = term.recv() => break,
+                _ = &mut shutdown => break,
                 _ = cut.recv() => { relay.cut(); eprintln!("relay: cut"); }
                 _ = restore.recv() => { relay.restore(); eprintln!("relay: restored"); }
             }
