@@ -8,7 +8,11 @@
 //! ```
 //!
 //! and never "the first point on arrival". A newly accepted plan replaces the current one as soon
-//! as its first knot is due (`t_0 ≤ t_r − δ`); until then the current plan goes on. Past the
+//! as its first knot is due (`t_0 ≤ t_r − δ`); until then the current plan goes on. Several plans
+//! may wait at once (a stalled link delivers a burst): each takes over in turn when it is due,
+//! because each continues its predecessor from its own first knot (the service plans so), and a
+//! plan supersedes every older waiting one that would start no earlier than it. At most
+//! [`MAX_PENDING`] wait; beyond, the oldest waiting is dropped. Past the
 //! last knot of the current plan there is nothing to follow: the answer is [`Demand::Stop`]
 //! (decelerate and hold), and the same without any plan.
 //!
@@ -25,7 +29,7 @@
 //!
 //! Contract: pure (time is an argument), never panics, bounded memory.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 
 use control_core::joint_plan::JointTrajectory;
 use control_core::lwr::{JointLimits, N_JOINTS};
@@ -169,6 +173,9 @@ impl PlanCounters {
     }
 }
 
+/// Most plans waiting for their first knot (at 50 Hz: 1.3 s of plans).
+pub const MAX_PENDING: usize = 64;
+
 /// Senders remembered for the order check (a bound on memory; more are forgotten).
 const MAX_SENDERS: usize = 64;
 
@@ -177,7 +184,8 @@ const MAX_SENDERS: usize = 64;
 pub struct PlanPlayer {
     config: PlanConfig,
     current: Option<ValidPlan>,
-    pending: Option<ValidPlan>,
+    /// Accepted plans waiting for their first knot, in order of seq and of start.
+    pending: VecDeque<ValidPlan>,
     /// Per sender: last accepted `(seq, stamp)`.
     accepted: HashMap<String, (u64, f64)>,
     /// Per sender: newest echoed `seq`.
@@ -191,7 +199,7 @@ impl PlanPlayer {
         Self {
             config,
             current: None,
-            pending: None,
+            pending: VecDeque::with_capacity(MAX_PENDING),
             accepted: HashMap::new(),
             echoed: HashMap::new(),
             echo: None,
@@ -210,15 +218,19 @@ impl PlanPlayer {
     pub fn current(&self) -> Option<&ValidPlan> {
         self.current.as_ref()
     }
-    /// An accepted plan waiting for its first knot.
+    /// The newest accepted plan waiting for its first knot.
     pub fn pending(&self) -> Option<&ValidPlan> {
-        self.pending.as_ref()
+        self.pending.back()
+    }
+    /// How many accepted plans wait for their first knot.
+    pub fn pending_len(&self) -> usize {
+        self.pending.len()
     }
 
     /// Forgets the plans (not the order bookkeeping): the robot stops.
     pub fn clear(&mut self) {
         self.current = None;
-        self.pending = None;
+        self.pending.clear();
     }
 
     /// Decodes and offers a plan received at robot time `received_s`.
@@ -246,23 +258,35 @@ impl PlanPlayer {
         };
         self.remember_sender(valid.sender.clone(), (valid.seq, header.stamp_s));
         self.counters.accepted += 1;
-        if valid.start_robot_s() <= received_s {
+        let start = valid.start_robot_s();
+        if start <= received_s {
             self.current = Some(valid);
-            self.pending = None;
+            self.pending.clear();
         } else {
-            self.pending = Some(valid);
+            // Older waiting plans that would take over from this one are superseded by it.
+            while self
+                .pending
+                .back()
+                .is_some_and(|p| p.start_robot_s() >= start)
+            {
+                self.pending.pop_back();
+            }
+            if self.pending.len() == MAX_PENDING {
+                self.pending.pop_front();
+            }
+            self.pending.push_back(valid);
         }
         Ok(())
     }
 
     /// What to do for robot time `t_r` (see the module docs).
     pub fn demand(&mut self, t_r: f64) -> Demand {
-        if self
+        while self
             .pending
-            .as_ref()
+            .front()
             .is_some_and(|p| p.start_robot_s() <= t_r)
         {
-            self.current = self.pending.take();
+            self.current = self.pending.pop_front();
         }
         match &self.current {
             Some(plan) if t_r.is_finite() && t_r <= plan.end_robot_s() => {
@@ -422,6 +446,44 @@ mod tests {
         assert!(matches!(p.demand(1.5), Demand::Track { q, .. } if q[0] == 0.1));
         assert!(matches!(p.demand(2.0), Demand::Track { q, .. } if q[0] == 0.2));
         assert!(p.pending().is_none());
+    }
+
+    #[test]
+    fn a_burst_of_waiting_plans_takes_over_in_turn_and_newer_plans_supersede_later_starts() {
+        let mut p = PlanPlayer::new(PlanConfig::default());
+        p.offer(&plan(1, &[0.0, 10.0], |_| 0.1, 0.0), 0.0).unwrap();
+        // A stall delivers plans 2..=5 at once, starting at 1, 2, 3, 4.
+        for k in 2..=5u64 {
+            let start = (k - 1) as f64;
+            p.offer(&plan(k, &[start, 10.0], |_| k as f64 * 0.1, 0.0), 0.5)
+                .unwrap();
+        }
+        assert_eq!(p.pending_len(), 4);
+        // The plan being played, by its joints (plan k holds k / 10).
+        let q_at = |p: &mut PlanPlayer, t| match p.demand(t) {
+            Demand::Track { q, .. } => (q[0] * 10.0).round() / 10.0,
+            d => panic!("{d:?}"),
+        };
+        assert_eq!(q_at(&mut p, 0.9), 0.1);
+        assert_eq!(q_at(&mut p, 1.0), 0.2);
+        assert_eq!(q_at(&mut p, 2.5), 0.3);
+        // Plan 6 starts at 3: plan 4 (start 3) and 5 (start 4) are superseded.
+        p.offer(&plan(6, &[3.0, 10.0], |_| 0.6, 0.0), 2.6).unwrap();
+        assert_eq!(p.pending_len(), 1);
+        assert_eq!(q_at(&mut p, 3.0), 0.6);
+        assert_eq!(q_at(&mut p, 5.0), 0.6);
+        // A due plan ends every wait.
+        p.offer(&plan(7, &[8.0, 10.0], |_| 0.7, 0.0), 5.0).unwrap();
+        p.offer(&plan(8, &[4.0, 10.0], |_| 0.8, 0.0), 5.0).unwrap();
+        assert_eq!(p.pending_len(), 0);
+        assert_eq!(q_at(&mut p, 9.0), 0.8);
+        // The wait is bounded.
+        for k in 0..(MAX_PENDING as u64 + 10) {
+            let start = 6.0 + k as f64 * 0.01;
+            p.offer(&plan(9 + k, &[start, 10.0], |_| 0.0, 0.0), 5.5)
+                .unwrap();
+        }
+        assert_eq!(p.pending_len(), MAX_PENDING);
     }
 
     #[test]
