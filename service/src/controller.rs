@@ -18,7 +18,10 @@
 //! ```
 //!
 //! since the robot executes the plan at its own time `t_r` mapped to `t_r − o_r`, and keeps
-//! executing it until the next plan arrives. Obstacles carry their stamp in the service clock
+//! executing it until the next plan arrives. `d_r` here is not the median delay but the slowest
+//! plan arrival of the last few seconds ([`ArrivalWindow`]): each new plan starts (continuing the
+//! previous one) only when it has surely reached the robot, so a jittery or lossy link makes
+//! the robot react later, never jump between plans. Obstacles carry their stamp in the service clock
 //! and a velocity; the core extrapolates them to each plan point's time. Without echoes from the
 //! operator the offset comes from receipt times (`ReceiptClock`: every sample is put at
 //! or before its receipt, the delay reads 0 and the status says so with `operator.samples = 0`).
@@ -36,6 +39,7 @@
 
 mod inputs;
 pub mod lease;
+mod robot;
 mod status;
 #[cfg(test)]
 mod tests;
@@ -57,12 +61,13 @@ use crate::bench::Laps;
 use crate::config::{ConfigError, ServiceConfig};
 use crate::latency::{Echo, EchoRejection, PeerClock, PeerEstimate};
 use inputs::{
-    check_board_pose, check_fresh, check_header, check_joint_state, check_stick, echo_stamps,
-    obstacle_set, ReceiptClock, SentStamps, SequenceTracker,
+    check_board_pose, check_fresh, check_header, check_stick, echo_stamps, obstacle_set,
+    ReceiptClock, SentStamps, SequenceTracker,
 };
 pub use inputs::{intersect, ObstacleSet};
 pub use lease::RefusalNotice;
 use lease::{sender_of, Departures, Notices};
+use robot::Robot;
 pub use status::status_json;
 
 /// Sender id of the service in every header.
@@ -135,15 +140,6 @@ struct Tracker {
     obstacles: Option<(ObstacleSet, f64)>,
 }
 
-/// The robot bridge's clock and the newest joint state (echoed in every plan).
-struct Robot {
-    seq: SequenceTracker,
-    clock: PeerClock,
-    sender: Option<String>,
-    last_echo_seq: Option<u64>,
-    echo: Option<v1::ClockEcho>,
-}
-
 /// The control logic of `service run`.
 pub struct Controller {
     cfg: ServiceConfig,
@@ -209,13 +205,7 @@ impl Controller {
                 pose: None,
                 obstacles: None,
             },
-            robot: Robot {
-                seq: SequenceTracker::new(restart),
-                clock: clock(),
-                sender: None,
-                last_echo_seq: None,
-                echo: None,
-            },
+            robot: Robot::new(SequenceTracker::new(restart), clock()),
             rejections: BTreeMap::new(),
             sent_status: SentStamps::new(SENT_HISTORY),
             sent_plans: SentStamps::new(SENT_HISTORY),
@@ -415,55 +405,6 @@ impl Controller {
         Ok(h.stamp_s)
     }
 
-    fn joint_state(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
-        let msg = v1::JointState::decode(payload).map_err(|_| "decode")?;
-        let h = check_header(&msg.header)?;
-        check_joint_state(&msg)?;
-        self.robot.seq.check(h.sender, h.seq, received)?;
-        if self.robot.sender.as_deref() != Some(h.sender) {
-            // A new bridge: its clock is another one.
-            self.robot.sender = Some(h.sender.to_owned());
-            self.robot.clock.reset();
-            self.robot.last_echo_seq = None;
-        }
-        if let Some(est) = self.robot.clock.estimate() {
-            let limits = &self.cfg.limits;
-            check_fresh(
-                h.stamp_s - est.clock_offset_s,
-                received,
-                limits.max_past_s,
-                limits.max_future_s,
-            )?;
-        }
-        self.robot.seq.check_stamp(h.sender, h.stamp_s, received)?;
-        self.robot.seq.accept(h.sender, h.seq, h.stamp_s, received);
-        self.robot.echo = Some(v1::ClockEcho {
-            origin_stamp_s: h.stamp_s,
-            received_s: received,
-            origin_seq: h.seq,
-        });
-        if let Some((t1, t2, seq)) = msg.plan_echo.as_ref().and_then(echo_stamps) {
-            if self.robot.last_echo_seq != Some(seq) {
-                self.robot.last_echo_seq = Some(seq);
-                let echo = Echo {
-                    t1,
-                    t2,
-                    t3: h.stamp_s,
-                    t4: received,
-                };
-                let verdict = if self.sent_plans.contains(seq, t1) {
-                    self.robot.clock.add(echo).map_err(echo_reason)
-                } else {
-                    Err("echo_unknown")
-                };
-                if let Err(why) = verdict {
-                    self.count_rejection(&format!("joint_state/{why}"), 1);
-                }
-            }
-        }
-        Ok(h.stamp_s)
-    }
-
     /// Why the shell holds (stale tracker data), if it does.
     fn tracker_hold(&self, now: f64) -> Option<&'static str> {
         let timeout = self.cfg.limits.tracker_timeout_s;
@@ -525,7 +466,7 @@ impl Controller {
         // The plan reaches the robot after this cycle's computation and the robot's delay; until
         // then the robot goes on with the previous plan, so the new one takes over from there.
         let robot_est = self.robot.clock.estimate();
-        let robot_delay = robot_est.map_or(0.0, |e| e.delay_s);
+        let robot_delay = self.robot_plan_delay(robot_est);
         let input = MpcInput {
             now,
             samples: &self.window,
@@ -564,10 +505,8 @@ impl Controller {
             }),
             _ => None,
         };
-        let lead = op_latency.map_or(0.0, |e| e.delay_s)
-            + self.compute_s
-            + robot_est.map_or(0.0, |e| e.delay_s)
-            + self.period;
+        let lead =
+            op_latency.map_or(0.0, |e| e.delay_s) + self.compute_s + robot_delay + self.period;
         let lead_exceeds = lead > self.cfg.mpc.optimization.horizon;
         let in_control = self
             .operator_in_control(now)

@@ -13,6 +13,19 @@
 //! filter); the delay reported is the window's median, which follows real changes within half a
 //! window and ignores single spikes.
 //!
+//! Plans must reach the peer before they are due, and the median delay is not enough for that:
+//! half the plans would be late. [`ArrivalWindow`] keeps, per plan, its send time `t1` (ours) and
+//! its receipt `t2` (peer clock), and answers the delay that covers every arrival of the last
+//! `span`, as the peer reckons it with the offset estimate `δ̂` the plans carry:
+//!
+//! ```text
+//! due_delay = max_k (t2_k − t1_k) − δ̂          (over plans sent in the last span)
+//! ```
+//!
+//! A plan sent at `t1` and starting at `t1 + due_delay` is then due, by the peer's rule
+//! (`t_r − δ̂ ≥ t_start`), no earlier than it arrives — whatever the asymmetry of the paths that
+//! biases `δ̂`, because the same `δ̂` is in both.
+//!
 //! Contract: pure; stamps are passed in; non-finite or causally impossible echoes are refused
 //! and counted, never stored.
 
@@ -145,6 +158,74 @@ impl PeerClock {
     }
 }
 
+/// Per-plan arrivals at a peer over a recent span (see the module docs).
+#[derive(Clone, Debug)]
+pub struct ArrivalWindow {
+    span_s: f64,
+    capacity: usize,
+    /// `(t1, t2 − t1)`, in send order.
+    arrivals: VecDeque<(f64, f64)>,
+}
+
+impl ArrivalWindow {
+    /// A window over plans sent in the last `span_s`, at most `capacity` of them.
+    pub fn new(span_s: f64, capacity: usize) -> Self {
+        Self {
+            span_s,
+            capacity: capacity.max(1),
+            arrivals: VecDeque::with_capacity(capacity.max(1)),
+        }
+    }
+
+    /// A plan sent at `sent` (our clock) was received by `received` (peer clock). Non-finite
+    /// stamps are ignored; so is a plan sent before the newest one in the window (arrivals are
+    /// recorded in send order).
+    pub fn add(&mut self, sent: f64, received: f64) {
+        if !(sent.is_finite() && received.is_finite())
+            || self.arrivals.back().is_some_and(|&(t1, _)| sent < t1)
+        {
+            return;
+        }
+        if self.arrivals.len() == self.capacity {
+            self.arrivals.pop_front();
+        }
+        self.arrivals.push_back((sent, received - sent));
+        while self
+            .arrivals
+            .front()
+            .is_some_and(|&(t1, _)| t1 < sent - self.span_s)
+        {
+            self.arrivals.pop_front();
+        }
+    }
+
+    /// The delay after sending (s, ≥ 0) by which every plan in the window had arrived, as the
+    /// peer reckons with `offset` (peer clock − ours); `None` with no arrival.
+    pub fn due_delay(&self, offset: f64) -> Option<f64> {
+        let worst = self
+            .arrivals
+            .iter()
+            .map(|&(_, r)| r)
+            .max_by(f64::total_cmp)?;
+        Some((worst - offset).max(0.0))
+    }
+
+    /// Plans in the window.
+    pub fn len(&self) -> usize {
+        self.arrivals.len()
+    }
+
+    /// Whether no arrival is in the window.
+    pub fn is_empty(&self) -> bool {
+        self.arrivals.is_empty()
+    }
+
+    /// Forgets every arrival (e.g. when the peer restarts).
+    pub fn reset(&mut self) {
+        self.arrivals.clear();
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -208,5 +289,47 @@ mod tests {
         );
         assert_eq!(clock.rejected(), 4);
         assert!(clock.estimate().is_none());
+    }
+
+    #[test]
+    fn due_delay_covers_the_slowest_arrival_of_the_span_under_a_biased_offset() {
+        // Down 0.05 s, but one plan in a stall at 0.4 s; the offset estimate is 0.03 s off.
+        let (offset, bias) = (100.0, -0.03);
+        let mut w = ArrivalWindow::new(2.0, 1024);
+        for k in 0..100 {
+            let t1 = k as f64 * 0.02;
+            let down = if k == 60 { 0.4 } else { 0.05 };
+            w.add(t1, t1 + offset + down);
+        }
+        let d = w.due_delay(offset + bias).unwrap();
+        assert!((d - (0.4 - bias)).abs() < 1e-9, "{d}");
+        // Two seconds later the stall has left the window.
+        for k in 100..200 {
+            let t1 = k as f64 * 0.02;
+            w.add(t1, t1 + offset + 0.05);
+        }
+        let d = w.due_delay(offset + bias).unwrap();
+        assert!((d - (0.05 - bias)).abs() < 1e-9, "{d}");
+        assert!(w.len() <= 101, "{}", w.len());
+    }
+
+    #[test]
+    fn arrivals_ignore_non_finite_and_out_of_order_stamps_and_never_go_negative() {
+        let mut w = ArrivalWindow::new(5.0, 4);
+        assert_eq!(w.due_delay(0.0), None);
+        w.add(1.0, 1.1);
+        w.add(f64::NAN, 9.0);
+        w.add(2.0, f64::INFINITY);
+        w.add(0.5, 9.0); // sent before the newest: ignored
+        assert_eq!(w.len(), 1);
+        assert!((w.due_delay(0.0).unwrap() - 0.1).abs() < 1e-12);
+        assert_eq!(w.due_delay(1.0), Some(0.0));
+        for k in 0..10 {
+            w.add(2.0 + k as f64, 2.0 + k as f64 + 0.01);
+        }
+        assert_eq!(w.len(), 4);
+        assert!((w.due_delay(0.0).unwrap() - 0.01).abs() < 1e-9);
+        w.reset();
+        assert!(w.is_empty());
     }
 }

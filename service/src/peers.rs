@@ -4,8 +4,9 @@
 //! They behave as the system conventions ask of real clients: each message stamped with the
 //! sender's clock (here the machine's clock plus a configurable offset, to play a remote site),
 //! `seq` +1 per message, the operator echoing the newest status, the bridge echoing the newest
-//! plan and executing it at its own time mapped into the plan's clock (`t_r − offset`, Hermite
-//! between points, holding after the last point). Streams run on their own threads at absolute
+//! plan and executing, as the real bridge does, the newest plan whose first knot is due, at its
+//! own time mapped into the plan's clock (`t_r − offset`, Hermite between points, holding after
+//! the last point). Streams run on their own threads at absolute
 //! deadlines. Callbacks only store what arrived.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -249,7 +250,10 @@ impl Default for BridgeSettings {
     }
 }
 
-/// A simulated robot bridge: perfect tracking of the newest plan at its own time.
+/// Most recent plans the simulated bridge looks through for the one that is due.
+const MAX_WAITING_PLANS: usize = 256;
+
+/// A simulated robot bridge: perfect tracking, at its own time, of the newest plan that is due.
 pub struct BridgePeer {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
@@ -321,13 +325,23 @@ impl BridgePeer {
         let mut seq = 0u64;
         let thread = periodic("bridge", settings.rate_hz, stop.clone(), move |_| {
             let robot_s = now_s() + offset;
-            let newest = plans_t.lock().ok().and_then(|p| p.last().cloned());
+            // The bridge's rule (robot-bridge plan.rs): execute the newest plan whose first
+            // knot is due; echo the newest received.
+            let (newest, due) = plans_t.lock().ok().map_or((None, None), |p| {
+                let due = p.iter().rev().take(MAX_WAITING_PLANS).find(|r| {
+                    r.plan
+                        .points
+                        .first()
+                        .is_some_and(|f| f.t_s <= robot_s - r.plan.robot_clock_offset_s)
+                });
+                (p.last().cloned(), due.cloned())
+            });
             let mut msg = v1::JointState {
                 fri_state: 2,
                 fri_quality: 3,
                 ..Default::default()
             };
-            if let Some(r) = &newest {
+            if let Some(r) = &due {
                 let plan = &r.plan;
                 let plan_s = robot_s - plan.robot_clock_offset_s;
                 if let (Some(q), Some(first), Some(last)) = (
@@ -349,7 +363,9 @@ impl BridgePeer {
                         });
                     }
                 }
-                msg.plan_echo = plan.header.as_ref().map(|h| v1::ClockEcho {
+            }
+            if let Some(r) = &newest {
+                msg.plan_echo = r.plan.header.as_ref().map(|h| v1::ClockEcho {
                     origin_stamp_s: h.stamp_s,
                     received_s: r.received_s,
                     origin_seq: h.seq,

@@ -237,6 +237,15 @@ impl SentStamps {
                 .get((seq - first) as usize)
                 .is_some_and(|&(s, t)| s == seq && t == stamp)
     }
+
+    /// The stamp we sent `seq` with, if it is still remembered.
+    pub fn stamp(&self, seq: u64) -> Option<f64> {
+        let first = self.sent.front()?.0;
+        let &(s, t) = self
+            .sent
+            .get(usize::try_from(seq.checked_sub(first)?).ok()?)?;
+        (s == seq).then_some(t)
+    }
 }
 
 /// A validated board pose.

@@ -42,6 +42,12 @@ struct Net {
     to_robot: Vec<(f64, v1::JointPlan)>,
     op_has: Option<v1::ClockEcho>,
     robot_has: Option<(f64, v1::JointPlan)>,
+    /// Extra delays of successive plans on the way to the robot (cycled; empty: none). The
+    /// link keeps order, as TCP does: a plan never arrives before the one sent before it.
+    down_jitter: Vec<f64>,
+    last_down_arrival: f64,
+    /// Per plan sent: (arrival, when its first knot is due), both robot clock.
+    robot_log: Vec<(f64, f64)>,
 }
 
 impl Net {
@@ -62,6 +68,9 @@ impl Net {
             to_robot: Vec::new(),
             op_has: None,
             robot_has: None,
+            down_jitter: Vec::new(),
+            last_down_arrival: f64::NEG_INFINITY,
+            robot_log: Vec::new(),
         }
     }
 
@@ -122,7 +131,19 @@ impl Net {
         let cycle = self.ctl.step(t, &|| t);
         self.to_operator
             .push((t + self.d_op, cycle.status.header.clone().unwrap()));
-        self.to_robot.push((t + self.d_r, cycle.plan.clone()));
+        let extra = match self.down_jitter.len() {
+            0 => 0.0,
+            n => self.down_jitter[self.robot_log.len() % n],
+        };
+        let arrive = (t + self.d_r + extra).max(self.last_down_arrival);
+        self.last_down_arrival = arrive;
+        if let Some(first) = cycle.plan.points.first() {
+            self.robot_log.push((
+                arrive + self.off_r,
+                first.t_s + cycle.plan.robot_clock_offset_s,
+            ));
+        }
+        self.to_robot.push((arrive, cycle.plan.clone()));
         self.t += DT;
         cycle
     }
@@ -137,6 +158,49 @@ fn wave_operator() -> SimOperator {
 
 fn mode(m: i32) -> v1::Mode {
     v1::Mode::try_from(m).unwrap()
+}
+
+#[test]
+fn on_a_jittery_stalling_robot_link_plans_start_only_once_they_have_arrived() {
+    // As `service relay` models 200 ms jitter and 10 % loss on TCP: per plan U(0, 0.2) s, and
+    // one in ten 0.2 s more (a retransmission), delivered in order.
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut uniform = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let jitter: Vec<f64> = (0..997)
+        .map(|_| 0.2 * uniform() + if uniform() < 0.1 { 0.2 } else { 0.0 })
+        .collect();
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.01, 0.01, 0.0, 2.0);
+    net.down_jitter = jitter;
+    let mut op = wave_operator();
+    let mut shared = 0;
+    for k in 0..750 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        let c = net.cycle(Some((s.h, true)));
+        shared += usize::from(k >= 250 && mode(c.plan.mode) == v1::Mode::Shared);
+    }
+    assert!(shared > 400, "{shared} of 500 cycles in shared control");
+    // After the first seconds (the window fills), plans are due no earlier than they arrive, by
+    // the bridge's rule (robot time ≥ first knot + the plan's offset estimate) — but for a delay
+    // longer than any of the last seconds', which no window foresees: rare, and short.
+    let late: Vec<f64> = net.robot_log[250..]
+        .iter()
+        .map(|&(arrive, due)| arrive - due)
+        .filter(|&l| l > 1e-9)
+        .collect();
+    assert!(
+        late.len() <= 5 && late.iter().all(|&l| l < 0.05),
+        "{} of 500 plans late: {late:?}",
+        late.len()
+    );
+    let lead = net.ctl.step(net.t, &|| net.t).status.lead_s;
+    // The lead covers the slowest arrival of the last seconds (at most 0.41 s here).
+    assert!(lead > 0.3 && lead < 0.5, "lead {lead}");
 }
 
 #[test]
