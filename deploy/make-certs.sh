@@ -8,6 +8,8 @@
 # identity come from the environment:
 #   CONTROL_HOST          control site's router (the service)   [control.example.net]
 #   OPERATOR_ROUTER_HOST  operator site's router                 [operator-router.example.net]
+#   CONTROL_SAN, OPERATOR_ROUTER_SAN   the whole subjectAltName instead, when the routers are
+#                         reached by address or by several names (e.g. IP:10.0.0.1,DNS:ctl)
 #   OPERATOR              the authorised operator's common name  [operator-alice]
 #   DAYS                  validity of the site/operator certificates [365]
 # The common names (control-site, operator-site, robot-site, $OPERATOR) are the identities the
@@ -19,6 +21,8 @@ CONTROL_HOST=${CONTROL_HOST:-control.example.net}
 OPERATOR_ROUTER_HOST=${OPERATOR_ROUTER_HOST:-operator-router.example.net}
 OPERATOR=${OPERATOR:-operator-alice}
 DAYS=${DAYS:-365}
+CONTROL_SAN=${CONTROL_SAN:-DNS:$CONTROL_HOST}
+OPERATOR_ROUTER_SAN=${OPERATOR_ROUTER_SAN:-DNS:$OPERATOR_ROUTER_HOST}
 mkdir -p "$out"
 cd "$out"
 ec="-newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes"
@@ -38,7 +42,7 @@ leaf() {
   rm -f "$cn.csr" "$cn.ext"
   echo "$out/$cn.pem"
 }
-leaf control-site "DNS:$CONTROL_HOST"
-leaf operator-site "DNS:$OPERATOR_ROUTER_HOST"
+leaf control-site "$CONTROL_SAN"
+leaf operator-site "$OPERATOR_ROUTER_SAN"
 leaf robot-site "DNS:robot-site"
 leaf "$OPERATOR" "DNS:$OPERATOR"

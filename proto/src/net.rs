@@ -90,9 +90,19 @@ impl NetConfig {
             "scouting/multicast/enabled",
             self.multicast_scouting.to_string(),
         )?;
+        if self.zenoh_config_file.is_none() {
+            set(&mut config, "connect/retry", RECONNECT_RETRY.into())?;
+        }
         Ok(config)
     }
 }
+
+/// How a node retries its `connect` endpoints after a link fails (zenoh `connect/retry`, set
+/// unless a zenoh file is given): first after 250 ms, backing off to at most 1 s. Zenoh's own
+/// default backs off to 4 s, which is most of a teleoperation link's recovery after a cut; a
+/// connection attempt a second per link is cheap.
+pub const RECONNECT_RETRY: &str =
+    "{ period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2 }";
 
 /// Quality of service of a control stream.
 #[derive(Clone, Copy, Debug)]

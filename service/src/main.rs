@@ -210,7 +210,10 @@ fn main() -> ExitCode {
         } => bench_latency(json, rates, seconds),
         Command::Eval(args) => service::eval::main(args),
         Command::Relay(args) => service::relay::main(args),
-        Command::Router(args) => service::router::main(args),
+        Command::Router(args) => {
+            init_logs();
+            service::router::main(args)
+        }
         Command::Demo(args) => service::demo::main(args),
         Command::Bench {
             json,

@@ -17,8 +17,14 @@ site to site; nodes never connect across sites themselves.
       robot router    --veth--> [wan: relay "robot"]    --veth--> control router
 
   The operator's and robot's routers connect to their relay's wan address; each relay connects
-  on to the control router. A relay can delay, jitter and "lose" (see `service relay --help`),
-  and cut (SIGUSR1) and restore (SIGUSR2) its link; `Relay.restart` changes its profile. There
+  on to the control router. The inter-site links are mutual TLS (`tls=True`, the default):
+  certificates from `deploy/make-certs.sh` (the control site's naming the relays' addresses,
+  which is where the other routers connect), the control router listening on the wan only with
+  TLS and client certificates required; the relays pass the TLS bytes through unread.
+  `SKILLCTL_SITES_TLS=0` runs them as plain TCP instead (to compare). Local nodes attach to
+  their router over plain TCP on the site's loopback. (Access control, with the deploy/
+  templates, is shown in `service/tests/security.rs`.) A relay can delay, jitter and "lose"
+  (see `service relay --help`), and cut (SIGUSR1) and restore (SIGUSR2) its link; `Relay.restart` changes its profile. There
   is no netem in this kernel, so loss on these TCP links is what TCP makes of it: the lost
   chunk and everything behind it arrive one retransmission timeout late (head-of-line stalls),
   not missing messages.
@@ -31,6 +37,7 @@ Everything needs root and iproute2 (`ip netns`, veth); `netns_unavailable()` say
 from __future__ import annotations
 
 import itertools
+import json
 import os
 import shutil
 import signal
@@ -39,6 +46,9 @@ import time
 from pathlib import Path
 
 from nodes import START_TIMEOUT_S, Node, binary, free_endpoint, wait_listening
+
+#: The repository's deploy/ directory (certificate script, zenoh templates).
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
 #: The router port inside a site's namespace (each namespace has its own ports; never 7447).
 SITE_PORT = 7600
@@ -96,18 +106,22 @@ class Site:
         self.nodes.append(node)
         return node
 
-    def start_router(self, addresses=(), connect=()) -> str:
+    def start_router(self, addresses=(), connect=(), zenoh_config: Path | None = None,
+                     scheme: str = "tcp") -> str:
         """The site's router on its loopback (a free port outside a namespace, SITE_PORT in
-        one) and on `addresses` (other interfaces of the site, same port), linked to `connect`;
-        waits until it listens. Returns the local endpoint."""
+        one) and on `addresses` (other interfaces of the site, same port, over `scheme`),
+        linked to `connect`, with an optional zenoh JSON5 file (TLS); waits until it listens.
+        Returns the local endpoint."""
         for _ in range(3):
             if self.netns:
                 port = SITE_PORT
                 local = f"tcp/127.0.0.1:{port}"
             else:
                 local, port = free_endpoint()
-            listen = [local] + [f"tcp/{a}:{port}" for a in addresses]
+            listen = [local] + [f"{scheme}/{a}:{port}" for a in addresses]
             args = [binary("service"), "router"]
+            if zenoh_config is not None:
+                args += ["--zenoh-config", zenoh_config]
             args += [x for ep in listen for x in ("--listen", ep)]
             args += [x for ep in connect for x in ("--connect", ep)]
             router = self.run("router", args)
@@ -235,6 +249,38 @@ class Relay:
         self.node.signal(signal.SIGUSR2)
 
 
+#: How a router with a zenoh file retries its links (a file replaces the project's default
+#: retry, `proto::net::RECONNECT_RETRY`, so it says the same).
+RECONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+
+
+def make_certificates(out: Path, control_addresses: list[str]) -> Path:
+    """A CA and the site certificates, by `deploy/make-certs.sh`; the control site's names the
+    addresses the other routers connect to."""
+    env = dict(os.environ, CONTROL_SAN=",".join(f"IP:{a}" for a in control_addresses),
+               OPERATOR_ROUTER_SAN="IP:127.0.0.1", DAYS="2")
+    run = subprocess.run(["sh", str(DEPLOY / "make-certs.sh"), str(out)], env=env,
+                         capture_output=True, text=True, timeout=60)
+    if run.returncode != 0:
+        raise RuntimeError(f"make-certs.sh failed: {run.stderr.strip()}")
+    return out
+
+
+def tls_router_config(path: Path, certs: Path, identity: str, listen: bool) -> Path:
+    """A router's zenoh JSON5 for mutual TLS as `identity` (its certificate): as the listening
+    end (client certificates required) or the connecting end (the server's name verified)."""
+    tls = {"root_ca_certificate": str(certs / "ca.pem"), "enable_mtls": True,
+           "close_link_on_expiration": True}
+    end = "listen" if listen else "connect"
+    tls[f"{end}_certificate"] = str(certs / f"{identity}.pem")
+    tls[f"{end}_private_key"] = str(certs / f"{identity}-key.pem")
+    if not listen:
+        tls["verify_name_on_connect"] = True
+    config = {"transport": {"link": {"tls": tls}}, "connect": {"retry": RECONNECT_RETRY}}
+    path.write_text(json.dumps(config, indent=2))  # JSON is JSON5
+    return path
+
+
 class MultiSite:
     """Three sites in network namespaces linked through relays in a wan namespace (module
     docs). `start()` brings up the wan, the routers and the relays; the nodes are then started
@@ -244,8 +290,9 @@ class MultiSite:
     #: The remote sites and the /30 of their veth to the wan (wan .1, site .2).
     SUBNETS = {"operator": "10.77.1", "control": "10.77.2", "robot": "10.77.3"}
 
-    def __init__(self, tmp: Path):
+    def __init__(self, tmp: Path, tls: bool = os.environ.get("SKILLCTL_SITES_TLS", "1") != "0"):
         remove_stale_namespaces()
+        self.tls = tls
         self.id = f"{NETNS_PREFIX}-{os.getpid()}-{next(_counter)}"
         self.tmp = tmp
         self.namespaces: list[str] = []
@@ -283,17 +330,27 @@ class MultiSite:
         self._veth(None, self.observer_if, f"{self.observer_net}.1", self.robot.netns,
                    "observer", f"{self.observer_net}.2")
         ctl_ip = f"{self.SUBNETS['control']}.2"
-        self.control.start_router(addresses=[ctl_ip])
+        relay_ips = {name: f"{self.SUBNETS[name]}.1" for name in ("operator", "robot")}
+        scheme = "tls" if self.tls else "tcp"
+        files = {}
+        if self.tls:
+            certs = make_certificates(self.tmp / "certs", list(relay_ips.values()))
+            files = {name: tls_router_config(self.tmp / f"{name}-router.json5", certs,
+                                             f"{name}-site", listen=name == "control")
+                     for name in self.SITES}
+        self.control.start_router(addresses=[ctl_ip], zenoh_config=files.get("control"),
+                                  scheme=scheme)
         for name, profile in (("operator", operator_link), ("robot", robot_link)):
-            relay = Relay(self.wan, name, f"tcp/{self.SUBNETS[name]}.1:{RELAY_PORT}",
+            relay = Relay(self.wan, name, f"tcp/{relay_ips[name]}:{RELAY_PORT}",
                           f"tcp/{ctl_ip}:{SITE_PORT}")
             relay.start(**(profile or {}))
             self.relays[name] = relay
+        link = {name: f"{scheme}/{relay_ips[name]}:{RELAY_PORT}" for name in relay_ips}
         self.operator.start_router(addresses=[f"{self.SUBNETS['operator']}.2"],
-                                   connect=[self.relays["operator"].listen])
+                                   connect=[link["operator"]], zenoh_config=files.get("operator"))
         self.robot.start_router(
             addresses=[f"{self.SUBNETS['robot']}.2", f"{self.observer_net}.2"],
-            connect=[self.relays["robot"].listen],
+            connect=[link["robot"]], zenoh_config=files.get("robot"),
         )
         return self
 

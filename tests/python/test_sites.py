@@ -4,7 +4,7 @@ the operator (`operator-client script`) at the operator site, the service at the
 the bridge (simulated LWR) and the stand-in tracker at the robot site, each attached to its own
 site's router; this test observes from the robot site.
 
-Each inter-site link has a one-way delay of LINK_DELAY_MS. The faults: a link cut and restored
+Each inter-site link has a one-way delay of LINK_DELAY_MS and is mutual TLS (sites.MultiSite). The faults: a link cut and restored
 (each of the two links), and 10% loss with 200 ms jitter on the robot's link. Loss on these TCP
 links shows up as retransmission stalls: a "lost" chunk and everything behind it arrive one
 retransmission timeout (200 ms) late, in order (the kernel has no netem; `service relay`).
@@ -160,6 +160,7 @@ def run_lossy(topo) -> dict:
         loss=LOSSY["loss"], jitter_ms=LOSSY["jitter_ms"], shared_share=shared,
         on_plan=following.covered, plan_dev_p95_rad=following.p95,
         plan_dev_max_rad=following.worst, plan_late_p50_ms=late[len(late) // 2] * 1e3,
+        plans_late_share=sum(x > 0 for x in late) / len(late), lead_ms=status.lead_s * 1e3,
         plan_late_max_ms=late[-1] * 1e3, robot_delay_est_ms=status.robot.delay_s * 1e3,
         # The true offset is 0: every namespace shares this machine's clock.
         robot_offset_est_ms=plans[-1].msg.robot_clock_offset_s * 1e3,
@@ -187,17 +188,11 @@ def test_loss_and_jitter_on_the_robot_link_no_limit_exceeded_and_always_a_plan(m
     assert run["stopped"] == []
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "under 200 ms jitter with 10% loss the commanded joints leave the plan in force by "
-    "0.018-0.17 rad (p95; max 0.05-0.45) against 0.002-0.006 on a clean link: some runs pass, "
-    "most do not. Seen with it: the "
-    "service's NTP-style robot clock offset is off by -20 to -80 ms (true 0: one machine; the "
-    "relay's in-order jitter makes the link's delays asymmetric) and many plans reach the robot "
-    "after their first knot is due (p50 -10 to +70 ms), so they are joined mid-way from where "
-    "the previous plan went; not diagnosed further. FIGURE loss_jitter_tracking has the numbers"))
 def test_loss_and_jitter_on_the_robot_link_the_robot_keeps_to_the_plan(multisite):
     """As above; and the commanded joints stay within 0.02 rad of the plan in force (p95; 0.002
-    rad on the clean three-site link), i.e. plans arrive before they are due."""
+    rad on the clean three-site link): the service starts each plan only after the slowest
+    arrival of the last seconds (controller.rs, `ArrivalWindow`), so plans reach the robot
+    before they are due, and the bridge plays every one in turn (plan.rs)."""
     run = run_lossy(multisite)
     motion.figure("loss_jitter_tracking", **run["figures"])
     assert run["following"].p95 < 0.02, run["following"]
