@@ -263,6 +263,8 @@ pub struct BridgeStatus {
     pub robot_time_s: f64,
     /// Controller cycle time (s).
     pub cycle_time_s: f64,
+    /// The controller's timestamp of the last measurement (its clock, s).
+    pub controller_time_s: f64,
     pub q_measured: Joints,
     /// What the last answer sent (the mirror when not commanding).
     pub q_commanded: Joints,
@@ -511,6 +513,7 @@ impl BridgeCore {
         s.krl_ack = self.config.krl.is_acknowledged(&m.krl);
         s.robot_time_s = t;
         s.cycle_time_s = period;
+        s.controller_time_s = f64::from(m.intf.timestamp);
         s.q_measured = m.data.msr_jnt_pos.map(f64::from);
         s.q_commanded = command.cmd.jnt_pos.map(f64::from);
         s.controller_stats = m.intf.stat;

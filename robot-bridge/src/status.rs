@@ -76,6 +76,7 @@ pub fn joint_state(
         board: (s.counters.measurements > 0)
             .then(|| board_point(model, frame, &s.q_measured))
             .flatten(),
+        controller_time_s: s.controller_time_s,
     }
 }
 

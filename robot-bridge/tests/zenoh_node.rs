@@ -187,6 +187,15 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
         }
     }
     let last = last.expect("joint state after the plans");
+    // The controller's own timestamps advance with its cycles, as the publication stamps do.
+    let controller_s = last.controller_time_s - start.controller_time_s;
+    let published_s =
+        last.header.as_ref().unwrap().stamp_s - start.header.as_ref().unwrap().stamp_s;
+    assert!(start.controller_time_s > 0.0, "{}", start.controller_time_s);
+    assert!(
+        (controller_s - published_s).abs() < 0.1,
+        "controller {controller_s} s, published {published_s} s"
+    );
     let moved = last.q_measured[0] - start.q_measured[0];
     let echo = last.plan_echo.expect("plan echo");
     let &(_, stamp) = sent

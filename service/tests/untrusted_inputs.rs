@@ -194,6 +194,7 @@ fn joint_state() -> impl Strategy<Value = v1::JointState> {
                 fri_quality: 3,
                 plan_echo: None,
                 board: None,
+                controller_time_s: 0.0,
             },
         )
 }

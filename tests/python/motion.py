@@ -126,6 +126,8 @@ class State:
     board: tuple[float, float]
     echo_seq: int
     echo_stamp: float
+    #: The controller's timestamp of the measurement (`controller_time_s`; 0: unknown).
+    tc: float = 0.0
 
 
 def states(received: Sequence) -> list[State]:
@@ -136,7 +138,8 @@ def states(received: Sequence) -> list[State]:
     times = dejitter([m.header.stamp_s for m in msgs], [m.header.seq for m in msgs])
     return [
         State(t, tuple(m.q_measured), tuple(m.q_commanded), m.fri_state,
-              (m.board.x, m.board.y), m.plan_echo.origin_seq, m.plan_echo.origin_stamp_s)
+              (m.board.x, m.board.y), m.plan_echo.origin_seq, m.plan_echo.origin_stamp_s,
+              m.controller_time_s)
         for t, m in zip(times, msgs)
     ]
 
@@ -204,13 +207,18 @@ def _derivative_peaks(series: list[State], field: str, lim: Limits) -> tuple[flo
     """Peak velocity and acceleration shares of `lim`, and how many differences exceed
     `1 + JITTER_TOL` of them."""
     d = _decimate(series, DIFF_SPACING_S)
+    # The controller's own times where every sample has one: the arm moves in them, and they
+    # are free of the bridge's scheduling (a stalled VM otherwise compresses a cycle's motion
+    # into less publication time); else the de-jittered publication times.
+    own = len(d) > 1 and all(a.tc > 0 and b.tc > a.tc for a, b in zip(d, d[1:]))
+    at = (lambda s: s.tc) if own else (lambda s: s.t)
     vel_ratio = acc_ratio = 0.0
     over = 0
     vels = []
     for a, b in zip(d, d[1:]):
         qa, qb = getattr(a, field), getattr(b, field)
-        v = [(y - x) / (b.t - a.t) for x, y in zip(qa, qb)]
-        vels.append(((a.t + b.t) / 2, v))
+        v = [(y - x) / (at(b) - at(a)) for x, y in zip(qa, qb)]
+        vels.append(((at(a) + at(b)) / 2, v))
         r = max(abs(x) / m for x, m in zip(v, lim.vel))
         vel_ratio, over = max(vel_ratio, r), over + (r > 1.0 + JITTER_TOL)
     for (ta, va), (tb, vb) in zip(vels, vels[1:]):
