@@ -8,21 +8,33 @@
 # identity come from the environment:
 #   CONTROL_HOST          control site's router (the service)   [control.example.net]
 #   OPERATOR_ROUTER_HOST  operator site's router                 [operator-router.example.net]
+#                         (an IP address here becomes an IP: subjectAltName by itself)
 #   CONTROL_SAN, OPERATOR_ROUTER_SAN   the whole subjectAltName instead, when the routers are
-#                         reached by address or by several names (e.g. IP:10.0.0.1,DNS:ctl)
+#                         reached by several names (e.g. IP:10.0.0.1,DNS:ctl)
 #   OPERATOR              the authorised operator's common name  [operator-alice]
 #   DAYS                  validity of the site/operator certificates [365]
 # The common names (control-site, operator-site, robot-site, $OPERATOR) are the identities the
 # access-control rules of the JSON5 files name. Keep ca-key.pem offline; copy to each machine
 # only ca.pem and its own certificate and key.
+#
+# It also makes the plan signing pair (Ed25519): plan-signing-key.pem for the control site's
+# service only (security.plan_signing_key), plan-signing.pub.pem for the robot site's bridge
+# (--plan-key). The same as `service keygen`.
 set -eu
 out=${1:?usage: make-certs.sh OUT_DIR}
 CONTROL_HOST=${CONTROL_HOST:-control.example.net}
 OPERATOR_ROUTER_HOST=${OPERATOR_ROUTER_HOST:-operator-router.example.net}
 OPERATOR=${OPERATOR:-operator-alice}
 DAYS=${DAYS:-365}
-CONTROL_SAN=${CONTROL_SAN:-DNS:$CONTROL_HOST}
-OPERATOR_ROUTER_SAN=${OPERATOR_ROUTER_SAN:-DNS:$OPERATOR_ROUTER_HOST}
+# A host given as an IPv4 or IPv6 address is named by an IP: entry, a name by a DNS: entry.
+san_of() {
+  case $1 in
+    *[!0-9.]*) case $1 in *:*) echo "IP:$1" ;; *) echo "DNS:$1" ;; esac ;;
+    *) echo "IP:$1" ;;
+  esac
+}
+CONTROL_SAN=${CONTROL_SAN:-$(san_of "$CONTROL_HOST")}
+OPERATOR_ROUTER_SAN=${OPERATOR_ROUTER_SAN:-$(san_of "$OPERATOR_ROUTER_HOST")}
 mkdir -p "$out"
 cd "$out"
 ec="-newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes"
@@ -46,3 +58,8 @@ leaf control-site "$CONTROL_SAN"
 leaf operator-site "$OPERATOR_ROUTER_SAN"
 leaf robot-site "DNS:robot-site"
 leaf "$OPERATOR" "DNS:$OPERATOR"
+openssl genpkey -algorithm ed25519 -out plan-signing-key.pem 2>/dev/null
+chmod 600 plan-signing-key.pem
+openssl pkey -in plan-signing-key.pem -pubout -out plan-signing.pub.pem 2>/dev/null
+echo "$out/plan-signing-key.pem"
+echo "$out/plan-signing.pub.pem"

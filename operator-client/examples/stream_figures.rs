@@ -99,16 +99,9 @@ fn render_cost() {
 
 async fn loopback(seconds: f64) {
     let endpoint = free_tcp_endpoint().unwrap();
-    let service = zenoh::open(
-        NetConfig {
-            listen: vec![endpoint.clone()],
-            ..NetConfig::default()
-        }
-        .zenoh_config()
-        .unwrap(),
-    )
-    .await
-    .unwrap();
+    let service = zenoh::open(NetConfig::listening(&[&endpoint]).zenoh_config().unwrap())
+        .await
+        .unwrap();
     let client = zenoh::open(NetConfig::connecting(&[&endpoint]).zenoh_config().unwrap())
         .await
         .unwrap();

@@ -28,7 +28,7 @@ use operator_client::tracker::{EdgeReport, TrackerScene};
 use operator_client::ui;
 use operator_client::view::ViewModel;
 use proto::keys::RobotKeys;
-use proto::net::NetConfig;
+use proto::net::{NetArgs, NetConfig};
 use tokio::sync::watch;
 
 #[derive(Parser, Debug)]
@@ -49,18 +49,8 @@ struct Common {
     /// Robot id (key chunk of every stream).
     #[arg(long, global = true, default_value = "lwr")]
     robot: String,
-    /// Endpoints to connect to (repeatable).
-    #[arg(long, global = true, default_values_t = vec!["tcp/127.0.0.1:7447".to_string()])]
-    connect: Vec<String>,
-    /// Endpoints to listen on (repeatable).
-    #[arg(long, global = true)]
-    listen: Vec<String>,
-    /// zenoh mode: peer, client or router.
-    #[arg(long, global = true, default_value = "peer")]
-    mode: String,
-    /// zenoh JSON5 configuration file (TLS, access control), applied first.
-    #[arg(long, global = true)]
-    zenoh_config: Option<String>,
+    #[command(flatten)]
+    net: NetArgs,
     /// Node id: Header.sender and liveliness role (operator-<id>, or the tracker's id).
     #[arg(long, global = true)]
     id: Option<String>,
@@ -308,13 +298,7 @@ async fn run_operator(
 }
 
 fn net_config(c: &Common) -> NetConfig {
-    NetConfig {
-        mode: c.mode.clone(),
-        listen: c.listen.clone(),
-        connect: c.connect.clone(),
-        multicast_scouting: false,
-        zenoh_config_file: c.zenoh_config.clone(),
-    }
+    c.net.net_config()
 }
 
 async fn run_obstacle(

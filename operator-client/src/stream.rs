@@ -22,7 +22,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use proto::keys::{RobotKeys, Stream};
-use proto::net::{control_publisher, now_s, NetConfig};
+use proto::net::{control_publisher, now_s, NetConfig, ATTACHED_DEFAULTS};
 use proto::v1::{
     BoardPose, ClockEcho, ControllerStatus, Header, JointPlan, JointState, JoystickSample,
     ObstacleUpdate, RejectedInput, Vec2,
@@ -54,7 +54,12 @@ fn zerr(what: &str, key: &str) -> impl FnOnce(zenoh::Error) -> ClientError {
 
 /// Opens a zenoh session with the client's settings.
 pub async fn open_session(net: &NetConfig) -> Result<zenoh::Session, ClientError> {
-    let config = net.zenoh_config().map_err(|e| ClientError(e.to_string()))?;
+    let (config, resolved) = net
+        .resolve(&ATTACHED_DEFAULTS)
+        .map_err(|e| ClientError(e.to_string()))?;
+    for o in &resolved.overrides {
+        eprintln!("warning: zenoh file overridden: {o}");
+    }
     zenoh::open(config)
         .await
         .map_err(|e| ClientError(format!("cannot open the zenoh session: {e}")))

@@ -21,10 +21,7 @@ use tokio::sync::watch;
 /// A listening session (the service's side) and a connecting one (the client's).
 async fn pair() -> (zenoh::Session, zenoh::Session) {
     let endpoint = free_tcp_endpoint().unwrap();
-    let listener = NetConfig {
-        listen: vec![endpoint.clone()],
-        ..NetConfig::default()
-    };
+    let listener = NetConfig::listening(&[&endpoint]);
     let service = zenoh::open(listener.zenoh_config().unwrap()).await.unwrap();
     let client = zenoh::open(NetConfig::connecting(&[&endpoint]).zenoh_config().unwrap())
         .await

@@ -2,11 +2,13 @@
 //!
 //! Contract: [`v1`] holds the prost types generated from `proto/skillctl.proto` (the one schema,
 //! also used by Python clients); [`keys`] is the one place that spells key expressions;
-//! [`net`] is how every node joins zenoh (session settings, control QoS, the message clock);
+//! [`net`] is how every node joins zenoh (session settings and their precedence, control QoS,
+//! the message clock); [`signing`] makes plans authentic end to end (Ed25519);
 //! [`FILE_DESCRIPTOR_SET`] is the compiled schema, for recorders and reflection.
 
 pub mod keys;
 pub mod net;
+pub mod signing;
 
 /// Generated protobuf types, package `skillctl.v1`.
 pub mod v1 {

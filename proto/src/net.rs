@@ -1,41 +1,168 @@
-//! How every node of the system joins zenoh: one definition of the session settings, the QoS of
-//! control streams, and the clock stamped on messages.
+//! How every node of the system joins zenoh: one definition of the session settings, their
+//! precedence, the QoS of control streams, and the clock stamped on messages.
 //!
-//! Contract: [`NetConfig::zenoh_config`] turns the few settings a user edits (mode, endpoints,
-//! scouting, an optional zenoh JSON5 file for TLS and access control) into a `zenoh::Config`,
-//! with a clear error for anything zenoh refuses. Control streams (joystick, plans, joint state,
-//! status) use [`CONTROL_QOS`]: express (no batching), real-time priority, drop under congestion —
-//! a late control sample is worth less than a fresh one.
+//! # Precedence: who wins, the zenoh file or a setting
+//!
+//! A node's session comes from three layers, strongest first:
+//!
+//! 1. **explicit settings**: a command-line flag the user typed, or a key the user's TOML file
+//!    sets ([`NetConfig`], every field optional: `None` means "not said");
+//! 2. **the zenoh JSON5 file** ([`NetConfig::zenoh_config_file`]: TLS, access control, and
+//!    possibly mode and endpoints);
+//! 3. **the node's built-in defaults** ([`NetDefaults`], one per binary).
+//!
+//! Rules, each tested below:
+//! - a default never overrides the file: a bridge started with only `--zenoh-config FILE` runs
+//!   in the file's mode, on the file's endpoints, exactly;
+//! - an explicit setting overrides the file, and the override is reported
+//!   ([`ResolvedNet::overrides`]; every binary logs them as warnings);
+//! - **a node with a file never listens where the file did not say**: with no `listen`
+//!   endpoints in the file and none given explicitly, the node listens nowhere (zenoh's own
+//!   default would open `tcp/[::]:<random>` for a peer, outside TLS and access control);
+//! - without a file, the defaults fill what was not said; a node in `client` mode never takes
+//!   the default listeners;
+//! - multicast scouting is off unless the file or a setting turns it on; `connect/retry` is
+//!   [`RECONNECT_RETRY`] unless the file sets it.
+//!
+//! Contract: [`NetConfig::resolve`] returns the `zenoh::Config` and a [`ResolvedNet`] summary
+//! of what the node will do (mode, listeners, connections, TLS, access control, and where each
+//! value came from), or a clear error for anything unreadable or refused by zenoh. Control
+//! streams (joystick, plans, joint state, status) use [`CONTROL_QOS`]: express (no batching),
+//! real-time priority, drop under congestion — a late control sample is worth less than a
+//! fresh one.
 
 use serde::{Deserialize, Serialize};
 
-/// Session settings of one node.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// Session settings of one node as the user gave them: `None` (or absent in TOML) is "not
+/// said", and then the zenoh file, else the node's [`NetDefaults`], decides.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NetConfig {
     /// `peer`, `client` or `router`.
-    pub mode: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mode: Option<String>,
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
-    pub listen: Vec<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub listen: Option<Vec<String>>,
     /// Endpoints to connect to.
-    pub connect: Vec<String>,
-    /// Multicast scouting (off by default: explicit endpoints are predictable).
-    pub multicast_scouting: bool,
-    /// Optional zenoh JSON5 configuration file (TLS, access control, ...) applied first; the
-    /// fields above override it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub connect: Option<Vec<String>>,
+    /// Multicast scouting (off unless said: explicit endpoints are predictable).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub multicast_scouting: Option<bool>,
+    /// Optional zenoh JSON5 configuration file (TLS, access control, endpoints, ...).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub zenoh_config_file: Option<String>,
 }
 
-impl Default for NetConfig {
-    fn default() -> Self {
-        Self {
-            mode: "peer".into(),
-            listen: Vec::new(),
-            connect: Vec::new(),
-            multicast_scouting: false,
-            zenoh_config_file: None,
+/// A binary's built-in session defaults (layer 3 of the precedence).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NetDefaults {
+    pub mode: &'static str,
+    pub listen: &'static [&'static str],
+    pub connect: &'static [&'static str],
+}
+
+/// Where the service listens and everyone else connects by default, on one machine.
+pub const LOCAL_ENDPOINT: &str = "tcp/127.0.0.1:7447";
+
+/// Defaults of the service: a peer listening on [`LOCAL_ENDPOINT`].
+pub const SERVICE_DEFAULTS: NetDefaults = NetDefaults {
+    mode: "peer",
+    listen: &[LOCAL_ENDPOINT],
+    connect: &[],
+};
+
+/// Defaults of the nodes that attach to the service (bridge, operator client, tracker): a
+/// peer connecting to [`LOCAL_ENDPOINT`], listening nowhere.
+pub const ATTACHED_DEFAULTS: NetDefaults = NetDefaults {
+    mode: "peer",
+    listen: &[],
+    connect: &[LOCAL_ENDPOINT],
+};
+
+/// No defaults at all: a peer with exactly the endpoints it was given (tests, tools).
+pub const NO_DEFAULTS: NetDefaults = NetDefaults {
+    mode: "peer",
+    listen: &[],
+    connect: &[],
+};
+
+/// Defaults of `service router`: a router; endpoints come from the file or the flags.
+pub const ROUTER_DEFAULTS: NetDefaults = NetDefaults {
+    mode: "router",
+    listen: &[],
+    connect: &[],
+};
+
+/// The zenoh command-line flags, the same in every binary (flatten into a clap parser).
+/// Unlike a default, a flag the user typed overrides the zenoh file (see the module docs).
+#[derive(Clone, Debug, Default, PartialEq, Eq, clap::Args)]
+pub struct NetArgs {
+    /// zenoh mode: peer, client or router [default: the zenoh file's, else the node's].
+    #[arg(long, global = true)]
+    pub mode: Option<String>,
+    /// zenoh endpoint to connect to (repeatable) [default: the zenoh file's, else
+    /// tcp/127.0.0.1:7447 for nodes that attach to the service].
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// zenoh endpoint to listen on (repeatable) [default: the zenoh file's, else none].
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// zenoh JSON5 configuration file (TLS, access control, mode, endpoints).
+    #[arg(long, global = true, value_name = "FILE")]
+    pub zenoh_config: Option<String>,
+}
+
+impl NetArgs {
+    /// The explicit settings these flags make (an empty repeatable flag is "not said").
+    pub fn net_config(&self) -> NetConfig {
+        let some = |v: &Vec<String>| (!v.is_empty()).then(|| v.clone());
+        NetConfig {
+            mode: self.mode.clone(),
+            listen: some(&self.listen),
+            connect: some(&self.connect),
+            multicast_scouting: None,
+            zenoh_config_file: self.zenoh_config.clone(),
         }
     }
+}
+
+/// Where an effective value came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// A flag or the user's TOML.
+    Explicit,
+    /// The zenoh file.
+    File,
+    /// The node's built-in default.
+    Default,
+}
+
+/// What a node's session will do, and why: for logs, `--check` and `service doctor`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ResolvedNet {
+    pub mode: String,
+    pub mode_from: Source,
+    pub listen: Vec<String>,
+    pub listen_from: Source,
+    pub connect: Vec<String>,
+    pub connect_from: Source,
+    pub multicast_scouting: bool,
+    pub zenoh_config_file: Option<String>,
+    /// Some endpoint (listen or connect) is TLS or QUIC.
+    pub tls_endpoints: bool,
+    /// The file sets up TLS (`transport.link.tls`: a CA or a certificate).
+    pub tls_configured: bool,
+    /// Client certificates are required on TLS links (`transport.link.tls.enable_mtls`).
+    pub mtls: bool,
+    /// Access control is enabled (`access_control.enabled`).
+    pub access_control: bool,
+    /// Every endpoint is on loopback and no file is given: a local demo or test.
+    pub loopback_only: bool,
+    /// Explicit settings that replaced a value of the file, one sentence each.
+    pub overrides: Vec<String>,
 }
 
 /// Why a session configuration was refused.
@@ -50,50 +177,316 @@ impl std::fmt::Display for NetConfigError {
 
 impl std::error::Error for NetConfigError {}
 
+/// The file as zenoh reads it, and as JSON to see which keys it sets.
+struct ZenohFile {
+    config: zenoh::Config,
+    raw: serde_json::Value,
+}
+
+fn read_zenoh_file(path: &str) -> Result<ZenohFile, NetConfigError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| NetConfigError(format!("cannot read {path}: {e}")))?;
+    let raw: serde_json::Value = json5::from_str(&text)
+        .map_err(|e| NetConfigError(format!("{path} is not a JSON5 zenoh configuration: {e}")))?;
+    let config = zenoh::Config::from_file(path)
+        .map_err(|e| NetConfigError(format!("cannot read {path}: {e}")))?;
+    Ok(ZenohFile { config, raw })
+}
+
+fn strings(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
+/// Endpoints of a zenoh `listen/endpoints` or `connect/endpoints` value for `mode`: a list, or
+/// a per-mode object (`{ router: [...], peer: [...] }`).
+fn endpoints_for(value: &serde_json::Value, mode: &str) -> Vec<String> {
+    let list = match value {
+        serde_json::Value::Object(m) => m.get(mode).cloned().unwrap_or_default(),
+        v => v.clone(),
+    };
+    list.as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|e| e.as_str().map(str::to_owned))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Whether an endpoint (`proto/host:port[#...]`) is on loopback.
+pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let Some((_, rest)) = endpoint.split_once('/') else {
+        return false;
+    };
+    let address = rest.split(['#', '?']).next().unwrap_or("");
+    let host = match address.rsplit_once(':') {
+        Some((h, _)) => h,
+        None => address,
+    };
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host.eq_ignore_ascii_case("localhost")
+        || host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|ip| ip.is_loopback())
+}
+
+fn set(config: &mut zenoh::Config, key: &str, value: String) -> Result<(), NetConfigError> {
+    config
+        .insert_json5(key, &value)
+        .map_err(|e| NetConfigError(format!("{key} = {value}: {e}")))
+}
+
+fn json_list(v: &[String]) -> String {
+    serde_json::Value::from(v.to_vec()).to_string()
+}
+
+/// Picks one layer's endpoints (see the module docs) and writes them into `config` unless the
+/// file's stand.
+struct EndpointPick<'a> {
+    key: &'a str,
+    explicit: Option<&'a Vec<String>>,
+    defaults: Vec<String>,
+}
+
+impl EndpointPick<'_> {
+    fn apply(
+        &self,
+        config: &mut zenoh::Config,
+        file: Option<&ZenohFile>,
+        mode: &str,
+        overrides: &mut Vec<String>,
+    ) -> Result<(Vec<String>, Source), NetConfigError> {
+        let pointer = format!("/{}", self.key);
+        let in_file = file.and_then(|f| f.raw.pointer(&pointer));
+        let (chosen, from) = match (self.explicit, in_file) {
+            (Some(v), Some(f)) => {
+                let was = endpoints_for(f, mode);
+                if &was != v {
+                    overrides.push(format!(
+                        "{} {v:?} (explicit) replaces the zenoh file's {was:?}",
+                        self.key
+                    ));
+                }
+                (v.clone(), Source::Explicit)
+            }
+            (Some(v), None) => (v.clone(), Source::Explicit),
+            (None, Some(f)) => (endpoints_for(f, mode), Source::File),
+            // A file that says nothing: nowhere (never zenoh's own listener default).
+            (None, None) if file.is_some() => (Vec::new(), Source::File),
+            (None, None) => (self.defaults.clone(), Source::Default),
+        };
+        set(config, self.key, json_list(&chosen))?;
+        Ok((chosen, from))
+    }
+}
+
+fn file_flag(file: Option<&ZenohFile>, pointer: &str) -> bool {
+    file.and_then(|f| f.raw.pointer(pointer))
+        .and_then(serde_json::Value::as_bool)
+        .unwrap_or(false)
+}
+
 impl NetConfig {
-    /// A peer that connects to `endpoints` (the usual client-side default).
+    /// Explicit settings of a node that connects to `endpoints`.
     pub fn connecting(endpoints: &[&str]) -> Self {
         Self {
-            connect: endpoints.iter().map(|e| e.to_string()).collect(),
+            connect: Some(strings(endpoints)),
             ..Self::default()
         }
     }
 
-    /// The zenoh configuration.
+    /// Explicit settings of a peer that listens on `endpoints`.
+    pub fn listening(endpoints: &[&str]) -> Self {
+        Self {
+            listen: Some(strings(endpoints)),
+            ..Self::default()
+        }
+    }
+
+    /// The zenoh configuration of exactly these settings ([`NO_DEFAULTS`] under them).
     pub fn zenoh_config(&self) -> Result<zenoh::Config, NetConfigError> {
-        if !matches!(self.mode.as_str(), "peer" | "client" | "router") {
+        self.resolve(&NO_DEFAULTS).map(|(config, _)| config)
+    }
+
+    /// The zenoh configuration, with the precedence of the module docs over `defaults`.
+    pub fn resolve(
+        &self,
+        defaults: &NetDefaults,
+    ) -> Result<(zenoh::Config, ResolvedNet), NetConfigError> {
+        let file = match &self.zenoh_config_file {
+            Some(path) => Some(read_zenoh_file(path)?),
+            None => None,
+        };
+        let file = file.as_ref();
+        let mut config = file.map_or_else(zenoh::Config::default, |f| f.config.clone());
+        let mut overrides = Vec::new();
+
+        let file_mode = file
+            .and_then(|f| f.raw.get("mode"))
+            .and_then(|m| m.as_str());
+        let (mode, mode_from) = match (&self.mode, file_mode) {
+            (Some(m), f) => {
+                if let Some(f) = f.filter(|f| f != m) {
+                    overrides.push(format!(
+                        "mode `{m}` (explicit) replaces the zenoh file's `{f}`"
+                    ));
+                }
+                (m.clone(), Source::Explicit)
+            }
+            (None, Some(f)) => (f.to_owned(), Source::File),
+            (None, None) => (defaults.mode.to_owned(), Source::Default),
+        };
+        if !matches!(mode.as_str(), "peer" | "client" | "router") {
             return Err(NetConfigError(format!(
-                "mode `{}` is not one of peer, client, router",
-                self.mode
+                "mode `{mode}` is not one of peer, client, router"
             )));
         }
-        let mut config = match &self.zenoh_config_file {
-            Some(path) => zenoh::Config::from_file(path)
-                .map_err(|e| NetConfigError(format!("cannot read {path}: {e}")))?,
-            None => zenoh::Config::default(),
+        set(&mut config, "mode", format!("\"{mode}\""))?;
+
+        let listen_defaults = if mode == "client" {
+            Vec::new()
+        } else {
+            strings(defaults.listen)
         };
-        let json = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
-        let set = |config: &mut zenoh::Config, key: &str, value: String| {
-            config
-                .insert_json5(key, &value)
-                .map_err(|e| NetConfigError(format!("{key} = {value}: {e}")))
-        };
-        set(&mut config, "mode", format!("\"{}\"", self.mode))?;
-        if !self.listen.is_empty() || self.zenoh_config_file.is_none() {
-            set(&mut config, "listen/endpoints", json(&self.listen))?;
+        let (listen, listen_from) = EndpointPick {
+            key: "listen/endpoints",
+            explicit: self.listen.as_ref(),
+            defaults: listen_defaults,
         }
-        if !self.connect.is_empty() || self.zenoh_config_file.is_none() {
-            set(&mut config, "connect/endpoints", json(&self.connect))?;
+        .apply(&mut config, file, &mode, &mut overrides)?;
+        let (connect, connect_from) = EndpointPick {
+            key: "connect/endpoints",
+            explicit: self.connect.as_ref(),
+            defaults: strings(defaults.connect),
         }
+        .apply(&mut config, file, &mode, &mut overrides)?;
+
+        let file_scouting = file
+            .and_then(|f| f.raw.pointer("/scouting/multicast/enabled"))
+            .and_then(serde_json::Value::as_bool);
+        let multicast_scouting = self.multicast_scouting.or(file_scouting).unwrap_or(false);
         set(
             &mut config,
             "scouting/multicast/enabled",
-            self.multicast_scouting.to_string(),
+            multicast_scouting.to_string(),
         )?;
-        if self.zenoh_config_file.is_none() {
+        if file.and_then(|f| f.raw.pointer("/connect/retry")).is_none() {
             set(&mut config, "connect/retry", RECONNECT_RETRY.into())?;
         }
-        Ok(config)
+
+        let secure = |e: &String| e.starts_with("tls/") || e.starts_with("quic/");
+        let tls = file.and_then(|f| f.raw.pointer("/transport/link/tls"));
+        let tls_configured = tls.is_some_and(|t| {
+            [
+                "root_ca_certificate",
+                "listen_certificate",
+                "connect_certificate",
+            ]
+            .iter()
+            .any(|k| t.get(k).is_some())
+        });
+        let resolved = ResolvedNet {
+            tls_endpoints: listen.iter().chain(&connect).any(secure),
+            tls_configured,
+            mtls: file_flag(file, "/transport/link/tls/enable_mtls"),
+            access_control: file_flag(file, "/access_control/enabled"),
+            loopback_only: file.is_none()
+                && listen
+                    .iter()
+                    .chain(&connect)
+                    .all(|e| is_loopback_endpoint(e)),
+            mode,
+            mode_from,
+            listen,
+            listen_from,
+            connect,
+            connect_from,
+            multicast_scouting,
+            zenoh_config_file: self.zenoh_config_file.clone(),
+            overrides,
+        };
+        Ok((config, resolved))
+    }
+}
+
+impl ResolvedNet {
+    /// What this session leaves open, one warning each (shown by `report`).
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        let secure = |e: &&String| e.starts_with("tls/") || e.starts_with("quic/");
+        let plain_wide: Vec<&String> = self
+            .listen
+            .iter()
+            .filter(|e| !is_loopback_endpoint(e) && !secure(e))
+            .collect();
+        if !plain_wide.is_empty() {
+            w.push(format!(
+                "listens in plain text beyond loopback on {plain_wide:?}: anyone who reaches \
+                 it is a peer (bind it to a trusted network only)"
+            ));
+        }
+        if self.tls_endpoints && !self.tls_configured {
+            w.push("TLS endpoints but no certificates in the zenoh file".into());
+        }
+        if self.tls_endpoints && !self.mtls {
+            w.push("TLS without client certificates: any client may connect".into());
+        }
+        if !self.loopback_only && !self.access_control && self.mode == "router" {
+            w.push("a router beyond loopback without access control".into());
+        }
+        if self.multicast_scouting {
+            w.push("multicast scouting is on: nodes may find and join each other unasked".into());
+        }
+        w
+    }
+
+    /// What `robot-bridge --check` and `service doctor` print: one fact a line, then the
+    /// overrides and the warnings.
+    pub fn report(&self) -> Vec<String> {
+        let listen = if self.listen.is_empty() {
+            "nowhere".to_string()
+        } else {
+            format!("{:?}", self.listen)
+        };
+        let mut lines = vec![
+            format!("mode          {} (from {:?})", self.mode, self.mode_from),
+            format!("listen        {listen} (from {:?})", self.listen_from),
+            format!(
+                "connect       {:?} (from {:?})",
+                self.connect, self.connect_from
+            ),
+            format!(
+                "tls           endpoints {}, configured {}, client certificates {}",
+                self.tls_endpoints, self.tls_configured, self.mtls
+            ),
+            format!("access ctrl   {}", self.access_control),
+            format!("scouting      multicast {}", self.multicast_scouting),
+            format!(
+                "zenoh file    {}",
+                self.zenoh_config_file.as_deref().unwrap_or("none")
+            ),
+        ];
+        lines.extend(self.overrides.iter().map(|o| format!("override      {o}")));
+        lines.extend(self.warnings().iter().map(|w| format!("warning       {w}")));
+        lines
+    }
+
+    /// One line for the logs: mode, listeners, connections, TLS and access control.
+    pub fn summary(&self) -> String {
+        format!(
+            "mode {} ({:?}), listen {:?} ({:?}), connect {:?} ({:?}), tls {}, mtls {}, \
+             access control {}, zenoh file {}",
+            self.mode,
+            self.mode_from,
+            self.listen,
+            self.listen_from,
+            self.connect,
+            self.connect_from,
+            self.tls_endpoints && self.tls_configured,
+            self.mtls,
+            self.access_control,
+            self.zenoh_config_file.as_deref().unwrap_or("none"),
+        )
     }
 }
 
@@ -150,67 +543,4 @@ pub fn free_tcp_endpoint() -> std::io::Result<String> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn builds_a_config_and_refuses_bad_settings() {
-        let cfg = NetConfig {
-            listen: vec!["tcp/127.0.0.1:0".into()],
-            ..NetConfig::default()
-        };
-        assert!(cfg.zenoh_config().is_ok());
-        let bad_mode = NetConfig {
-            mode: "satellite".into(),
-            ..NetConfig::default()
-        };
-        assert!(bad_mode.zenoh_config().is_err());
-        let bad_endpoint = NetConfig {
-            connect: vec!["not an endpoint".into()],
-            ..NetConfig::default()
-        };
-        assert!(bad_endpoint.zenoh_config().is_err());
-        let missing = NetConfig {
-            zenoh_config_file: Some("/nonexistent/zenoh.json5".into()),
-            ..NetConfig::default()
-        };
-        assert!(missing
-            .zenoh_config()
-            .unwrap_err()
-            .0
-            .contains("cannot read"));
-    }
-
-    #[tokio::test(flavor = "multi_thread")]
-    async fn two_peers_exchange_a_control_sample_on_loopback() {
-        let endpoint = free_tcp_endpoint().unwrap();
-        let listener = NetConfig {
-            listen: vec![endpoint.clone()],
-            ..NetConfig::default()
-        };
-        let a = zenoh::open(listener.zenoh_config().unwrap()).await.unwrap();
-        let b = zenoh::open(NetConfig::connecting(&[&endpoint]).zenoh_config().unwrap())
-            .await
-            .unwrap();
-        let sub = a
-            .declare_subscriber("skillctl/test/joystick")
-            .await
-            .unwrap();
-        let publisher = control_publisher(&b, "skillctl/test/joystick".into())
-            .await
-            .unwrap();
-        let mut got = None;
-        for _ in 0..200 {
-            publisher.put(vec![1u8, 2, 3]).await.unwrap();
-            if let Ok(Some(s)) =
-                tokio::time::timeout(std::time::Duration::from_millis(20), sub.recv_async())
-                    .await
-                    .map(|r| r.ok())
-            {
-                got = Some(s.payload().to_bytes().to_vec());
-                break;
-            }
-        }
-        assert_eq!(got, Some(vec![1, 2, 3]));
-    }
-}
+mod tests;

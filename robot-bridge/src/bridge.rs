@@ -303,6 +303,17 @@ pub struct BridgeCore {
 }
 
 impl BridgeCore {
+    /// A core that executes only plans `verifier` accepts (what the bridge node runs).
+    pub fn with_verifier(
+        config: BridgeConfig,
+        verifier: proto::signing::PlanVerifier,
+    ) -> CoreResult<Self> {
+        let mut core = Self::new(config)?;
+        core.player = PlanPlayer::with_verifier(config.plan, verifier);
+        Ok(core)
+    }
+
+    /// A core that takes unsigned plans (tests and in-process tools that feed it directly).
     pub fn new(config: BridgeConfig) -> CoreResult<Self> {
         config.validate()?;
         Ok(Self {

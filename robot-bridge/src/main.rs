@@ -1,13 +1,17 @@
 //! The `robot-bridge` command: joint plans from zenoh to a KUKA LWR over FRI 1.x
 //! (`--fri ADDR:PORT`), or to the built-in simulated controller over loopback UDP (`--sim`).
+//! Only plans signed by the service's key (`--plan-key`) are executed; `--check` prints what
+//! the bridge would do (session, listeners, TLS, access control, plan signing) and exits.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use clap::{ArgGroup, Parser, ValueEnum};
 use proto::keys::RobotKeys;
-use proto::net::NetConfig;
+use proto::net::{NetArgs, ResolvedNet, ATTACHED_DEFAULTS};
+use proto::signing::{choose_key, load_key, KeyChoice, PlanKey};
 use robot_bridge::bridge::BridgeConfig;
 use robot_bridge::fri::{CmdFlags, KrlRequest};
 use robot_bridge::node::{FriTarget, NodeOptions, DEFAULT_STATE_EVERY, DEFAULT_STATUS_PERIOD_MS};
@@ -32,18 +36,17 @@ struct Cli {
     /// Robot id (the second chunk of every key).
     #[arg(long, default_value = "lwr")]
     robot_id: String,
-    /// zenoh endpoints to connect to (repeatable).
-    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
-    connect: Vec<String>,
-    /// zenoh endpoints to listen on (repeatable).
-    #[arg(long, value_name = "ENDPOINT")]
-    listen: Vec<String>,
-    /// zenoh mode: peer, client or router.
-    #[arg(long, default_value = "peer")]
-    mode: String,
-    /// zenoh JSON5 configuration file (TLS, access control), applied first.
+    #[command(flatten)]
+    net: NetArgs,
+    /// The service's public plan key (SPKI PEM; repeatable during a key rotation). Required
+    /// when deployed (a zenoh file, or endpoints beyond loopback); on loopback the default is
+    /// the per-user development key (`proto::signing::dev_key_path`).
     #[arg(long, value_name = "FILE")]
-    zenoh_config: Option<String>,
+    plan_key: Vec<PathBuf>,
+    /// Print the effective session (mode, listeners, connections, TLS, access control) and
+    /// the plan signing, then exit: 0 if the bridge would start, 2 if not.
+    #[arg(long)]
+    check: bool,
     /// Cycle time (ms) of the simulated controller, and the nominal cycle until the controller
     /// reports its own; in [1, 100].
     #[arg(long, default_value_t = 1e3 * SimConfig::default().cycle_time)]
@@ -158,21 +161,72 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
         }
         _ => return Err("give exactly one of --fri ADDR:PORT and --sim".into()),
     };
-    let net = NetConfig {
-        mode: cli.mode.clone(),
-        listen: cli.listen.clone(),
-        connect: cli.connect.clone(),
-        multicast_scouting: false,
-        zenoh_config_file: cli.zenoh_config.clone(),
-    };
-    net.zenoh_config().map_err(|e| e.to_string())?;
+    let net = cli.net.net_config();
+    let (_, resolved) = net.resolve(&ATTACHED_DEFAULTS).map_err(|e| e.to_string())?;
+    let (_, plan_keys) = plan_keys(cli, &resolved)?;
     Ok(NodeOptions {
         core,
         state_every: cli.state_every,
         status_period: Duration::from_millis(cli.status_period_ms),
         rt_priority: cli.rt_priority,
-        ..NodeOptions::new(robot, net, target)
+        ..NodeOptions::new(robot, net, target, plan_keys)
     })
+}
+
+/// The trusted plan keys (`proto::signing::choose_key`'s rule) and where they came from.
+fn plan_keys(cli: &Cli, net: &ResolvedNet) -> Result<(Vec<KeyChoice>, Vec<PlanKey>), String> {
+    let choices = if cli.plan_key.is_empty() {
+        vec![choose_key(None, net, "--plan-key FILE").map_err(|e| e.to_string())?]
+    } else {
+        cli.plan_key
+            .iter()
+            .map(|p| KeyChoice::File(p.clone()))
+            .collect()
+    };
+    let keys = choices
+        .iter()
+        .map(|c| load_key(c).map_err(|e| e.to_string()))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((choices, keys))
+}
+
+/// `--check`: what the bridge would do, one fact a line.
+fn check(cli: &Cli) -> ExitCode {
+    let resolved = match cli.net.net_config().resolve(&ATTACHED_DEFAULTS) {
+        Ok((_, r)) => r,
+        Err(e) => {
+            println!("session       REFUSED: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    for line in resolved.report() {
+        println!("{line}");
+    }
+    let mut ok = true;
+    match plan_keys(cli, &resolved) {
+        Ok((choices, keys)) => {
+            for (c, k) in choices.iter().zip(&keys) {
+                println!("plan signing  on: trusts key {} ({c})", k.fingerprint());
+            }
+        }
+        Err(e) => {
+            println!("plan signing  REFUSED: {e}");
+            ok = false;
+        }
+    }
+    if let Err(e) = options(cli) {
+        println!("options       REFUSED: {e}");
+        ok = false;
+    }
+    println!(
+        "verdict       {}",
+        if ok { "would start" } else { "would not start" }
+    );
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(2)
+    }
 }
 
 async fn shutdown_signal(duration: Option<f64>) {
@@ -202,6 +256,9 @@ async fn shutdown_signal(duration: Option<f64>) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if cli.check {
+        return check(&cli);
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()

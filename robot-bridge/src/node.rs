@@ -14,6 +14,11 @@
 //! [`REJECTED_RATE_HZ`] a second on average (bursts of [`REJECTED_BURST`]; the rest is only
 //! counted). With a real-time priority the FRI threads run under `SCHED_FIFO` and the process's
 //! memory is locked.
+//!
+//! Plans are executed only when signed for this robot by one of [`NodeOptions::plan_keys`]
+//! (`proto::signing`): the core verifies the bytes as received, before any other check, and a
+//! node with no trusted key does not start. The session's settings follow `proto::net`'s
+//! precedence; what it resolved, and every explicit override of the zenoh file, is logged.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -23,7 +28,8 @@ use std::time::Duration;
 use control_core::ik::BoardFrame;
 use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
-use proto::net::{control_publisher, now_s, NetConfig};
+use proto::net::{control_publisher, now_s, NetConfig, ATTACHED_DEFAULTS};
+use proto::signing::{PlanKey, PlanVerifier};
 use proto::v1::{self, Header};
 use proto::Message;
 
@@ -54,6 +60,8 @@ pub struct NodeOptions {
     pub robot: RobotKeys,
     pub net: NetConfig,
     pub target: FriTarget,
+    /// The service keys whose signed plans are executed (more than one during a rotation).
+    pub plan_keys: Vec<PlanKey>,
     pub core: BridgeConfig,
     /// Publish `JointState` every this many measurements.
     pub state_every: u32,
@@ -74,11 +82,17 @@ impl NodeOptions {
     /// demo): the default bridge core ([`BridgeConfig::default`]), joint state every
     /// [`DEFAULT_STATE_EVERY`] measurements, status every [`DEFAULT_STATUS_PERIOD_MS`], no
     /// real-time priority.
-    pub fn new(robot: RobotKeys, net: NetConfig, target: FriTarget) -> Self {
+    pub fn new(
+        robot: RobotKeys,
+        net: NetConfig,
+        target: FriTarget,
+        plan_keys: Vec<PlanKey>,
+    ) -> Self {
         Self {
             robot,
             net,
             target,
+            plan_keys,
             core: BridgeConfig::default(),
             state_every: DEFAULT_STATE_EVERY,
             status_period: Duration::from_millis(DEFAULT_STATUS_PERIOD_MS),
@@ -126,12 +140,27 @@ pub async fn run(
     options: NodeOptions,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> Result<NodeReport, NodeError> {
-    let core = BridgeCore::new(options.core).map_err(|e| NodeError::Config(e.to_string()))?;
-    let zcfg = options
-        .net
-        .zenoh_config()
-        .map_err(|e| NodeError::Config(e.to_string()))?;
+    if options.plan_keys.is_empty() {
+        return Err(NodeError::Config(
+            "no trusted plan key: the bridge executes only signed plans".into(),
+        ));
+    }
     let keys = &options.robot;
+    let verifier = PlanVerifier::new(options.plan_keys.clone(), keys.robot_id());
+    let core = BridgeCore::with_verifier(options.core, verifier)
+        .map_err(|e| NodeError::Config(e.to_string()))?;
+    let (zcfg, resolved) = options
+        .net
+        .resolve(&ATTACHED_DEFAULTS)
+        .map_err(|e| NodeError::Config(e.to_string()))?;
+    for o in &resolved.overrides {
+        tracing::warn!("zenoh file overridden: {o}");
+    }
+    tracing::info!(
+        keys = ?options.plan_keys,
+        "zenoh session: {}; plans must be signed",
+        resolved.summary()
+    );
     let session = zenoh::open(zcfg).await.map_err(zerr)?;
     let token = session
         .liveliness()

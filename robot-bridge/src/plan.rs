@@ -16,12 +16,19 @@
 //! last knot of the current plan there is nothing to follow: the answer is [`Demand::Stop`]
 //! (decelerate and hold), and the same without any plan.
 //!
-//! Plans come from the network, so [`PlanPlayer::offer`] decodes and validates them and counts
-//! every refusal by [`PlanRejection`]: a header with a finite stamp; 1…`max_points` knots;
+//! Plans come from the network. With a [`PlanVerifier`] (the bridge node always has one,
+//! `proto::signing`), [`PlanPlayer::offer_bytes`] first checks the signature of the bytes as
+//! received, before anything else is read from them: a forged plan changes nothing but the
+//! `joint_plan/signature` count — not the echo, not the order bookkeeping. Then it decodes
+//! and validates them and counts every refusal by [`PlanRejection`]: a header with a finite
+//! stamp; 1…`max_points` knots;
 //! seven finite joints and velocities per knot; strictly increasing finite times; every joint
 //! inside the position limits; a finite offset; not over already (`t_last ≥ t_r − δ`); not
-//! starting more than `max_lead_s` ahead; and a `seq` above the last accepted one of the same
-//! sender (a sender whose stamp jumps ahead by more than `restart_gap_s` is taken as restarted).
+//! starting more than `max_lead_s` ahead; a `seq` above the last accepted one of the same
+//! sender (a sender whose stamp jumps ahead by more than `restart_gap_s` is taken as restarted);
+//! and a stamp no older than the last accepted one's. The last two refuse replays of genuine
+//! plans (`joint_plan/out_of_order`): the same plan again, an older one, and one from before
+//! the sender's restart.
 //!
 //! The echo for the service's clock estimation ([`PlanEcho`]) is taken from every plan whose
 //! header decodes, accepted or not, as long as it is the newest of its sender: a plan refused as
@@ -33,6 +40,7 @@ use std::collections::{HashMap, VecDeque};
 
 use control_core::joint_plan::JointTrajectory;
 use control_core::lwr::{JointLimits, N_JOINTS};
+use proto::signing::PlanVerifier;
 use proto::v1::JointPlan;
 use proto::Message;
 
@@ -59,13 +67,15 @@ pub enum PlanRejection {
     Stale,
     /// The plan starts too far in the future.
     TooFarAhead,
-    /// A duplicate or older `seq` from the same sender.
+    /// A duplicate or older `seq`, or an older stamp, from the same sender (a replay).
     OutOfOrder,
+    /// No signature, or one that does not verify against the trusted keys.
+    Signature,
 }
 
 impl PlanRejection {
     /// Every reason, in a fixed order.
-    pub const ALL: [PlanRejection; 10] = [
+    pub const ALL: [PlanRejection; 11] = [
         Self::Decode,
         Self::Header,
         Self::Length,
@@ -76,6 +86,7 @@ impl PlanRejection {
         Self::Stale,
         Self::TooFarAhead,
         Self::OutOfOrder,
+        Self::Signature,
     ];
 
     /// The reason as in `Rejection.reason` (`joint_plan/<reason>`).
@@ -91,6 +102,7 @@ impl PlanRejection {
             Self::Stale => "joint_plan/stale",
             Self::TooFarAhead => "joint_plan/too_far_ahead",
             Self::OutOfOrder => "joint_plan/out_of_order",
+            Self::Signature => "joint_plan/signature",
         }
     }
 }
@@ -192,6 +204,8 @@ pub struct PlanPlayer {
     echoed: HashMap<String, u64>,
     echo: Option<PlanEcho>,
     counters: PlanCounters,
+    /// With one, only verified bytes are offered (see the module docs).
+    verifier: Option<PlanVerifier>,
 }
 
 impl PlanPlayer {
@@ -204,7 +218,21 @@ impl PlanPlayer {
             echoed: HashMap::new(),
             echo: None,
             counters: PlanCounters::default(),
+            verifier: None,
         }
+    }
+
+    /// A player that takes only plans signed for its robot by one of `verifier`'s keys.
+    pub fn with_verifier(config: PlanConfig, verifier: PlanVerifier) -> Self {
+        Self {
+            verifier: Some(verifier),
+            ..Self::new(config)
+        }
+    }
+
+    /// Whether plans must be signed.
+    pub fn verifies(&self) -> bool {
+        self.verifier.is_some()
     }
 
     pub fn counters(&self) -> PlanCounters {
@@ -233,17 +261,31 @@ impl PlanPlayer {
         self.pending.clear();
     }
 
-    /// Decodes and offers a plan received at robot time `received_s`.
+    /// Verifies (with a verifier), decodes and offers a plan received at robot time
+    /// `received_s`.
     pub fn offer_bytes(&mut self, bytes: &[u8], received_s: f64) -> Result<(), PlanRejection> {
+        if let Some(v) = &mut self.verifier {
+            if v.verify(bytes).is_err() {
+                return Err(self.refuse(PlanRejection::Signature));
+            }
+        }
         match JointPlan::decode(bytes) {
-            Ok(plan) => self.offer(&plan, received_s),
+            Ok(plan) => self.take(&plan, received_s),
             Err(_) => Err(self.refuse(PlanRejection::Decode)),
         }
     }
 
-    /// Validates a plan received at robot time `received_s` and installs it (see the module
-    /// docs); a refusal is counted and changes nothing but the echo.
+    /// Validates a decoded plan received at robot time `received_s` and installs it (see the
+    /// module docs); a refusal is counted and changes nothing but the echo. A player with a
+    /// verifier refuses every decoded plan (`Signature`): only bytes can be verified.
     pub fn offer(&mut self, plan: &JointPlan, received_s: f64) -> Result<(), PlanRejection> {
+        if self.verifier.is_some() {
+            return Err(self.refuse(PlanRejection::Signature));
+        }
+        self.take(plan, received_s)
+    }
+
+    fn take(&mut self, plan: &JointPlan, received_s: f64) -> Result<(), PlanRejection> {
         let header = match &plan.header {
             Some(h) if h.stamp_s.is_finite() && received_s.is_finite() => h,
             _ => return Err(self.refuse(PlanRejection::Header)),
@@ -329,6 +371,8 @@ impl PlanPlayer {
 
     fn check_order(&self, plan: &ValidPlan, stamp_s: f64) -> Result<(), PlanRejection> {
         match self.accepted.get(&plan.sender) {
+            // An older stamp: a replay, also of a plan from before the sender restarted.
+            Some(&(_, stamp)) if stamp_s < stamp => Err(PlanRejection::OutOfOrder),
             Some(&(seq, stamp))
                 if plan.seq <= seq && stamp_s <= stamp + self.config.restart_gap_s =>
             {
@@ -451,6 +495,11 @@ mod tests {
     #[test]
     fn a_burst_of_waiting_plans_takes_over_in_turn_and_newer_plans_supersede_later_starts() {
         let mut p = PlanPlayer::new(PlanConfig::default());
+        // A sender's stamps never go back, even where its plans start earlier.
+        let stamped = |mut m: JointPlan, stamp: f64| {
+            m.header.as_mut().unwrap().stamp_s = stamp;
+            m
+        };
         p.offer(&plan(1, &[0.0, 10.0], |_| 0.1, 0.0), 0.0).unwrap();
         // A stall delivers plans 2..=5 at once, starting at 1, 2, 3, 4.
         for k in 2..=5u64 {
@@ -468,20 +517,25 @@ mod tests {
         assert_eq!(q_at(&mut p, 1.0), 0.2);
         assert_eq!(q_at(&mut p, 2.5), 0.3);
         // Plan 6 starts at 3: plan 4 (start 3) and 5 (start 4) are superseded.
-        p.offer(&plan(6, &[3.0, 10.0], |_| 0.6, 0.0), 2.6).unwrap();
+        p.offer(&stamped(plan(6, &[3.0, 10.0], |_| 0.6, 0.0), 4.5), 2.6)
+            .unwrap();
         assert_eq!(p.pending_len(), 1);
         assert_eq!(q_at(&mut p, 3.0), 0.6);
         assert_eq!(q_at(&mut p, 5.0), 0.6);
         // A due plan ends every wait.
         p.offer(&plan(7, &[8.0, 10.0], |_| 0.7, 0.0), 5.0).unwrap();
-        p.offer(&plan(8, &[4.0, 10.0], |_| 0.8, 0.0), 5.0).unwrap();
+        p.offer(&stamped(plan(8, &[4.0, 10.0], |_| 0.8, 0.0), 8.0), 5.0)
+            .unwrap();
         assert_eq!(p.pending_len(), 0);
         assert_eq!(q_at(&mut p, 9.0), 0.8);
         // The wait is bounded.
         for k in 0..(MAX_PENDING as u64 + 10) {
             let start = 6.0 + k as f64 * 0.01;
-            p.offer(&plan(9 + k, &[start, 10.0], |_| 0.0, 0.0), 5.5)
-                .unwrap();
+            p.offer(
+                &stamped(plan(9 + k, &[start, 10.0], |_| 0.0, 0.0), 8.0),
+                5.5,
+            )
+            .unwrap();
         }
         assert_eq!(p.pending_len(), MAX_PENDING);
     }

@@ -2,6 +2,8 @@
 //! appears, JointPlans published to it make the simulated arm move, and it publishes JointState
 //! with the plan echo the service needs for its clock estimate and the board point on the
 //! tracker's board, a BridgeStatus with its counters, and each refused plan on `rejected`.
+//! On loopback the bridge trusts the development plan key, so the test signs with it; an
+//! unsigned plan is refused (`joint_plan/signature`).
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -10,11 +12,17 @@ use control_core::ik::{BoardFrame, DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION};
 use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, free_tcp_endpoint, now_s, NetConfig};
+use proto::signing::dev_signer;
 use proto::v1::{
     BoardPose, BridgeStatus, Header, JointPlan, JointPoint, JointState, Mode, PlaybackPhase,
     PlaybackReason, Pose, Quaternion, RejectedInput, Vec3,
 };
 use proto::Message;
+
+/// A plan as the service sends it: signed for `robot` with the development key.
+fn signed(p: &JointPlan, robot: &str) -> Vec<u8> {
+    dev_signer().unwrap().sign(robot, p.encode_to_vec())
+}
 
 /// The demo board moved 0.1 m along its first axis (which is the base frame's −y).
 const SHIFT: f64 = 0.1;
@@ -88,10 +96,7 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     let endpoint = free_tcp_endpoint().unwrap();
     let robot = format!("zt{}", std::process::id());
     let keys = RobotKeys::new(&robot).unwrap();
-    let listen = NetConfig {
-        listen: vec![endpoint.clone()],
-        ..NetConfig::default()
-    };
+    let listen = NetConfig::listening(&[&endpoint]);
     let session = zenoh::open(listen.zenoh_config().unwrap()).await.unwrap();
     let states = session
         .declare_subscriber(keys.stream(Stream::JointState))
@@ -169,7 +174,7 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     for seq in 1..=150u64 {
         let p = plan(seq, now_s(), epoch);
         let stamp = p.header.as_ref().unwrap().stamp_s;
-        publisher.put(p.encode_to_vec()).await.unwrap();
+        publisher.put(signed(&p, &robot)).await.unwrap();
         sent.push((seq, stamp));
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
@@ -229,15 +234,20 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
         "{board:?} vs demo {on_demo:?}"
     );
 
-    // Two bad plans: a NaN and one that ended long ago; both are published as refused.
+    // Three bad plans: a NaN, one that ended long ago, and an unsigned one; all are published
+    // as refused.
     let mut nan = plan(151, now_s(), epoch);
     nan.points[3].q[2] = f64::NAN;
-    publisher.put(nan.encode_to_vec()).await.unwrap();
+    publisher.put(signed(&nan, &robot)).await.unwrap();
     let stale = plan(152, now_s() - 100.0, epoch);
-    let stale_bytes = stale.encode_to_vec();
+    let stale_bytes = signed(&stale, &robot);
     publisher.put(stale_bytes.clone()).await.unwrap();
+    publisher
+        .put(plan(153, now_s(), epoch).encode_to_vec())
+        .await
+        .unwrap();
     let mut refused = Vec::new();
-    while refused.len() < 2 {
+    while refused.len() < 3 {
         let r = tokio::time::timeout(Duration::from_secs(2), rejected.recv_async())
             .await
             .expect("refused plans")
@@ -245,7 +255,14 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
         refused.push(RejectedInput::decode(&*r.payload().to_bytes()).unwrap());
     }
     let reasons: Vec<&str> = refused.iter().map(|r| r.reason.as_str()).collect();
-    assert_eq!(reasons, ["joint_plan/non_finite", "joint_plan/stale"]);
+    assert_eq!(
+        reasons,
+        [
+            "joint_plan/non_finite",
+            "joint_plan/stale",
+            "joint_plan/signature"
+        ]
+    );
     let r = &refused[1];
     assert_eq!(r.key, keys.stream(Stream::JointPlan));
     assert_eq!(
@@ -268,7 +285,7 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
             .as_ref()
             .map_or(0, |p| p.rejections.iter().map(|r| r.count).sum());
         // The last plan ends 1 s after it was sent: then the bridge holds.
-        if refusals >= 2 && bs.phase() == PlaybackPhase::Holding {
+        if refusals >= 3 && bs.phase() == PlaybackPhase::Holding {
             break bs;
         }
         assert!(
@@ -345,4 +362,63 @@ fn bad_arguments_are_clear_errors() {
     let (code, err) = run(&["--sim", "--connect", "nonsense"]);
     assert_eq!(code, Some(2));
     assert!(err.contains("zenoh"), "{err}");
+    // Beyond loopback the development key is not trusted: a key must be given.
+    let (code, err) = run(&["--sim", "--connect", "tcp/192.0.2.1:7447"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("--plan-key"), "{err}");
+    let (code, err) = run(&["--sim", "--plan-key", "/nonexistent.pem"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("/nonexistent.pem"), "{err}");
+}
+
+#[test]
+fn a_bridge_with_only_a_zenoh_file_runs_as_the_file_says_and_needs_a_plan_key() {
+    let dir = std::env::temp_dir().join(format!("bridge-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("bridge.json5");
+    std::fs::write(
+        &file,
+        r#"{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7621"] } }"#,
+    )
+    .unwrap();
+    let public = dir.join("service.pub.pem");
+    std::fs::write(&public, dev_signer().unwrap().public_key().to_pem()).unwrap();
+    let check = |extra: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_robot-bridge"))
+            .args(["--sim", "--check", "--zenoh-config", file.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+        )
+    };
+    // The documented deployment: the file's mode and endpoints, exactly; listening nowhere.
+    let (code, out) = check(&["--plan-key", public.to_str().unwrap()]);
+    println!("{out}");
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("mode          client (from File)"), "{out}");
+    assert!(out.contains("listen        nowhere (from File)"), "{out}");
+    assert!(
+        out.contains(r#"connect       ["tcp/127.0.0.1:7621"] (from File)"#),
+        "{out}"
+    );
+    assert!(!out.contains("override"), "{out}");
+    assert!(out.contains("plan signing  on"), "{out}");
+    // A flag the user typed overrides the file, and says so.
+    let (code, out) = check(&["--plan-key", public.to_str().unwrap(), "--mode", "peer"]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(
+        out.contains("override      mode `peer` (explicit) replaces the zenoh file's `client`"),
+        "{out}"
+    );
+    // Deployed (a zenoh file) without a plan key: refused.
+    let (code, out) = check(&[]);
+    assert_eq!(code, Some(2), "{out}");
+    assert!(
+        out.contains("plan signing  REFUSED") && out.contains("--plan-key"),
+        "{out}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

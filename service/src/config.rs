@@ -26,8 +26,10 @@ use control_core::ik::{
 };
 use control_core::mpc::{Assist, MpcConfig};
 use control_core::skill::{builtin_skill, builtin_skills, Skill};
-use proto::net::NetConfig;
+use proto::net::{NetConfig, SERVICE_DEFAULTS};
+use proto::signing::choose_key;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// The default configuration, as shipped (`service/config/default.toml`).
 pub const DEFAULT_TOML: &str = include_str!("../config/default.toml");
@@ -41,8 +43,11 @@ pub const MAX_RATE_HZ: f64 = 2000.0;
 pub struct ServiceConfig {
     /// Robot id, the second chunk of every key (`skillctl/<robot_id>/...`).
     pub robot_id: String,
-    /// How the node joins zenoh.
+    /// How the node joins zenoh: what is set here beats the zenoh file, the file beats the
+    /// defaults (`proto::net`; unset: a peer listening on `tcp/127.0.0.1:7447`).
     pub net: NetConfig,
+    /// Plan signing (`proto::signing`).
+    pub security: SecurityConfig,
     /// Control loop rate (Hz).
     pub rate_hz: f64,
     /// Assistance once a full window is there (`shared`, `minimal_intervention`, `direct`).
@@ -61,6 +66,17 @@ pub struct ServiceConfig {
     pub limits: InputLimits,
     /// MCAP recording of every input and output (`--record` overrides it).
     pub recording: Option<String>,
+}
+
+/// How plans are signed.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SecurityConfig {
+    /// The service's Ed25519 private key (PKCS#8 PEM) that signs every plan; the bridges trust
+    /// its public half. Required when deployed (a zenoh file, or endpoints beyond loopback);
+    /// unset on loopback: the per-user development key.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub plan_signing_key: Option<String>,
 }
 
 /// The board pose and usable area from the configuration.
@@ -111,10 +127,8 @@ impl Default for ServiceConfig {
         let mpc = MpcConfig::default();
         Self {
             robot_id: "lwr".into(),
-            net: NetConfig {
-                listen: vec!["tcp/127.0.0.1:7447".into()],
-                ..NetConfig::default()
-            },
+            net: NetConfig::default(),
+            security: SecurityConfig::default(),
             rate_hz: 50.0,
             assist: mpc.assist,
             skills: builtin_skills()
@@ -239,9 +253,13 @@ impl ServiceConfig {
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         proto::keys::RobotKeys::new(&self.robot_id).map_err(|e| field_error("robot_id", e))?;
-        self.net
-            .zenoh_config()
+        let (_, net) = self
+            .net
+            .resolve(&SERVICE_DEFAULTS)
             .map_err(|e| field_error("net", e.0))?;
+        let key = self.security.plan_signing_key.as_deref().map(Path::new);
+        choose_key(key, &net, "security.plan_signing_key")
+            .map_err(|e| field_error("security.plan_signing_key", e.0))?;
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= MAX_RATE_HZ) {
             return Err(field_error(
                 "rate_hz",
@@ -508,7 +526,8 @@ mod tests {
     fn the_shipped_file_is_the_default_and_works_out_of_the_box() {
         let cfg = ServiceConfig::from_toml(DEFAULT_TOML).unwrap();
         assert_eq!(cfg, ServiceConfig::default());
-        assert_eq!(cfg.net.listen, vec!["tcp/127.0.0.1:7447".to_string()]);
+        let (_, net) = cfg.net.resolve(&SERVICE_DEFAULTS).unwrap();
+        assert_eq!(net.listen, vec!["tcp/127.0.0.1:7447".to_string()]);
         assert_eq!(cfg.rate_hz, 50.0);
         assert_eq!(cfg.skills, vec!["line", "wave", "cycloid"]);
         assert_eq!(ServiceConfig::from_toml("").unwrap(), cfg);
@@ -521,9 +540,16 @@ mod tests {
         let cfg = ServiceConfig::from_toml(
             "rate_hz = 500\nassist = \"minimal_intervention\"\n\
              [mpc.optimization]\nhorizon = 1.5\n[ik]\ndamping = 0.02\n\
-             [net]\nmode = \"client\"\nconnect = [\"tcp/10.0.0.1:7447\"]\n",
+             [net]\nmode = \"client\"\nconnect = [\"tcp/10.0.0.1:7447\"]\n\
+             [security]\nplan_signing_key = \"/etc/skillctl/certs/plan-signing-key.pem\"\n",
         )
         .unwrap();
+        // Beyond loopback, no plan signing key is refused, naming the setting.
+        let unsigned = ServiceConfig::from_toml(
+            "[net]\nmode = \"client\"\nconnect = [\"tcp/10.0.0.1:7447\"]\n",
+        );
+        let err = unsigned.unwrap_err().to_string();
+        assert!(err.contains("security.plan_signing_key"), "{err}");
         let d = ServiceConfig::default();
         assert_eq!(cfg.rate_hz, 500.0);
         assert_eq!(cfg.assist, Assist::MinimalIntervention);
@@ -532,7 +558,7 @@ mod tests {
         assert_eq!(cfg.mpc.optimization.steps, d.mpc.optimization.steps);
         assert_eq!(cfg.ik.damping, 0.02);
         assert_eq!(cfg.ik.max_iterations, d.ik.max_iterations);
-        assert_eq!(cfg.net.mode, "client");
+        assert_eq!(cfg.net.mode.as_deref(), Some("client"));
         assert_eq!(cfg.board, d.board);
     }
 

@@ -254,8 +254,8 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
     let endpoint = free_tcp_endpoint().map_err(|e| format!("no free loopback port: {e}"))?;
     let mut cfg = ServiceConfig::from_toml(DEFAULT_TOML)
         .map_err(|e| format!("the embedded default configuration: {e}"))?;
-    cfg.net.listen = vec![endpoint.clone()];
-    cfg.net.connect.clear();
+    cfg.net.listen = Some(vec![endpoint.clone()]);
+    cfg.net.connect = Some(Vec::new());
     cfg.recording = None;
     let keys = RobotKeys::new(&cfg.robot_id).map_err(|e| e.to_string())?;
     let sim = SimConfig {
@@ -269,6 +269,8 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
             keys.clone(),
             NetConfig::connecting(&[&endpoint]),
             FriTarget::Sim(Box::new(sim)),
+            // Loopback: the service signs with the development key (proto::signing).
+            vec![proto::signing::dev_key().map_err(|e| e.to_string())?],
         )
     };
     let plant = Plant {

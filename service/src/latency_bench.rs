@@ -54,10 +54,7 @@ pub async fn measure(rate_hz: f64, seconds: f64) -> Result<RateFigures, String> 
     let endpoint = free_tcp_endpoint().map_err(|e| e.to_string())?;
     let cfg = ServiceConfig {
         rate_hz,
-        net: NetConfig {
-            listen: vec![endpoint.clone()],
-            ..NetConfig::default()
-        },
+        net: NetConfig::listening(&[&endpoint]),
         ..ServiceConfig::default()
     };
     let keys = RobotKeys::new(&cfg.robot_id).map_err(|e| e.to_string())?;

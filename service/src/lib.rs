@@ -23,3 +23,4 @@ pub mod plot;
 pub mod recorder;
 pub mod relay;
 pub mod router;
+pub mod security;

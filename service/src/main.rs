@@ -1,6 +1,7 @@
 //! The `service` command: `run` (the node), `demo` (the whole system on loopback with a
 //! report), `print-config`, `bench` (the control cycle without the network), `bench-latency`
-//! (end to end over zenoh on loopback) and `eval` (the experiments in simulation).
+//! (end to end over zenoh on loopback), `eval` (the experiments in simulation), `keygen` and
+//! `doctor` (plan keys; checking a deployment), and the site tools `router` and `relay`.
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -73,8 +74,23 @@ enum Command {
     /// Relay TCP connections with delay, jitter and loss (a bad long link, for tests);
     /// SIGUSR1 cuts the link, SIGUSR2 restores it.
     Relay(service::relay::RelayArgs),
-    /// A zenoh router for a site (router mode, these endpoints, an optional zenoh JSON5 file).
+    /// A zenoh router for a site (router mode; endpoints from the zenoh file or the flags).
     Router(service::router::RouterArgs),
+    /// Write a plan signing key pair into DIR: the private key for the service's
+    /// `security.plan_signing_key`, the public key for every bridge's `--plan-key`.
+    Keygen {
+        /// Directory (created if missing; existing keys are never overwritten).
+        #[arg(default_value_os_t = service::security::default_key_dir())]
+        dir: PathBuf,
+    },
+    /// Check a deployment: print the effective zenoh session (mode, listeners, connections,
+    /// TLS, access control, overrides), the plan signing and warnings; exit 2 if `run` would
+    /// not start.
+    Doctor {
+        /// The configuration `run --config` would use.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
 }
 
 fn load_config(path: Option<&PathBuf>) -> Result<ServiceConfig, String> {
@@ -215,6 +231,8 @@ fn main() -> ExitCode {
             service::router::main(args)
         }
         Command::Demo(args) => service::demo::main(args),
+        Command::Keygen { dir } => service::security::keygen(&dir),
+        Command::Doctor { config } => service::security::doctor(load_config(config.as_ref())),
         Command::Bench {
             json,
             cycles,
@@ -233,14 +251,22 @@ fn main() -> ExitCode {
             match service::bench::run(&settings) {
                 Ok(report) => {
                     println!("{}", service::bench::describe(&report));
-                    if json {
-                        match serde_json::to_string(&report) {
-                            Ok(line) => println!("{line}"),
-                            Err(e) => {
-                                eprintln!("error: {e}");
-                                return ExitCode::FAILURE;
-                            }
+                    let signing = match service::security::signing_cost(cycles.min(3000)) {
+                        Ok(s) => s,
+                        Err(e) => {
+                            eprintln!("error: {e}");
+                            return ExitCode::FAILURE;
                         }
+                    };
+                    println!(
+                        "  plan signing ({} B plan)  sign p50 {:.1} µs p99 {:.1} µs, verify p50 {:.1} µs p99 {:.1} µs",
+                        signing.plan_bytes, signing.sign_us_p50, signing.sign_us_p99,
+                        signing.verify_us_p50, signing.verify_us_p99
+                    );
+                    if json {
+                        let mut value = serde_json::to_value(&report).unwrap_or_default();
+                        value["signing"] = serde_json::to_value(&signing).unwrap_or_default();
+                        println!("{value}");
                     }
                     ExitCode::SUCCESS
                 }

@@ -13,6 +13,11 @@
 //! their receive time); the controller's refusal notices are published on the rejected key as
 //! `RejectedInput`s (no payload) so that a refused sender — a second operator — is told why.
 //!
+//! Every plan is signed with the service's plan key before it is published and recorded
+//! (`proto::signing`; the key is chosen by `security.plan_signing_key`, else on loopback the
+//! development key): the bridges execute nothing else. The session follows `proto::net`'s
+//! precedence, and the node logs what it resolved and every override of the zenoh file.
+//!
 //! Contract: [`ServiceNode::start`] opens the session and declares everything (subscribers,
 //! publishers, liveliness token `alive/service`, the operators' liveliness subscriber, the
 //! queryable on `query` answering
@@ -21,7 +26,7 @@
 //! the recording (every input, accepted or refused, and every output is in it).
 
 use std::collections::VecDeque;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
@@ -29,7 +34,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use proto::keys::{RobotKeys, Stream};
-use proto::net::{control_publisher, now_s};
+use proto::net::{control_publisher, now_s, SERVICE_DEFAULTS};
+use proto::signing::{choose_key, load_signer, PlanSigner};
 use proto::v1;
 use proto::Message;
 use zenoh::Wait;
@@ -133,7 +139,21 @@ impl ServiceNode {
             .as_deref()
             .map(RecorderThread::create)
             .transpose()?;
-        let zcfg = cfg.net.zenoh_config().map_err(|e| e.to_string())?;
+        let (zcfg, resolved) = cfg
+            .net
+            .resolve(&SERVICE_DEFAULTS)
+            .map_err(|e| e.to_string())?;
+        for o in &resolved.overrides {
+            tracing::warn!("zenoh file overridden: {o}");
+        }
+        let key_path = cfg.security.plan_signing_key.as_deref().map(Path::new);
+        let key = choose_key(key_path, &resolved, "security.plan_signing_key")
+            .map_err(|e| e.to_string())?;
+        let signer = load_signer(&key).map_err(|e| e.to_string())?;
+        tracing::info!(
+            key = %signer.public_key().fingerprint(),
+            "signing plans with {key}"
+        );
         let session = zenoh::open(zcfg)
             .await
             .map_err(|e| format!("cannot open the zenoh session: {e}"))?;
@@ -238,6 +258,7 @@ impl ServiceNode {
             shared: shared.clone(),
             recorder: recorder.as_ref().and_then(RecorderThread::sender),
             rate_hz: cfg.rate_hz,
+            signer,
         };
         let loop_thread = std::thread::Builder::new()
             .name("control-loop".into())
@@ -253,12 +274,10 @@ impl ServiceNode {
         }
         tracing::info!(
             robot = %cfg.robot_id,
-            mode = %cfg.net.mode,
-            listen = ?cfg.net.listen,
-            connect = ?cfg.net.connect,
             rate_hz = cfg.rate_hz,
             recording = ?recording,
-            "service running"
+            "service running; zenoh session: {}",
+            resolved.summary()
         );
         Ok(Self {
             session,
@@ -347,6 +366,8 @@ struct LoopContext {
     shared: Arc<Shared>,
     recorder: Option<mpsc::Sender<Record>>,
     rate_hz: f64,
+    /// Signs every plan before it is published.
+    signer: PlanSigner,
 }
 
 impl LoopContext {
@@ -386,7 +407,9 @@ impl LoopContext {
             let p = self.pending_presence.pop_front().expect("front exists");
             if p.joined {
                 self.controller.operator_joined(&p.operator_id);
-                tracing::info!(operator = %p.operator_id, "operator present");
+                // A token alone proves nothing (anyone a router admits may declare one): the
+                // lease is taken by accepted samples, and a token only ends it by going away.
+                tracing::info!(operator = %p.operator_id, "operator token declared");
             } else if self.controller.operator_left(&p.operator_id, p.received) {
                 tracing::info!(operator = %p.operator_id, "operator left: lease ended, holding");
             } else {
@@ -506,7 +529,9 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
         ctx.drain(&mut summary);
         ctx.publish_notices(&rejected_pub);
         let cycle = ctx.controller.step(now_s(), &now_s);
-        let plan_bytes = cycle.plan.encode_to_vec();
+        let plan_bytes = ctx
+            .signer
+            .sign(ctx.keys.robot_id(), cycle.plan.encode_to_vec());
         let status_bytes = cycle.status.encode_to_vec();
         if let Err(e) = plan_pub.put(plan_bytes.clone()).wait() {
             tracing::warn!("publishing the plan: {e}");

@@ -4,38 +4,38 @@
 
 use std::process::ExitCode;
 
-use proto::net::NetConfig;
+use proto::net::{NetArgs, NetConfig, ROUTER_DEFAULTS};
 
-/// Arguments of `service router`.
+/// Arguments of `service router`: the zenoh flags of every binary. Endpoints come from the
+/// zenoh file, or from `--listen`/`--connect` (which override the file's, and say so); the
+/// mode is `router`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct RouterArgs {
-    /// Endpoints to listen on (repeatable), e.g. tcp/0.0.0.0:7447.
-    #[arg(long, required = true)]
-    pub listen: Vec<String>,
-    /// Routers of other sites to connect to (repeatable).
-    #[arg(long)]
-    pub connect: Vec<String>,
-    /// zenoh JSON5 configuration file (TLS, access control), applied first.
-    #[arg(long)]
-    pub zenoh_config: Option<String>,
+    #[command(flatten)]
+    pub net: NetArgs,
 }
 
 /// Runs the router until SIGTERM or Ctrl-C.
 pub fn main(args: RouterArgs) -> ExitCode {
     let net = NetConfig {
-        mode: "router".into(),
-        listen: args.listen.clone(),
-        connect: args.connect.clone(),
-        multicast_scouting: false,
-        zenoh_config_file: args.zenoh_config.clone(),
+        mode: Some("router".into()),
+        ..args.net.net_config()
     };
-    let config = match net.zenoh_config() {
+    let (config, resolved) = match net.resolve(&ROUTER_DEFAULTS) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
         }
     };
+    if resolved.listen.is_empty() {
+        eprintln!("error: the router listens nowhere: give --listen ENDPOINT or listen.endpoints in the zenoh file");
+        return ExitCode::from(2);
+    }
+    tracing::info!("router session: {}", resolved.summary());
+    for o in &resolved.overrides {
+        tracing::warn!("zenoh file overridden: {o}");
+    }
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -57,8 +57,8 @@ pub fn main(args: RouterArgs) -> ExitCode {
         eprintln!(
             "router {} listening on {:?}, connecting to {:?}",
             session.zid(),
-            args.listen,
-            args.connect
+            resolved.listen,
+            resolved.connect
         );
         crate::node::shutdown_signal().await;
         let _ = session.close().await;

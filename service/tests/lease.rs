@@ -68,10 +68,7 @@ async fn a_second_operator_is_refused_and_told_why_then_takes_over_when_the_firs
     let endpoint = free_tcp_endpoint().unwrap();
     let cfg = ServiceConfig {
         robot_id: ROBOT.into(),
-        net: NetConfig {
-            listen: vec![endpoint.clone()],
-            ..NetConfig::default()
-        },
+        net: NetConfig::listening(&[&endpoint]),
         limits: InputLimits {
             lease_timeout_s: 30.0,
             ..InputLimits::default()

@@ -390,9 +390,8 @@ async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() 
     let op_relay = DelayRelay::start(&free_tcp_endpoint().unwrap(), &endpoint, delay).unwrap();
     let robot_relay = DelayRelay::start(&free_tcp_endpoint().unwrap(), &endpoint, delay).unwrap();
     let client = |e: &str| NetConfig {
-        mode: "client".into(),
-        connect: vec![e.to_owned()],
-        ..NetConfig::default()
+        mode: Some("client".into()),
+        ..NetConfig::connecting(&[e])
     };
     let op_session = session(client(op_relay.endpoint())).await;
     let bridge_session = session(client(robot_relay.endpoint())).await;

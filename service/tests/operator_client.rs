@@ -19,10 +19,7 @@ async fn a_scripted_operator_drives_the_real_service_into_shared_control() {
     let robot = "opclient-it";
     let cfg = ServiceConfig {
         robot_id: robot.into(),
-        net: NetConfig {
-            listen: vec![endpoint.clone()],
-            ..NetConfig::default()
-        },
+        net: NetConfig::listening(&[&endpoint]),
         ..ServiceConfig::default()
     };
     let node = ServiceNode::start(cfg, None).await.unwrap();

@@ -318,9 +318,8 @@ class MultiSite:
             _ip(*n, "addr", "add", f"{addr}/30", "dev", ifname)
             _ip(*n, "link", "set", ifname, "up")
 
-    def start(self, operator_link: dict | None = None, robot_link: dict | None = None):
-        """Namespaces, veths, routers and relays (each link's relay profile: delay_ms,
-        jitter_ms, loss)."""
+    def _namespaces(self):
+        """The wan and the sites' namespaces, their veths, and the observer's veth."""
         self._netns(self.wan.netns)
         for name, site in self.sites.items():
             self._netns(site.netns)
@@ -329,6 +328,11 @@ class MultiSite:
                        f"{net}.2")
         self._veth(None, self.observer_if, f"{self.observer_net}.1", self.robot.netns,
                    "observer", f"{self.observer_net}.2")
+
+    def start(self, operator_link: dict | None = None, robot_link: dict | None = None):
+        """Namespaces, veths, routers and relays (each link's relay profile: delay_ms,
+        jitter_ms, loss)."""
+        self._namespaces()
         ctl_ip = f"{self.SUBNETS['control']}.2"
         relay_ips = {name: f"{self.SUBNETS[name]}.1" for name in ("operator", "robot")}
         scheme = "tls" if self.tls else "tcp"

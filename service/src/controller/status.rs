@@ -95,6 +95,8 @@ pub fn joint_plan(p: PlanParts) -> v1::JointPlan {
         skill,
         lead_exceeds_horizon: p.lead_exceeds,
         joint_state_echo: p.joint_state_echo,
+        // Signed by the node as it publishes (proto::signing): the controller holds no key.
+        signature: Vec::new(),
     }
 }
 

@@ -19,10 +19,7 @@ pub static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 pub fn config(endpoint: &str, rate_hz: f64) -> ServiceConfig {
     ServiceConfig {
         rate_hz,
-        net: NetConfig {
-            listen: vec![endpoint.to_owned()],
-            ..NetConfig::default()
-        },
+        net: NetConfig::listening(&[endpoint]),
         ..ServiceConfig::default()
     }
 }

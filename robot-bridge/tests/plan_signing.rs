@@ -1,0 +1,115 @@
+//! Signed plans at the bridge's player: only plans signed for this robot by a trusted key are
+//! executed; forged ones change no bookkeeping; replays of genuine ones are refused.
+
+use proto::signing::{PlanSigner, PlanVerifier};
+use proto::v1::{Header, JointPlan, JointPoint};
+use proto::Message;
+use robot_bridge::plan::{PlanConfig, PlanPlayer, PlanRejection};
+
+const ROBOT: &str = "lwr";
+
+/// A plan from `sender` stamped `stamp`, with knots over [stamp, stamp + 1] s.
+fn plan(sender: &str, seq: u64, stamp: f64, q0: f64) -> Vec<u8> {
+    JointPlan {
+        header: Some(Header {
+            stamp_s: stamp,
+            seq,
+            sender: sender.into(),
+        }),
+        points: (0..5)
+            .map(|k| JointPoint {
+                t_s: stamp + 0.25 * k as f64,
+                q: vec![q0; 7],
+                qd: vec![0.0; 7],
+                board: None,
+            })
+            .collect(),
+        ..JointPlan::default()
+    }
+    .encode_to_vec()
+}
+
+fn player(signer: &PlanSigner) -> PlanPlayer {
+    PlanPlayer::with_verifier(
+        PlanConfig::default(),
+        PlanVerifier::new(vec![signer.public_key()], ROBOT),
+    )
+}
+
+#[test]
+fn forged_plans_are_refused_before_any_bookkeeping() {
+    let (service, _) = PlanSigner::generate().unwrap();
+    let (attacker, _) = PlanSigner::generate().unwrap();
+    let mut p = player(&service);
+    assert!(p.verifies());
+    let t = 1000.0;
+    p.offer_bytes(&service.sign(ROBOT, plan("service", 1, t, 0.1)), t)
+        .unwrap();
+    let echo = p.echo();
+    // Claims to be the service, far ahead in seq and stamp: unsigned, signed by another key,
+    // signed for another robot, a genuine signature on altered bytes.
+    let forged = [
+        plan("service", 1_000_000, t + 0.01, 1.0),
+        attacker.sign(ROBOT, plan("service", 1_000_000, t + 0.01, 1.0)),
+        service.sign("other-robot", plan("service", 1_000_000, t + 0.01, 1.0)),
+        {
+            let mut b = service.sign(ROBOT, plan("service", 2, t + 0.01, 0.1));
+            b[20] ^= 0x40;
+            b
+        },
+    ];
+    for bytes in &forged {
+        assert_eq!(
+            p.offer_bytes(bytes, t + 0.01),
+            Err(PlanRejection::Signature)
+        );
+    }
+    assert_eq!(p.counters().rejected(PlanRejection::Signature), 4);
+    assert_eq!(p.echo(), echo, "a forged plan is not echoed");
+    // The genuine service's next plan is accepted: the forged seq moved nothing.
+    p.offer_bytes(
+        &service.sign(ROBOT, plan("service", 2, t + 0.02, 0.1)),
+        t + 0.02,
+    )
+    .unwrap();
+    assert_eq!(p.counters().accepted, 2);
+    assert_eq!(p.current().unwrap().seq, 2);
+    // A decoded plan cannot be verified, so it is refused.
+    let decoded = JointPlan::decode(&plan("service", 3, t + 0.03, 0.1)[..]).unwrap();
+    assert_eq!(p.offer(&decoded, t + 0.03), Err(PlanRejection::Signature));
+}
+
+#[test]
+fn replays_of_genuine_plans_are_refused() {
+    let (service, _) = PlanSigner::generate().unwrap();
+    let mut p = player(&service);
+    let t = 2000.0;
+    let first = service.sign(ROBOT, plan("service", 1, t, 0.1));
+    let second = service.sign(ROBOT, plan("service", 2, t + 0.02, 0.1));
+    p.offer_bytes(&first, t).unwrap();
+    p.offer_bytes(&second, t + 0.02).unwrap();
+    assert_eq!(
+        p.offer_bytes(&second, t + 0.03),
+        Err(PlanRejection::OutOfOrder)
+    );
+    assert_eq!(
+        p.offer_bytes(&first, t + 0.03),
+        Err(PlanRejection::OutOfOrder)
+    );
+    // The service restarts (seq from 1, stamps later than the restart gap): accepted.
+    let restarted = service.sign(ROBOT, plan("service", 1, t + 5.0, 0.1));
+    p.offer_bytes(&restarted, t + 5.0).unwrap();
+    // A plan captured before the restart has a higher seq but an older stamp: refused, even
+    // where it has not ended yet in robot time.
+    let captured = service.sign(ROBOT, plan("service", 50, t + 4.5, 0.1));
+    assert_eq!(
+        p.offer_bytes(&captured, t + 5.01),
+        Err(PlanRejection::OutOfOrder)
+    );
+    assert_eq!(p.current().unwrap().seq, 1);
+    assert_eq!(
+        PlanRejection::Signature.reason(),
+        "joint_plan/signature",
+        "the stable name"
+    );
+}
