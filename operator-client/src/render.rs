@@ -222,6 +222,7 @@ fn render_panel(frame: &mut Frame, area: Rect, vm: &ViewModel, now_s: f64) {
                 Span::styled(s.mode.clone(), bold),
                 Span::raw("  skill "),
                 Span::styled(skill.to_string(), bold.fg(Color::Green)),
+                Span::raw(format!("  confidence {:.0} %", 100.0 * s.confidence)),
             ]));
             if !s.operator_in_control.is_empty() {
                 lines.push(Line::from(format!("in control: {}", s.operator_in_control)));

@@ -42,6 +42,8 @@ pub enum DrawnObstacle {
 pub struct StatusView {
     pub mode: String,
     pub chosen_skill: String,
+    /// Posterior of the identified skill (0..1).
+    pub confidence: f64,
     /// `(skill, probability)`, in the service's order.
     pub posterior: Vec<(String, f64)>,
     pub infeasible: bool,
@@ -166,6 +168,7 @@ impl ViewModel {
         self.status = Some(StatusView {
             mode: mode_name(s.mode).into(),
             chosen_skill: s.chosen_skill.clone(),
+            confidence: s.confidence,
             posterior: s
                 .skills
                 .iter()
@@ -321,10 +324,11 @@ impl ViewModel {
                     .map(|(k, p)| format!("{k}={p:.2}"))
                     .collect();
                 line.push_str(&format!(
-                    " | {} skill={} [{}] cycle={:.0}us op-delay={} lead={:.0}ms rejected={} status-age={:.1}s",
+                    " | {} skill={} [{}] confidence={:.2} cycle={:.0}us op-delay={} lead={:.0}ms rejected={} status-age={:.1}s",
                     s.mode,
                     if s.chosen_skill.is_empty() { "-" } else { &s.chosen_skill },
                     posterior.join(" "),
+                    s.confidence,
                     s.times_us[4],
                     s.operator_delay_ms
                         .map_or("-".to_string(), |d| format!("{d:.1}ms")),

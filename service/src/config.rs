@@ -24,7 +24,7 @@ use control_core::ik::{
     BoardFrame, IkConfig, DEMO_BOARD_HALF_EXTENTS, DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION,
     DEMO_STANDOFF,
 };
-use control_core::mpc::{Assist, MpcConfig};
+use control_core::mpc::{Assist, MpcConfig, PlanLimits, ACCELERATION_TIME_S};
 use control_core::skill::{builtin_skill, builtin_skills, Skill};
 use proto::net::NetConfig;
 use serde::{Deserialize, Serialize};
@@ -108,7 +108,11 @@ pub struct InputLimits {
 
 impl Default for ServiceConfig {
     fn default() -> Self {
-        let mpc = MpcConfig::default();
+        let limits = InputLimits::default();
+        let mpc = MpcConfig {
+            plan_limits: PlanLimits::tied_to(limits.max_speed),
+            ..MpcConfig::default()
+        };
         Self {
             robot_id: "lwr".into(),
             net: NetConfig {
@@ -124,7 +128,7 @@ impl Default for ServiceConfig {
             mpc,
             ik: IkConfig::default(),
             board: BoardConfig::default(),
-            limits: InputLimits::default(),
+            limits,
             recording: None,
         }
     }
@@ -217,6 +221,24 @@ impl ServiceConfig {
             ));
         }
         cfg.mpc.assist = cfg.assist;
+        // The plan limits follow `limits.max_speed` unless the file sets them.
+        let plan_limit_given = |key: &str| {
+            let mpc = user.get("mpc").and_then(toml::Value::as_table);
+            let limits = mpc
+                .and_then(|m| m.get("plan_limits"))
+                .and_then(toml::Value::as_table);
+            limits.is_some_and(|l| l.contains_key(key))
+        };
+        // (An invalid `limits.max_speed` is left to its own check, which names it.)
+        let valid = cfg.limits.max_speed.is_finite() && cfg.limits.max_speed > 0.0;
+        let tied = PlanLimits::tied_to(cfg.limits.max_speed);
+        if valid && !plan_limit_given("max_speed") {
+            cfg.mpc.plan_limits.max_speed = tied.max_speed;
+        }
+        if valid && !plan_limit_given("max_acceleration") {
+            cfg.mpc.plan_limits.max_acceleration =
+                cfg.mpc.plan_limits.max_speed / ACCELERATION_TIME_S;
+        }
         // The core's messages name its fields loosely: point at what the user set.
         cfg.validate().map_err(|e| match e {
             ConfigError::Field { field, message }
@@ -534,6 +556,21 @@ mod tests {
         assert_eq!(cfg.ik.max_iterations, d.ik.max_iterations);
         assert_eq!(cfg.net.mode, "client");
         assert_eq!(cfg.board, d.board);
+    }
+
+    #[test]
+    fn plan_limits_follow_the_input_speed_limit_unless_set() {
+        let d = ServiceConfig::default();
+        assert_eq!(d.mpc.plan_limits.max_speed, d.limits.max_speed);
+        let cfg = ServiceConfig::from_toml("[limits]\nmax_speed = 0.4\n").unwrap();
+        assert_eq!(cfg.mpc.plan_limits.max_speed, 0.4);
+        assert!((cfg.mpc.plan_limits.max_acceleration - 0.4 / ACCELERATION_TIME_S).abs() < 1e-12);
+        let cfg = ServiceConfig::from_toml(
+            "[limits]\nmax_speed = 0.4\n[mpc.plan_limits]\nmax_speed = 0.3\nmax_acceleration = 2.0\n",
+        )
+        .unwrap();
+        assert_eq!(cfg.mpc.plan_limits.max_speed, 0.3);
+        assert_eq!(cfg.mpc.plan_limits.max_acceleration, 2.0);
     }
 
     fn field_of(text: &str) -> String {

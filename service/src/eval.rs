@@ -7,6 +7,7 @@
 //! network.
 
 mod plots;
+pub mod population;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -14,6 +15,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
+use control_core::experiments::population::PopulationMetrics;
 use control_core::experiments::{
     run_session, Part, SessionSpec, SessionTrace, StepClock, Suite, SuiteMetrics,
 };
@@ -31,6 +33,8 @@ pub struct EvalSettings {
     pub quick: bool,
     /// Worker threads for the sessions.
     pub threads: usize,
+    /// The operator population (TOML); `None`: the shipped `config/population.toml`.
+    pub population: Option<PathBuf>,
 }
 
 impl Default for EvalSettings {
@@ -39,35 +43,41 @@ impl Default for EvalSettings {
             out: PathBuf::from("eval-out"),
             quick: false,
             threads: 1,
+            population: None,
         }
     }
 }
 
-/// The one-line summary. Field names are the JSON keys.
+/// The one-line summary. Field names are the JSON keys: the operator population's
+/// (`ident_accuracy`, `switch_delay_p50_s`, `fx_sc_wave`, ..., `violations_sc`, and the
+/// per-operator table `operators`), then the paper's experiments, prefixed `iv_*`.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalSummary {
+    /// The operator population (see `control_core::experiments::population`).
+    #[serde(flatten)]
+    pub population: PopulationMetrics,
     /// IV-B: mean recognition delay of the switch over the recognised seeds (s).
-    pub switch_delay_s: Option<f64>,
-    pub switch_delay_max_s: Option<f64>,
+    pub iv_b_switch_delay_s: Option<f64>,
+    pub iv_b_switch_delay_max_s: Option<f64>,
     /// Seeds whose switch was recognised, of all.
-    pub switch_recognised: usize,
-    pub switch_sessions: usize,
+    pub iv_b_switch_recognised: usize,
+    pub iv_b_switch_sessions: usize,
     /// IV-B: identification accuracy of the settled shared-control cycles.
-    pub ident_accuracy: f64,
+    pub iv_b_ident_accuracy: f64,
     /// The same with the standard scenario's tight turns (see the core's `GENTLE_TURNS`).
-    pub ident_accuracy_tight_turns: f64,
+    pub iv_b_ident_accuracy_tight_turns: f64,
     /// IV-E: mean `F_x` per mode and skill (m²/s).
-    pub fx_dc_wave: f64,
-    pub fx_sc_wave: f64,
-    pub fx_dc_cycloid: f64,
-    pub fx_sc_cycloid: f64,
+    pub iv_e_fx_dc_wave: f64,
+    pub iv_e_fx_sc_wave: f64,
+    pub iv_e_fx_dc_cycloid: f64,
+    pub iv_e_fx_sc_cycloid: f64,
     /// IV-E: mean `F_h` per skill (m²/s³), the same commands in both modes.
     pub fh_wave: f64,
     pub fh_cycloid: f64,
     /// IV-C + IV-D: cycles whose robot samples left a true constraint, per mode.
-    pub violations_dc: usize,
-    pub violations_mi: usize,
-    pub violations_sc: usize,
+    pub iv_cd_violations_dc: usize,
+    pub iv_cd_violations_mi: usize,
+    pub iv_cd_violations_sc: usize,
     /// IV-C + IV-D: deepest violation per mode (m).
     pub max_depth_dc_m: f64,
     pub max_depth_mi_m: f64,
@@ -141,6 +151,9 @@ pub struct EvalArgs {
     /// worker hardly shortens the run and it disturbs the step timing.
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// The operator population (TOML, see config/population.toml, which is the default).
+    #[arg(long)]
+    pub population: Option<PathBuf>,
 }
 
 /// `service eval`: progress lines, the summary, and with `--json` the JSON line last.
@@ -149,6 +162,7 @@ pub fn main(args: EvalArgs) -> ExitCode {
         out: args.out,
         quick: args.quick,
         threads: args.threads.max(1),
+        population: args.population,
     };
     match run(&settings, &|line| println!("{line}")) {
         Ok(report) => {
@@ -253,20 +267,43 @@ pub fn run(
     } else {
         Suite::standard()
     };
-    let sessions = suite.sessions().map_err(|e| e.to_string())?;
+    let suite_sessions = suite.sessions().map_err(|e| e.to_string())?;
+    let n_suite = suite_sessions.len();
+    let pop = population::load(settings.population.as_deref(), settings.quick)?;
+    // The controller as `service run` has it by default.
+    let mpc = crate::config::ServiceConfig::default().mpc;
+    let (operators, pop_sessions) = population::tagged(&pop, &mpc)?;
+    let all: Vec<(Part, SessionSpec)> = suite_sessions.into_iter().chain(pop_sessions).collect();
     progress(format!(
-        "eval: {} sessions on {} threads",
-        sessions.len(),
+        "eval: {} sessions ({} of {} operators) on {} threads",
+        all.len(),
+        all.len() - n_suite,
+        operators.len(),
         settings.threads
     ));
-    let results = run_all(&sessions, settings.threads, progress)?;
-    let (traces, times): (Vec<SessionTrace>, Vec<Vec<f64>>) = results.into_iter().unzip();
+    let results = run_all(&all, settings.threads, progress)?;
+    let (all_traces, times): (Vec<SessionTrace>, Vec<Vec<f64>>) = results.into_iter().unzip();
+    let (sessions, pop_sessions) = all.split_at(n_suite);
+    let (traces, pop_traces) = all_traces.split_at(n_suite);
+    std::fs::create_dir_all(&settings.out)
+        .map_err(|e| format!("creating {}: {e}", settings.out.display()))?;
+    let mut files = Vec::new();
+    progress("eval: measuring the population (recognition, fidelity, F_x)".into());
+    let pop_metrics = population::measure(
+        &pop,
+        &operators,
+        pop_sessions,
+        pop_traces,
+        &mpc,
+        &settings.out,
+        &mut files,
+    )?;
     progress("eval: measuring (F_h, F_x fits)".into());
     let metrics = suite
-        .evaluate(&sessions, &traces)
+        .evaluate(sessions, traces)
         .map_err(|e| e.to_string())?;
 
-    let mut shared_us: Vec<f64> = sessions
+    let mut shared_us: Vec<f64> = all
         .iter()
         .zip(&times)
         .filter(|((_, s), _)| s.assist() == Assist::Shared)
@@ -274,11 +311,7 @@ pub fn run(
         .collect();
     let all_shared_us = shared_us.clone();
     let timing = Percentiles::of(&mut shared_us);
-    let simulated_s: f64 = sessions.iter().map(|(_, s)| s.duration_s).sum();
-
-    std::fs::create_dir_all(&settings.out)
-        .map_err(|e| format!("creating {}: {e}", settings.out.display()))?;
-    let mut files = Vec::new();
+    let simulated_s: f64 = all.iter().map(|(_, s)| s.duration_s).sum();
     let out = settings.out.as_path();
 
     // Figures.
@@ -288,8 +321,8 @@ pub fn run(
     let bskill = suite.boundary.skills.first().cloned().unwrap_or_default();
     let boundary = ["dc", "mi", "sc"].map(|m| {
         find(
-            &sessions,
-            &traces,
+            sessions,
+            traces,
             Part::Boundary,
             &format!("boundary {bskill} seed {b} {m}"),
         )
@@ -299,8 +332,8 @@ pub fn run(
         out,
         "trajectories.svg",
         &plots::trajectories(
-            find(&sessions, &traces, Part::Edge, &format!("edge seed {e} dc"))?,
-            find(&sessions, &traces, Part::Edge, &format!("edge seed {e} sc"))?,
+            find(sessions, traces, Part::Edge, &format!("edge seed {e} dc"))?,
+            find(sessions, traces, Part::Edge, &format!("edge seed {e} sc"))?,
             &suite.edge.scenario,
             suite.edge.duration_s.min(20.0),
             [bdc?, bmi?, bsc?],
@@ -318,19 +351,14 @@ pub fn run(
         &plots::posterior(&[
             (
                 "IV-B skill posterior, wave → cycloid (gentle turns at the board's edges)",
-                find(
-                    &sessions,
-                    &traces,
-                    Part::Switch,
-                    &format!("switch seed {s}"),
-                )?,
+                find(sessions, traces, Part::Switch, &format!("switch seed {s}"))?,
                 recognised(&metrics.switch),
             ),
             (
                 "the same with the standard scenario's tight turns (15 1/m)",
                 find(
-                    &sessions,
-                    &traces,
+                    sessions,
+                    traces,
                     Part::SwitchTightTurns,
                     &format!("switch tight turns seed {st}"),
                 )?,
@@ -365,9 +393,10 @@ pub fn run(
     )?;
 
     let summary = summarise(
+        pop_metrics,
         &metrics,
         timing,
-        sessions.len(),
+        all.len(),
         simulated_s,
         wall.elapsed().as_secs_f64(),
     );
@@ -381,6 +410,7 @@ pub fn run(
 }
 
 fn summarise(
+    population: PopulationMetrics,
     m: &SuiteMetrics,
     timing: Percentiles,
     sessions: usize,
@@ -414,21 +444,22 @@ fn summarise(
             .map(|r| r.velocity_error_rms)
     };
     EvalSummary {
-        switch_delay_s: m.switch.delay_mean_s,
-        switch_delay_max_s: m.switch.delay_max_s,
-        switch_recognised: m.switch.recognised,
-        switch_sessions: m.switch.sessions,
-        ident_accuracy: m.switch.accuracy,
-        ident_accuracy_tight_turns: m.switch_tight_turns.accuracy,
-        fx_dc_wave: fx("wave", "dc"),
-        fx_sc_wave: fx("wave", "sc"),
-        fx_dc_cycloid: fx("cycloid", "dc"),
-        fx_sc_cycloid: fx("cycloid", "sc"),
+        population,
+        iv_b_switch_delay_s: m.switch.delay_mean_s,
+        iv_b_switch_delay_max_s: m.switch.delay_max_s,
+        iv_b_switch_recognised: m.switch.recognised,
+        iv_b_switch_sessions: m.switch.sessions,
+        iv_b_ident_accuracy: m.switch.accuracy,
+        iv_b_ident_accuracy_tight_turns: m.switch_tight_turns.accuracy,
+        iv_e_fx_dc_wave: fx("wave", "dc"),
+        iv_e_fx_sc_wave: fx("wave", "sc"),
+        iv_e_fx_dc_cycloid: fx("cycloid", "dc"),
+        iv_e_fx_sc_cycloid: fx("cycloid", "sc"),
         fh_wave: fh("wave"),
         fh_cycloid: fh("cycloid"),
-        violations_dc: violations("dc"),
-        violations_mi: violations("mi"),
-        violations_sc: violations("sc"),
+        iv_cd_violations_dc: violations("dc"),
+        iv_cd_violations_mi: violations("mi"),
+        iv_cd_violations_sc: violations("sc"),
         max_depth_dc_m: depth("dc"),
         max_depth_mi_m: depth("mi"),
         max_depth_sc_m: depth("sc"),
@@ -451,18 +482,28 @@ fn summarise(
 /// A human-readable summary (several lines).
 pub fn describe(s: &EvalSummary) -> String {
     let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
+    let p = &s.population;
     format!(
-        "IV-B switch: recognised in {}/{} sessions, delay mean {} s (max {} s); settled identification {:.1} % (tight turns {:.1} %)\n\
+        "population ({} operators): identification {:.1} % (turns {:.1} %, straights {:.1} %); switch delay p50 {:.2} s p95 {:.2} s ({} of {} switches never recognised); false switches {:.2}/min\n\
+         population fidelity SC/DC wave p50 {:.2} p90 {:.2}, cycloid p50 {:.2} p90 {:.2}; SC better for {:.0} % (wave), {:.0} % (cycloid) of operators; F_x straight routes wave DC {:.4} SC {:.4}, cycloid DC {:.4} SC {:.4}; plan speed max {:.2} of the limit; SC violations {}\n\
+         IV-B switch: recognised in {}/{} sessions, delay mean {} s (max {} s); settled identification {:.1} % (tight turns {:.1} %)\n\
          IV-C/D violations (cycles): DC {}  MI {}  SC {}; deepest DC {:.1} mm  MI {:.1} mm  SC {:.1} mm; amplitude kept MI {}  SC {}\n\
          IV-E F_x wave DC {:.4}  SC {:.4}; cycloid DC {:.4}  SC {:.4} (m²/s); F_h wave {:.3}, cycloid {:.3} (m²/s³)\n\
          latency 200 ms each way: velocity error {} (compensated) vs {} m/s (not)\n\
          MPC step p50 {:.0} µs  p99 {:.0} µs  max {:.0} µs; {} sessions, {:.0} s simulated in {:.1} s",
-        s.switch_recognised, s.switch_sessions, opt(s.switch_delay_s), opt(s.switch_delay_max_s),
-        100.0 * s.ident_accuracy, 100.0 * s.ident_accuracy_tight_turns,
-        s.violations_dc, s.violations_mi, s.violations_sc,
+        p.operators_n, 100.0 * p.ident_accuracy, 100.0 * p.ident_accuracy_turns,
+        100.0 * p.ident_accuracy_straights, p.switch_delay_p50_s, p.switch_delay_p95_s,
+        p.switches_unrecognised, p.switches, p.false_switches_per_min,
+        p.fidelity_ratio_p50_wave, p.fidelity_ratio_p90_wave, p.fidelity_ratio_p50_cycloid,
+        p.fidelity_ratio_p90_cycloid, 100.0 * p.sc_better_share_wave,
+        100.0 * p.sc_better_share_cycloid, p.fx_dc_wave, p.fx_sc_wave, p.fx_dc_cycloid,
+        p.fx_sc_cycloid, p.plan_speed_max_ratio, p.violations_sc,
+        s.iv_b_switch_recognised, s.iv_b_switch_sessions, opt(s.iv_b_switch_delay_s), opt(s.iv_b_switch_delay_max_s),
+        100.0 * s.iv_b_ident_accuracy, 100.0 * s.iv_b_ident_accuracy_tight_turns,
+        s.iv_cd_violations_dc, s.iv_cd_violations_mi, s.iv_cd_violations_sc,
         1e3 * s.max_depth_dc_m, 1e3 * s.max_depth_mi_m, 1e3 * s.max_depth_sc_m,
         opt(s.amplitude_kept_mi), opt(s.amplitude_kept_sc),
-        s.fx_dc_wave, s.fx_sc_wave, s.fx_dc_cycloid, s.fx_sc_cycloid, s.fh_wave, s.fh_cycloid,
+        s.iv_e_fx_dc_wave, s.iv_e_fx_sc_wave, s.iv_e_fx_dc_cycloid, s.iv_e_fx_sc_cycloid, s.fh_wave, s.fh_cycloid,
         opt(s.latency_200ms_velocity_error_comp), opt(s.latency_200ms_velocity_error_nocomp),
         s.cycle_us_p50, s.cycle_us_p99, s.cycle_us_max, s.sessions, s.simulated_s, s.wall_s,
     )
@@ -482,6 +523,7 @@ mod tests {
             out: out.clone(),
             quick: true,
             threads: 2,
+            population: None,
         };
         let report = run(&settings, &|line| println!("{line}")).unwrap();
         println!("{}", describe(&report.summary));
@@ -490,7 +532,7 @@ mod tests {
             .iter()
             .filter(|p| p.extension().is_some_and(|e| e == "svg"))
             .collect();
-        assert_eq!(svgs.len(), 6);
+        assert_eq!(svgs.len(), 7);
         for p in svgs {
             let text = std::fs::read_to_string(p).unwrap();
             assert!(text.starts_with("<?xml"), "{}", p.display());
@@ -503,15 +545,28 @@ mod tests {
                 .unwrap();
         let summary = &json["summary"];
         for key in [
-            "switch_delay_s",
             "ident_accuracy",
+            "ident_accuracy_turns",
+            "ident_accuracy_straights",
+            "switch_delay_p50_s",
+            "switch_delay_p95_s",
+            "false_switches_per_min",
             "fx_dc_wave",
             "fx_sc_wave",
             "fx_dc_cycloid",
             "fx_sc_cycloid",
-            "violations_dc",
-            "violations_mi",
+            "fidelity_ratio_p50_wave",
+            "fidelity_ratio_p90_wave",
+            "fidelity_ratio_p50_cycloid",
+            "fidelity_ratio_p90_cycloid",
+            "sc_better_share_wave",
+            "sc_better_share_cycloid",
+            "plan_speed_max_ratio",
             "violations_sc",
+            "operators",
+            "iv_b_switch_delay_s",
+            "iv_cd_violations_dc",
+            "iv_cd_violations_sc",
             "cycle_us_p50",
             "cycle_us_p99",
         ] {
@@ -519,7 +574,13 @@ mod tests {
         }
         assert!(json["experiments"]["user_study"]["trials"].is_array());
         let s = &report.summary;
-        assert!(s.violations_dc > 0 && s.violations_sc == 0, "{s:?}");
+        assert!(
+            s.iv_cd_violations_dc > 0 && s.iv_cd_violations_sc == 0,
+            "{s:?}"
+        );
+        assert_eq!(s.population.violations_sc, 0);
+        assert!(s.population.plan_speed_max_ratio <= 1.0 + 1e-6, "{s:?}");
+        assert!(!s.population.operators.is_empty());
         assert!(s.cycle_us_p50 > 0.0 && s.cycle_us_p99 >= s.cycle_us_p50);
         let _ = std::fs::remove_dir_all(&out);
     }

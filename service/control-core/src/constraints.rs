@@ -104,6 +104,10 @@ pub struct SpeedLimit {
     pub v_max: Option<f64>,
     /// `|u_i| ≤ per_axis[i]` (m/s), if any.
     pub per_axis: Option<[f64; 2]>,
+    /// `‖du/dt‖ ≤ a_max` (m/s²) between consecutive plan points, if any (enforced by the
+    /// trajectory optimiser on its grid).
+    #[serde(default)]
+    pub a_max: Option<f64>,
 }
 
 /// Everything the plan must respect.
@@ -350,6 +354,9 @@ impl Environment {
         if let Some(axes) = self.speed.per_axis {
             positive("per-axis speed limit", axes[0])?;
             positive("per-axis speed limit", axes[1])?;
+        }
+        if let Some(a) = self.speed.a_max {
+            positive("acceleration limit", a)?;
         }
         Ok(())
     }

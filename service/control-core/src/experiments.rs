@@ -30,6 +30,7 @@
 mod constrained;
 mod latency;
 pub mod metrics;
+pub mod population;
 mod session;
 mod switch;
 #[cfg(test)]
@@ -42,7 +43,8 @@ pub use constrained::{
 };
 pub use latency::{LatencyMetrics, LatencyRow, LatencySweep};
 pub use session::{
-    run_session, CycleRecord, Delays, SessionSpec, SessionTrace, StepClock, World, MAX_DELAY_S,
+    run_session, CycleDetail, CycleRecord, Delays, SessionSpec, SessionTrace, StepClock, World,
+    MAX_DELAY_S,
 };
 pub use switch::{SwitchExperiment, SwitchMetrics, SwitchRun, GENTLE_TURNS};
 pub use user_study::{
@@ -62,6 +64,8 @@ pub enum Part {
     Edge,
     UserStudy,
     Latency,
+    /// The operator population (`population`), run by the shell beside the suite.
+    Population,
 }
 
 /// All experiments.

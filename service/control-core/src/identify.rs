@@ -103,6 +103,8 @@ pub struct Identification {
     pub posterior: Vec<f64>,
     /// Untempered window log-evidence `ℓ_i` (`None` for failed or degenerate fits).
     pub log_evidence: Vec<Option<f64>>,
+    /// `(ℓ_i, δt / Σw)` per skill, what [`Identifier::filter`] takes.
+    pub evidence: Vec<Option<[f64; 2]>>,
     /// Index of the chosen skill; `None` until some cycle has brought evidence.
     pub chosen: Option<usize>,
     /// Whether `chosen` changed this cycle (not counting the first choice).
@@ -171,12 +173,23 @@ impl Identifier {
         fits: &[Option<&SkillEstimate>],
         dt: f64,
     ) -> CoreResult<Identification> {
-        let k = self.log_post.len();
-        if fits.len() != k {
+        let evidence = self.evidence(fits, dt)?;
+        self.filter(&evidence)
+    }
+
+    /// Each fit's evidence this cycle: `(ℓ_i, δt / Σw)` (the window log-evidence and the
+    /// untempered tempering rate), `None` for a fit that carries none. A trace of these lets a
+    /// caller replay the filter with other settings ([`Identifier::filter`]).
+    pub fn evidence(
+        &self,
+        fits: &[Option<&SkillEstimate>],
+        dt: f64,
+    ) -> CoreResult<Vec<Option<[f64; 2]>>> {
+        if fits.len() != self.log_post.len() {
             return Err(CoreError::WrongLength {
                 what: "skill fits",
                 got: fits.len(),
-                expected: k,
+                expected: self.log_post.len(),
             });
         }
         if !(dt.is_finite() && dt >= 0.0) {
@@ -187,16 +200,37 @@ impl Identifier {
                 max: f64::INFINITY,
             });
         }
-        let evidence: Vec<Option<(f64, f64)>> = fits
+        Ok(fits
             .iter()
             .map(|f| {
                 f.and_then(|f| {
-                    let gamma = self.cfg.evidence_gain * (dt / f.weight_sum).min(1.0);
-                    self.log_evidence(f).map(|l| (l, gamma))
+                    let rate = (dt / f.weight_sum).min(1.0);
+                    self.log_evidence(f).map(|l| [l, rate])
                 })
             })
-            .collect();
+            .collect())
+    }
 
+    /// One filter step with evidence from [`Identifier::evidence`].
+    pub fn filter(&mut self, evidence: &[Option<[f64; 2]>]) -> CoreResult<Identification> {
+        let k = self.log_post.len();
+        if evidence.len() != k {
+            return Err(CoreError::WrongLength {
+                what: "skill evidence",
+                got: evidence.len(),
+                expected: k,
+            });
+        }
+        if evidence
+            .iter()
+            .flatten()
+            .any(|e| !e.iter().all(|v| v.is_finite()))
+        {
+            return Err(CoreError::NonFinite {
+                what: "skill evidence",
+            });
+        }
+        let gain = self.cfg.evidence_gain;
         // Prediction through the switching prior (in probabilities; they are normalised).
         let q = if k > 1 {
             self.cfg.switch_probability
@@ -214,7 +248,7 @@ impl Identifier {
                 let base = prior.max(f64::MIN_POSITIVE).ln();
                 match (any_evidence, evidence[j]) {
                     (false, _) => base,
-                    (true, Some((ell, gamma))) => base + gamma * ell,
+                    (true, Some([ell, rate])) => base + gain * rate * ell,
                     (true, None) => f64::NEG_INFINITY,
                 }
             })
@@ -241,7 +275,8 @@ impl Identifier {
         }
         Ok(Identification {
             posterior,
-            log_evidence: evidence.iter().map(|e| e.map(|(l, _)| l)).collect(),
+            log_evidence: evidence.iter().map(|e| e.map(|[l, _]| l)).collect(),
+            evidence: evidence.to_vec(),
             chosen: self.chosen,
             switched,
         })

@@ -136,16 +136,20 @@ fn validate_trial(times: &[f64], values: &[[f64; 2]], what: &'static str) -> Cor
     Ok(times[times.len() - 1] - times[0])
 }
 
-/// Bounds with `φ0 = φ1 = 0`, plus `extra` free unknowns.
-fn straight_bounds(
+/// Bounds with `φ0 = φ1 = 0` when `straight` (else the configured ones), plus `extra` free
+/// unknowns.
+fn fit_bounds(
     skill: &dyn SkillPattern,
     cfg: &MeasureConfig,
     extra: usize,
+    straight: bool,
 ) -> (Vec<f64>, Vec<f64>) {
     let (mut lo, mut hi) = model::theta_bounds(skill, &cfg.path_bounds);
-    for j in [PHI0, PHI1] {
-        lo[j] = 0.0;
-        hi[j] = 0.0;
+    if straight {
+        for j in [PHI0, PHI1] {
+            lo[j] = 0.0;
+            hi[j] = 0.0;
+        }
     }
     lo.extend(std::iter::repeat_n(f64::NEG_INFINITY, extra));
     hi.extend(std::iter::repeat_n(f64::INFINITY, extra));
@@ -239,7 +243,7 @@ pub fn fit_measure_h(
         sqrt_w: &ones,
         prior: None,
     };
-    let (lo, hi) = straight_bounds(skill, cfg, 0);
+    let (lo, hi) = fit_bounds(skill, cfg, 0, true);
     let starts = seeds(skill, &tau, h, cfg, &lo, &hi, &[]);
     let (mut theta, sum_sq, converged) = multi_start(&problem, starts, &lo, &hi, cfg)?;
     model::canonicalize(skill, &mut theta);
@@ -299,6 +303,28 @@ pub fn fit_measure_x(
     x: &[[f64; 2]],
     cfg: &MeasureConfig,
 ) -> CoreResult<FitMeasure> {
+    position_fit(skill, times, x, cfg, true)
+}
+
+/// [`fit_measure_x`] with a free clothoid under the pattern (`φ0, φ1` within
+/// `cfg.path_bounds`): the pattern's fit to a short stretch of a path that turns, the local
+/// pattern fidelity of an operator who steers.
+pub fn local_fit_x(
+    skill: &dyn SkillPattern,
+    times: &[f64],
+    x: &[[f64; 2]],
+    cfg: &MeasureConfig,
+) -> CoreResult<FitMeasure> {
+    position_fit(skill, times, x, cfg, false)
+}
+
+fn position_fit(
+    skill: &dyn SkillPattern,
+    times: &[f64],
+    x: &[[f64; 2]],
+    cfg: &MeasureConfig,
+    straight: bool,
+) -> CoreResult<FitMeasure> {
     cfg.validate()?;
     let duration = validate_trial(times, x, "trial positions")?;
     let tau: Vec<f64> = times.iter().map(|t| t - times[0]).collect();
@@ -317,7 +343,7 @@ pub fn fit_measure_x(
         x,
         eval: RefCell::new(PathEval::default()),
     };
-    let (lo, hi) = straight_bounds(skill, cfg, 2);
+    let (lo, hi) = fit_bounds(skill, cfg, 2, straight);
     let starts = seeds(skill, &tau, &v, cfg, &lo, &hi, &x[0]);
     let (unknowns, sum_sq, converged) = multi_start(&problem, starts, &lo, &hi, cfg)?;
     let nt = unknowns.len() - 2;

@@ -39,7 +39,7 @@
 use crate::constraints::Environment;
 use crate::error::{finite, CoreError, CoreResult};
 use crate::estimate::{estimate_all, EstimatorConfig, Sample, SkillEstimate, SkillEstimator};
-use crate::identify::{Identifier, IdentifierConfig};
+use crate::identify::{Identification, Identifier, IdentifierConfig};
 use crate::intervention::minimal_intervention;
 use crate::model::{self, ALPHA};
 use crate::optimize::{
@@ -47,6 +47,11 @@ use crate::optimize::{
 };
 use crate::skill::Skill;
 use crate::trajectory::sample_hermite;
+
+mod limits;
+mod pause;
+pub use limits::{PlanLimits, ACCELERATION_TIME_S};
+use pause::PauseClock;
 
 /// The assistance an operator has chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -126,8 +131,11 @@ impl StageLaps for () {
 pub struct MpcConfig {
     /// Assistance once a full window is there.
     pub assist: Assist,
-    /// Plan during the warm-up (`Shared` is not allowed: there is no window yet).
-    pub warmup: Assist,
+    /// Plan during the warm-up, the first `t_w` of fresh input (`Shared` is not allowed: there
+    /// is no window yet). Unset: direct control when `assist` is direct (the paper's DC from
+    /// the first sample), minimal intervention otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warmup: Option<Assist>,
     /// Hold when the newest sample is older than this (s).
     pub stale_after: f64,
     /// Commands slower than this (m/s) count as "stick released".
@@ -154,13 +162,24 @@ pub struct MpcConfig {
     pub identification: IdentifierConfig,
     /// Trajectory optimisation (also the horizon grid of every mode).
     pub optimization: OptimizerConfig,
+    /// Speed and acceleration limits of the assisted plans (SC and MI).
+    pub plan_limits: PlanLimits,
+    /// A still stick for at least this long (s) is an operator's pause: it is cut out of the
+    /// estimation clock, and estimation resumes after it without a warm-up (`pause`); 0 restarts
+    /// estimation after every hold instead.
+    pub pause_min: f64,
+    /// Shared control imposes the identified skill only while its posterior is at least this;
+    /// below, the cycle plans minimal intervention (0 always imposes it). The default 0.8: on
+    /// the population benchmark it lowered the p90 of the local pattern fidelity (SC over DC)
+    /// from 5.0 to 3.8 for the cycloid and from 3.4 to 3.2 for the wave, medians unchanged.
+    pub min_confidence: f64,
 }
 
 impl Default for MpcConfig {
     fn default() -> Self {
         Self {
             assist: Assist::Shared,
-            warmup: Assist::MinimalIntervention,
+            warmup: None,
             stale_after: 0.25,
             dead_band: 0.005,
             release_after: 0.5,
@@ -170,11 +189,24 @@ impl Default for MpcConfig {
             estimation: EstimatorConfig::default(),
             identification: IdentifierConfig::default(),
             optimization: OptimizerConfig::default(),
+            plan_limits: PlanLimits::default(),
+            min_confidence: 0.8,
+            pause_min: 0.2,
         }
     }
 }
 
 impl MpcConfig {
+    /// The mode of the warm-up: `warmup`, or by default direct control for direct control and
+    /// minimal intervention for the assisted modes.
+    pub fn warmup_mode(&self) -> Assist {
+        match (self.warmup, self.assist) {
+            (Some(w), _) => w,
+            (None, Assist::Direct) => Assist::Direct,
+            (None, _) => Assist::MinimalIntervention,
+        }
+    }
+
     /// Checks every setting.
     pub fn validate(&self) -> CoreResult<()> {
         let positive = |what: &str, v: f64| {
@@ -201,13 +233,26 @@ impl MpcConfig {
                 self.dead_band
             )));
         }
-        if self.warmup == Assist::Shared {
+        if self.warmup == Some(Assist::Shared) {
             return Err(CoreError::InvalidConfig(
                 "warmup cannot be shared control: there is no window yet".into(),
             ));
         }
         self.estimation.validate()?;
         self.identification.validate()?;
+        self.plan_limits.validate()?;
+        if !(self.pause_min.is_finite() && self.pause_min >= 0.0) {
+            return Err(CoreError::InvalidConfig(format!(
+                "pause_min must be non-negative, got {}",
+                self.pause_min
+            )));
+        }
+        if !(0.0..1.0).contains(&self.min_confidence) {
+            return Err(CoreError::InvalidConfig(format!(
+                "min_confidence must lie in [0, 1), got {}",
+                self.min_confidence
+            )));
+        }
         self.optimization.validate()
     }
 }
@@ -274,6 +319,12 @@ pub struct MpcOutput {
     pub posterior: Vec<f64>,
     /// Whether the chosen skill changed this cycle.
     pub switched: bool,
+    /// The identifier's choice (SC, also when the plan fell back to minimal intervention).
+    pub identified: Option<usize>,
+    /// The identifier's evidence `(ℓ_i, δt / Σw)` per skill (SC; see [`Identifier::filter`]).
+    pub evidence: Vec<Option<[f64; 2]>>,
+    /// Posterior of the identified skill (SC; 0 before any choice and in the other modes).
+    pub confidence: f64,
     /// Each skill's fit (SC; `None` for a failed fit).
     pub fits: Vec<Option<SkillFit>>,
     /// `θ̂` and `θ*` of the chosen skill (SC).
@@ -299,11 +350,11 @@ impl MpcOutput {
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Phase {
-    Hold,
+    /// Holding; `resume`: the start of the active phase before an operator's pause, which
+    /// estimation continues from (see `pause`).
+    Hold { resume: Option<f64> },
     /// Fresh input since `since` (s).
-    Active {
-        since: f64,
-    },
+    Active { since: f64 },
 }
 
 /// The shared-control plan of the previous cycle, for heading tie and warm start.
@@ -326,6 +377,12 @@ pub struct MpcController {
     last: MpcOutput,
     /// The newest sample time the last fits were anchored at (`t_c`).
     anchor: f64,
+    /// The operator's pauses, cut out of the estimation clock.
+    pauses: PauseClock,
+    /// The window in that clock (a buffer).
+    virtual_window: Vec<Sample>,
+    /// `anchor` in that clock.
+    anchor_virtual: f64,
     shared: Option<PreviousShared>,
     cold: bool,
 }
@@ -352,7 +409,10 @@ impl MpcController {
             estimators,
             identifier,
             optimizer,
-            phase: Phase::Hold,
+            phase: Phase::Hold { resume: None },
+            pauses: PauseClock::default(),
+            virtual_window: Vec::new(),
+            anchor_virtual: t0,
             last,
             anchor: t0,
             shared: None,
@@ -388,21 +448,42 @@ impl MpcController {
             }
         }
         let hold = self.hold_reason(input);
+        self.pauses.observe(
+            input.samples,
+            self.cfg.dead_band,
+            self.cfg.pause_min,
+            self.cfg.estimation.window + 1.0,
+        );
         let out = match (hold, newest) {
             (Some(reason), _) => {
-                self.phase = Phase::Hold;
+                // An operator's pause: estimation resumes where it stopped (`pause`).
+                let resume = match self.phase {
+                    Phase::Active { since } if reason == HoldReason::StickReleased => Some(since),
+                    Phase::Hold { resume } if reason == HoldReason::StickReleased => resume,
+                    _ => None,
+                };
+                self.phase = Phase::Hold {
+                    resume: resume.filter(|_| self.cfg.pause_min > 0.0),
+                };
                 self.hold_plan(input, reason)
             }
             (None, None) => {
-                self.phase = Phase::Hold;
+                self.phase = Phase::Hold { resume: None };
                 self.hold_plan(input, HoldReason::NoInput)
             }
             (None, Some(newest)) => {
                 let since = match self.phase {
                     Phase::Active { since } => since,
-                    Phase::Hold => {
-                        // Fresh start: the window must not span the pause.
+                    Phase::Hold {
+                        resume: Some(since),
+                    } if self.pauses.any() => {
+                        self.phase = Phase::Active { since };
+                        since
+                    }
+                    Phase::Hold { .. } => {
+                        // Fresh start: the window must not span the hold.
                         self.restart_estimation();
+                        self.pauses.reset_at(newest.t);
                         let since = input
                             .samples
                             .iter()
@@ -414,9 +495,10 @@ impl MpcController {
                         since
                     }
                 };
-                let warm = newest.t - since < self.cfg.estimation.window;
+                let virtual_of = |t: f64| self.pauses.virtual_time(t).unwrap_or(t);
+                let warm = virtual_of(newest.t) - virtual_of(since) < self.cfg.estimation.window;
                 let mode = if warm {
-                    self.cfg.warmup
+                    self.cfg.warmup_mode()
                 } else {
                     self.cfg.assist
                 };
@@ -424,7 +506,10 @@ impl MpcController {
                     let first = input.samples.partition_point(|s| s.t < since);
                     &input.samples[first..]
                 };
-                let env = input.env.tightened(self.cfg.safety_margin);
+                let env = self
+                    .cfg
+                    .plan_limits
+                    .apply(input.env.tightened(self.cfg.safety_margin), fresh);
                 match self.active_plan(mode, fresh, newest, input.commit_until, &env, laps) {
                     Ok(out) => out,
                     Err(_) => self.hold_plan(input, HoldReason::NoPlan),
@@ -461,7 +546,9 @@ impl MpcController {
             return Some(HoldReason::StickReleased);
         }
         // Released and not yet moving again: stay held until the stick leaves the dead band.
-        if self.phase == Phase::Hold && newest.h[0].hypot(newest.h[1]) < self.cfg.dead_band {
+        if matches!(self.phase, Phase::Hold { .. })
+            && newest.h[0].hypot(newest.h[1]) < self.cfg.dead_band
+        {
             return Some(HoldReason::StickReleased);
         }
         None
@@ -556,24 +643,34 @@ impl MpcController {
                 let skill = self.skills[p.skill].as_ref();
                 model::propagate(skill, &p.theta_star, t_c - p.t_c)[ALPHA]
             });
-        let fits = estimate_all(&mut self.estimators, samples, t_c, heading, self.cold);
+        // Estimation runs on the clock without the pauses (`pause`); the plan on real time.
+        let mut window = std::mem::take(&mut self.virtual_window);
+        self.pauses.map(samples, &mut window);
+        let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
+        let fits = estimate_all(&mut self.estimators, &window, t_v, heading, self.cold);
+        self.virtual_window = window;
         laps.lap(Stage::Estimate);
-        let dt = (t_c - self.anchor).max(0.0);
+        let dt = (t_v - self.anchor_virtual).max(0.0);
+        self.anchor_virtual = t_v;
         let ident = self.identifier.update_results(&fits, dt)?;
         laps.lap(Stage::Identify);
         let chosen = match ident.chosen {
             Some(i) if fits[i].is_ok() => i,
             // No evidence yet or the chosen fit failed: keep the operator safe meanwhile.
             _ => {
-                let plan = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
-                laps.lap(Stage::Optimize);
                 self.cold = true;
-                let mut out = from_horizon(Mode::MinimalIntervention, &plan);
-                out.posterior = ident.posterior;
-                out.fits = summarise(&fits);
-                return Ok(out);
+                return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
             }
         };
+        // Every skill's estimator runs every cycle, so the new skill's fit is warm when it is
+        // recognised: no cold multi-start after a switch.
+        self.cold = false;
+        if ident.posterior[chosen] < self.cfg.min_confidence {
+            // Not sure which skill this is (just after a switch, an ambiguous turn): follow the
+            // stick within the constraints rather than impose a guess.
+            self.shared = None;
+            return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
+        }
         let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
         let skill = self.skills[chosen].clone();
         // θ̂ from the anchor t_c to the plan's start t_s: the operator's pattern carried on.
@@ -590,7 +687,6 @@ impl MpcController {
             .optimizer
             .optimize_warm(skill.as_ref(), &theta_hat, x_s, t_s, env, warm)?;
         laps.lap(Stage::Optimize);
-        self.cold = ident.switched;
         self.shared = Some(PreviousShared {
             skill: chosen,
             t_c: t_s,
@@ -604,19 +700,36 @@ impl MpcController {
             laps.lap(Stage::Optimize);
             if mi.status != PlanStatus::Infeasible || mi.max_violation < opt.plan.max_violation {
                 let mut out = from_horizon(Mode::MinimalIntervention, &mi);
-                out.posterior = ident.posterior;
-                out.fits = summarise(&fits);
+                recognition_into(&mut out, &ident, &fits);
                 out.theta_hat = Some(theta_hat);
                 return Ok(out);
             }
         }
         let mut out = from_horizon(Mode::Shared, &opt.plan);
+        recognition_into(&mut out, &ident, &fits);
         out.skill = Some(chosen);
-        out.posterior = ident.posterior;
         out.switched = ident.switched;
-        out.fits = summarise(&fits);
         out.theta_hat = Some(theta_hat);
         out.theta_star = Some(opt.theta);
+        Ok(out)
+    }
+
+    /// The minimal-intervention plan of a shared-control cycle, with what identification found.
+    #[allow(clippy::too_many_arguments)]
+    fn minimal_plan(
+        &mut self,
+        h: [f64; 2],
+        x_s: [f64; 2],
+        t_s: f64,
+        env: &Environment,
+        laps: &mut dyn StageLaps,
+        ident: &Identification,
+        fits: &[CoreResult<SkillEstimate>],
+    ) -> CoreResult<MpcOutput> {
+        let plan = minimal_intervention(h, x_s, t_s, env, &self.cfg.optimization)?;
+        laps.lap(Stage::Optimize);
+        let mut out = from_horizon(Mode::MinimalIntervention, &plan);
+        recognition_into(&mut out, ident, fits);
         Ok(out)
     }
 
@@ -744,6 +857,9 @@ fn rest_plan(x: [f64; 2], t: f64) -> MpcOutput {
         skill: None,
         posterior: Vec::new(),
         switched: false,
+        identified: None,
+        evidence: Vec::new(),
+        confidence: 0.0,
         fits: Vec::new(),
         theta_hat: None,
         theta_star: None,
@@ -765,6 +881,23 @@ fn from_horizon(mode: Mode, plan: &HorizonPlan) -> MpcOutput {
         qp_solves: plan.qp_solves,
         ..rest_plan(plan.positions[0], plan.t_c)
     }
+}
+
+/// What identification found, into a shared-control cycle's output.
+fn recognition_into(
+    out: &mut MpcOutput,
+    ident: &Identification,
+    fits: &[CoreResult<SkillEstimate>],
+) {
+    out.identified = ident.chosen;
+    out.confidence = ident
+        .chosen
+        .and_then(|c| ident.posterior.get(c))
+        .copied()
+        .unwrap_or(0.0);
+    out.posterior = ident.posterior.clone();
+    out.evidence = ident.evidence.clone();
+    out.fits = summarise(fits);
 }
 
 fn summarise(fits: &[CoreResult<SkillEstimate>]) -> Vec<Option<SkillFit>> {

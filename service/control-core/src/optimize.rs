@@ -279,8 +279,8 @@ pub struct TrajectoryOptimizer {
     config: OptimizerConfig,
     /// The plan's grid after `t_c`.
     grid: Vec<f64>,
-    /// Where the constraints are imposed: the grid, plus [`FIRST_INTERVAL_CHECKS`] points inside
-    /// its first interval.
+    /// Where the constraints are imposed: the start (speed only), [`FIRST_INTERVAL_CHECKS`]
+    /// points inside the first interval, and the grid.
     checks: Vec<f64>,
     path: PathEval,
     work: Workspace,
@@ -310,8 +310,14 @@ impl Nlp for ThetaRows<'_> {
         rows.clear();
         for j in 0..self.grid.len() {
             self.buf.clear();
-            self.env
-                .position_constraints(self.path.x[j], self.t_c + self.grid[j], &mut self.buf);
+            // At t = 0 the position is x_c whatever θ is: only the speed is a row there.
+            if self.grid[j] > 0.0 {
+                self.env.position_constraints(
+                    self.path.x[j],
+                    self.t_c + self.grid[j],
+                    &mut self.buf,
+                );
+            }
             let n_pos = self.buf.len();
             self.env.speed_constraints(self.path.u[j], &mut self.buf);
             for (r, c) in self.buf.iter().enumerate() {
@@ -328,6 +334,39 @@ impl Nlp for ThetaRows<'_> {
                 }
             }
         }
+        if let Some(a_max) = self.env.speed.a_max {
+            self.acceleration_rows(a_max, n, with_jac, rows);
+        }
+    }
+}
+
+impl ThetaRows<'_> {
+    /// `‖u_{j+1} − u_j‖ / (t_{j+1} − t_j) ≤ a_max` between consecutive points: the plan's
+    /// acceleration, by difference on the grid (its gradient is the difference of the `u`
+    /// rows, divided by the step).
+    fn acceleration_rows(&self, a_max: f64, n: usize, with_jac: bool, rows: &mut Rows) {
+        for j in 0..self.grid.len().saturating_sub(1) {
+            let dt = self.grid[j + 1] - self.grid[j];
+            if dt <= 0.0 {
+                continue;
+            }
+            let (u0, u1) = (self.path.u[j], self.path.u[j + 1]);
+            let a = [(u1[0] - u0[0]) / dt, (u1[1] - u0[1]) / dt];
+            let norm = a[0].hypot(a[1]);
+            rows.g.push(norm - a_max);
+            rows.kind.push(ConstraintKind::Speed);
+            if with_jac {
+                let dir = if norm > 1e-12 {
+                    [a[0] / norm, a[1] / norm]
+                } else {
+                    [0.0; 2]
+                };
+                let (r0, r1) = (self.path.du_row(j), self.path.du_row(j + 1));
+                rows.grad.extend((0..n).map(|k| {
+                    (dir[0] * (r1[k][0] - r0[k][0]) + dir[1] * (r1[k][1] - r0[k][1])) / dt
+                }));
+            }
+        }
     }
 }
 
@@ -338,7 +377,8 @@ impl TrajectoryOptimizer {
         let mut grid = config.grid();
         grid.remove(0);
         let first = grid[0];
-        let checks = (1..=FIRST_INTERVAL_CHECKS)
+        // The start too (its speed; see `ThetaRows`), then points inside the first interval.
+        let checks = (0..=FIRST_INTERVAL_CHECKS)
             .map(|i| first * i as f64 / (FIRST_INTERVAL_CHECKS + 1) as f64)
             .chain(grid.iter().copied())
             .collect();

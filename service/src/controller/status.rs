@@ -197,6 +197,7 @@ pub fn controller_status(p: StatusParts) -> v1::ControllerStatus {
         hold_reason: p.hold_reason,
         board_position: out.positions.first().copied().and_then(vec2),
         operator_in_control: p.in_control,
+        confidence: out.confidence,
     }
 }
 

@@ -594,6 +594,7 @@ pub fn measure(
                 sqp_iterations: 0,
                 qp_solves: 0,
                 estimation_iterations: 0,
+                detail: Default::default(),
             }
         })
         .collect();

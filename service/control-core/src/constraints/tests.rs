@@ -33,6 +33,7 @@ fn full_env() -> Environment {
         speed: SpeedLimit {
             v_max: Some(0.3),
             per_axis: Some([0.25, 0.2]),
+            a_max: None,
         },
     }
 }

@@ -84,9 +84,16 @@ pub struct EstimatorConfig {
     pub warm_iterations: usize,
     /// Iteration budget of each start of a cold search before only the best one is finished.
     pub screen_iterations: usize,
-    /// Bounds of `v0, φ0, φ1`. Default `|φ0| ≤ 5` 1/m, `|φ1| ≤ 50` 1/m² (tighter than
-    /// [`PathBounds::default`]): an underlying path allowed to curl as tightly as the pattern lets
-    /// a wave (or even a line) mimic a loop over one window, and the skills become unidentifiable.
+    /// Bounds of `v0, φ0, φ1`. Default `|φ0| ≤ 20` 1/m, `|φ1| ≤ 200` 1/m² (tighter than
+    /// [`PathBounds::default`]). The curvature must cover the operators' turns: on a board of
+    /// a few decimetres a U-turn with a 1.5–6 cm pattern needs 4–20 1/m (radius 5–25 cm; at
+    /// 20 1/m a 4.5 cm pattern has `σκ = 0.9`, where a wave starts to cusp), and a turn builds
+    /// up its curvature within about 10 cm of path (`φ1 = 10 φ0` per metre). With the earlier
+    /// 5 / 50 the line could not follow a turn and the patterns absorbed it: on the population
+    /// benchmark (72 operators) identification was 88.9 % (85.4 % in turns) with 8.5 false
+    /// switches per minute, against 91.2 % (89.1 %) and 4.0 with 20 / 200. A path allowed to curl
+    /// as tightly as the pattern itself (the default 25 / 250 of the model) lets a wave mimic a
+    /// loop over one window.
     pub path_bounds: PathBounds,
     /// Temporal frequency range (Hz) searched for cold-start seeds.
     pub frequency_range: (f64, f64),
@@ -118,8 +125,8 @@ impl Default for EstimatorConfig {
             warm_iterations: 3,
             screen_iterations: 8,
             path_bounds: PathBounds {
-                phi0: (-5.0, 5.0),
-                phi1: (-50.0, 50.0),
+                phi0: (-20.0, 20.0),
+                phi1: (-200.0, 200.0),
                 ..PathBounds::default()
             },
             frequency_range: (0.2, 4.0),

@@ -22,6 +22,7 @@
 use crate::constraints::Environment;
 use crate::error::{finite, in_range, CoreError, CoreResult};
 use crate::estimate::Sample;
+use crate::model::PHI0;
 use crate::mpc::{Assist, Mode, MpcConfig, MpcController, MpcInput, MpcOutput};
 use crate::operator_model::{OperatorScript, SimOperator};
 use crate::optimize::PlanStatus;
@@ -122,9 +123,8 @@ pub struct SessionSpec {
 }
 
 impl SessionSpec {
-    /// A session at 50 Hz without delays, in mode `assist`. Direct control warms up in direct
-    /// control (the unassisted baseline); the other modes warm up in minimal intervention (the
-    /// controller's default).
+    /// A session at 50 Hz without delays, in mode `assist`, with the controller's default
+    /// warm-up (direct control for direct control, minimal intervention otherwise).
     pub fn new(
         label: impl Into<String>,
         script: OperatorScript,
@@ -132,10 +132,6 @@ impl SessionSpec {
         world: World,
         duration_s: f64,
     ) -> Self {
-        let warmup = match assist {
-            Assist::Direct => Assist::Direct,
-            _ => Assist::MinimalIntervention,
-        };
         Self {
             label: label.into(),
             script,
@@ -146,7 +142,6 @@ impl SessionSpec {
             robot_substeps: 4,
             mpc: MpcConfig {
                 assist,
-                warmup,
                 ..MpcConfig::default()
             },
         }
@@ -246,6 +241,21 @@ pub struct CycleRecord {
     pub qp_solves: usize,
     /// Estimation (LM) iterations of the step, summed over the skills.
     pub estimation_iterations: usize,
+    /// What the recognition measures need.
+    pub detail: CycleDetail,
+}
+
+/// The recognition side of a cycle: what the population benchmark measures.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct CycleDetail {
+    /// Curvature of the operator's intended underlying path at `t_k` (1/m).
+    pub path_curvature: f64,
+    /// The identifier's choice (SC), whatever the plan's mode.
+    pub identified: Option<usize>,
+    /// The identifier's evidence per skill (see `Identifier::filter`), for replays.
+    pub evidence: Vec<Option<[f64; 2]>>,
+    /// Largest speed on the plan's grid (m/s).
+    pub plan_speed_max: f64,
 }
 
 /// A whole session.
@@ -425,6 +435,16 @@ pub fn run_session(spec: &SessionSpec, clock: &mut dyn StepClock) -> CoreResult<
             sqp_iterations: plan.sqp_iterations,
             qp_solves: plan.qp_solves,
             estimation_iterations: plan.fits.iter().flatten().map(|f| f.iterations).sum(),
+            detail: CycleDetail {
+                path_curvature: op.theta.get(PHI0).copied().unwrap_or(0.0),
+                identified: plan.identified,
+                evidence: plan.evidence.clone(),
+                plan_speed_max: plan
+                    .velocities
+                    .iter()
+                    .map(|v| v[0].hypot(v[1]))
+                    .fold(0.0, f64::max),
+            },
         });
     }
     Ok(SessionTrace {

@@ -235,6 +235,7 @@ fn record(t: f64, mode: Mode, chosen: Option<usize>, truth: usize) -> CycleRecor
         sqp_iterations: 0,
         qp_solves: 0,
         estimation_iterations: 0,
+        detail: Default::default(),
     }
 }
 

@@ -162,7 +162,18 @@ fn deadman_and_external_holds() {
 
 #[test]
 fn a_released_stick_holds_until_it_moves_again() {
-    let mut mpc = controller(MpcConfig::default());
+    for (pause_min, resumed) in [(0.2, Mode::Shared), (0.0, Mode::MinimalIntervention)] {
+        released_stick(pause_min, resumed);
+    }
+}
+
+/// With `pause_min > 0` the pause is cut out of the estimation clock and shared control goes on
+/// at once; with 0 estimation restarts and warms up in minimal intervention.
+fn released_stick(pause_min: f64, resumed: Mode) {
+    let mut mpc = controller(MpcConfig {
+        pause_min,
+        ..MpcConfig::default()
+    });
     let (wave, th) = (Wave, wave_theta());
     let mut reasons = Vec::new();
     run(
@@ -190,14 +201,14 @@ fn a_released_stick_holds_until_it_moves_again() {
         .collect();
     assert_eq!(held.first(), Some(&125));
     assert_eq!(held.last(), Some(&199));
-    assert_eq!(reasons[200].1, Mode::MinimalIntervention);
+    assert_eq!(reasons[200].1, resumed);
 }
 
 #[test]
 fn direct_control_integrates_the_stick() {
     let cfg = MpcConfig {
         assist: Assist::Direct,
-        warmup: Assist::Direct,
+        warmup: Some(Assist::Direct),
         ..MpcConfig::default()
     };
     let mut mpc = controller(cfg);
@@ -307,7 +318,7 @@ fn bad_input_is_an_error_and_changes_nothing() {
     }
     assert_eq!(mpc.last().mode, Mode::Hold);
     let bad_cfg = MpcConfig {
-        warmup: Assist::Shared,
+        warmup: Some(Assist::Shared),
         ..MpcConfig::default()
     };
     assert!(MpcController::new(builtin_skills(), bad_cfg, [0.0; 2], 0.0).is_err());
@@ -368,4 +379,76 @@ fn a_hold_at_the_board_edge_brakes_along_the_plan_and_stays_on_the_board() {
         );
     }
     assert!(holds > 20 * 50, "{holds}");
+}
+
+#[test]
+fn direct_control_is_direct_from_the_first_sample() {
+    let cfg = MpcConfig {
+        assist: Assist::Direct,
+        ..MpcConfig::default()
+    };
+    assert_eq!(cfg.warmup_mode(), Assist::Direct);
+    let mut mpc = controller(cfg);
+    let mut modes = Vec::new();
+    run(
+        &mut mpc,
+        &env_free(),
+        20,
+        |k| Some(operator(&Wave, &wave_theta(), k as f64 * DT)),
+        |_, _, out| modes.push(out.mode),
+    );
+    assert!(modes.iter().all(|m| *m == Mode::Direct), "{modes:?}");
+    // The assisted modes still warm up in minimal intervention unless told otherwise.
+    assert_eq!(
+        MpcConfig::default().warmup_mode(),
+        Assist::MinimalIntervention
+    );
+}
+
+/// A plan never runs faster than the limit, nor much faster than the operator, and shared
+/// control imposes the skill only when it is confident.
+#[test]
+fn plans_keep_the_speed_limits_and_the_confidence_gate() {
+    let th = wave_theta();
+    let fastest = (0..500)
+        .map(|k| {
+            let h = operator(&Wave, &th, k as f64 * DT).h;
+            h[0].hypot(h[1])
+        })
+        .fold(0.0, f64::max);
+    let cfg = MpcConfig {
+        plan_limits: PlanLimits {
+            max_speed: 0.8 * fastest,
+            ..PlanLimits::default()
+        },
+        min_confidence: 0.9,
+        ..MpcConfig::default()
+    };
+    let mut mpc = controller(cfg);
+    let mut shared = 0;
+    run(
+        &mut mpc,
+        &env_free(),
+        300,
+        |k| Some(operator(&Wave, &th, k as f64 * DT)),
+        |_, _, out| {
+            if out.mode == Mode::Shared {
+                shared += 1;
+                assert!(out.confidence >= 0.9, "{}", out.confidence);
+                assert!(out.identified.is_some());
+            }
+            if matches!(out.mode, Mode::Shared | Mode::MinimalIntervention) {
+                for (j, v) in out.velocities.iter().enumerate() {
+                    assert!(
+                        v[0].hypot(v[1]) <= 0.8 * fastest + 1e-6,
+                        "{j} {v:?} {:?} {:?} limit {}",
+                        out.mode,
+                        out.status,
+                        0.8 * fastest
+                    );
+                }
+            }
+        },
+    );
+    assert!(shared > 100, "{shared} shared cycles");
 }

@@ -1,0 +1,335 @@
+//! The population's metrics: per operator, then pooled (the names are `service eval --json`'s).
+//!
+//! ```text
+//! fidelity_ratio_pXX_<skill>  the XX-th percentile over all windows of the skill of r_SC / r_DC
+//! sc_better_share_<skill>     operators whose median window ratio of the skill is below 1
+//! fx_<mode>_<skill>           mean F_x over the skill's segments of the straight-route
+//!                             operators (φ = 0 is then true); `_all` over every operator
+//! plan_speed_max_ratio        largest plan speed of any shared cycle / the plan speed limit
+//! ```
+
+use serde::Serialize;
+
+use crate::error::{CoreError, CoreResult};
+use crate::measures::{fit_measure_x, MeasureConfig};
+use crate::mpc::{Assist, MpcConfig};
+use crate::skill::{builtin_skills, Skill};
+
+use super::super::metrics::VIOLATION_TOL;
+use super::super::session::{SessionSpec, SessionTrace};
+use super::fidelity::{tremor_acceleration, window_fidelity, WindowFidelity};
+use super::measure::{per_min, percentile, ratio, recognition, tracks, Recognition};
+use super::{Population, PopulationOperator, Steering};
+
+/// One operator's row of the table.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct OperatorMetrics {
+    pub label: String,
+    pub steering: Steering,
+    pub turn_curvature: f64,
+    pub amplitude_m: f64,
+    pub frequency_hz: f64,
+    pub speed_mps: f64,
+    pub skills: String,
+    pub ident_accuracy: f64,
+    pub ident_accuracy_turns: f64,
+    pub ident_accuracy_straights: f64,
+    pub switches: usize,
+    /// Delay of each true switch (s; a missed one counts as its segment).
+    pub switch_delays_s: Vec<f64>,
+    pub switch_delay_max_s: f64,
+    pub unrecognised: usize,
+    pub false_switches_per_min: f64,
+    /// Median window ratio `r_SC / r_DC` per skill (NaN without windows of it).
+    pub fidelity_ratio_wave: f64,
+    pub fidelity_ratio_cycloid: f64,
+    pub fidelity_ratio_line: f64,
+    /// High-frequency acceleration RMS, SC over DC.
+    pub tremor_ratio: f64,
+    pub plan_speed_max_mps: f64,
+    pub violations_dc: usize,
+    pub violations_sc: usize,
+}
+
+/// Everything measured on the population.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PopulationMetrics {
+    pub operators_n: usize,
+    pub ident_accuracy: f64,
+    pub ident_accuracy_turns: f64,
+    pub ident_accuracy_straights: f64,
+    pub switches: usize,
+    pub switches_unrecognised: usize,
+    pub switch_delay_p50_s: f64,
+    pub switch_delay_p95_s: f64,
+    pub false_switches_per_min: f64,
+    pub fx_dc_wave: f64,
+    pub fx_sc_wave: f64,
+    pub fx_dc_cycloid: f64,
+    pub fx_sc_cycloid: f64,
+    pub fx_dc_wave_all: f64,
+    pub fx_sc_wave_all: f64,
+    pub fx_dc_cycloid_all: f64,
+    pub fx_sc_cycloid_all: f64,
+    pub fidelity_ratio_p50_wave: f64,
+    pub fidelity_ratio_p90_wave: f64,
+    pub fidelity_ratio_p50_cycloid: f64,
+    pub fidelity_ratio_p90_cycloid: f64,
+    pub fidelity_ratio_p50_wave_turns: f64,
+    pub fidelity_ratio_p90_wave_turns: f64,
+    pub fidelity_ratio_p50_cycloid_turns: f64,
+    pub fidelity_ratio_p90_cycloid_turns: f64,
+    pub sc_better_share_wave: f64,
+    pub sc_better_share_cycloid: f64,
+    pub tremor_ratio_p50: f64,
+    pub plan_speed_limit_mps: f64,
+    pub plan_speed_max_ratio: f64,
+    pub violations_dc: usize,
+    pub violations_sc: usize,
+    pub operators: Vec<OperatorMetrics>,
+}
+
+/// Mean `F_x` of a trace's segments of `skill` (from `t_w` into each), `None` without any.
+fn segment_fx(
+    trace: &SessionTrace,
+    skill: usize,
+    pattern: &Skill,
+    window: f64,
+    cfg: &MeasureConfig,
+) -> CoreResult<Vec<f64>> {
+    let end = trace.cycles.last().map_or(0.0, |c| c.t);
+    let mut bounds = vec![trace.cycles.first().map_or(0.0, |c| c.t)];
+    bounds.extend(trace.switch_times.iter().copied().filter(|&s| s < end));
+    bounds.push(end + 1e-9);
+    let mut out = Vec::new();
+    for seg in bounds.windows(2) {
+        let c: Vec<_> = trace
+            .cycles
+            .iter()
+            .filter(|c| c.t >= seg[0] + window && c.t < seg[1] && c.truth == Some(skill))
+            .collect();
+        if c.len() < 100 {
+            continue;
+        }
+        let t: Vec<f64> = c.iter().map(|c| c.t).collect();
+        let x: Vec<[f64; 2]> = c.iter().map(|c| c.executed).collect();
+        out.push(fit_measure_x(pattern.as_ref(), &t, &x, cfg)?.value);
+    }
+    Ok(out)
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+struct Pooled {
+    rec: Recognition,
+    windows: Vec<WindowFidelity>,
+    fx: Vec<(bool, usize, Assist, f64)>,
+    tremor: Vec<f64>,
+    plan_speed: f64,
+    violations: [usize; 2],
+}
+
+impl Population {
+    /// Measures the traces of [`Population::sessions`] (same order) for `operators`;
+    /// `plan_speed_limit` is the configured limit (m/s) the plans' speeds are compared with.
+    pub fn evaluate(
+        &self,
+        operators: &[PopulationOperator],
+        sessions: &[SessionSpec],
+        traces: &[SessionTrace],
+        plan_speed_limit: f64,
+    ) -> CoreResult<PopulationMetrics> {
+        if traces.len() != 2 * operators.len() || sessions.len() != traces.len() {
+            return Err(CoreError::InvalidConfig(format!(
+                "population: {} traces for {} operators",
+                traces.len(),
+                operators.len()
+            )));
+        }
+        let window = sessions
+            .first()
+            .map_or(MpcConfig::default().estimation.window, |s| {
+                s.mpc.estimation.window
+            });
+        let skills = builtin_skills();
+        let fx_cfg = MeasureConfig::default();
+        let mut pooled = Pooled {
+            rec: Recognition::default(),
+            windows: Vec::new(),
+            fx: Vec::new(),
+            tremor: Vec::new(),
+            plan_speed: 0.0,
+            violations: [0, 0],
+        };
+        let mut rows = Vec::new();
+        for (op, pair) in operators.iter().zip(traces.chunks(2)) {
+            let (dc, sc) = (&pair[0], &pair[1]);
+            rows.push(self.operator_row(op, dc, sc, &skills, window, &fx_cfg, &mut pooled)?);
+        }
+        let p = &pooled;
+        let fx = |straight: bool, skill: &str, mode: Assist| {
+            let i = skills.iter().position(|s| s.name() == skill);
+            let v: Vec<f64> =
+                p.fx.iter()
+                    .filter(|(s, k, m, _)| (*s || !straight) && Some(*k) == i && *m == mode)
+                    .map(|f| f.3)
+                    .collect();
+            mean(&v)
+        };
+        let fid = |skill: &str, q: f64, turns: bool| {
+            let i = skills.iter().position(|s| s.name() == skill);
+            let v: Vec<f64> = p
+                .windows
+                .iter()
+                .filter(|w| Some(w.skill) == i && (w.turning || !turns))
+                .map(WindowFidelity::ratio)
+                .collect();
+            percentile(&v, q)
+        };
+        let better = |f: fn(&OperatorMetrics) -> f64| {
+            let v: Vec<f64> = rows.iter().map(f).filter(|r| r.is_finite()).collect();
+            ratio(v.iter().filter(|&&r| r < 1.0).count(), v.len())
+        };
+        Ok(PopulationMetrics {
+            operators_n: operators.len(),
+            ident_accuracy: ratio(p.rec.correct, p.rec.settled),
+            ident_accuracy_turns: ratio(p.rec.correct_turns, p.rec.settled_turns),
+            ident_accuracy_straights: ratio(
+                p.rec.correct - p.rec.correct_turns,
+                p.rec.settled - p.rec.settled_turns,
+            ),
+            switches: p.rec.delays_s.len(),
+            switches_unrecognised: p.rec.unrecognised,
+            switch_delay_p50_s: percentile(&p.rec.delays_s, 0.5),
+            switch_delay_p95_s: percentile(&p.rec.delays_s, 0.95),
+            false_switches_per_min: per_min(p.rec.false_switches, p.rec.steady_s),
+            fx_dc_wave: fx(true, "wave", Assist::Direct),
+            fx_sc_wave: fx(true, "wave", Assist::Shared),
+            fx_dc_cycloid: fx(true, "cycloid", Assist::Direct),
+            fx_sc_cycloid: fx(true, "cycloid", Assist::Shared),
+            fx_dc_wave_all: fx(false, "wave", Assist::Direct),
+            fx_sc_wave_all: fx(false, "wave", Assist::Shared),
+            fx_dc_cycloid_all: fx(false, "cycloid", Assist::Direct),
+            fx_sc_cycloid_all: fx(false, "cycloid", Assist::Shared),
+            fidelity_ratio_p50_wave: fid("wave", 0.5, false),
+            fidelity_ratio_p90_wave: fid("wave", 0.9, false),
+            fidelity_ratio_p50_cycloid: fid("cycloid", 0.5, false),
+            fidelity_ratio_p90_cycloid: fid("cycloid", 0.9, false),
+            fidelity_ratio_p50_wave_turns: fid("wave", 0.5, true),
+            fidelity_ratio_p90_wave_turns: fid("wave", 0.9, true),
+            fidelity_ratio_p50_cycloid_turns: fid("cycloid", 0.5, true),
+            fidelity_ratio_p90_cycloid_turns: fid("cycloid", 0.9, true),
+            sc_better_share_wave: better(|r| r.fidelity_ratio_wave),
+            sc_better_share_cycloid: better(|r| r.fidelity_ratio_cycloid),
+            tremor_ratio_p50: percentile(&p.tremor, 0.5),
+            plan_speed_limit_mps: plan_speed_limit,
+            plan_speed_max_ratio: p.plan_speed / plan_speed_limit,
+            violations_dc: p.violations[0],
+            violations_sc: p.violations[1],
+            operators: rows,
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn operator_row(
+        &self,
+        op: &PopulationOperator,
+        dc: &SessionTrace,
+        sc: &SessionTrace,
+        skills: &[Skill],
+        window: f64,
+        fx_cfg: &MeasureConfig,
+        pooled: &mut Pooled,
+    ) -> CoreResult<OperatorMetrics> {
+        let start = sc.cycles.first().map_or(0.0, |c| c.t);
+        let rec = recognition(
+            &tracks(sc, self.turn_threshold, window),
+            &sc.switch_times,
+            window,
+        );
+        let windows = window_fidelity(
+            dc,
+            sc,
+            skills,
+            start + window,
+            self.fidelity_window_s,
+            self.turn_threshold,
+        );
+        let median_ratio = |name: &str| {
+            let i = skills.iter().position(|s| s.name() == name);
+            let v: Vec<f64> = windows
+                .iter()
+                .filter(|w| Some(w.skill) == i)
+                .map(WindowFidelity::ratio)
+                .collect();
+            percentile(&v, 0.5)
+        };
+        let straight = op.steering == Steering::None;
+        for (i, pattern) in skills.iter().enumerate() {
+            if pattern.n_params() == 0 {
+                continue;
+            }
+            for trace in [dc, sc] {
+                for v in segment_fx(trace, i, pattern, window, fx_cfg)? {
+                    pooled.fx.push((straight, i, trace.assist, v));
+                }
+            }
+        }
+        let tremor_dc = tremor_acceleration(dc, start + window);
+        let tremor_sc = tremor_acceleration(sc, start + window);
+        let tremor_ratio = tremor_sc / tremor_dc.max(1e-12);
+        pooled.tremor.push(tremor_ratio);
+        let plan_speed = sc
+            .cycles
+            .iter()
+            .filter(|c| c.mode != crate::mpc::Mode::Hold)
+            .map(|c| c.detail.plan_speed_max)
+            .fold(0.0, f64::max);
+        pooled.plan_speed = pooled.plan_speed.max(plan_speed);
+        let violations = |t: &SessionTrace| {
+            t.cycles
+                .iter()
+                .filter(|c| c.violation > VIOLATION_TOL)
+                .count()
+        };
+        let (vd, vs) = (violations(dc), violations(sc));
+        pooled.violations[0] += vd;
+        pooled.violations[1] += vs;
+        let row = OperatorMetrics {
+            label: op.label.clone(),
+            steering: op.steering,
+            turn_curvature: op.turn_curvature,
+            amplitude_m: op.amplitude_m,
+            frequency_hz: op.frequency_hz,
+            speed_mps: op.speed_mps,
+            skills: op.skills.join(">"),
+            ident_accuracy: ratio(rec.correct, rec.settled),
+            ident_accuracy_turns: ratio(rec.correct_turns, rec.settled_turns),
+            ident_accuracy_straights: ratio(
+                rec.correct - rec.correct_turns,
+                rec.settled - rec.settled_turns,
+            ),
+            switches: rec.delays_s.len(),
+            switch_delays_s: rec.delays_s.clone(),
+            switch_delay_max_s: rec.delays_s.iter().copied().fold(f64::NAN, f64::max),
+            unrecognised: rec.unrecognised,
+            false_switches_per_min: per_min(rec.false_switches, rec.steady_s),
+            fidelity_ratio_wave: median_ratio("wave"),
+            fidelity_ratio_cycloid: median_ratio("cycloid"),
+            fidelity_ratio_line: median_ratio("line"),
+            tremor_ratio,
+            plan_speed_max_mps: plan_speed,
+            violations_dc: vd,
+            violations_sc: vs,
+        };
+        pooled.rec.add(&rec);
+        pooled.windows.extend(windows);
+        Ok(row)
+    }
+}

@@ -1,0 +1,265 @@
+use super::*;
+use crate::experiments::session::{run_session, SessionTrace};
+use crate::mpc::Mode;
+
+/// The population shipped with the service (`service/config/population.toml`).
+pub(crate) fn shipped() -> Population {
+    toml::from_str(include_str!("../../../../config/population.toml")).expect("population parses")
+}
+
+#[test]
+fn the_shipped_population_spans_the_required_ranges() {
+    let p = shipped();
+    let ops = p.operators().unwrap();
+    assert!(ops.len() >= 60, "{} operators", ops.len());
+    let span = |f: fn(&PopulationOperator) -> f64, steered: bool| {
+        let v: Vec<f64> = ops
+            .iter()
+            .filter(|o| !steered || o.steering == Steering::Board)
+            .map(f)
+            .collect();
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    };
+    let (k_lo, k_hi) = span(|o| o.turn_curvature, true);
+    let (a_lo, a_hi) = span(|o| o.amplitude_m, false);
+    let (f_lo, f_hi) = span(|o| o.frequency_hz, false);
+    let (v_lo, v_hi) = span(|o| o.speed_mps, false);
+    println!("κ {k_lo:.1}–{k_hi:.1}, A {a_lo:.3}–{a_hi:.3}, f {f_lo:.2}–{f_hi:.2}, v {v_lo:.3}–{v_hi:.3}");
+    assert!(k_lo < 5.0 && k_hi > 17.0);
+    assert!(a_lo < 0.02 && a_hi > 0.055);
+    assert!(f_lo < 0.5 && f_hi > 2.5);
+    assert!(v_lo < 0.04 && v_hi > 0.22);
+    // Loops both ways, all skills, switches.
+    let loops: Vec<f64> = ops
+        .iter()
+        .flat_map(|o| o.script.segments.iter())
+        .filter(|s| s.skill.name() == "cycloid")
+        .map(|s| s.theta[5].signum())
+        .collect();
+    assert!(loops.contains(&1.0) && loops.contains(&-1.0));
+    assert!(ops.iter().all(|o| o.script.segments.len() >= 3));
+    // Deterministic.
+    let again = p.operators().unwrap();
+    assert_eq!(
+        ops[7].script.segments[1].theta,
+        again[7].script.segments[1].theta
+    );
+}
+
+#[test]
+fn a_small_subset_runs_and_measures() {
+    let mut p = shipped().subset(1);
+    p.duration_s = 14.0;
+    for g in &mut p.groups {
+        g.segment_s = [5.0, 6.0];
+    }
+    let ops = p.operators().unwrap();
+    let mpc = MpcConfig::default();
+    let sessions = p.sessions(&ops, &mpc);
+    assert_eq!(sessions.len(), 2 * ops.len());
+    let traces: Vec<_> = sessions
+        .iter()
+        .map(|s| run_session(s, &mut ()).unwrap())
+        .collect();
+    let m = p
+        .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
+        .unwrap();
+    println!("{m:#?}");
+    assert_eq!(m.operators.len(), ops.len());
+    assert!(m.switches >= ops.len());
+    assert!(m.ident_accuracy.is_finite() && m.switch_delay_p50_s.is_finite());
+    assert!(m.fidelity_ratio_p50_wave.is_finite() || m.fidelity_ratio_p50_cycloid.is_finite());
+    assert_eq!(m.violations_sc, 0);
+    let sc: Vec<&SessionTrace> = traces.iter().skip(1).step_by(2).collect();
+    let settings: Vec<_> = [0.6, 0.9]
+        .map(|th| crate::identify::IdentifierConfig {
+            switch_threshold: th,
+            ..mpc.identification
+        })
+        .to_vec();
+    let points = replay_detector(&sc, &settings, p.turn_threshold, 1.5).unwrap();
+    assert_eq!(points.len(), 2);
+    // The replay with the controller's own setting reproduces its choices.
+    let replayed = measure::replay(sc[0], mpc.identification).unwrap();
+    let recorded: Vec<_> = sc[0].cycles.iter().map(|c| c.detail.identified).collect();
+    let same = replayed
+        .iter()
+        .zip(&recorded)
+        .filter(|(a, b)| a == b)
+        .count();
+    assert!(
+        same as f64 > 0.95 * recorded.len() as f64,
+        "{same}/{}",
+        recorded.len()
+    );
+}
+
+#[test]
+#[ignore]
+fn debug_fidelity() {
+    let mut p = shipped().subset(1);
+    p.duration_s = 14.0;
+    for g in &mut p.groups {
+        g.segment_s = [5.0, 6.0];
+    }
+    let ops = p.operators().unwrap();
+    let sessions = p.sessions(&ops[1..2], &MpcConfig::default());
+    let traces: Vec<_> = sessions
+        .iter()
+        .map(|s| run_session(s, &mut ()).unwrap())
+        .collect();
+    let skills = crate::skill::builtin_skills();
+    for w in fidelity::window_fidelity(&traces[0], &traces[1], &skills, 1.5, 2.0, 2.0) {
+        println!("{w:?}");
+    }
+    for c in traces[1].cycles.iter().step_by(10).take(70) {
+        println!(
+            "{:.2} {:?} dc {:?} sc {:?} mode {:?} id {:?} truth {:?}",
+            c.t,
+            c.command,
+            traces[0].cycles[(c.t * 50.0).round() as usize].executed,
+            c.executed,
+            c.mode,
+            c.detail.identified,
+            c.truth
+        );
+    }
+}
+
+/// The whole shipped population on two threads, summary printed (a development tool:
+/// `cargo test --release -p control-core population_report -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn population_report() {
+    let mut p = shipped();
+    if let Ok(n) = std::env::var("POP_SUBSET") {
+        p = p.subset(n.parse().unwrap());
+    }
+    let ops = p.operators().unwrap();
+    let mut mpc = MpcConfig::default();
+    let knob = |name: &str| std::env::var(name).ok().map(|v| v.parse::<f64>().unwrap());
+    if let Some(v) = knob("PHI0") {
+        mpc.estimation.path_bounds.phi0 = (-v, v);
+    }
+    if let Some(v) = knob("PHI1") {
+        mpc.estimation.path_bounds.phi1 = (-v, v);
+    }
+    if let Some(v) = knob("RECENCY") {
+        mpc.estimation.recency = Some(v);
+    }
+    if let Some(v) = knob("WINDOW") {
+        mpc.estimation.window = v;
+    }
+    if let Some(v) = knob("GAIN") {
+        mpc.identification.evidence_gain = v;
+    }
+    if let Some(v) = knob("CORR") {
+        mpc.identification.correlation_time = v;
+    }
+    if let Some(v) = knob("REG") {
+        let r = &mut mpc.estimation.regularization;
+        (r.v0, r.alpha, r.phi0, r.phi1, r.rho) = (v, v, v, v, v);
+    }
+    if let Some(v) = knob("MINCONF") {
+        mpc.min_confidence = v;
+    }
+    if let Some(v) = knob("THRESHOLD") {
+        mpc.identification.switch_threshold = v;
+    }
+    if let Some(v) = knob("COMPLEXITY") {
+        mpc.identification.complexity_weight = v;
+    }
+    println!("{:?} {:?}", mpc.estimation.path_bounds, mpc.identification);
+    let sessions = p.sessions(&ops, &mpc);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let slots: Vec<std::sync::Mutex<Option<SessionTrace>>> = sessions
+        .iter()
+        .map(|_| std::sync::Mutex::new(None))
+        .collect();
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(spec) = sessions.get(i) else { break };
+                *slots[i].lock().unwrap() = Some(run_session(spec, &mut ()).unwrap());
+            });
+        }
+    });
+    let traces: Vec<SessionTrace> = slots
+        .into_iter()
+        .map(|m| m.into_inner().unwrap().unwrap())
+        .collect();
+    let m = p
+        .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
+        .unwrap();
+    let mut summary = serde_json::to_value(&m).unwrap();
+    summary.as_object_mut().unwrap().remove("operators");
+    println!("{}", serde_json::to_string_pretty(&summary).unwrap());
+    for r in &m.operators {
+        println!(
+            "{:14} κ {:5.1} A {:.3} f {:.2} v {:.3} {:24} id {:.3} turns {:.3} delay_max {:.2} miss {} false {:.2} fid w {:.2} c {:.2}",
+            r.label, r.turn_curvature, r.amplitude_m, r.frequency_hz, r.speed_mps, r.skills,
+            r.ident_accuracy, r.ident_accuracy_turns, r.switch_delay_max_s, r.unrecognised,
+            r.false_switches_per_min, r.fidelity_ratio_wave, r.fidelity_ratio_cycloid
+        );
+    }
+    let sc: Vec<&SessionTrace> = traces.iter().skip(1).step_by(2).collect();
+    let settings: Vec<_> = [0.5, 0.7, 0.9, 0.97]
+        .iter()
+        .flat_map(|&th| {
+            [0.003, 0.01, 0.03].map(|q| crate::identify::IdentifierConfig {
+                switch_threshold: th,
+                switch_probability: q,
+                ..mpc.identification
+            })
+        })
+        .collect();
+    for d in replay_detector(&sc, &settings, p.turn_threshold, 1.5).unwrap() {
+        println!("{d:?}");
+    }
+}
+
+#[test]
+#[ignore]
+fn debug_operators() {
+    let p = shipped();
+    let ops = p.operators().unwrap();
+    let names: Vec<String> = std::env::var("POP_OPS")
+        .unwrap()
+        .split(',')
+        .map(String::from)
+        .collect();
+    let mpc = MpcConfig::default();
+    for op in ops.iter().filter(|o| names.contains(&o.label)) {
+        let sessions = p.sessions(std::slice::from_ref(op), &mpc);
+        let sc = run_session(&sessions[1], &mut ()).unwrap();
+        println!(
+            "== {} {:?} switches {:?}",
+            op.label, op.skills, sc.switch_times
+        );
+        let mut last = (None, None, Mode::Hold);
+        let mut since = 0.0;
+        for c in &sc.cycles {
+            let key = (c.truth, c.detail.identified, c.mode);
+            if key != last {
+                println!(
+                    "  {:6.2}..: truth {:?} id {:?} {:?} κ {:.1} post {:?}",
+                    c.t,
+                    c.truth,
+                    c.detail.identified,
+                    c.mode,
+                    c.detail.path_curvature,
+                    c.posterior
+                        .iter()
+                        .map(|p| (p * 100.0).round() / 100.0)
+                        .collect::<Vec<_>>()
+                );
+                last = key;
+                since = c.t;
+            }
+        }
+        let _ = since;
+    }
+}
