@@ -162,6 +162,17 @@ fn population_report() {
         let r = &mut mpc.estimation.regularization;
         (r.v0, r.alpha, r.phi0, r.phi1, r.rho) = (v, v, v, v, v);
     }
+    if let Some(v) = knob("PAUSE_MIN") {
+        mpc.pause_min = v;
+    }
+    if std::env::var("NO_LIMITS").is_ok() {
+        mpc.plan_limits = crate::mpc::PlanLimits {
+            max_speed: 1e3,
+            max_acceleration: 1e6,
+            operator_speed_factor: 1e3,
+            operator_speed_floor: 1e3,
+        };
+    }
     if let Some(v) = knob("MINCONF") {
         mpc.min_confidence = v;
     }
