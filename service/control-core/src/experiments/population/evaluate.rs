@@ -79,6 +79,13 @@ pub struct PopulationMetrics {
     pub fidelity_ratio_p90_wave_turns: f64,
     pub fidelity_ratio_p50_cycloid_turns: f64,
     pub fidelity_ratio_p90_cycloid_turns: f64,
+    /// The same over the windows in which shared control imposed a skill throughout.
+    pub fidelity_ratio_p50_wave_shared: f64,
+    pub fidelity_ratio_p90_wave_shared: f64,
+    pub fidelity_ratio_p50_cycloid_shared: f64,
+    pub fidelity_ratio_p90_cycloid_shared: f64,
+    /// Share of the windows that are such.
+    pub fidelity_shared_share: f64,
     pub sc_better_share_wave: f64,
     pub sc_better_share_cycloid: f64,
     pub tremor_ratio_p50: f64,
@@ -182,16 +189,18 @@ impl Population {
                     .collect();
             mean(&v)
         };
-        let fid = |skill: &str, q: f64, turns: bool| {
+        let fid_of = |skill: &str, q: f64, keep: &dyn Fn(&WindowFidelity) -> bool| {
             let i = skills.iter().position(|s| s.name() == skill);
             let v: Vec<f64> = p
                 .windows
                 .iter()
-                .filter(|w| Some(w.skill) == i && (w.turning || !turns))
+                .filter(|w| Some(w.skill) == i && keep(w))
                 .map(WindowFidelity::ratio)
                 .collect();
             percentile(&v, q)
         };
+        let fid = |skill: &str, q: f64, turns: bool| fid_of(skill, q, &|w| w.turning || !turns);
+        let fid_shared = |skill: &str, q: f64| fid_of(skill, q, &|w| w.shared);
         let better = |f: fn(&OperatorMetrics) -> f64| {
             let v: Vec<f64> = rows.iter().map(f).filter(|r| r.is_finite()).collect();
             ratio(v.iter().filter(|&&r| r < 1.0).count(), v.len())
@@ -225,6 +234,14 @@ impl Population {
             fidelity_ratio_p90_wave_turns: fid("wave", 0.9, true),
             fidelity_ratio_p50_cycloid_turns: fid("cycloid", 0.5, true),
             fidelity_ratio_p90_cycloid_turns: fid("cycloid", 0.9, true),
+            fidelity_ratio_p50_wave_shared: fid_shared("wave", 0.5),
+            fidelity_ratio_p90_wave_shared: fid_shared("wave", 0.9),
+            fidelity_ratio_p50_cycloid_shared: fid_shared("cycloid", 0.5),
+            fidelity_ratio_p90_cycloid_shared: fid_shared("cycloid", 0.9),
+            fidelity_shared_share: ratio(
+                p.windows.iter().filter(|w| w.shared).count(),
+                p.windows.len(),
+            ),
             sc_better_share_wave: better(|r| r.fidelity_ratio_wave),
             sc_better_share_cycloid: better(|r| r.fidelity_ratio_cycloid),
             tremor_ratio_p50: percentile(&p.tremor, 0.5),

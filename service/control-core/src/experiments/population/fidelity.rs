@@ -26,6 +26,9 @@ pub struct WindowFidelity {
     pub t: f64,
     /// Whether the intended path turned (|κ| above the threshold) in it.
     pub turning: bool,
+    /// Whether shared control imposed a skill in every cycle of it (no warm-up, hold, or
+    /// minimal-intervention fallback): the pattern's fidelity once recognised.
+    pub shared: bool,
     pub rms_dc_m: f64,
     pub rms_sc_m: f64,
 }
@@ -92,6 +95,9 @@ pub fn window_fidelity(
                 let turning = dc.cycles[k..end]
                     .iter()
                     .any(|c| c.detail.path_curvature.abs() > turn_threshold);
+                let shared = sc.cycles[k..end]
+                    .iter()
+                    .all(|c| c.mode == crate::mpc::Mode::Shared);
                 let pattern = skills[skill].as_ref();
                 if let (Some(d), Some(s)) = (
                     rms_of_fit(pattern, &t, &xd, &cfg),
@@ -101,6 +107,7 @@ pub fn window_fidelity(
                         skill,
                         t: t0,
                         turning,
+                        shared,
                         rms_dc_m: d,
                         rms_sc_m: s,
                     });
