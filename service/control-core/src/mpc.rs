@@ -50,6 +50,7 @@ use crate::trajectory::sample_hermite;
 
 mod limits;
 mod pause;
+mod shared;
 pub use limits::{PlanLimits, ACCELERATION_TIME_S};
 use pause::PauseClock;
 
@@ -618,121 +619,6 @@ impl MpcController {
         Ok(out)
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn shared_plan(
-        &mut self,
-        samples: &[Sample],
-        t_c: f64,
-        t_s: f64,
-        x_s: [f64; 2],
-        newest: Sample,
-        env: &Environment,
-        laps: &mut dyn StageLaps,
-    ) -> CoreResult<MpcOutput> {
-        // The previous θ*, propagated to this plan's start t_s (the warm start) and to the fits'
-        // anchor t_c (the heading tie, paper, method §2).
-        let previous = self.shared.as_ref().map(|p| {
-            let skill = self.skills[p.skill].as_ref();
-            (p.skill, model::propagate(skill, &p.theta_star, t_s - p.t_c))
-        });
-        let heading = self
-            .shared
-            .as_ref()
-            .filter(|_| self.cfg.tie_heading)
-            .map(|p| {
-                let skill = self.skills[p.skill].as_ref();
-                model::propagate(skill, &p.theta_star, t_c - p.t_c)[ALPHA]
-            });
-        // Estimation runs on the clock without the pauses (`pause`); the plan on real time.
-        let mut window = std::mem::take(&mut self.virtual_window);
-        self.pauses.map(samples, &mut window);
-        let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
-        let fits = estimate_all(&mut self.estimators, &window, t_v, heading, self.cold);
-        self.virtual_window = window;
-        laps.lap(Stage::Estimate);
-        let dt = (t_v - self.anchor_virtual).max(0.0);
-        self.anchor_virtual = t_v;
-        let ident = self.identifier.update_results(&fits, dt)?;
-        laps.lap(Stage::Identify);
-        let chosen = match ident.chosen {
-            Some(i) if fits[i].is_ok() => i,
-            // No evidence yet or the chosen fit failed: keep the operator safe meanwhile.
-            _ => {
-                self.cold = true;
-                return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
-            }
-        };
-        // Every skill's estimator runs every cycle, so the new skill's fit is warm when it is
-        // recognised: no cold multi-start after a switch.
-        self.cold = false;
-        if ident.posterior[chosen] < self.cfg.min_confidence {
-            // Not sure which skill this is (just after a switch, an ambiguous turn): follow the
-            // stick within the constraints rather than impose a guess.
-            self.shared = None;
-            return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
-        }
-        let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
-        let skill = self.skills[chosen].clone();
-        // θ̂ from the anchor t_c to the plan's start t_s: the operator's pattern carried on.
-        let theta_hat = if t_s > t_c {
-            model::propagate(skill.as_ref(), &fit.theta, t_s - t_c)
-        } else {
-            fit.theta.clone()
-        };
-        let warm = previous
-            .as_ref()
-            .filter(|(skill, _)| *skill == chosen)
-            .map(|(_, th)| th.as_slice());
-        let opt = self
-            .optimizer
-            .optimize_warm(skill.as_ref(), &theta_hat, x_s, t_s, env, warm)?;
-        laps.lap(Stage::Optimize);
-        self.shared = Some(PreviousShared {
-            skill: chosen,
-            t_c: t_s,
-            theta_star: opt.theta.clone(),
-        });
-        if opt.plan.status == PlanStatus::Infeasible {
-            // No admissible bend of the skill this cycle (budget spent, a poor basin): the
-            // minimal-intervention plan keeps the constraints where it can. The skill's θ* stays
-            // the warm start of the next cycle.
-            let mi = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
-            laps.lap(Stage::Optimize);
-            if mi.status != PlanStatus::Infeasible || mi.max_violation < opt.plan.max_violation {
-                let mut out = from_horizon(Mode::MinimalIntervention, &mi);
-                recognition_into(&mut out, &ident, &fits);
-                out.theta_hat = Some(theta_hat);
-                return Ok(out);
-            }
-        }
-        let mut out = from_horizon(Mode::Shared, &opt.plan);
-        recognition_into(&mut out, &ident, &fits);
-        out.skill = Some(chosen);
-        out.switched = ident.switched;
-        out.theta_hat = Some(theta_hat);
-        out.theta_star = Some(opt.theta);
-        Ok(out)
-    }
-
-    /// The minimal-intervention plan of a shared-control cycle, with what identification found.
-    #[allow(clippy::too_many_arguments)]
-    fn minimal_plan(
-        &mut self,
-        h: [f64; 2],
-        x_s: [f64; 2],
-        t_s: f64,
-        env: &Environment,
-        laps: &mut dyn StageLaps,
-        ident: &Identification,
-        fits: &[CoreResult<SkillEstimate>],
-    ) -> CoreResult<MpcOutput> {
-        let plan = minimal_intervention(h, x_s, t_s, env, &self.cfg.optimization)?;
-        laps.lap(Stage::Optimize);
-        let mut out = from_horizon(Mode::MinimalIntervention, &plan);
-        recognition_into(&mut out, ident, fits);
-        Ok(out)
-    }
-
     /// Brakes from the previous plan's motion at `max(now, t_c)` (or when the plan reaches the
     /// robot, if later) and stays. The braking follows the previous plan's path, which kept the
     /// constraints, slowing down along it; a straight line along the current velocity would run
@@ -881,35 +767,6 @@ fn from_horizon(mode: Mode, plan: &HorizonPlan) -> MpcOutput {
         qp_solves: plan.qp_solves,
         ..rest_plan(plan.positions[0], plan.t_c)
     }
-}
-
-/// What identification found, into a shared-control cycle's output.
-fn recognition_into(
-    out: &mut MpcOutput,
-    ident: &Identification,
-    fits: &[CoreResult<SkillEstimate>],
-) {
-    out.identified = ident.chosen;
-    out.confidence = ident
-        .chosen
-        .and_then(|c| ident.posterior.get(c))
-        .copied()
-        .unwrap_or(0.0);
-    out.posterior = ident.posterior.clone();
-    out.evidence = ident.evidence.clone();
-    out.fits = summarise(fits);
-}
-
-fn summarise(fits: &[CoreResult<SkillEstimate>]) -> Vec<Option<SkillFit>> {
-    fits.iter()
-        .map(|f| {
-            f.as_ref().ok().map(|f| SkillFit {
-                theta: f.theta.clone(),
-                data_cost: f.data_cost,
-                iterations: f.iterations,
-            })
-        })
-        .collect()
 }
 
 #[cfg(test)]
