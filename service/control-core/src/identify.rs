@@ -37,7 +37,10 @@ use crate::estimate::SkillEstimate;
 pub struct IdentifierConfig {
     /// Probability `q` per cycle that the operator switches skill.
     pub switch_probability: f64,
-    /// Posterior another skill needs to become the chosen one.
+    /// Posterior another skill needs to become the chosen one. The default 0.9 was chosen on
+    /// the population benchmark's delay / false-switch frontier (`service eval`, detector.svg):
+    /// against 0.7 it halves the false switches (4.0 → 1.9 per minute of steady skill) and
+    /// raises settled accuracy (96.2 → 96.6 %) for 0.13 s more median delay (0.74 → 0.86 s).
     pub switch_threshold: f64,
     /// Residual RMS floor `σ_floor` (m/s).
     pub noise_floor: f64,
@@ -55,7 +58,7 @@ impl Default for IdentifierConfig {
     fn default() -> Self {
         Self {
             switch_probability: 0.01,
-            switch_threshold: 0.7,
+            switch_threshold: 0.9,
             noise_floor: 0.005,
             correlation_time: 0.1,
             complexity_weight: 1.0,

@@ -166,7 +166,8 @@ pub(super) fn recognition(tracks: &[Track], switches: &[f64], window: f64) -> Re
 }
 
 /// The identifier replayed over a trace's recorded evidence with `cfg`: the choice per cycle.
-/// A hold resets it, as in the controller; cycles without evidence leave it as it is.
+/// A hold resets it, as in the controller, except the operator's pauses (the controller resumes
+/// after those); cycles without evidence leave it as it is.
 pub(super) fn replay(
     trace: &SessionTrace,
     cfg: IdentifierConfig,
@@ -175,7 +176,9 @@ pub(super) fn replay(
     let mut out = Vec::with_capacity(trace.cycles.len());
     for c in &trace.cycles {
         if c.mode == Mode::Hold {
-            id.reset();
+            if !c.pausing {
+                id.reset();
+            }
             out.push(None);
         } else if c.detail.evidence.len() == trace.skills.len() {
             out.push(id.filter(&c.detail.evidence)?.chosen);
