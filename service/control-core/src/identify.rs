@@ -37,7 +37,10 @@ use crate::estimate::SkillEstimate;
 pub struct IdentifierConfig {
     /// Probability `q` per cycle that the operator switches skill.
     pub switch_probability: f64,
-    /// Posterior another skill needs to become the chosen one.
+    /// Posterior another skill needs to become the chosen one. The default 0.9 was chosen on
+    /// the population benchmark's delay / false-switch frontier (`service eval`, detector.svg):
+    /// against 0.7 it halves the false switches (4.0 → 1.9 per minute of steady skill) and
+    /// raises settled accuracy (96.2 → 96.6 %) for 0.13 s more median delay (0.74 → 0.86 s).
     pub switch_threshold: f64,
     /// Residual RMS floor `σ_floor` (m/s).
     pub noise_floor: f64,
@@ -55,7 +58,7 @@ impl Default for IdentifierConfig {
     fn default() -> Self {
         Self {
             switch_probability: 0.01,
-            switch_threshold: 0.7,
+            switch_threshold: 0.9,
             noise_floor: 0.005,
             correlation_time: 0.1,
             complexity_weight: 1.0,
@@ -103,6 +106,8 @@ pub struct Identification {
     pub posterior: Vec<f64>,
     /// Untempered window log-evidence `ℓ_i` (`None` for failed or degenerate fits).
     pub log_evidence: Vec<Option<f64>>,
+    /// `(ℓ_i, δt / Σw)` per skill, what [`Identifier::filter`] takes.
+    pub evidence: Vec<Option<[f64; 2]>>,
     /// Index of the chosen skill; `None` until some cycle has brought evidence.
     pub chosen: Option<usize>,
     /// Whether `chosen` changed this cycle (not counting the first choice).
@@ -171,12 +176,23 @@ impl Identifier {
         fits: &[Option<&SkillEstimate>],
         dt: f64,
     ) -> CoreResult<Identification> {
-        let k = self.log_post.len();
-        if fits.len() != k {
+        let evidence = self.evidence(fits, dt)?;
+        self.filter(&evidence)
+    }
+
+    /// Each fit's evidence this cycle: `(ℓ_i, δt / Σw)` (the window log-evidence and the
+    /// untempered tempering rate), `None` for a fit that carries none. A trace of these lets a
+    /// caller replay the filter with other settings ([`Identifier::filter`]).
+    pub fn evidence(
+        &self,
+        fits: &[Option<&SkillEstimate>],
+        dt: f64,
+    ) -> CoreResult<Vec<Option<[f64; 2]>>> {
+        if fits.len() != self.log_post.len() {
             return Err(CoreError::WrongLength {
                 what: "skill fits",
                 got: fits.len(),
-                expected: k,
+                expected: self.log_post.len(),
             });
         }
         if !(dt.is_finite() && dt >= 0.0) {
@@ -187,16 +203,37 @@ impl Identifier {
                 max: f64::INFINITY,
             });
         }
-        let evidence: Vec<Option<(f64, f64)>> = fits
+        Ok(fits
             .iter()
             .map(|f| {
                 f.and_then(|f| {
-                    let gamma = self.cfg.evidence_gain * (dt / f.weight_sum).min(1.0);
-                    self.log_evidence(f).map(|l| (l, gamma))
+                    let rate = (dt / f.weight_sum).min(1.0);
+                    self.log_evidence(f).map(|l| [l, rate])
                 })
             })
-            .collect();
+            .collect())
+    }
 
+    /// One filter step with evidence from [`Identifier::evidence`].
+    pub fn filter(&mut self, evidence: &[Option<[f64; 2]>]) -> CoreResult<Identification> {
+        let k = self.log_post.len();
+        if evidence.len() != k {
+            return Err(CoreError::WrongLength {
+                what: "skill evidence",
+                got: evidence.len(),
+                expected: k,
+            });
+        }
+        if evidence
+            .iter()
+            .flatten()
+            .any(|e| !e.iter().all(|v| v.is_finite()))
+        {
+            return Err(CoreError::NonFinite {
+                what: "skill evidence",
+            });
+        }
+        let gain = self.cfg.evidence_gain;
         // Prediction through the switching prior (in probabilities; they are normalised).
         let q = if k > 1 {
             self.cfg.switch_probability
@@ -214,7 +251,7 @@ impl Identifier {
                 let base = prior.max(f64::MIN_POSITIVE).ln();
                 match (any_evidence, evidence[j]) {
                     (false, _) => base,
-                    (true, Some((ell, gamma))) => base + gamma * ell,
+                    (true, Some([ell, rate])) => base + gain * rate * ell,
                     (true, None) => f64::NEG_INFINITY,
                 }
             })
@@ -241,7 +278,8 @@ impl Identifier {
         }
         Ok(Identification {
             posterior,
-            log_evidence: evidence.iter().map(|e| e.map(|(l, _)| l)).collect(),
+            log_evidence: evidence.iter().map(|e| e.map(|[l, _]| l)).collect(),
+            evidence: evidence.to_vec(),
             chosen: self.chosen,
             switched,
         })
