@@ -471,6 +471,18 @@ impl ResolvedNet {
         lines
     }
 
+    /// The last line of `--check` / `doctor`, and their exit code: 0 if the node would
+    /// start, 2 if not.
+    pub fn verdict(would_start: bool) -> std::process::ExitCode {
+        if would_start {
+            println!("verdict       would start");
+            std::process::ExitCode::SUCCESS
+        } else {
+            println!("verdict       would not start");
+            std::process::ExitCode::from(2)
+        }
+    }
+
     /// One line for the logs: mode, listeners, connections, TLS and access control.
     pub fn summary(&self) -> String {
         format!(

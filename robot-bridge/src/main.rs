@@ -106,7 +106,8 @@ fn parse_krl(s: &str) -> Result<KrlRequest, String> {
     }
 }
 
-fn options(cli: &Cli) -> Result<NodeOptions, String> {
+/// The node's options, with the trusted plan keys already loaded ([`plan_keys`]).
+fn options(cli: &Cli, plan_keys: Vec<PlanKey>) -> Result<NodeOptions, String> {
     let robot = RobotKeys::new(&cli.robot_id).map_err(|e| e.to_string())?;
     if !(1.0..=100.0).contains(&cli.cycle_ms) {
         return Err(format!("--cycle-ms {} is outside [1, 100]", cli.cycle_ms));
@@ -162,8 +163,6 @@ fn options(cli: &Cli) -> Result<NodeOptions, String> {
         _ => return Err("give exactly one of --fri ADDR:PORT and --sim".into()),
     };
     let net = cli.net.net_config();
-    let (_, resolved) = net.resolve(&ATTACHED_DEFAULTS).map_err(|e| e.to_string())?;
-    let (_, plan_keys) = plan_keys(cli, &resolved)?;
     Ok(NodeOptions {
         core,
         state_every: cli.state_every,
@@ -202,31 +201,38 @@ fn check(cli: &Cli) -> ExitCode {
     for line in resolved.report() {
         println!("{line}");
     }
-    let mut ok = true;
-    match plan_keys(cli, &resolved) {
+    let keys = match plan_keys(cli, &resolved) {
         Ok((choices, keys)) => {
             for (c, k) in choices.iter().zip(&keys) {
                 println!("plan signing  on: trusts key {} ({c})", k.fingerprint());
             }
+            Some(keys)
         }
         Err(e) => {
             println!("plan signing  REFUSED: {e}");
-            ok = false;
+            None
         }
-    }
-    if let Err(e) = options(cli) {
-        println!("options       REFUSED: {e}");
-        ok = false;
-    }
-    println!(
-        "verdict       {}",
-        if ok { "would start" } else { "would not start" }
-    );
-    if ok {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(2)
-    }
+    };
+    // The other options are checked whatever the keys did (each refusal said once).
+    let options_ok = match options(cli, keys.clone().unwrap_or_default()) {
+        Ok(_) => true,
+        Err(e) => {
+            println!("options       REFUSED: {e}");
+            false
+        }
+    };
+    ResolvedNet::verdict(keys.is_some() && options_ok)
+}
+
+/// The session resolved (`proto::net`), then the trusted plan keys, then the options.
+fn startup(cli: &Cli) -> Result<NodeOptions, String> {
+    let (_, resolved) = cli
+        .net
+        .net_config()
+        .resolve(&ATTACHED_DEFAULTS)
+        .map_err(|e| e.to_string())?;
+    let (_, keys) = plan_keys(cli, &resolved)?;
+    options(cli, keys)
 }
 
 async fn shutdown_signal(duration: Option<f64>) {
@@ -266,7 +272,7 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let options = match options(&cli) {
+    let options = match startup(&cli) {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e}");

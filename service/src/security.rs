@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
-use proto::net::SERVICE_DEFAULTS;
+use proto::net::{ResolvedNet, SERVICE_DEFAULTS};
 use proto::signing::{choose_key, load_signer, write_key_pair, PlanSigner, PlanVerifier};
 use proto::v1;
 use proto::Message;
@@ -59,33 +59,25 @@ pub fn doctor(cfg: Result<ServiceConfig, String>) -> ExitCode {
     for line in resolved.report() {
         println!("{line}");
     }
-    let mut ok = true;
+    // The configuration was validated as it loaded (`ServiceConfig::from_toml`); what is left
+    // is whether the key file itself loads.
     let key = cfg.security.plan_signing_key.as_deref().map(Path::new);
-    match choose_key(key, &resolved, "security.plan_signing_key")
+    let ok = match choose_key(key, &resolved, "security.plan_signing_key")
         .and_then(|c| load_signer(&c).map(|s| (c, s)))
     {
-        Ok((choice, signer)) => println!(
-            "plan signing  on: key {} ({choice})",
-            signer.public_key().fingerprint()
-        ),
+        Ok((choice, signer)) => {
+            println!(
+                "plan signing  on: key {} ({choice})",
+                signer.public_key().fingerprint()
+            );
+            true
+        }
         Err(e) => {
             println!("plan signing  REFUSED: {e}");
-            ok = false;
+            false
         }
-    }
-    if let Err(e) = cfg.validate() {
-        println!("config        REFUSED: {e}");
-        ok = false;
-    }
-    println!(
-        "verdict       {}",
-        if ok { "would start" } else { "would not start" }
-    );
-    if ok {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(2)
-    }
+    };
+    ResolvedNet::verdict(ok)
 }
 
 /// Per-plan cost of signing and verifying (µs, p50 and p99 over `n` plans).
