@@ -1,43 +1,87 @@
 //! The safety layer: whatever is asked, the joint positions sent to the robot stay inside the
-//! position limits (with a margin), and their per-cycle velocity and acceleration stay inside the
-//! velocity and acceleration limits.
+//! position limits (with a margin), and their per-cycle velocity, acceleration and jerk stay
+//! inside the velocity, acceleration and jerk limits — in every cycle, including the switches
+//! between tracking, stopping and holding.
+//!
+//! # Limits
 //!
 //! Per joint, with cycle time `T`, bound `B = pos − margin`, velocity limit `V`, acceleration
-//! limit `A`, and the commanded state `(q_k, v_k)` (`v_k = (q_k − q_{k−1})/T`), each cycle picks
+//! limit `A`, jerk limit `J`, and the commanded state `(q_k, v_k, a_k)` (per-cycle differences),
+//! every cycle keeps
 //!
 //! ```text
-//! v_{k+1} = clamp(v_des, L, U),   q_{k+1} = q_k + T v_{k+1},
-//! L = max(v_k − A T, −V, −b(B + q_k)),   U = min(v_k + A T, V, b(B − q_k)),
-//! b(d) = sqrt(A² T² + 2 A d) − A T   (0 for d ≤ 0),
+//! |q_{k+1}| ≤ B,   |v_{k+1}| ≤ V,   |a_{k+1}| ≤ A,   |a_{k+1} − a_k| ≤ J T.
 //! ```
 //!
-//! so that `|q_{k+1} − q_k| ≤ V T` and `|q_{k+1} − 2 q_k + q_{k−1}| ≤ A T²`. The braking bound
-//! `b(d)` is the largest velocity `v` with `v T + v²/(2A) ≤ d`: after moving at `v` for one cycle
-//! the joint can still stop, decelerating at `A`, before the bound (the discrete stopping distance
-//! from `v` is at most `v²/(2A)`). The interval `[L, U]` is never empty: if it held in the last
-//! cycle, then `v = v_k − A T` satisfies the braking bound now, since
-//! `(v_k − AT) T + (v_k − AT)²/(2A) = v_k²/(2A) − AT²/2 ≤ B − q_k`.
+//! Acceleration and jerk hold because the next acceleration is chosen inside the cycle's box;
+//! velocity and position because every commanded state can still brake to rest inside them at
+//! the full limits, jerk-limited ([`brake`]: the braking test and why the property is kept
+//! forever). A wanted acceleration whose successor fails the test is moved towards the braking
+//! one by bisection until it passes.
 //!
-//! The wanted velocity `v_des` comes from a [`Demand`]:
+//! # Default jerk limits
 //!
-//! * `Track { q, qd }` (a plan point for the commanded cycle): with the target clamped into
-//!   `[−B, B]`, feed-forward `v_ff = clamp(qd, ±V)` (zero where the target was clamped) and the
-//!   remaining error `e = q − q_k − T v_ff`,
-//!   `v_des = v_ff + sign(e) · min(|e|/T, sqrt(2 a_approach |e|))`: dead-beat once on the plan,
-//!   and a bounded-deceleration approach when far from it (a new plan that jumps is joined
-//!   smoothly, without overshoot), with `a_approach = approach_fraction · A`;
-//! * `Stop`: decelerate at `stop_fraction · A` to rest, then hold.
+//! `shared/docs/fri-lwr.md` gives no jerk limits for the LWR, so the default is derived from its
+//! acceleration limits: `J = A / τ_J` with [`DEFAULT_JERK_RAMP_S`] `τ_J = 50 ms`, i.e. full
+//! acceleration is built up over no less than 25 cycles at 2 ms — about three time constants
+//! (`2/ω` ≈ 33 ms) of a 60 rad/s joint servo, so the arm follows the change of acceleration
+//! instead of lagging it, and a stop from full speed takes `V/A + τ_J` (50 ms longer than
+//! without a jerk limit). With the controller's acceleration row: 419 rad/s³ (A1, A2),
+//! 559 (E1, A3), 873 (A4), 1536 (A5, A6) — against the 44 000–75 000 rad/s³ of one-cycle
+//! acceleration jumps of a layer without one.
+//!
+//! # What is wanted
+//!
+//! The wanted next acceleration comes from a [`Demand`]:
+//!
+//! * `Track { q, qd }` (a plan point for the commanded cycle): with the target `g` clamped into
+//!   `[−B, B]`, the errors `e_i = q_i − g_i` of the last three cycles against the plan's
+//!   targets, and the pole `p = exp(−T/τ)` (`τ` = `tracking_time_constant_s`),
+//!
+//!   ```text
+//!   q_{k+1} = g_{k+1} + 3p e_k − 3p² e_{k−1} + p³ e_{k−2}
+//!   ```
+//!
+//!   so the error obeys `(z − p)³ e = 0`: exact once on the plan, a triple real pole (no
+//!   overshoot from rest) off it. Far from the plan the step is further limited so that braking
+//!   the motion relative to the plan at `approach_fraction · A` would not cross it
+//!   ([`brake::Axis1::overshoots`]): a new plan that jumps is joined without overshoot. The
+//!   plan's past targets are its own consecutive samples; after a stop, or when a sample jumps
+//!   by more than [`JUMP_FRACTION`] of `V` from the velocity the history implies, the history
+//!   restarts at constant velocity `clamp(qd, ±V)` (zero where the target was clamped);
+//! * `Stop`: brake to rest with `stop_fraction · A` (ramped at `J`), then hold.
 //!
 //! A `Track` demand with a non-finite element is treated as `Stop` (and reported).
 //!
 //! Contract: pure and deterministic (time is the fixed cycle `T`); configuration errors are a
-//! [`CoreError`]; no demand can make the output leave the limits or become non-finite.
+//! [`CoreError`]; no demand can make the output leave the limits or become non-finite; no
+//! allocation (the braking test is a bounded loop).
+
+pub mod brake;
+#[cfg(test)]
+mod tests;
 
 use control_core::lwr::{JointLimits, DEFAULT_POSITION_MARGIN, N_JOINTS};
 use control_core::{CoreError, CoreResult};
 
+use brake::{Axis1, Motion, Violation};
+
 /// Joint vector.
 pub type Joints = [f64; N_JOINTS];
+
+/// Time over which the default jerk limit builds up the full acceleration (s); see the module
+/// docs for why.
+pub const DEFAULT_JERK_RAMP_S: f64 = 0.05;
+/// A plan sample whose implied velocity differs from the history's by more than this fraction
+/// of the velocity limit restarts the plan history (a new plan that jumps).
+pub const JUMP_FRACTION: f64 = 0.1;
+/// Bisection steps towards the braking acceleration when the wanted one is refused.
+const BISECTION_STEPS: usize = 10;
+
+/// The default jerk limits of `limits` (rad/s³): `acc / DEFAULT_JERK_RAMP_S`.
+pub fn default_jerk(limits: &JointLimits) -> Joints {
+    limits.acc.map(|a| a / DEFAULT_JERK_RAMP_S)
+}
 
 /// Configuration of the safety layer.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -45,6 +89,8 @@ pub struct SafetyConfig {
     /// Limits enforced (the conservative velocity row and the controller's accelerations by
     /// default).
     pub limits: JointLimits,
+    /// Jerk limits (rad/s³), finite and in `[1, 10⁷]`; by default [`default_jerk`].
+    pub jerk: Joints,
     /// Distance kept inside the position limits (rad), in `[0, 10°]`.
     pub position_margin: f64,
     /// Cycle time `T` (s), in `[0.001, 0.1]`.
@@ -53,16 +99,20 @@ pub struct SafetyConfig {
     pub stop_fraction: f64,
     /// Fraction of the acceleration limits used to join a plan from afar, in `(0, 1]`.
     pub approach_fraction: f64,
+    /// Time constant `τ` of the return to the plan (s), in `[0.1 ms, 1 s]`.
+    pub tracking_time_constant_s: f64,
 }
 
 impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
             limits: JointLimits::conservative(),
+            jerk: default_jerk(&JointLimits::conservative()),
             position_margin: DEFAULT_POSITION_MARGIN,
             cycle_time: 0.002,
             stop_fraction: 0.5,
             approach_fraction: 0.5,
+            tracking_time_constant_s: 0.01,
         }
     }
 }
@@ -81,6 +131,15 @@ impl SafetyConfig {
         in_range("cycle_time", self.cycle_time, 0.001, 0.1)?;
         in_range("stop_fraction", self.stop_fraction, 1e-3, 1.0)?;
         in_range("approach_fraction", self.approach_fraction, 1e-3, 1.0)?;
+        in_range(
+            "tracking_time_constant_s",
+            self.tracking_time_constant_s,
+            1e-4,
+            1.0,
+        )?;
+        for &j in &self.jerk {
+            in_range("jerk", j, 1.0, 1e7)?;
+        }
         if let Some(j) = (0..N_JOINTS).find(|&j| self.limits.pos[j] <= self.position_margin) {
             return Err(CoreError::InvalidConfig(format!(
                 "joint {j}: the position margin leaves no room"
@@ -92,6 +151,17 @@ impl SafetyConfig {
     /// The position bound `B_j = pos_j − margin`.
     pub fn bound(&self, j: usize) -> f64 {
         self.limits.pos[j] - self.position_margin
+    }
+
+    /// Joint `j`'s limits at the cycle time.
+    fn axis(&self, j: usize) -> Axis1 {
+        Axis1 {
+            t: self.cycle_time,
+            bound: self.bound(j),
+            vel: self.limits.vel[j],
+            acc: self.limits.acc[j],
+            jerk: self.jerk[j],
+        }
     }
 }
 
@@ -109,30 +179,34 @@ pub enum Demand {
 pub struct SafetyStep {
     /// Joint positions to command (rad).
     pub q: Joints,
-    /// Their per-cycle velocity (rad/s).
+    /// Their per-cycle velocity (rad/s) and acceleration (rad/s²).
     pub v: Joints,
+    pub a: Joints,
     /// A `Track` demand had a non-finite element and was treated as `Stop`.
     pub rejected_non_finite: bool,
     /// A target lay outside the position bound and was clamped.
     pub clamped_target: bool,
-    /// A velocity, acceleration or braking bound changed the wanted velocity (by more than
-    /// rounding).
+    /// A bound changed the wanted acceleration (by more than rounding).
     pub limited: bool,
     /// Which bound that was, for some joint: the velocity limit, the acceleration limit, the
-    /// braking distance to the position bound (several when joints differ).
+    /// braking distance to the position bound, the jerk limit (several when joints differ).
     pub velocity_limited: bool,
     pub acceleration_limited: bool,
     pub braking_limited: bool,
+    pub jerk_limited: bool,
     /// Every joint is at rest.
     pub at_rest: bool,
 }
 
-/// The safety filter's state: the last commanded positions and their velocity.
+/// The safety filter's state: the last commanded motion and the plan's last three targets.
 #[derive(Clone, Debug)]
 pub struct SafetyFilter {
     config: SafetyConfig,
-    q: Joints,
-    v: Joints,
+    motion: [Motion; N_JOINTS],
+    /// Per joint, the targets `g_k, g_{k−1}, g_{k−2}` of the last three cycles.
+    history: [[f64; 3]; N_JOINTS],
+    /// The last cycle tracked (the history continues).
+    tracking: bool,
 }
 
 impl SafetyFilter {
@@ -143,8 +217,9 @@ impl SafetyFilter {
         control_core::error::all_finite("safety filter start", &q)?;
         Ok(Self {
             config,
-            q,
-            v: [0.0; N_JOINTS],
+            motion: q.map(|q| Motion { q, v: 0.0, a: 0.0 }),
+            history: [[0.0; 3]; N_JOINTS],
+            tracking: false,
         })
     }
 
@@ -153,18 +228,22 @@ impl SafetyFilter {
     }
     /// The last commanded positions.
     pub fn q(&self) -> Joints {
-        self.q
+        self.motion.map(|m| m.q)
     }
     /// The last commanded per-cycle velocities.
     pub fn v(&self) -> Joints {
-        self.v
+        self.motion.map(|m| m.v)
+    }
+    /// The last commanded per-cycle accelerations.
+    pub fn a(&self) -> Joints {
+        self.motion.map(|m| m.a)
     }
 
     /// Restarts at rest at `q`; a non-finite `q` is refused and the state kept.
     pub fn reset(&mut self, q: Joints) -> CoreResult<()> {
         control_core::error::all_finite("safety filter start", &q)?;
-        self.q = q;
-        self.v = [0.0; N_JOINTS];
+        self.motion = q.map(|q| Motion { q, v: 0.0, a: 0.0 });
+        self.tracking = false;
         Ok(())
     }
 
@@ -175,245 +254,155 @@ impl SafetyFilter {
             Demand::Track { q, qd } if !(finite(q) && finite(qd)) => (Demand::Stop, true),
             d => (*d, false),
         };
-        let c = &self.config;
-        let t = c.cycle_time;
-        let (mut clamped_target, mut limited, mut at_rest) = (false, false, true);
-        let (mut by_velocity, mut by_acceleration, mut by_braking) = (false, false, false);
+        let mut out = SafetyStep {
+            q: [0.0; N_JOINTS],
+            v: [0.0; N_JOINTS],
+            a: [0.0; N_JOINTS],
+            rejected_non_finite,
+            clamped_target: false,
+            limited: false,
+            velocity_limited: false,
+            acceleration_limited: false,
+            braking_limited: false,
+            jerk_limited: false,
+            at_rest: true,
+        };
+        let c = self.config;
         for j in 0..N_JOINTS {
-            let (q, v) = (self.q[j], self.v[j]);
-            let (bound, vmax, amax) = (c.bound(j), c.limits.vel[j], c.limits.acc[j]);
+            let ax = c.axis(j);
+            let s = self.motion[j];
             let wanted = match demand {
-                Demand::Track { q: target, qd } => {
-                    let goal = target[j].clamp(-bound, bound);
-                    let clamped = goal != target[j];
-                    clamped_target |= clamped;
+                Demand::Track { q, qd } => {
+                    let goal = q[j].clamp(-ax.bound, ax.bound);
+                    let clamped = goal != q[j];
+                    out.clamped_target |= clamped;
                     let v_ff = if clamped {
                         0.0
                     } else {
-                        qd[j].clamp(-vmax, vmax)
+                        qd[j].clamp(-ax.vel, ax.vel)
                     };
-                    let e = goal - q - t * v_ff;
-                    let approach = (2.0 * c.approach_fraction * amax * e.abs()).sqrt();
-                    v_ff + e.signum() * (e.abs() / t).min(approach)
+                    self.track(j, &ax, goal, v_ff)
                 }
-                Demand::Stop => {
-                    let dv = c.stop_fraction * amax * t;
-                    v - v.clamp(-dv, dv)
-                }
+                Demand::Stop => ax.brake(s, c.stop_fraction * ax.acc),
             };
-            let brake = |d: f64| {
-                if d <= 0.0 {
-                    0.0
-                } else {
-                    ((amax * t).powi(2) + 2.0 * amax * d).sqrt() - amax * t
-                }
-            };
-            let (acc_lo, acc_hi) = (v - amax * t, v + amax * t);
-            let (brake_lo, brake_hi) = (-brake(bound + q), brake(bound - q));
-            let lower = acc_lo.max(-vmax).max(brake_lo);
-            let upper = acc_hi.min(vmax).min(brake_hi);
-            // Should rounding ever make the interval empty, the upper (braking) bound wins.
-            let next = wanted.max(lower).min(upper);
-            if (next - wanted).abs() > 1e-12 * (1.0 + wanted.abs()) {
-                limited = true;
-                // The bound that decided `next` (the first in the order acceleration,
-                // velocity, braking when several coincide).
-                let side = if next < wanted {
-                    [acc_hi, vmax, brake_hi]
-                } else {
-                    [acc_lo, -vmax, brake_lo]
-                };
-                match side.iter().position(|&b| b == next) {
-                    Some(0) => by_acceleration = true,
-                    Some(1) => by_velocity = true,
-                    _ => by_braking = true,
-                }
-            }
-            self.v[j] = next;
-            self.q[j] = q + t * next;
-            at_rest &= next == 0.0;
+            let x = limit(&ax, s, wanted, &mut out);
+            let next = ax.advance(s, x);
+            self.motion[j] = next;
+            out.q[j] = next.q;
+            out.v[j] = next.v;
+            out.a[j] = next.a;
+            out.at_rest &= next.v == 0.0 && next.a == 0.0;
         }
-        SafetyStep {
-            q: self.q,
-            v: self.v,
-            rejected_non_finite,
-            clamped_target,
-            limited,
-            velocity_limited: by_velocity,
-            acceleration_limited: by_acceleration,
-            braking_limited: by_braking,
-            at_rest,
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    const T: f64 = 0.002;
-
-    fn filter(q: Joints) -> SafetyFilter {
-        SafetyFilter::new(SafetyConfig::default(), q).unwrap()
-    }
-
-    /// Runs `n` cycles and checks the per-cycle limits; returns the positions.
-    #[allow(clippy::needless_range_loop)] // joint-wise checks read three arrays
-    fn run(f: &mut SafetyFilter, n: usize, demand: impl Fn(usize) -> Demand) -> Vec<Joints> {
-        let c = *f.config();
-        let mut out = vec![f.q()];
-        let mut v_prev = f.v();
-        for k in 0..n {
-            let s = f.step(&demand(k));
-            for j in 0..N_JOINTS {
-                let v = (s.q[j] - out.last().unwrap()[j]) / T;
-                assert!(s.q[j].abs() <= c.bound(j) + 1e-12, "position, joint {j}");
-                assert!(v.abs() <= c.limits.vel[j] * (1.0 + 1e-9), "velocity");
-                assert!(
-                    (v - v_prev[j]).abs() / T <= c.limits.acc[j] * (1.0 + 1e-6),
-                    "acc"
-                );
-            }
-            v_prev = s.v;
-            out.push(s.q);
-        }
+        self.tracking = matches!(demand, Demand::Track { .. });
         out
     }
 
-    #[test]
-    fn a_smooth_plan_is_followed_exactly() {
-        let mut f = filter([0.0; N_JOINTS]);
-        let plan = |k: usize| {
-            let t = (k + 1) as f64 * T;
-            Demand::Track {
-                q: [0.3 * (t * 1.5).sin(); N_JOINTS],
-                qd: [0.45 * (t * 1.5).cos(); N_JOINTS],
+    /// The wanted acceleration of joint `j` towards `goal` (see the module docs); moves the
+    /// plan history on.
+    fn track(&mut self, j: usize, ax: &Axis1, goal: f64, v_ff: f64) -> f64 {
+        let t = ax.t;
+        let h = &mut self.history[j];
+        let implied = (goal - h[0]) / t;
+        // (A NaN implied velocity cannot occur: the goal and the history are finite.)
+        if !self.tracking || (implied - v_ff).abs() > JUMP_FRACTION * ax.vel {
+            *h = [
+                goal - v_ff * t,
+                goal - 2.0 * v_ff * t,
+                goal - 3.0 * v_ff * t,
+            ];
+        }
+        let s = self.motion[j];
+        // The commanded positions of the last three cycles, from the state.
+        let q1 = s.q - s.v * t;
+        let q2 = q1 - (s.v - s.a * t) * t;
+        let (e0, e1, e2) = (s.q - h[0], q1 - h[1], q2 - h[2]);
+        let p = (-t / self.config.tracking_time_constant_s).exp();
+        let q_next = goal + 3.0 * p * e0 - 3.0 * p * p * e1 + p * p * p * e2;
+        let linear = ((q_next - s.q) / t - s.v) / t;
+
+        // The plan's motion over the last and the coming cycle, and the errors against it.
+        let rv0 = (h[0] - h[1]) / t;
+        let rv1 = (goal - h[0]) / t;
+        let ra0 = (rv0 - (h[1] - h[2]) / t) / t;
+        let ra1 = (rv1 - rv0) / t;
+        *h = [goal, h[0], h[1]];
+        let a_app = self.config.approach_fraction * ax.acc;
+        let error_after = |x: f64| {
+            let n = ax.advance(s, x);
+            Motion {
+                q: n.q - goal,
+                v: n.v - rv1,
+                a: n.a - ra1,
             }
         };
-        // Starts at rest while the plan moves: after a short join, it is on the plan.
-        let q = run(&mut f, 2000, plan);
-        for (k, qk) in q.iter().enumerate().skip(200) {
-            let t = k as f64 * T;
-            assert!((qk[0] - 0.3 * (t * 1.5).sin()).abs() < 1e-9, "cycle {k}");
+        let (lo, hi) = ax.reachable(s.a, ax.acc);
+        let wanted = linear.clamp(lo, hi);
+        if !ax.overshoots(error_after(wanted), a_app) {
+            return linear;
         }
-    }
-
-    #[test]
-    fn a_far_target_is_joined_without_overshoot() {
-        let mut f = filter([0.0; N_JOINTS]);
-        let goal = [1.0; N_JOINTS];
-        let q = run(&mut f, 3000, |_| Demand::Track {
-            q: goal,
-            qd: [0.0; N_JOINTS],
-        });
-        let peak = q.iter().map(|x| x[0]).fold(f64::MIN, f64::max);
-        assert!(peak <= 1.0 + 1e-12, "overshoot {peak}");
-        assert_eq!(q.last().unwrap(), &goal);
-    }
-
-    #[test]
-    fn brakes_before_the_limit_and_stops_on_the_bound() {
-        // Rush towards a target beyond the limit at full speed.
-        let mut f = filter([0.0; N_JOINTS]);
-        let q = run(&mut f, 5000, |_| Demand::Track {
-            q: [10.0; N_JOINTS],
-            qd: [10.0; N_JOINTS],
-        });
-        let c = SafetyConfig::default();
-        for j in 0..N_JOINTS {
-            assert!((q.last().unwrap()[j] - c.bound(j)).abs() < 1e-9);
-        }
-        assert!(f.v().iter().all(|v| *v == 0.0));
-    }
-
-    #[test]
-    fn the_active_bound_is_named() {
-        // Rush towards a target beyond the limit: first the acceleration bound, then the
-        // velocity bound, then the braking distance to the position bound decide the step.
-        let mut f = filter([0.0; N_JOINTS]);
-        let demand = Demand::Track {
-            q: [10.0; N_JOINTS],
-            qd: [10.0; N_JOINTS],
+        let error_now = Motion {
+            q: e0,
+            v: s.v - rv0,
+            a: s.a - ra0,
         };
-        let steps: Vec<SafetyStep> = (0..5000).map(|_| f.step(&demand)).collect();
-        let first = |p: fn(&SafetyStep) -> bool| steps.iter().position(p).unwrap();
-        let acc = first(|s| s.acceleration_limited);
-        let vel = first(|s| s.velocity_limited);
-        let brk = first(|s| s.braking_limited);
-        assert_eq!(acc, 0);
-        assert!(acc < vel && vel < brk, "{acc} {vel} {brk}");
-        assert!(steps.iter().all(|s| s.clamped_target
-            && s.limited == (s.velocity_limited || s.acceleration_limited || s.braking_limited)));
+        let braking = (ax.brake(error_now, a_app) + ra1).clamp(lo, hi);
+        if ax.overshoots(error_after(braking), a_app) {
+            return braking;
+        }
+        let (mut ok, mut bad) = (braking, wanted);
+        for _ in 0..BISECTION_STEPS {
+            let mid = 0.5 * (ok + bad);
+            if ax.overshoots(error_after(mid), a_app) {
+                bad = mid;
+            } else {
+                ok = mid;
+            }
+        }
+        ok
     }
+}
 
-    #[test]
-    fn stop_decelerates_at_the_stop_fraction_and_holds() {
-        let mut f = filter([0.0; N_JOINTS]);
-        run(&mut f, 300, |k| Demand::Track {
-            q: [(k + 1) as f64 * T; N_JOINTS],
-            qd: [1.0; N_JOINTS],
-        });
-        let v0 = f.v()[0];
-        assert!((v0 - 1.0).abs() < 1e-9);
-        let c = SafetyConfig::default();
-        let cycles = run(&mut f, 2000, |_| Demand::Stop)
-            .windows(2)
-            .take_while(|w| w[1][0] != w[0][0])
-            .count();
-        let expected = v0 / (c.stop_fraction * c.limits.acc[0] * T);
-        assert!(
-            (cycles as f64 - expected).abs() <= 1.0,
-            "{cycles} vs {expected}"
-        );
-        let s = f.step(&Demand::Stop);
-        assert!(s.at_rest);
+/// The acceleration actually commanded for joint state `s` when `wanted` is wanted: inside the
+/// jerk and acceleration box, with a successor that can still brake inside the velocity and
+/// position bounds (see the module docs); records which bound acted in `out`.
+fn limit(ax: &Axis1, s: Motion, wanted: f64, out: &mut SafetyStep) -> f64 {
+    let wanted = if wanted.is_finite() {
+        wanted
+    } else {
+        ax.brake(s, ax.acc)
+    };
+    let (lo, hi) = ax.reachable(s.a, ax.acc);
+    let mut x = wanted.clamp(lo, hi);
+    if x != wanted {
+        let dj = ax.jerk * ax.t;
+        let by_jerk = (x - (s.a - dj)).abs() <= 1e-12 || (x - (s.a + dj)).abs() <= 1e-12;
+        out.jerk_limited |= by_jerk;
+        out.acceleration_limited |= !by_jerk;
     }
-
-    #[test]
-    fn non_finite_demands_stop_and_are_reported() {
-        let mut f = filter([0.1; N_JOINTS]);
-        let mut q = [0.5; N_JOINTS];
-        q[3] = f64::NAN;
-        let s = f.step(&Demand::Track {
-            q,
-            qd: [0.0; N_JOINTS],
-        });
-        assert!(s.rejected_non_finite && s.at_rest);
-        assert_eq!(s.q, [0.1; N_JOINTS]);
-        assert!(f.reset([f64::INFINITY; N_JOINTS]).is_err());
-        assert_eq!(f.q(), [0.1; N_JOINTS]);
-    }
-
-    #[test]
-    fn a_start_outside_the_bound_only_moves_inwards() {
-        let c = SafetyConfig::default();
-        let mut start = [0.0; N_JOINTS];
-        start[1] = c.limits.pos[1] - 0.1 * c.position_margin;
-        let mut f = filter(start);
-        let s = f.step(&Demand::Track {
-            q: [2.0; N_JOINTS],
-            qd: [0.0; N_JOINTS],
-        });
-        assert!(s.q[1] <= start[1]);
-    }
-
-    #[test]
-    fn bad_configurations_are_refused() {
-        for c in [
-            SafetyConfig {
-                cycle_time: 0.0,
-                ..SafetyConfig::default()
-            },
-            SafetyConfig {
-                stop_fraction: f64::NAN,
-                ..SafetyConfig::default()
-            },
-            SafetyConfig {
-                position_margin: -1.0,
-                ..SafetyConfig::default()
-            },
-        ] {
-            assert!(SafetyFilter::new(c, [0.0; N_JOINTS]).is_err());
+    if let Err(why) = ax.feasible(ax.advance(s, x)) {
+        let braking = ax.brake(s, ax.acc);
+        x = if ax.feasible(ax.advance(s, braking)).is_err() {
+            // Only a start outside the bounds or rounding gets here: brake as hard as allowed.
+            braking
+        } else {
+            let (mut ok, mut bad) = (braking, x);
+            for _ in 0..BISECTION_STEPS {
+                let mid = 0.5 * (ok + bad);
+                if ax.feasible(ax.advance(s, mid)).is_ok() {
+                    ok = mid;
+                } else {
+                    bad = mid;
+                }
+            }
+            ok
+        };
+        match why {
+            Violation::Velocity => out.velocity_limited = true,
+            Violation::Position => out.braking_limited = true,
         }
     }
+    if (x - wanted).abs() > 1e-12 * (1.0 + wanted.abs()) {
+        out.limited = true;
+    }
+    x
 }
