@@ -17,16 +17,28 @@
 //! measurement to the controller reaching the answered target: it takes the answer in the next
 //! cycle and interpolates over the one after), and `g` a small gain: the cycle clock is the
 //! controller's cycle count, phase-locked to the receive times, so that one late packet does not
-//! jerk the samples taken from the plan. When commanding starts (command mode reached, power
-//! back, link restored) the filter restarts at rest at the controller's own position
-//! `cmdJntPos + cmdJntPosFriOffset`, so the switch is smooth.
+//! jerk the samples taken from the plan.
+//!
+//! # Re-entry
+//!
+//! Whenever commanding starts — the first entry into command mode, and every re-entry after a
+//! controller fallback, a link loss, the KRL program leaving command mode, drive power off —
+//! the bridge *resynchronises*: the filter restarts at rest at the controller's own position
+//! `cmdJntPos + cmdJntPosFriOffset` (where the controller holds the arm, which is the measured
+//! position once settled; re-arming waits for that), so the first target is that position plus
+//! at most one jerk-limited step; and every plan made before is dropped
+//! ([`crate::plan::PlanPlayer::resync`]), so the arm never chases a position planned while it
+//! was stopping or being moved elsewhere. It holds ([`IdleReason::Resynchronised`]) until a
+//! plan made from a later `JointState` arrives, and joins it within the velocity,
+//! acceleration and jerk limits. The status reports the resync count and time, and the
+//! measured and first commanded joints then.
 //!
 //! The KRL request for command mode is sent in every answer while the bridge wants it; a
 //! shutdown first stops the robot ([`crate::safety::Demand::Stop`]), then withdraws the
 //! request, and is complete once the controller reports monitor mode. When the controller
 //! forces monitor mode (bad timing, a limit), the bridge withdraws the request, which
-//! acknowledges the fault, and asks again after `rearm_delay_s`; the robot then restarts from
-//! rest where the controller stopped it.
+//! acknowledges the fault, and asks again as [`Rearm`] says: once the link quality has been
+//! good for a while and the arm has settled — following the link, not a fixed delay.
 //!
 //! The status says what the bridge does ([`Activity`]) and, when it does not track, why
 //! ([`IdleReason`]: no plan, a plan pending, the plan ended, link lost, a safety stop on a
@@ -71,9 +83,34 @@ pub struct BridgeConfig {
     /// Joint stiffness (Nm/rad) and damping sent (used in joint impedance mode).
     pub jnt_stiffness: [f32; N_JOINTS],
     pub jnt_damping: [f32; N_JOINTS],
-    /// After the controller forces monitor mode, withdraw the request (acknowledging the fault)
-    /// for this long (s), then ask again; `None` never asks again.
-    pub rearm_delay_s: Option<f64>,
+    /// After the controller forces monitor mode, when to ask for command mode again (see
+    /// [`Rearm`]); `None` never asks again.
+    pub rearm: Option<Rearm>,
+}
+
+/// When the bridge asks for command mode again after a forced fallback: the request stays
+/// withdrawn (which acknowledges the fault) for at least `withdraw_s`, and until the link
+/// quality has been at least `quality` for `steady_s` and the arm has settled on the
+/// controller's position (`|msrJntPos − (cmdJntPos + cmdJntPosFriOffset)| ≤ settle_rad` on every
+/// joint). So re-arming follows the link (a flapping link is not re-entered) and the filter
+/// restarts at rest where the arm really is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rearm {
+    pub withdraw_s: f64,
+    pub quality: Quality,
+    pub steady_s: f64,
+    pub settle_rad: f64,
+}
+
+impl Default for Rearm {
+    fn default() -> Self {
+        Self {
+            withdraw_s: 0.05,
+            quality: Quality::Perfect,
+            steady_s: 0.2,
+            settle_rad: 1e-3,
+        }
+    }
 }
 
 impl Default for BridgeConfig {
@@ -89,7 +126,7 @@ impl Default for BridgeConfig {
             clock_resync_s: 0.02,
             jnt_stiffness: [1000.0; N_JOINTS],
             jnt_damping: [0.7; N_JOINTS],
-            rearm_delay_s: Some(1.0),
+            rearm: Some(Rearm::default()),
         }
     }
 }
@@ -105,8 +142,10 @@ impl BridgeConfig {
         in_range("clock_resync_s", self.clock_resync_s, 1e-4, 1.0)?;
         in_range("max_lead_s", self.plan.max_lead_s, 0.0, 3600.0)?;
         in_range("restart_gap_s", self.plan.restart_gap_s, 0.0, 3600.0)?;
-        if let Some(d) = self.rearm_delay_s {
-            in_range("rearm_delay_s", d, 0.0, 3600.0)?;
+        if let Some(r) = self.rearm {
+            in_range("rearm.withdraw_s", r.withdraw_s, 0.0, 3600.0)?;
+            in_range("rearm.steady_s", r.steady_s, 0.0, 3600.0)?;
+            in_range("rearm.settle_rad", r.settle_rad, 0.0, 1.0)?;
         }
         let f = |x: &[f32; N_JOINTS]| x.map(f64::from);
         all_finite("jnt_stiffness", &f(&self.jnt_stiffness))?;
@@ -153,6 +192,9 @@ pub enum IdleReason {
     PowerOff,
     /// A graceful shutdown is under way.
     ShuttingDown,
+    /// Commanding (re)started and the plans made before were dropped: holding where the arm is
+    /// until a plan made after it arrives.
+    Resynchronised,
 }
 
 /// The plan being played, as of the last cycle.
@@ -193,9 +235,13 @@ pub struct BridgeCounters {
     pub velocity_limited_cycles: u64,
     pub acceleration_limited_cycles: u64,
     pub braking_limited_cycles: u64,
+    pub jerk_limited_cycles: u64,
     /// Times the controller left command mode while the bridge still asked for it (a forced
     /// fallback: bad timing or a limit).
     pub fallbacks: u64,
+    /// Times commanding started (first entry, and re-entries after a fallback, a link loss, the
+    /// KRL program leaving command mode, drive power off).
+    pub resyncs: u64,
 }
 
 impl BridgeCounters {
@@ -210,9 +256,11 @@ impl BridgeCounters {
 }
 
 /// Why a `Stop` demand: the player has nothing to follow.
-fn idle_reason(shutting_down: bool, player: &PlanPlayer) -> IdleReason {
+fn idle_reason(shutting_down: bool, awaiting: bool, player: &PlanPlayer) -> IdleReason {
     if shutting_down {
         IdleReason::ShuttingDown
+    } else if awaiting && player.current().is_none() {
+        IdleReason::Resynchronised
     } else if player.current().is_some() {
         IdleReason::PlanEnded
     } else if player.pending().is_some() {
@@ -268,11 +316,26 @@ pub struct BridgeStatus {
     pub q_measured: Joints,
     /// What the last answer sent (the mirror when not commanding).
     pub q_commanded: Joints,
+    /// Robot time of the last start of commanding (0 before any): plans made before it are
+    /// not followed.
+    pub resynced_at_s: f64,
+    /// The measured joints at that start, and the first target sent then.
+    pub resync_measured: Joints,
+    pub resync_commanded: Joints,
     /// The controller's view of our timing.
     pub controller_stats: InterfaceStatistics,
     pub plan_echo: Option<PlanEcho>,
     pub counters: BridgeCounters,
     pub plan_counters: PlanCounters,
+}
+
+/// A withdrawn command-mode request (see [`Rearm`]).
+#[derive(Clone, Copy, Debug)]
+struct Withdrawn {
+    /// Robot time of the fallback.
+    since: f64,
+    /// Since when the link quality has been good enough.
+    steady_since: Option<f64>,
 }
 
 /// The answer to a measurement.
@@ -297,8 +360,10 @@ pub struct BridgeCore {
     last_rx: Option<f64>,
     last_reply: Option<Command>,
     shutting_down: bool,
-    /// After a fallback: the request is withdrawn until this robot time.
-    withdrawn_until: Option<f64>,
+    /// After a fallback: the request is withdrawn (see [`Rearm`]).
+    withdrawn: Option<Withdrawn>,
+    /// Plans were dropped at the last start of commanding and none has run since.
+    awaiting_plan: bool,
     status: BridgeStatus,
 }
 
@@ -318,7 +383,8 @@ impl BridgeCore {
             last_rx: None,
             last_reply: None,
             shutting_down: false,
-            withdrawn_until: None,
+            withdrawn: None,
+            awaiting_plan: false,
             status: BridgeStatus {
                 requesting: true,
                 cycle_time_s: config.safety.cycle_time,
@@ -448,8 +514,9 @@ impl BridgeCore {
         let t = self.advance_clock(cycles, period, now_r);
 
         let mirror = m.data.mirrored_jnt_pos().map(f64::from);
+        let measured = m.data.msr_jnt_pos.map(f64::from);
         let target = if commands_allowed(m) && cycles > 0 {
-            self.command(mirror, t, period, cycles)
+            self.command(mirror, measured, t, period, cycles)
         } else if commands_allowed(m) {
             // A duplicate or reordered measurement: repeat the last target, advance nothing.
             self.filter.as_ref().map(|f| f.q())
@@ -460,29 +527,30 @@ impl BridgeCore {
         };
         let power_on = m.robot.is_power_on();
 
-        // A forced fallback (command mode lost while asked for): withdraw, which acknowledges the
-        // fault, and ask again after the re-arm delay.
-        let was_command = self.status.link_up && self.status.fri_state == State::Command;
+        // A forced fallback (command mode lost while asked for, also seen only when the link
+        // comes back): withdraw, which acknowledges the fault, and ask again as [`Rearm`] says.
+        let was_command = self.status.fri_state == State::Command;
         if was_command && m.intf.state != State::Command && self.status.requesting {
             self.status.counters.fallbacks += 1;
-            self.withdrawn_until = Some(self.config.rearm_delay_s.map_or(f64::INFINITY, |d| t + d));
+            self.withdrawn = Some(Withdrawn {
+                since: t,
+                steady_since: None,
+            });
         }
-        if self.withdrawn_until.is_some_and(|until| t >= until) {
-            self.withdrawn_until = None;
-        }
+        self.update_withdrawal(m, mirror, t);
         if target.is_none() {
             self.status.reason = if !power_on {
                 IdleReason::PowerOff
             } else if self.shutting_down {
                 IdleReason::ShuttingDown
-            } else if self.withdrawn_until.is_some() {
+            } else if self.withdrawn.is_some() {
                 IdleReason::ControllerFallback
             } else {
                 IdleReason::MonitorMode
             };
         }
         // While shutting down, keep command mode only as long as the robot is still braking.
-        self.status.requesting = self.withdrawn_until.is_none()
+        self.status.requesting = self.withdrawn.is_none()
             && (!self.shutting_down
                 || matches!(
                     self.status.activity,
@@ -525,7 +593,14 @@ impl BridgeCore {
     }
 
     /// Steps the safety filter `cycles` times on the plan; returns the target.
-    fn command(&mut self, mirror: Joints, t: f64, period: f64, cycles: u16) -> Option<Joints> {
+    fn command(
+        &mut self,
+        mirror: Joints,
+        measured: Joints,
+        t: f64,
+        period: f64,
+        cycles: u16,
+    ) -> Option<Joints> {
         let fresh = self
             .filter
             .as_ref()
@@ -537,13 +612,16 @@ impl BridgeCore {
             };
             // Both were validated (the period is in range, the mirror decoded as finite).
             self.filter = SafetyFilter::new(safety, mirror).ok();
+            self.resync(t, measured);
         }
         let filter = self.filter.as_mut()?;
         let lead = self.config.lead_cycles * period;
         let mut last = None;
+        let first_cycle = fresh;
         for i in 0..cycles {
             let t_cmd = t - f64::from(cycles - 1 - i) * period + lead;
             let demand = self.player.demand(t_cmd);
+            self.awaiting_plan &= self.player.current().is_none();
             let step = filter.step(&demand);
             let c = &mut self.status.counters;
             c.commanded_cycles += 1;
@@ -553,6 +631,7 @@ impl BridgeCore {
             c.velocity_limited_cycles += u64::from(step.velocity_limited);
             c.acceleration_limited_cycles += u64::from(step.acceleration_limited);
             c.braking_limited_cycles += u64::from(step.braking_limited);
+            c.jerk_limited_cycles += u64::from(step.jerk_limited);
             let (activity, reason) = match demand {
                 _ if step.rejected_non_finite => (Activity::Stopping, IdleReason::SafetyStop),
                 Demand::Track { .. } => (Activity::Tracking, IdleReason::None),
@@ -562,14 +641,52 @@ impl BridgeCore {
                     } else {
                         Activity::Stopping
                     },
-                    idle_reason(self.shutting_down, &self.player),
+                    idle_reason(self.shutting_down, self.awaiting_plan, &self.player),
                 ),
             };
             self.status.activity = activity;
             self.status.reason = reason;
             last = Some(step.q);
         }
+        if first_cycle {
+            self.status.resync_commanded = last.unwrap_or(mirror);
+        }
         last
+    }
+
+    /// Commanding starts at robot time `t` with the arm measured at `measured`: the plans made
+    /// before are dropped (they were made for an arm that may since have stopped or been
+    /// moved); the filter starts at rest at the controller's position.
+    fn resync(&mut self, t: f64, measured: Joints) {
+        self.awaiting_plan = self.player.resync(t);
+        let s = &mut self.status;
+        s.counters.resyncs += 1;
+        s.resynced_at_s = t;
+        s.resync_measured = measured;
+        s.plan_counters = self.player.counters();
+    }
+
+    /// Ends a withdrawal when [`Rearm`] allows: long enough withdrawn, the link steady, the
+    /// arm settled on the controller's position.
+    fn update_withdrawal(&mut self, m: &Measurement, mirror: Joints, t: f64) {
+        let Some(w) = self.withdrawn.as_mut() else {
+            return;
+        };
+        let Some(r) = self.config.rearm else {
+            return;
+        };
+        if m.intf.quality >= r.quality {
+            w.steady_since.get_or_insert(t);
+        } else {
+            w.steady_since = None;
+        }
+        let measured = m.data.msr_jnt_pos;
+        let settled =
+            (0..N_JOINTS).all(|j| (f64::from(measured[j]) - mirror[j]).abs() <= r.settle_rad);
+        let steady = w.steady_since.is_some_and(|s| t - s >= r.steady_s);
+        if t - w.since >= r.withdraw_s && steady && settled {
+            self.withdrawn = None;
+        }
     }
 
     /// The plan being played at robot time `t`.

@@ -23,6 +23,10 @@
 //! starting more than `max_lead_s` ahead; and a `seq` above the last accepted one of the same
 //! sender (a sender whose stamp jumps ahead by more than `restart_gap_s` is taken as restarted).
 //!
+//! After commanding (re)starts ([`PlanPlayer::resync`]) only plans made from a later arm state
+//! are followed: a plan's basis is the stamp of the `JointState` it echoes (the service echoes
+//! the newest it has), else its receipt.
+//!
 //! The echo for the service's clock estimation ([`PlanEcho`]) is taken from every plan whose
 //! header decodes, accepted or not, as long as it is the newest of its sender: a plan refused as
 //! stale because the offset estimate is still wrong must still help that estimate converge.
@@ -61,11 +65,14 @@ pub enum PlanRejection {
     TooFarAhead,
     /// A duplicate or older `seq` from the same sender.
     OutOfOrder,
+    /// Made before commanding last (re)started: for an arm that may since have stopped or been
+    /// moved (see [`PlanPlayer::resync`]).
+    BeforeResync,
 }
 
 impl PlanRejection {
     /// Every reason, in a fixed order.
-    pub const ALL: [PlanRejection; 10] = [
+    pub const ALL: [PlanRejection; 11] = [
         Self::Decode,
         Self::Header,
         Self::Length,
@@ -76,6 +83,7 @@ impl PlanRejection {
         Self::Stale,
         Self::TooFarAhead,
         Self::OutOfOrder,
+        Self::BeforeResync,
     ];
 
     /// The reason as in `Rejection.reason` (`joint_plan/<reason>`).
@@ -91,6 +99,7 @@ impl PlanRejection {
             Self::Stale => "joint_plan/stale",
             Self::TooFarAhead => "joint_plan/too_far_ahead",
             Self::OutOfOrder => "joint_plan/out_of_order",
+            Self::BeforeResync => "joint_plan/before_resync",
         }
     }
 }
@@ -138,6 +147,9 @@ pub struct ValidPlan {
     pub robot_clock_offset_s: f64,
     /// The knots, in the service's clock.
     pub trajectory: JointTrajectory,
+    /// Robot time of the arm state the plan was made from: the stamp of the `JointState` it
+    /// echoes, else (no echo) its receipt; never later than its receipt.
+    pub basis_s: f64,
 }
 
 impl ValidPlan {
@@ -192,6 +204,8 @@ pub struct PlanPlayer {
     echoed: HashMap<String, u64>,
     echo: Option<PlanEcho>,
     counters: PlanCounters,
+    /// Plans made before this robot time are not followed (see [`PlanPlayer::resync`]).
+    floor_s: f64,
 }
 
 impl PlanPlayer {
@@ -204,7 +218,26 @@ impl PlanPlayer {
             echoed: HashMap::new(),
             echo: None,
             counters: PlanCounters::default(),
+            floor_s: f64::NEG_INFINITY,
         }
+    }
+
+    /// Commanding (re)started at robot time `t`: plans made before `t` (their
+    /// [`ValidPlan::basis_s`]) are dropped now and refused from now on
+    /// ([`PlanRejection::BeforeResync`]), so the robot never chases a position planned for an
+    /// arm that has since stopped elsewhere. Returns whether a plan was dropped.
+    pub fn resync(&mut self, t: f64) -> bool {
+        if !t.is_finite() {
+            return false;
+        }
+        self.floor_s = t;
+        let count = |p: &Self| usize::from(p.current.is_some()) + p.pending.len();
+        let before = count(self);
+        if self.current.as_ref().is_some_and(|p| p.basis_s < t) {
+            self.current = None;
+        }
+        self.pending.retain(|p| p.basis_s >= t);
+        count(self) < before
     }
 
     pub fn counters(&self) -> PlanCounters {
@@ -253,6 +286,9 @@ impl PlanPlayer {
             .validate(plan, received_s)
             .and_then(|v| self.check_order(&v, header.stamp_s).map(|_| v));
         let valid = match valid {
+            Ok(v) if v.basis_s < self.floor_s => {
+                return Err(self.refuse(PlanRejection::BeforeResync))
+            }
             Ok(v) => v,
             Err(why) => return Err(self.refuse(why)),
         };
@@ -379,11 +415,18 @@ impl PlanPlayer {
             trajectory.q.push(q);
             trajectory.qd.push(qd);
         }
+        let basis_s = plan
+            .joint_state_echo
+            .as_ref()
+            .map(|e| e.origin_stamp_s)
+            .filter(|s| s.is_finite())
+            .map_or(now_r, |s| s.min(now_r));
         let valid = ValidPlan {
             seq: header.seq,
             sender: header.sender.clone(),
             robot_clock_offset_s: offset,
             trajectory,
+            basis_s,
         };
         // Robot-time checks, on the sums (an absurd offset makes them fail, not overflow).
         if valid.end_robot_s() < now_r || valid.end_robot_s().is_nan() {

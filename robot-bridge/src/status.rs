@@ -77,6 +77,7 @@ pub fn joint_state(
             .then(|| board_point(model, frame, &s.q_measured))
             .flatten(),
         controller_time_s: s.controller_time_s,
+        commanding: Some(s.commanding),
     }
 }
 
@@ -102,6 +103,7 @@ fn reason(r: IdleReason) -> v1::PlaybackReason {
         IdleReason::ControllerFallback => P::ControllerFallback,
         IdleReason::PowerOff => P::PowerOff,
         IdleReason::ShuttingDown => P::ShuttingDown,
+        IdleReason::Resynchronised => P::Resynchronised,
     }
 }
 
@@ -197,6 +199,7 @@ pub fn bridge_status(
             acceleration_clamps: c.acceleration_limited_cycles,
             braking_clamps: c.braking_limited_cycles,
             non_finite_refused: c.non_finite_demands,
+            jerk_clamps: c.jerk_limited_cycles,
         }),
         latency: Some(latency),
         controller: Some(v1::FriStatistics {
@@ -209,6 +212,8 @@ pub fn bridge_status(
         sim: sim.map(simulated_controller),
         board_poses_accepted: node.board_poses_accepted,
         board_poses_rejected: node.board_poses_rejected,
+        resyncs: c.resyncs,
+        resynced_at_s: s.resynced_at_s,
     }
 }
 

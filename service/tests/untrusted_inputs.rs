@@ -195,6 +195,7 @@ fn joint_state() -> impl Strategy<Value = v1::JointState> {
                 plan_echo: None,
                 board: None,
                 controller_time_s: 0.0,
+                commanding: None,
             },
         )
 }
