@@ -379,16 +379,18 @@ fn limit(ax: &Axis1, s: Motion, wanted: f64, out: &mut SafetyStep) -> f64 {
         out.jerk_limited |= by_jerk;
         out.acceleration_limited |= !by_jerk;
     }
-    if let Err(why) = ax.feasible(ax.advance(s, x)) {
+    // Outside the bound (a start there), no step may go further out.
+    let bound = ax.bound.max(s.q.abs());
+    if let Err(why) = ax.feasible(ax.advance(s, x), bound) {
         let braking = ax.brake(s, ax.acc);
-        x = if ax.feasible(ax.advance(s, braking)).is_err() {
+        x = if ax.feasible(ax.advance(s, braking), bound).is_err() {
             // Only a start outside the bounds or rounding gets here: brake as hard as allowed.
             braking
         } else {
             let (mut ok, mut bad) = (braking, x);
             for _ in 0..BISECTION_STEPS {
                 let mid = 0.5 * (ok + bad);
-                if ax.feasible(ax.advance(s, mid)).is_ok() {
+                if ax.feasible(ax.advance(s, mid), bound).is_ok() {
                     ok = mid;
                 } else {
                     bad = mid;

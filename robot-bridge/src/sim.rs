@@ -310,6 +310,41 @@ impl SimController {
         self.power_on = on;
     }
 
+    /// The KRL program moves the arm in monitor mode (a PTP motion, or a hand guiding it): the
+    /// controller's position becomes `q` and the arm goes there within the controller's limits.
+    /// Refused in command mode or outside the position limits.
+    pub fn krl_move(&mut self, q: [f64; LBR_MNJ]) -> CoreResult<()> {
+        if self.state == State::Command {
+            return Err(CoreError::InvalidConfig(
+                "krl_move: the KRL program moves the arm only in monitor mode".into(),
+            ));
+        }
+        if let Some(j) = (0..LBR_MNJ).find(|&j| !within(&self.config.limits, j, q[j])) {
+            return Err(CoreError::OutOfRange {
+                what: "krl_move target",
+                value: q[j],
+                min: -self.config.limits.pos[j],
+                max: self.config.limits.pos[j],
+            });
+        }
+        self.hold = q;
+        self.segment = Segment::hold(q, self.config.cycle_time);
+        Ok(())
+    }
+
+    /// The KRL program leaves command mode by itself (`friStop`), without a fault: the robot
+    /// stops where it is and the interface goes to monitor mode; command mode comes back only
+    /// through a new handshake (a request in an answer to a monitor-mode measurement, and the
+    /// handshake quality held again). Nothing happens outside command mode.
+    pub fn krl_stop(&mut self) {
+        if self.state == State::Command {
+            self.state = State::Monitor;
+            self.requested = false;
+            self.good_streak = 0;
+            self.stop_here();
+        }
+    }
+
     /// Runs one controller cycle at time `now` (s) with the datagrams that arrived since the
     /// previous cycle, and returns the measurement to send (see the module docs).
     ///

@@ -6,170 +6,14 @@
 #![allow(clippy::needless_range_loop)]
 
 use control_core::lwr::N_JOINTS;
-use proto::v1::{Header, JointPlan, JointPoint};
 use proto::Message;
 use robot_bridge::bridge::{Activity, BridgeConfig, BridgeCore, IdleReason};
-use robot_bridge::fri::{FriErrorKind, State, COMMAND_SIZE};
+use robot_bridge::fri::{FriErrorKind, State};
 use robot_bridge::safety::SafetyConfig;
-use robot_bridge::sim::{Answer, SimConfig, SimController};
+use robot_bridge::sim::{Fault, SimConfig, SimController};
 
-const T: f64 = 0.002;
-/// Robot clock at cycle 0 (any epoch works).
-const T0: f64 = 1000.0;
-const LATENCY: f64 = 0.0003;
-
-/// The controller and the bridge in lock step: the answer to cycle k arrives `LATENCY` later.
-struct Loop {
-    sim: SimController,
-    core: BridgeCore,
-    k: usize,
-    pending: Option<([u8; COMMAND_SIZE], f64)>,
-    /// Answers that carried a target: (cycle, joints).
-    commanded: Vec<(usize, [f64; N_JOINTS])>,
-    /// Every answer sent while the controller was in command mode: (cycle, joints).
-    in_command: Vec<(usize, [f64; N_JOINTS])>,
-    /// Measured joints per cycle.
-    measured: Vec<[f64; N_JOINTS]>,
-}
-
-impl Loop {
-    fn new(config: BridgeConfig) -> Self {
-        Self {
-            sim: SimController::new(SimConfig::default()).unwrap(),
-            core: BridgeCore::new(config).unwrap(),
-            k: 0,
-            pending: None,
-            commanded: Vec::new(),
-            in_command: Vec::new(),
-            measured: Vec::new(),
-        }
-    }
-
-    fn now(&self) -> f64 {
-        T0 + self.k as f64 * T
-    }
-
-    /// One cycle; `answer` false loses the answer.
-    fn cycle(&mut self, answer: bool) {
-        let now = self.k as f64 * T;
-        let answers: Vec<Answer> = self
-            .pending
-            .iter()
-            .map(|(b, at)| Answer {
-                bytes: b,
-                arrival: *at,
-            })
-            .collect();
-        let out = self.sim.cycle(now, &answers).unwrap();
-        self.pending = None;
-        self.measured.push(self.sim.q());
-        let reply = self.core.on_datagram(&out.datagram, self.now()).unwrap();
-        let sent = reply.command.cmd.jnt_pos.map(f64::from);
-        if reply.commanding {
-            self.commanded.push((self.k, sent));
-        }
-        if out.measurement.intf.state == State::Command {
-            self.in_command.push((self.k, sent));
-        }
-        if answer {
-            self.pending = Some((reply.datagram, now + LATENCY));
-        }
-        self.k += 1;
-    }
-
-    fn cycles(&mut self, n: usize) {
-        for _ in 0..n {
-            self.cycle(true);
-        }
-    }
-
-    fn offer(&mut self, plan: &JointPlan) {
-        let now = self.now();
-        self.core
-            .offer_plan_bytes(&plan.encode_to_vec(), now)
-            .unwrap();
-    }
-}
-
-fn plan(
-    seq: u64,
-    t0: f64,
-    n: usize,
-    dt: f64,
-    q: impl Fn(f64) -> ([f64; 7], [f64; 7]),
-) -> JointPlan {
-    JointPlan {
-        header: Some(Header {
-            stamp_s: t0,
-            seq,
-            sender: "service".into(),
-        }),
-        points: (0..n)
-            .map(|j| {
-                let t = t0 + j as f64 * dt;
-                let (q, qd) = q(t);
-                JointPoint {
-                    t_s: t,
-                    q: q.to_vec(),
-                    qd: qd.to_vec(),
-                    board: None,
-                }
-            })
-            .collect(),
-        robot_clock_offset_s: 0.0,
-        ..JointPlan::default()
-    }
-}
-
-/// Checks the answers sent in command mode from cycle `from` on: position bound, per-cycle
-/// velocity and acceleration (over runs of consecutive cycles), with room for f32 rounding.
-fn check_limits(
-    answers: &[(usize, [f64; N_JOINTS])],
-    from: usize,
-    c: &SafetyConfig,
-) -> Result<(), String> {
-    let (dq, dv, da) = (1e-6, 3e-7, 6e-7);
-    let mut prev: Option<(usize, [f64; N_JOINTS], Option<[f64; N_JOINTS]>)> = None;
-    for &(k, q) in answers.iter().filter(|(k, _)| *k >= from) {
-        for j in 0..N_JOINTS {
-            if q[j].abs() > c.bound(j) + dq {
-                return Err(format!("cycle {k}: joint {j} at {} beyond the bound", q[j]));
-            }
-        }
-        let mut v_now = None;
-        if let Some((kp, qp, vp)) = prev.filter(|p| p.0 + 1 == k) {
-            let _ = kp;
-            let v: [f64; N_JOINTS] = std::array::from_fn(|j| q[j] - qp[j]);
-            for j in 0..N_JOINTS {
-                if v[j].abs() > c.limits.vel[j] * T + dv {
-                    return Err(format!("cycle {k}: joint {j} velocity {}", v[j] / T));
-                }
-                if let Some(vp) = vp {
-                    if (v[j] - vp[j]).abs() > c.limits.acc[j] * T * T + da {
-                        return Err(format!(
-                            "cycle {k}: joint {j} acceleration {}",
-                            (v[j] - vp[j]) / (T * T)
-                        ));
-                    }
-                }
-            }
-            v_now = Some(v);
-        }
-        prev = Some((k, q, v_now));
-    }
-    Ok(())
-}
-
-const HOME: [f64; N_JOINTS] = [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0];
-
-/// A smooth motion around the simulator's start posture.
-fn wave(t: f64) -> ([f64; 7], [f64; 7]) {
-    let w = 2.0;
-    let s = t - T0;
-    let q = std::array::from_fn(|j| HOME[j] + 0.2 * (w * s).sin() * (j as f64 * 0.3 + 0.5));
-    let qd = std::array::from_fn(|j| 0.2 * w * (w * s).cos() * (j as f64 * 0.3 + 0.5));
-    (q, qd)
-}
+mod common;
+use common::*;
 
 #[test]
 fn mirrors_in_monitor_mode_then_reaches_command_mode_and_holds() {
@@ -447,10 +291,10 @@ mod adversarial_plans {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(48))]
+        #![proptest_config(ProptestConfig::with_cases(cases(48)))]
 
         /// Whatever the plans, every command is inside the position bound, its per-cycle
-        /// velocity and acceleration inside the limits, and the controller never faults.
+        /// velocity, acceleration and jerk inside the limits, and the controller never faults.
         #[test]
         fn no_plan_sequence_breaks_the_limits(offers in offers()) {
             let mut l = Loop::new(BridgeConfig::default());
@@ -468,6 +312,92 @@ mod adversarial_plans {
             prop_assert!(checked.is_ok(), "{:?}", checked);
             prop_assert_eq!(l.sim.counters().faults, 0);
             prop_assert!(!l.commanded.is_empty());
+        }
+
+        /// The same with the FRI link misbehaving between the plans: lost answers (forced
+        /// fallbacks), lost measurements, link cuts, drive power off, the KRL program leaving
+        /// command mode and moving the arm in monitor mode. Every target the bridge sends is
+        /// inside the limits (over each run of consecutive cycles; a run starts at rest where
+        /// the controller holds the arm), and the controller never refuses one.
+        #[test]
+        fn no_plan_or_fri_sequence_breaks_the_limits(
+            offers in offers(),
+            events in prop::collection::vec(fri_event(), 40),
+        ) {
+            let mut l = Loop::new(BridgeConfig::default());
+            l.cycles(100);
+            let mut seq: i64 = 10;
+            for (o, e) in offers.iter().zip(&events) {
+                seq = (seq + i64::from(o.seq_step)).max(0);
+                let now = l.now();
+                let _ = l.core.offer_plan_bytes(&build(o, seq as u64, now), now);
+                e.apply(&mut l);
+                l.cycles(o.wait * 3);
+            }
+            l.cycles(600);
+            let c = l.core.config().safety;
+            let checked = check_limits(&l.commanded, 0, &c);
+            prop_assert!(checked.is_ok(), "{:?}", checked);
+            prop_assert!(l.faults.iter().all(|f| matches!(f, Fault::Timing { .. })), "{:?}", l.faults);
+            prop_assert!(!l.commanded.is_empty());
+        }
+    }
+
+    /// Something the FRI link or the controller does between two plans.
+    #[derive(Clone, Debug)]
+    enum FriEvent {
+        Nothing,
+        /// This many answers lost in a row (more than 3 force a fallback).
+        LoseAnswers(usize),
+        /// This many measurements lost on their way to the bridge.
+        LoseMeasurements(usize),
+        /// The link is silent this many cycles (the bridge counts it lost).
+        Cut(usize),
+        /// Drive power off for this many cycles.
+        PowerOff(usize),
+        /// The KRL program leaves command mode.
+        KrlStop,
+        /// The KRL program moves the arm by this much (in monitor mode only).
+        KrlMove(f64),
+    }
+
+    fn fri_event() -> impl Strategy<Value = FriEvent> {
+        prop_oneof![
+            6 => Just(FriEvent::Nothing),
+            2 => (1usize..8).prop_map(FriEvent::LoseAnswers),
+            1 => (1usize..15).prop_map(FriEvent::LoseMeasurements),
+            1 => (20usize..120).prop_map(FriEvent::Cut),
+            1 => (1usize..100).prop_map(FriEvent::PowerOff),
+            1 => Just(FriEvent::KrlStop),
+            1 => (-0.3..0.3f64).prop_map(FriEvent::KrlMove),
+        ]
+    }
+
+    impl FriEvent {
+        fn apply(&self, l: &mut Loop) {
+            match *self {
+                FriEvent::Nothing => {}
+                FriEvent::LoseAnswers(n) => (0..n).for_each(|_| l.cycle(false)),
+                FriEvent::LoseMeasurements(n) => (0..n).for_each(|_| l.cycle_with(false, false)),
+                FriEvent::Cut(n) => {
+                    (0..n).for_each(|_| l.cycle_with(false, false));
+                    l.core.link_lost();
+                }
+                FriEvent::PowerOff(n) => {
+                    l.sim.set_power(false);
+                    l.cycles(n);
+                    l.sim.set_power(true);
+                }
+                FriEvent::KrlStop => l.sim.krl_stop(),
+                FriEvent::KrlMove(d) => {
+                    let limits = l.sim.config().limits;
+                    let q = l.sim.q();
+                    let target = std::array::from_fn(|j| {
+                        (q[j] + d).clamp(-0.9 * limits.pos[j], 0.9 * limits.pos[j])
+                    });
+                    let _ = l.sim.krl_move(target);
+                }
+            }
         }
     }
 }
@@ -496,7 +426,7 @@ mod raw_demands {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
+        #![proptest_config(ProptestConfig::with_cases(cases(64)))]
 
         /// The safety layer alone, on raw demands held for random durations (jumps, NaN,
         /// infinities, out-of-limit targets): every output is finite and inside the limits.

@@ -28,7 +28,7 @@
 //! # Feasibility
 //!
 //! [`Axis1::feasible`] runs `β` from a state until rest and reports the first bound it breaks
-//! (velocity `|v| ≤ V`, position `|q| ≤ max(B, |q_0|)`). Because `β` is a feedback law of the
+//! (velocity `|v| ≤ V`, position `|q| ≤ B`). Because `β` is a feedback law of the
 //! state, the path of `β` from `s_{k+1} = advance(s_k, β(s_k))` is the tail of the path from
 //! `s_k`: **if `s_k` is feasible, so is the successor under `β`**. The filter therefore keeps
 //! every commanded state feasible by choosing, each cycle, an `x` inside the box whose successor
@@ -175,13 +175,15 @@ impl Axis1 {
         h
     }
 
-    /// Whether braking with `β` (full acceleration) from `s` keeps the velocity and position
-    /// bounds until rest (see the module docs).
-    pub fn feasible(&self, s: Motion) -> Result<(), Violation> {
+    /// Whether braking with `β` (full acceleration) from `s` keeps the velocity limit and
+    /// `|q| ≤ bound` until rest (see the module docs). The filter passes `B`, or the distance
+    /// of the position *before* the step when that lies outside `B` (a start outside the bound
+    /// may only move inwards): never the successor's own, which would let a step outwards pass.
+    pub fn feasible(&self, s: Motion, bound: f64) -> Result<(), Violation> {
         if !(s.q.is_finite() && s.v.is_finite() && s.a.is_finite()) {
             return Err(Violation::Velocity);
         }
-        let bound = self.bound.max(s.q.abs()) + POSITION_TOL;
+        let bound = bound + POSITION_TOL;
         let vmax = self.vel * (1.0 + 1e-12);
         let mut s = s;
         for _ in 0..MAX_BRAKE_CYCLES {
@@ -292,25 +294,26 @@ mod tests {
             v: 1.9,
             a: 0.0,
         };
-        assert_eq!(ax.feasible(near), Err(Violation::Position));
+        let b = ax.bound;
+        assert_eq!(ax.feasible(near, b), Err(Violation::Position));
         let fast = Motion {
             q: 0.0,
             v: 1.85,
             a: 20.0,
         };
-        assert_eq!(ax.feasible(fast), Err(Violation::Velocity));
+        assert_eq!(ax.feasible(fast, b), Err(Violation::Velocity));
         let ok = Motion {
             q: 1.0,
             v: 1.0,
             a: 0.0,
         };
-        assert!(ax.feasible(ok).is_ok());
+        assert!(ax.feasible(ok, b).is_ok());
         let mut s = ok;
         for _ in 0..200 {
             s = ax.advance(s, ax.brake(s, ax.acc));
-            assert!(ax.feasible(s).is_ok());
+            assert!(ax.feasible(s, b).is_ok());
         }
-        assert!(ax.feasible(Motion { q: f64::NAN, ..ok }).is_err());
+        assert!(ax.feasible(Motion { q: f64::NAN, ..ok }, b).is_err());
     }
 
     #[test]
