@@ -32,7 +32,9 @@
 //! monotonic clock is read only to report stage durations, and the caller's publication clock
 //! stamps the headers. Holds: no/stale joystick input or deadman released (the core decides from
 //! the sample ages and flags), and — once a tracker has been seen — stale board pose or
-//! obstacles (`limits.tracker_timeout_s`). Until a tracker reports, the configured board pose and
+//! obstacles (`limits.tracker_timeout_s`); and a bridge that reports it does not command the arm
+//! ("robot not commanding"; the plans restart from the measured joints when it does again, see
+//! [`robot`]). Until a tracker reports, the configured board pose and
 //! bounds serve. One operator holds control at a time, under a lease (see [`lease`]): the shell
 //! reports liveliness with [`Controller::operator_joined`] / [`Controller::operator_left`] and
 //! publishes [`Controller::take_notices`], the refusals that tell a sender why.
@@ -459,7 +461,10 @@ impl Controller {
                 }));
             enabled = op.deadman;
         }
-        let tracker_hold = self.tracker_hold(now);
+        if let Some(q) = self.robot.take_restart() {
+            self.restart_from(q, now);
+        }
+        let tracker_hold = self.tracker_hold(now).or(self.robot.hold());
         let env = self.environment();
         let shell_hold = tracker_hold.or(env.is_none().then_some("empty board"));
         let env = env.unwrap_or_default();
@@ -549,6 +554,30 @@ impl Controller {
         self.sent_plans.push(self.plan_seq, stamp);
         self.sent_status.push(self.status_seq, stamp);
         Cycle { plan, status }
+    }
+
+    /// Commanding (re)started with the arm at `q`: the plans start afresh from there — the IK
+    /// seeded with `q`, the board plan at rest at its board point — instead of continuing
+    /// the state the service planned while the arm did not follow.
+    fn restart_from(&mut self, q: [f64; 7], now: f64) {
+        self.planner.reset(q);
+        let model = LwrModel::default();
+        let x = model.fk(&q).map(|pose| {
+            self.planner
+                .frame()
+                .board_coordinates(&pose.translation.vector)
+                .0
+        });
+        let mut mpc_cfg = self.cfg.mpc.clone();
+        mpc_cfg.assist = self.cfg.assist;
+        let restarted = match (x, self.cfg.skill_set()) {
+            (Ok(x), Ok(skills)) => MpcController::new(skills, mpc_cfg, x, now).ok(),
+            _ => None,
+        };
+        match restarted {
+            Some(mpc) => self.mpc = mpc,
+            None => self.count_rejection("controller/restart_error", 1),
+        }
     }
 
     /// The board frame in use (configured or tracked).

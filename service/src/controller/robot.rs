@@ -9,6 +9,12 @@
 //! plan delay a new plan's start must cover ([`Controller::robot_plan_delay`]) is the slowest
 //! arrival of the last [`ARRIVAL_SPAN_S`], as the bridge reckons time with the offset estimate.
 //!
+//! The joint state also says whether the bridge commands the arm (`JointState.commanding`,
+//! absent from older bridges): while it does not, the service holds ("robot not commanding"),
+//! and when it starts (again) the service restarts its plans from the measured joints
+//! ([`Robot::take_restart`]): the bridge follows only plans made from a joint state after its
+//! re-entry.
+//!
 //! Contract: pure (receipt times are arguments); refusals are counted by the caller's reason.
 
 use proto::v1;
@@ -41,6 +47,11 @@ pub(super) struct Robot {
     /// echoed it: plans after it were received after that stamp.
     last_echo: Option<(u64, f64)>,
     pub(super) echo: Option<v1::ClockEcho>,
+    /// The newest joint state's `commanding` (None: not reported) and measured joints.
+    pub(super) commanding: Option<bool>,
+    q_measured: Option<[f64; 7]>,
+    /// Commanding started since the last cycle: restart from these measured joints.
+    restart: Option<[f64; 7]>,
 }
 
 impl Robot {
@@ -52,7 +63,30 @@ impl Robot {
             sender: None,
             last_echo: None,
             echo: None,
+            commanding: None,
+            q_measured: None,
+            restart: None,
         }
+    }
+
+    /// Why the service holds on the robot's account: the bridge reports that it does not
+    /// command the arm.
+    pub(super) fn hold(&self) -> Option<&'static str> {
+        (self.commanding == Some(false)).then_some("robot not commanding")
+    }
+
+    /// The measured joints to restart from, once per start of commanding.
+    pub(super) fn take_restart(&mut self) -> Option<[f64; 7]> {
+        self.restart.take()
+    }
+
+    fn note_commanding(&mut self, msg: &v1::JointState) {
+        let q: Option<[f64; 7]> = msg.q_measured.as_slice().try_into().ok();
+        if msg.commanding == Some(true) && self.commanding != Some(true) {
+            self.restart = q;
+        }
+        self.commanding = msg.commanding;
+        self.q_measured = q.or(self.q_measured);
     }
 }
 
@@ -84,6 +118,7 @@ impl Controller {
         }
         self.robot.seq.check_stamp(h.sender, h.stamp_s, received)?;
         self.robot.seq.accept(h.sender, h.seq, h.stamp_s, received);
+        self.robot.note_commanding(&msg);
         self.robot.echo = Some(v1::ClockEcho {
             origin_stamp_s: h.stamp_s,
             received_s: received,

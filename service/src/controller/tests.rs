@@ -48,6 +48,9 @@ struct Net {
     last_down_arrival: f64,
     /// Per plan sent: (arrival, when its first knot is due), both robot clock.
     robot_log: Vec<(f64, f64)>,
+    /// What the joint states report: commanding (None: not reported) and the measured joints.
+    commanding: Option<bool>,
+    q_measured: Vec<f64>,
 }
 
 impl Net {
@@ -71,6 +74,8 @@ impl Net {
             down_jitter: Vec::new(),
             last_down_arrival: f64::NEG_INFINITY,
             robot_log: Vec::new(),
+            commanding: None,
+            q_measured: Vec::new(),
         }
     }
 
@@ -113,6 +118,8 @@ impl Net {
                     origin_seq: h.seq,
                 }
             }),
+            commanding: self.commanding,
+            q_measured: self.q_measured.clone(),
             ..Default::default()
         };
         self.to_service
@@ -638,4 +645,63 @@ fn a_lead_longer_than_the_horizon_is_flagged() {
     let c = c.unwrap();
     assert!(c.status.lead_s > 1.1, "{}", c.status.lead_s);
     assert!(c.status.lead_exceeds_horizon && c.plan.lead_exceeds_horizon);
+}
+
+#[test]
+fn a_bridge_not_commanding_holds_the_service_and_its_return_restarts_from_the_measured_joints() {
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.01, 0.01, 0.0, 0.0);
+    net.commanding = Some(true);
+    let mut op = wave_operator();
+    let mut k = 0;
+    let mut drive = |net: &mut Net, n: usize| {
+        (0..n)
+            .map(|_| {
+                let s = op.sample(k as f64 * DT).unwrap();
+                k += 1;
+                net.cycle(Some((s.h, true)))
+            })
+            .collect::<Vec<_>>()
+    };
+    let before = drive(&mut net, 300);
+    assert_eq!(mode(before.last().unwrap().plan.mode), v1::Mode::Shared);
+    // The bridge leaves command mode; the arm stops somewhere else than the service planned:
+    // further along the last plan's path (a posture of the planner's, 0.2 s ahead).
+    net.commanding = Some(false);
+    let points = &before.last().unwrap().plan.points;
+    net.q_measured = points[points.len().min(6) - 1].q.clone();
+    let moved = net
+        .q_measured
+        .iter()
+        .zip(&points[0].q)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(moved > 0.01, "{moved}");
+    let held = drive(&mut net, 50);
+    for c in &held[5..] {
+        assert_eq!(mode(c.plan.mode), v1::Mode::Hold);
+        assert_eq!(c.status.hold_reason, "robot not commanding");
+    }
+    // Back in command mode: the next plans start at the measured joints.
+    net.commanding = Some(true);
+    let after = drive(&mut net, 10);
+    let first = &after[5].plan.points[0].q;
+    let gap = first
+        .iter()
+        .zip(&net.q_measured)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        gap < 0.02,
+        "the plan starts {gap} rad from the measured joints"
+    );
+    // Older bridges (no report) never hold the service.
+    let mut net = Net::new(&cfg, 0.01, 0.01, 0.0, 0.0);
+    let mut op = wave_operator();
+    let plans: Vec<Cycle> = (0..300)
+        .map(|k| net.cycle(Some((op.sample(k as f64 * DT).unwrap().h, true))))
+        .collect();
+    assert!(plans[250..]
+        .iter()
+        .all(|c| c.status.hold_reason != "robot not commanding"));
 }
