@@ -81,3 +81,46 @@ fn figures() {
         sc * 1e6
     );
 }
+
+/// The safety filter's step (7 joints): tracking a smooth plan, joining a far target, and
+/// braking at the position bound (where the braking test bisects): mean and worst per call.
+#[test]
+#[ignore = "timing figures, run by hand in release"]
+fn safety_filter_figures() {
+    use robot_bridge::safety::{Demand, SafetyConfig, SafetyFilter};
+    let cases: [(&str, fn(usize) -> Demand); 3] = [
+        ("tracking a sine", |k| {
+            let t = k as f64 * 0.002;
+            Demand::Track {
+                q: [0.3 * (1.5 * t).sin(); 7],
+                qd: [0.45 * (1.5 * t).cos(); 7],
+            }
+        }),
+        ("joining a target 1 rad away", |_| Demand::Track {
+            q: [1.0; 7],
+            qd: [0.0; 7],
+        }),
+        ("running into the position bound", |k| Demand::Track {
+            q: [3.0 * k as f64 * 0.002; 7],
+            qd: [3.0; 7],
+        }),
+    ];
+    for (what, demand) in cases {
+        let mut f = SafetyFilter::new(SafetyConfig::default(), [0.0; 7]).unwrap();
+        let (mut total, mut worst) = (0.0f64, 0.0f64);
+        let n = 3000;
+        for k in 0..n {
+            let d = demand(k);
+            let start = Instant::now();
+            black_box(f.step(black_box(&d)));
+            let dt = start.elapsed().as_secs_f64();
+            total += dt;
+            worst = worst.max(dt);
+        }
+        println!(
+            "safety step, {what}: mean {:.2} µs, max {:.1} µs",
+            total / n as f64 * 1e6,
+            worst * 1e6
+        );
+    }
+}

@@ -185,6 +185,10 @@ impl Axis1 {
         }
         let bound = bound + POSITION_TOL;
         let vmax = self.vel * (1.0 + 1e-12);
+        let (peak, reach) = self.envelope(s, self.acc);
+        if peak <= self.vel * (1.0 - 1e-9) && s.q.abs() + reach <= bound {
+            return Ok(()); // clearly inside: no need to follow the path
+        }
         let mut s = s;
         for _ in 0..MAX_BRAKE_CYCLES {
             if s.v.abs() > vmax {
@@ -201,6 +205,22 @@ impl Axis1 {
         Err(Violation::Velocity)
     }
 
+    /// Bounds on braking with `β` (deceleration `acc`) from `s`: the largest speed on the way
+    /// and the longest distance travelled. The speed grows at most by what the acceleration
+    /// along the motion adds while it ramps down (`a²/2J`, plus one cycle's `aT` for the
+    /// discrete ramp); the stop takes at most the ramp to `−acc`, the deceleration from that
+    /// speed, the ramp back, and three cycles of rounding; the distance is at most speed × time.
+    fn envelope(&self, s: Motion, acc: f64) -> (f64, f64) {
+        let along = if s.v * s.a > 0.0 || s.v == 0.0 {
+            s.a.abs()
+        } else {
+            0.0
+        };
+        let peak = s.v.abs() + along * along / (2.0 * self.jerk) + along * self.t;
+        let time = (s.a.abs() + acc) / self.jerk + peak / acc + acc / self.jerk + 3.0 * self.t;
+        (peak, peak * time)
+    }
+
     /// Whether braking the motion relative to a goal, `e = (q − r, v − ṙ, a − r̈)`, at
     /// deceleration `acc` would carry the joint past the goal (by more than rounding), assuming
     /// the goal keeps its acceleration. At the goal, or moving away from it, nothing overshoots.
@@ -209,6 +229,12 @@ impl Axis1 {
             return false;
         }
         let side = e.q.signum();
+        // Braking never reverses: moving away from the goal (or about to), it cannot cross it;
+        // nor when the goal is beyond the longest braking path.
+        let towards = -side * if e.v != 0.0 { e.v } else { e.a };
+        if towards <= 0.0 || e.q.abs() > self.envelope(e, acc).1 {
+            return false;
+        }
         let tol = 1e-9 * (1.0 + e.q.abs());
         let mut s = e;
         for _ in 0..MAX_BRAKE_CYCLES {
