@@ -207,8 +207,10 @@ pub struct Peaks {
 /// differences (each difference of values rounded to ±1.2e-7 rad).
 const TOL: [f64; 4] = [1e-6, 3e-7, 6e-7, 1.2e-6];
 
-/// Checks the answers from cycle `from` on: position bound, and over runs of consecutive cycles
-/// the per-cycle velocity, acceleration and jerk, with room for f32 rounding. Returns the peaks.
+/// Checks the answers from cycle `from` on: position bound (a run of consecutive cycles that
+/// starts beyond it, at the controller's position, may only move inwards), and over runs of
+/// consecutive cycles the per-cycle velocity, acceleration and jerk, with room for f32
+/// rounding. Returns the peaks.
 pub fn check_limits(
     answers: &[(usize, [f64; N_JOINTS])],
     from: usize,
@@ -219,13 +221,20 @@ pub fn check_limits(
     let mut run: Vec<[f64; N_JOINTS]> = Vec::new();
     let mut last_k: Option<usize> = None;
     for &(k, q) in answers.iter().filter(|(k, _)| *k >= from) {
-        for j in 0..N_JOINTS {
-            if q[j].abs() > c.bound(j) + TOL[0] {
-                return Err(format!("cycle {k}: joint {j} at {} beyond the bound", q[j]));
-            }
-        }
         if last_k.is_none_or(|l| l + 1 != k) {
             run.clear();
+        }
+        for j in 0..N_JOINTS {
+            // A run starts where the controller holds the arm, which may lie between the bound
+            // and the limit (the arm overshot the bound while the controller stopped it): from
+            // there the targets may only move inwards.
+            let outwards = run
+                .first()
+                .is_none_or(|p: &[f64; N_JOINTS]| q[j].abs() > p[j].abs());
+            let beyond = q[j].abs() > c.bound(j) + TOL[0];
+            if q[j].abs() > c.limits.pos[j] || (beyond && outwards && !run.is_empty()) {
+                return Err(format!("cycle {k}: joint {j} at {} beyond the bound", q[j]));
+            }
         }
         last_k = Some(k);
         run.insert(0, q);
