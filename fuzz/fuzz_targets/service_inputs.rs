@@ -36,9 +36,8 @@ fuzz_target!(|data: &[u8]| {
         now += 0.001;
         rest = next;
     }
-    assert_eq!(
-        c.rejections().values().sum::<u64>(),
-        refused,
-        "a refusal not counted"
-    );
+    // Every refused payload is counted (and some accepted ones count a refused part, e.g. an
+    // echo the service never sent: `joint_state/echo_unknown`).
+    let counted = c.rejections().values().sum::<u64>();
+    assert!(counted >= refused, "{refused} refused, {counted} counted");
 });

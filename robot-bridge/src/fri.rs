@@ -17,7 +17,8 @@
 //! Contract: no function here panics on any input. A measurement is accepted only if it is exactly
 //! [`MEASUREMENT_SIZE`] bytes, has datagram id [`MEASUREMENT_DATAGRAM_ID`], a `packetSize` equal
 //! to its length, known `state/quality/control` values, and finite floats in the fields a bridge
-//! acts on (time stamps, sample times, joint positions); every other outcome is a distinct
+//! acts on (time stamps, sample times, joint positions, the measured Cartesian pose it mirrors);
+//! every other outcome is a distinct
 //! [`FriError`] kind so that the bridge can count rejections. [`build_reply`] builds the remote's
 //! answer to a measurement (mirroring in monitor mode).
 

@@ -88,7 +88,8 @@ fn figures() {
 #[ignore = "timing figures, run by hand in release"]
 fn safety_filter_figures() {
     use robot_bridge::safety::{Demand, SafetyConfig, SafetyFilter};
-    let cases: [(&str, fn(usize) -> Demand); 3] = [
+    type Case = (&'static str, fn(usize) -> Demand);
+    let cases: [Case; 3] = [
         ("tracking a sine", |k| {
             let t = k as f64 * 0.002;
             Demand::Track {

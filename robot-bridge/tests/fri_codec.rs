@@ -351,6 +351,8 @@ fn malformed_measurements_are_distinct_errors() {
         (216 + 24, "msrJntPos"),
         (292, "cmdJntPos"),
         (320 + 8, "cmdJntPosFriOffset"),
+        // Mirrored into the answer's cartPos (found by fuzzing, fuzz/README.md).
+        (244 + 12, "msrCartPos"),
     ] {
         for bad in [nan, inf] {
             let b = patched(good.clone(), at, &bad);

@@ -122,6 +122,9 @@ pub fn decode_measurement(bytes: &[u8]) -> Result<Measurement, FriError> {
     check_finite("cmdJntPos", &data.cmd_jnt_pos)?;
     check_finite("cmdJntPosFriOffset", &data.cmd_jnt_pos_fri_offset)?;
     check_finite("cmdJntPos + cmdJntPosFriOffset", &data.mirrored_jnt_pos())?;
+    // Mirrored into every answer's cartPos, which a controller refuses when not finite (found
+    // by fuzzing: a NaN here made the bridge send answers the controller drops).
+    check_finite("msrCartPos", &data.msr_cart_pos)?;
     Ok(Measurement {
         header,
         krl,
