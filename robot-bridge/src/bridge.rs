@@ -266,7 +266,15 @@ impl BridgeCore {
 
         let mirror = m.data.mirrored_jnt_pos().map(f64::from);
         let measured = m.data.msr_jnt_pos.map(f64::from);
-        let target = if commands_allowed(m) && cycles > 0 {
+        let limits = self.config.safety.limits;
+        let outside = (0..N_JOINTS).any(|j| mirror[j].abs() > limits.pos[j]);
+        let target = if commands_allowed(m) && outside && self.filter.is_none() {
+            // The controller holds the arm beyond a position limit (a corrupt datagram, or a
+            // controller misconfigured): never start commanding from there; mirror.
+            self.status.counters.starts_outside_limits += 1;
+            self.status.activity = Activity::Mirroring;
+            None
+        } else if commands_allowed(m) && cycles > 0 {
             self.command(mirror, measured, t, period, cycles)
         } else if commands_allowed(m) {
             // A duplicate or reordered measurement: repeat the last target, advance nothing.
@@ -296,6 +304,8 @@ impl BridgeCore {
                 IdleReason::ShuttingDown
             } else if self.withdrawn.is_some() {
                 IdleReason::ControllerFallback
+            } else if commands_allowed(m) && outside {
+                IdleReason::SafetyStop
             } else {
                 IdleReason::MonitorMode
             };

@@ -200,6 +200,7 @@ pub fn bridge_status(
             braking_clamps: c.braking_limited_cycles,
             non_finite_refused: c.non_finite_demands,
             jerk_clamps: c.jerk_limited_cycles,
+            starts_outside_limits: c.starts_outside_limits,
         }),
         latency: Some(latency),
         controller: Some(v1::FriStatistics {

@@ -450,3 +450,22 @@ mod raw_demands {
         }
     }
 }
+
+#[test]
+fn commanding_never_starts_from_beyond_a_position_limit() {
+    // A command-mode measurement whose controller position lies beyond A1's limit (found by
+    // fuzzing: the filter would have started there).
+    let mut l = Loop::new(BridgeConfig::default());
+    assert!(l.until_command(500));
+    let mut sim = l.sim.clone();
+    let mut m = sim.cycle(10.0, &[]).unwrap().measurement;
+    assert_eq!(m.intf.state, State::Command);
+    m.data.cmd_jnt_pos[0] = 3.2;
+    m.data.cmd_jnt_pos_fri_offset[0] = 0.0;
+    let mut core = BridgeCore::new(BridgeConfig::default()).unwrap();
+    let reply = core.on_measurement(&m, 1.0);
+    assert!(!reply.commanding);
+    assert_eq!(reply.command.cmd.jnt_pos[0], 3.2, "mirrors");
+    assert_eq!(core.status().reason, IdleReason::SafetyStop);
+    assert_eq!(core.status().counters.starts_outside_limits, 1);
+}

@@ -128,7 +128,9 @@ pub enum IdleReason {
     PlanEnded,
     /// No measurement within the link timeout.
     LinkLost,
-    /// The safety filter refused the plan's sample (not finite) and brakes.
+    /// The safety filter refused the plan's sample (not finite) and brakes; or the controller
+    /// reports a position beyond a position limit, from which the bridge does not start
+    /// commanding (it mirrors).
     SafetyStop,
     /// The controller is in monitor mode (no handshake yet).
     MonitorMode,
@@ -182,6 +184,9 @@ pub struct BridgeCounters {
     pub acceleration_limited_cycles: u64,
     pub braking_limited_cycles: u64,
     pub jerk_limited_cycles: u64,
+    /// Measurements in command mode whose controller position lay beyond a position limit, so
+    /// that commanding did not start.
+    pub starts_outside_limits: u64,
     /// Times the controller left command mode while the bridge still asked for it (a forced
     /// fallback: bad timing or a limit).
     pub fallbacks: u64,
