@@ -17,202 +17,60 @@
 //! measurement to the controller reaching the answered target: it takes the answer in the next
 //! cycle and interpolates over the one after), and `g` a small gain: the cycle clock is the
 //! controller's cycle count, phase-locked to the receive times, so that one late packet does not
-//! jerk the samples taken from the plan. When commanding starts (command mode reached, power
-//! back, link restored) the filter restarts at rest at the controller's own position
-//! `cmdJntPos + cmdJntPosFriOffset`, so the switch is smooth.
+//! jerk the samples taken from the plan.
+//!
+//! # Re-entry
+//!
+//! Whenever commanding starts — the first entry into command mode, and every re-entry after a
+//! controller fallback, a link loss, the KRL program leaving command mode, drive power off —
+//! the bridge *resynchronises*: the filter restarts at rest at the controller's own position
+//! `cmdJntPos + cmdJntPosFriOffset` (where the controller holds the arm, which is the measured
+//! position once settled; re-arming waits for that), so the first target is that position plus
+//! at most one jerk-limited step; and every plan made before is dropped
+//! ([`crate::plan::PlanPlayer::resync`]), so the arm never chases a position planned while it
+//! was stopping or being moved elsewhere. It holds ([`IdleReason::Resynchronised`]) until a
+//! plan made from a later `JointState` arrives, and joins it within the velocity,
+//! acceleration and jerk limits. The status reports the resync count and time, and the
+//! measured and first commanded joints then.
 //!
 //! The KRL request for command mode is sent in every answer while the bridge wants it; a
 //! shutdown first stops the robot ([`crate::safety::Demand::Stop`]), then withdraws the
 //! request, and is complete once the controller reports monitor mode. When the controller
 //! forces monitor mode (bad timing, a limit), the bridge withdraws the request, which
-//! acknowledges the fault, and asks again after `rearm_delay_s`; the robot then restarts from
-//! rest where the controller stopped it.
+//! acknowledges the fault, and asks again as [`Rearm`] says: once the link quality has been
+//! good for a while and the arm has settled — following the link, not a fixed delay.
 //!
 //! The status says what the bridge does ([`Activity`]) and, when it does not track, why
 //! ([`IdleReason`]: no plan, a plan pending, the plan ended, link lost, a safety stop on a
-//! non-finite sample, monitor mode, a controller fallback, power off, shutdown), how much of the
-//! plan is left ([`PlanProgress`]), and counts every safety intervention by kind.
+//! non-finite sample, monitor mode, a controller fallback, power off, shutdown, resynchronised),
+//! how much of the plan is left ([`PlanProgress`]), and counts every safety intervention by kind
+//! (position, velocity, acceleration, braking, jerk).
 //!
 //! Contract: pure and deterministic; no input makes it panic or command outside the limits.
+
+mod types;
 
 use control_core::lwr::N_JOINTS;
 use control_core::CoreResult;
 
+pub use types::*;
+
 use crate::fri::{
-    build_reply, commands_allowed, decode_measurement, encode_command, CmdFlags, Command, FriError,
-    FriErrorKind, InterfaceStatistics, KrlRequest, Measurement, Quality, RemoteState, ReplyIntent,
-    State, COMMAND_SIZE,
+    build_reply, commands_allowed, decode_measurement, encode_command, Command, FriError,
+    Measurement, RemoteState, ReplyIntent, State, COMMAND_SIZE,
 };
-use crate::plan::{PlanConfig, PlanCounters, PlanEcho, PlanPlayer, PlanRejection};
+use crate::plan::{PlanPlayer, PlanRejection};
 use crate::safety::{Demand, Joints, SafetyConfig, SafetyFilter};
 
 /// Most controller cycles caught up after lost measurements (more is a link problem).
 const MAX_CATCH_UP: u16 = 10;
 
-/// Configuration of the bridge core.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BridgeConfig {
-    /// How command mode is asked for in the KRL data.
-    pub krl: KrlRequest,
-    /// `cmdFlags` sent (latched in command mode by the reply rule).
-    pub cmd_flags: CmdFlags,
-    /// The safety layer; its `cycle_time` is replaced by the controller's sample time.
-    pub safety: SafetyConfig,
-    /// Plan acceptance.
-    pub plan: PlanConfig,
-    /// Cycles from a measurement to the controller reaching the answered target.
-    pub lead_cycles: f64,
-    /// Silence after which the FRI link counts as lost (s).
-    pub link_timeout_s: f64,
-    /// Gain of the cycle clock's phase lock, in `(0, 1]`.
-    pub clock_gain: f64,
-    /// The cycle clock resets to the receive time beyond this disagreement (s).
-    pub clock_resync_s: f64,
-    /// Joint stiffness (Nm/rad) and damping sent (used in joint impedance mode).
-    pub jnt_stiffness: [f32; N_JOINTS],
-    pub jnt_damping: [f32; N_JOINTS],
-    /// After the controller forces monitor mode, withdraw the request (acknowledging the fault)
-    /// for this long (s), then ask again; `None` never asks again.
-    pub rearm_delay_s: Option<f64>,
-}
-
-impl Default for BridgeConfig {
-    fn default() -> Self {
-        Self {
-            krl: KrlRequest::default(),
-            cmd_flags: CmdFlags::JOINT_POSITION,
-            safety: SafetyConfig::default(),
-            plan: PlanConfig::default(),
-            lead_cycles: 2.0,
-            link_timeout_s: 0.1,
-            clock_gain: 0.02,
-            clock_resync_s: 0.02,
-            jnt_stiffness: [1000.0; N_JOINTS],
-            jnt_damping: [0.7; N_JOINTS],
-            rearm_delay_s: Some(1.0),
-        }
-    }
-}
-
-impl BridgeConfig {
-    /// Checks the ranges of every field.
-    pub fn validate(&self) -> CoreResult<()> {
-        use control_core::error::{all_finite, in_range};
-        self.safety.validate()?;
-        in_range("lead_cycles", self.lead_cycles, 0.0, 10.0)?;
-        in_range("link_timeout_s", self.link_timeout_s, 1e-3, 10.0)?;
-        in_range("clock_gain", self.clock_gain, 1e-6, 1.0)?;
-        in_range("clock_resync_s", self.clock_resync_s, 1e-4, 1.0)?;
-        in_range("max_lead_s", self.plan.max_lead_s, 0.0, 3600.0)?;
-        in_range("restart_gap_s", self.plan.restart_gap_s, 0.0, 3600.0)?;
-        if let Some(d) = self.rearm_delay_s {
-            in_range("rearm_delay_s", d, 0.0, 3600.0)?;
-        }
-        let f = |x: &[f32; N_JOINTS]| x.map(f64::from);
-        all_finite("jnt_stiffness", &f(&self.jnt_stiffness))?;
-        all_finite("jnt_damping", &f(&self.jnt_damping))?;
-        self.plan.limits.validate()
-    }
-}
-
-/// What the bridge is doing with the robot.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum Activity {
-    /// Not commanding (monitor mode, power off, no link): answers mirror.
-    #[default]
-    Mirroring,
-    /// Following a plan.
-    Tracking,
-    /// No plan to follow: decelerating.
-    Stopping,
-    /// No plan to follow: at rest.
-    Holding,
-}
-
-/// Why the bridge is not tracking a plan (see [`BridgeStatus::reason`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum IdleReason {
-    /// It is tracking.
-    #[default]
-    None,
-    /// No plan accepted yet (or the plans were dropped).
-    NoPlan,
-    /// An accepted plan waits for its first knot, and none runs.
-    PlanPending,
-    /// The running plan's last knot is past.
-    PlanEnded,
-    /// No measurement within the link timeout.
-    LinkLost,
-    /// The safety filter refused the plan's sample (not finite) and brakes.
-    SafetyStop,
-    /// The controller is in monitor mode (no handshake yet).
-    MonitorMode,
-    /// The controller forced monitor mode; the request is withdrawn until the re-arm.
-    ControllerFallback,
-    /// Drive power is off.
-    PowerOff,
-    /// A graceful shutdown is under way.
-    ShuttingDown,
-}
-
-/// The plan being played, as of the last cycle.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PlanProgress {
-    /// `seq` of the newest accepted plan (0 before any).
-    pub seq: u64,
-    /// Robot time left of the plan being played (s, 0 without one).
-    pub remaining_s: f64,
-    /// A newer accepted plan waits for its first knot.
-    pub pending: bool,
-}
-
-/// Counts of what the core received and did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct BridgeCounters {
-    pub measurements: u64,
-    pub answers: u64,
-    /// Datagrams dropped by the codec, by [`FriErrorKind`] (see [`BridgeCounters::dropped`]).
-    pub dropped_by_kind: [u64; 5],
-    /// Measurements with the counter of the previous one.
-    pub duplicates: u64,
-    /// Measurements older than the previous one.
-    pub reordered: u64,
-    /// Measurements missing between consecutive counters.
-    pub lost_measurements: u64,
-    /// Times the link was lost (silence, or more lost measurements than can be caught up).
-    pub link_losses: u64,
-    /// Controller cycles commanded from the safety filter.
-    pub commanded_cycles: u64,
-    /// Plan samples that were not finite (treated as stop).
-    pub non_finite_demands: u64,
-    /// Plan samples outside the position bound (clamped).
-    pub clamped_targets: u64,
-    /// Cycles where a velocity, acceleration or braking bound was active, and by which bound
-    /// (a cycle may count for several).
-    pub limited_cycles: u64,
-    pub velocity_limited_cycles: u64,
-    pub acceleration_limited_cycles: u64,
-    pub braking_limited_cycles: u64,
-    /// Times the controller left command mode while the bridge still asked for it (a forced
-    /// fallback: bad timing or a limit).
-    pub fallbacks: u64,
-}
-
-impl BridgeCounters {
-    /// Datagrams dropped for the given reason.
-    pub fn dropped(&self, kind: FriErrorKind) -> u64 {
-        self.dropped_by_kind[kind_index(kind)]
-    }
-    /// Datagrams dropped for any reason.
-    pub fn total_dropped(&self) -> u64 {
-        self.dropped_by_kind.iter().sum()
-    }
-}
-
 /// Why a `Stop` demand: the player has nothing to follow.
-fn idle_reason(shutting_down: bool, player: &PlanPlayer) -> IdleReason {
+fn idle_reason(shutting_down: bool, awaiting: bool, player: &PlanPlayer) -> IdleReason {
     if shutting_down {
         IdleReason::ShuttingDown
+    } else if awaiting && player.current().is_none() {
+        IdleReason::Resynchronised
     } else if player.current().is_some() {
         IdleReason::PlanEnded
     } else if player.pending().is_some() {
@@ -222,57 +80,13 @@ fn idle_reason(shutting_down: bool, player: &PlanPlayer) -> IdleReason {
     }
 }
 
-/// Every codec error kind, in the order of [`BridgeCounters::dropped_by_kind`].
-pub const DROP_KINDS: [FriErrorKind; 5] = [
-    FriErrorKind::WrongSize,
-    FriErrorKind::WrongDatagramId,
-    FriErrorKind::WrongPacketSize,
-    FriErrorKind::UnknownEnum,
-    FriErrorKind::NonFinite,
-];
-
-fn kind_index(kind: FriErrorKind) -> usize {
-    match kind {
-        FriErrorKind::WrongSize => 0,
-        FriErrorKind::WrongDatagramId => 1,
-        FriErrorKind::WrongPacketSize => 2,
-        FriErrorKind::UnknownEnum => 3,
-        FriErrorKind::NonFinite => 4,
-    }
-}
-
-/// The bridge's state after the last measurement (what the node publishes).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct BridgeStatus {
-    /// A measurement arrived within the link timeout.
-    pub link_up: bool,
-    pub fri_state: State,
-    pub quality: Quality,
-    pub power_on: bool,
-    /// The KRL program acknowledges command mode.
-    pub krl_ack: bool,
-    /// The bridge asks for command mode.
-    pub requesting: bool,
-    /// The last answer carried the safety filter's target (not a mirror).
-    pub commanding: bool,
-    pub activity: Activity,
-    /// Why it is not tracking ([`IdleReason::None`] while it tracks).
-    pub reason: IdleReason,
-    pub plan: PlanProgress,
-    /// Robot time of the last cycle (cycle clock, s).
-    pub robot_time_s: f64,
-    /// Controller cycle time (s).
-    pub cycle_time_s: f64,
-    /// The controller's timestamp of the last measurement (its clock, s).
-    pub controller_time_s: f64,
-    pub q_measured: Joints,
-    /// What the last answer sent (the mirror when not commanding).
-    pub q_commanded: Joints,
-    /// The controller's view of our timing.
-    pub controller_stats: InterfaceStatistics,
-    pub plan_echo: Option<PlanEcho>,
-    pub counters: BridgeCounters,
-    pub plan_counters: PlanCounters,
+/// A withdrawn command-mode request (see [`Rearm`]).
+#[derive(Clone, Copy, Debug)]
+struct Withdrawn {
+    /// Robot time of the fallback.
+    since: f64,
+    /// Since when the link quality has been good enough.
+    steady_since: Option<f64>,
 }
 
 /// The answer to a measurement.
@@ -297,8 +111,10 @@ pub struct BridgeCore {
     last_rx: Option<f64>,
     last_reply: Option<Command>,
     shutting_down: bool,
-    /// After a fallback: the request is withdrawn until this robot time.
-    withdrawn_until: Option<f64>,
+    /// After a fallback: the request is withdrawn (see [`Rearm`]).
+    withdrawn: Option<Withdrawn>,
+    /// Plans were dropped at the last start of commanding and none has run since.
+    awaiting_plan: bool,
     status: BridgeStatus,
 }
 
@@ -329,7 +145,8 @@ impl BridgeCore {
             last_rx: None,
             last_reply: None,
             shutting_down: false,
-            withdrawn_until: None,
+            withdrawn: None,
+            awaiting_plan: false,
             status: BridgeStatus {
                 requesting: true,
                 cycle_time_s: config.safety.cycle_time,
@@ -459,8 +276,17 @@ impl BridgeCore {
         let t = self.advance_clock(cycles, period, now_r);
 
         let mirror = m.data.mirrored_jnt_pos().map(f64::from);
-        let target = if commands_allowed(m) && cycles > 0 {
-            self.command(mirror, t, period, cycles)
+        let measured = m.data.msr_jnt_pos.map(f64::from);
+        let limits = self.config.safety.limits;
+        let outside = (0..N_JOINTS).any(|j| mirror[j].abs() > limits.pos[j]);
+        let target = if commands_allowed(m) && outside && self.filter.is_none() {
+            // The controller holds the arm beyond a position limit (a corrupt datagram, or a
+            // controller misconfigured): never start commanding from there; mirror.
+            self.status.counters.starts_outside_limits += 1;
+            self.status.activity = Activity::Mirroring;
+            None
+        } else if commands_allowed(m) && cycles > 0 {
+            self.command(mirror, measured, t, period, cycles)
         } else if commands_allowed(m) {
             // A duplicate or reordered measurement: repeat the last target, advance nothing.
             self.filter.as_ref().map(|f| f.q())
@@ -471,29 +297,32 @@ impl BridgeCore {
         };
         let power_on = m.robot.is_power_on();
 
-        // A forced fallback (command mode lost while asked for): withdraw, which acknowledges the
-        // fault, and ask again after the re-arm delay.
-        let was_command = self.status.link_up && self.status.fri_state == State::Command;
+        // A forced fallback (command mode lost while asked for, also seen only when the link
+        // comes back): withdraw, which acknowledges the fault, and ask again as [`Rearm`] says.
+        let was_command = self.status.fri_state == State::Command;
         if was_command && m.intf.state != State::Command && self.status.requesting {
             self.status.counters.fallbacks += 1;
-            self.withdrawn_until = Some(self.config.rearm_delay_s.map_or(f64::INFINITY, |d| t + d));
+            self.withdrawn = Some(Withdrawn {
+                since: t,
+                steady_since: None,
+            });
         }
-        if self.withdrawn_until.is_some_and(|until| t >= until) {
-            self.withdrawn_until = None;
-        }
+        self.update_withdrawal(m, mirror, t);
         if target.is_none() {
             self.status.reason = if !power_on {
                 IdleReason::PowerOff
             } else if self.shutting_down {
                 IdleReason::ShuttingDown
-            } else if self.withdrawn_until.is_some() {
+            } else if self.withdrawn.is_some() {
                 IdleReason::ControllerFallback
+            } else if commands_allowed(m) && outside {
+                IdleReason::SafetyStop
             } else {
                 IdleReason::MonitorMode
             };
         }
         // While shutting down, keep command mode only as long as the robot is still braking.
-        self.status.requesting = self.withdrawn_until.is_none()
+        self.status.requesting = self.withdrawn.is_none()
             && (!self.shutting_down
                 || matches!(
                     self.status.activity,
@@ -536,7 +365,14 @@ impl BridgeCore {
     }
 
     /// Steps the safety filter `cycles` times on the plan; returns the target.
-    fn command(&mut self, mirror: Joints, t: f64, period: f64, cycles: u16) -> Option<Joints> {
+    fn command(
+        &mut self,
+        mirror: Joints,
+        measured: Joints,
+        t: f64,
+        period: f64,
+        cycles: u16,
+    ) -> Option<Joints> {
         let fresh = self
             .filter
             .as_ref()
@@ -548,13 +384,16 @@ impl BridgeCore {
             };
             // Both were validated (the period is in range, the mirror decoded as finite).
             self.filter = SafetyFilter::new(safety, mirror).ok();
+            self.resync(t, measured);
         }
         let filter = self.filter.as_mut()?;
         let lead = self.config.lead_cycles * period;
         let mut last = None;
+        let first_cycle = fresh;
         for i in 0..cycles {
             let t_cmd = t - f64::from(cycles - 1 - i) * period + lead;
             let demand = self.player.demand(t_cmd);
+            self.awaiting_plan &= self.player.current().is_none();
             let step = filter.step(&demand);
             let c = &mut self.status.counters;
             c.commanded_cycles += 1;
@@ -564,6 +403,7 @@ impl BridgeCore {
             c.velocity_limited_cycles += u64::from(step.velocity_limited);
             c.acceleration_limited_cycles += u64::from(step.acceleration_limited);
             c.braking_limited_cycles += u64::from(step.braking_limited);
+            c.jerk_limited_cycles += u64::from(step.jerk_limited);
             let (activity, reason) = match demand {
                 _ if step.rejected_non_finite => (Activity::Stopping, IdleReason::SafetyStop),
                 Demand::Track { .. } => (Activity::Tracking, IdleReason::None),
@@ -573,14 +413,52 @@ impl BridgeCore {
                     } else {
                         Activity::Stopping
                     },
-                    idle_reason(self.shutting_down, &self.player),
+                    idle_reason(self.shutting_down, self.awaiting_plan, &self.player),
                 ),
             };
             self.status.activity = activity;
             self.status.reason = reason;
             last = Some(step.q);
         }
+        if first_cycle {
+            self.status.resync_commanded = last.unwrap_or(mirror);
+        }
         last
+    }
+
+    /// Commanding starts at robot time `t` with the arm measured at `measured`: the plans made
+    /// before are dropped (they were made for an arm that may since have stopped or been
+    /// moved); the filter starts at rest at the controller's position.
+    fn resync(&mut self, t: f64, measured: Joints) {
+        self.awaiting_plan = self.player.resync(t);
+        let s = &mut self.status;
+        s.counters.resyncs += 1;
+        s.resynced_at_s = t;
+        s.resync_measured = measured;
+        s.plan_counters = self.player.counters();
+    }
+
+    /// Ends a withdrawal when [`Rearm`] allows: long enough withdrawn, the link steady, the
+    /// arm settled on the controller's position.
+    fn update_withdrawal(&mut self, m: &Measurement, mirror: Joints, t: f64) {
+        let Some(w) = self.withdrawn.as_mut() else {
+            return;
+        };
+        let Some(r) = self.config.rearm else {
+            return;
+        };
+        if m.intf.quality >= r.quality {
+            w.steady_since.get_or_insert(t);
+        } else {
+            w.steady_since = None;
+        }
+        let measured = m.data.msr_jnt_pos;
+        let settled =
+            (0..N_JOINTS).all(|j| (f64::from(measured[j]) - mirror[j]).abs() <= r.settle_rad);
+        let steady = w.steady_since.is_some_and(|s| t - s >= r.steady_s);
+        if t - w.since >= r.withdraw_s && steady && settled {
+            self.withdrawn = None;
+        }
     }
 
     /// The plan being played at robot time `t`.

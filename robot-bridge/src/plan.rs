@@ -30,6 +30,10 @@
 //! plans (`joint_plan/out_of_order`): the same plan again, an older one, and one from before
 //! the sender's restart.
 //!
+//! After commanding (re)starts ([`PlanPlayer::resync`]) only plans made from a later arm state
+//! are followed: a plan's basis is the stamp of the `JointState` it echoes (the service echoes
+//! the newest it has), else its receipt.
+//!
 //! The echo for the service's clock estimation ([`PlanEcho`]) is taken from every plan whose
 //! header decodes, accepted or not, as long as it is the newest of its sender: a plan refused as
 //! stale because the offset estimate is still wrong must still help that estimate converge.
@@ -71,11 +75,14 @@ pub enum PlanRejection {
     OutOfOrder,
     /// No signature, or one that does not verify against the trusted keys.
     Signature,
+    /// Made before commanding last (re)started: for an arm that may since have stopped or been
+    /// moved (see [`PlanPlayer::resync`]).
+    BeforeResync,
 }
 
 impl PlanRejection {
     /// Every reason, in a fixed order.
-    pub const ALL: [PlanRejection; 11] = [
+    pub const ALL: [PlanRejection; 12] = [
         Self::Decode,
         Self::Header,
         Self::Length,
@@ -87,6 +94,7 @@ impl PlanRejection {
         Self::TooFarAhead,
         Self::OutOfOrder,
         Self::Signature,
+        Self::BeforeResync,
     ];
 
     /// The reason as in `Rejection.reason` (`joint_plan/<reason>`).
@@ -103,6 +111,7 @@ impl PlanRejection {
             Self::TooFarAhead => "joint_plan/too_far_ahead",
             Self::OutOfOrder => "joint_plan/out_of_order",
             Self::Signature => "joint_plan/signature",
+            Self::BeforeResync => "joint_plan/before_resync",
         }
     }
 }
@@ -150,6 +159,9 @@ pub struct ValidPlan {
     pub robot_clock_offset_s: f64,
     /// The knots, in the service's clock.
     pub trajectory: JointTrajectory,
+    /// Robot time of the arm state the plan was made from: the stamp of the `JointState` it
+    /// echoes, else (no echo) its receipt; never later than its receipt.
+    pub basis_s: f64,
 }
 
 impl ValidPlan {
@@ -206,6 +218,8 @@ pub struct PlanPlayer {
     counters: PlanCounters,
     /// With one, only verified bytes are offered (see the module docs).
     verifier: Option<PlanVerifier>,
+    /// Plans made before this robot time are not followed (see [`PlanPlayer::resync`]).
+    floor_s: f64,
 }
 
 impl PlanPlayer {
@@ -219,6 +233,7 @@ impl PlanPlayer {
             echo: None,
             counters: PlanCounters::default(),
             verifier: None,
+            floor_s: f64::NEG_INFINITY,
         }
     }
 
@@ -233,6 +248,24 @@ impl PlanPlayer {
     /// Whether plans must be signed.
     pub fn verifies(&self) -> bool {
         self.verifier.is_some()
+    }
+
+    /// Commanding (re)started at robot time `t`: plans made before `t` (their
+    /// [`ValidPlan::basis_s`]) are dropped now and refused from now on
+    /// ([`PlanRejection::BeforeResync`]), so the robot never chases a position planned for an
+    /// arm that has since stopped elsewhere. Returns whether a plan was dropped.
+    pub fn resync(&mut self, t: f64) -> bool {
+        if !t.is_finite() {
+            return false;
+        }
+        self.floor_s = t;
+        let count = |p: &Self| usize::from(p.current.is_some()) + p.pending.len();
+        let before = count(self);
+        if self.current.as_ref().is_some_and(|p| p.basis_s < t) {
+            self.current = None;
+        }
+        self.pending.retain(|p| p.basis_s >= t);
+        count(self) < before
     }
 
     pub fn counters(&self) -> PlanCounters {
@@ -295,6 +328,9 @@ impl PlanPlayer {
             .validate(plan, received_s)
             .and_then(|v| self.check_order(&v, header.stamp_s).map(|_| v));
         let valid = match valid {
+            Ok(v) if v.basis_s < self.floor_s => {
+                return Err(self.refuse(PlanRejection::BeforeResync))
+            }
             Ok(v) => v,
             Err(why) => return Err(self.refuse(why)),
         };
@@ -423,11 +459,18 @@ impl PlanPlayer {
             trajectory.q.push(q);
             trajectory.qd.push(qd);
         }
+        let basis_s = plan
+            .joint_state_echo
+            .as_ref()
+            .map(|e| e.origin_stamp_s)
+            .filter(|s| s.is_finite())
+            .map_or(now_r, |s| s.min(now_r));
         let valid = ValidPlan {
             seq: header.seq,
             sender: header.sender.clone(),
             robot_clock_offset_s: offset,
             trajectory,
+            basis_s,
         };
         // Robot-time checks, on the sums (an absurd offset makes them fail, not overflow).
         if valid.end_robot_s() < now_r || valid.end_robot_s().is_nan() {
