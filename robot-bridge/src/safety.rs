@@ -22,13 +22,16 @@
 //! # Default jerk limits
 //!
 //! `shared/docs/fri-lwr.md` gives no jerk limits for the LWR, so the default is derived from its
-//! acceleration limits: `J = A / τ_J` with [`DEFAULT_JERK_RAMP_S`] `τ_J = 50 ms`, i.e. full
-//! acceleration is built up over no less than 25 cycles at 2 ms — about three time constants
-//! (`2/ω` ≈ 33 ms) of a 60 rad/s joint servo, so the arm follows the change of acceleration
-//! instead of lagging it, and a stop from full speed takes `V/A + τ_J` (50 ms longer than
-//! without a jerk limit). With the controller's acceleration row: 419 rad/s³ (A1, A2),
-//! 559 (E1, A3), 873 (A4), 1536 (A5, A6) — against the 44 000–75 000 rad/s³ of one-cycle
-//! acceleration jumps of a layer without one.
+//! acceleration limits: `J = A / τ_J` with [`DEFAULT_JERK_RAMP_S`] `τ_J = 10 ms`, i.e. full
+//! acceleration is built up over no less than 5 cycles at 2 ms. With the controller's
+//! acceleration row: 2094 rad/s³ (A1, A2), 2793 (E1, A3), 4363 (A4), 7679 (A5, A6) — against
+//! the 44 000–75 000 rad/s³ of one-cycle acceleration jumps of a layer without one. For scale,
+//! libfranka's `rate_limiting.h` allows 7500 rad/s³ on joints of 15 rad/s² (`τ_J` = 2 ms); `τ_J` here is
+//! five times gentler. It is not gentler still because the service's plans do not model jerk:
+//! a plan that needs more than the limit is followed late, and late on a fast wave means off the
+//! plan. With `τ_J = 50 ms` the demo's wave left the board by up to 3.8 cm (37 violating
+//! cycles in 11 s), with 20 ms by 2 cycles, with 10 ms by none (`service/tests/demo.rs`, the
+//! 40 s demo). A stop from full speed takes `V/A + τ_J`.
 //!
 //! # What is wanted
 //!
@@ -71,7 +74,7 @@ pub type Joints = [f64; N_JOINTS];
 
 /// Time over which the default jerk limit builds up the full acceleration (s); see the module
 /// docs for why.
-pub const DEFAULT_JERK_RAMP_S: f64 = 0.05;
+pub const DEFAULT_JERK_RAMP_S: f64 = 0.01;
 /// A plan sample whose implied velocity differs from the history's by more than this fraction
 /// of the velocity limit restarts the plan history (a new plan that jumps).
 pub const JUMP_FRACTION: f64 = 0.1;

@@ -166,6 +166,10 @@ pub struct Controller {
     window: Vec<Sample>,
 }
 
+/// How far from the standoff plane and the board a tool may be for the arm to count as at work
+/// on the board when commanding restarts (m; see [`Controller::restart_from`]).
+pub const ON_BOARD_TOLERANCE_M: f64 = 0.02;
+
 impl Controller {
     /// A controller at rest at the configured start point at time `now`.
     pub fn new(cfg: &ServiceConfig, now: f64) -> Result<Self, ConfigError> {
@@ -556,25 +560,45 @@ impl Controller {
         Cycle { plan, status }
     }
 
-    /// Commanding (re)started with the arm at `q`: the plans start afresh from there — the IK
-    /// seeded with `q`, the board plan at rest at its board point — instead of continuing
-    /// the state the service planned while the arm did not follow.
+    /// Commanding (re)started with the arm at `q`: the plans start afresh from there instead of
+    /// continuing the state the service planned while the arm did not follow.
+    ///
+    /// An arm at work on the board (its tool within [`ON_BOARD_TOLERANCE_M`] of the standoff
+    /// plane and of the board) is planned from as it is: the IK seeded with `q`, the board plan
+    /// at rest at the tool's board point. An arm elsewhere (a bridge started at its home
+    /// posture) is not: its posture may be on another IK branch, one that runs into a joint
+    /// limit within centimetres. It is planned from the preferred posture at the board point
+    /// nearest the tool, which the bridge joins from afar.
     fn restart_from(&mut self, q: [f64; 7], now: f64) {
-        self.planner.reset(q);
-        let model = LwrModel::default();
-        let x = model.fk(&q).map(|pose| {
-            self.planner
-                .frame()
-                .board_coordinates(&pose.translation.vector)
-                .0
+        let board = self
+            .environment()
+            .and_then(|env| env.board)
+            .unwrap_or_else(|| self.cfg.board.bounds());
+        let Ok(pose) = LwrModel::default().fk(&q) else {
+            self.count_rejection("controller/restart_error", 1);
+            return;
+        };
+        let (p, height) = self
+            .planner
+            .frame()
+            .board_coordinates(&pose.translation.vector);
+        let x = [0, 1].map(|i| p[i].clamp(board.min[i], board.max[i]));
+        let off_board = (x[0] - p[0]).hypot(x[1] - p[1]);
+        let on_board = (height - self.cfg.board.standoff).abs() <= ON_BOARD_TOLERANCE_M
+            && off_board <= ON_BOARD_TOLERANCE_M;
+        self.planner.reset(if on_board {
+            q
+        } else {
+            self.cfg.ik.preferred_posture
         });
         let mut mpc_cfg = self.cfg.mpc.clone();
         mpc_cfg.assist = self.cfg.assist;
-        let restarted = match (x, self.cfg.skill_set()) {
-            (Ok(x), Ok(skills)) => MpcController::new(skills, mpc_cfg, x, now).ok(),
-            _ => None,
-        };
-        match restarted {
+        match self
+            .cfg
+            .skill_set()
+            .ok()
+            .and_then(|skills| MpcController::new(skills, mpc_cfg, x, now).ok())
+        {
             Some(mpc) => self.mpc = mpc,
             None => self.count_rejection("controller/restart_error", 1),
         }

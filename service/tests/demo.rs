@@ -47,7 +47,13 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
         num("plans_received_by_bridge") > 0.9 * num("plans_published"),
         "{m}"
     );
-    assert_eq!(num("plans_rejected_by_bridge"), 0.0, "{m}");
+    // The only refusals: plans made before the bridge (re)started commanding, for an arm that
+    // was not yet following them (a few at the start, while the service hears of it).
+    let by_reason = m["bridge"]["plans_rejected_by_reason"].as_object().unwrap();
+    for (reason, n) in by_reason {
+        assert_eq!(reason, "joint_plan/before_resync", "{m}");
+        assert!(n.as_u64().unwrap() <= 5, "{m}");
+    }
     assert_eq!(num("rejected_inputs_total"), 0.0, "{m}");
     assert!(
         m["mode_shares"]["shared"].as_f64().unwrap_or(0.0) > 0.5,

@@ -48,8 +48,8 @@ fn the_default_jerk_is_the_acceleration_over_the_ramp_time() {
     for j in 0..N_JOINTS {
         assert!((c.jerk[j] * DEFAULT_JERK_RAMP_S - c.limits.acc[j]).abs() < 1e-9);
     }
-    assert!((c.jerk[0] - 418.879).abs() < 1e-3, "{}", c.jerk[0]);
-    assert!((c.jerk[6] - 1535.89).abs() < 1e-2, "{}", c.jerk[6]);
+    assert!((c.jerk[0] - 2094.395).abs() < 1e-3, "{}", c.jerk[0]);
+    assert!((c.jerk[6] - 7679.45).abs() < 1e-2, "{}", c.jerk[6]);
 }
 
 #[test]

@@ -705,3 +705,23 @@ fn a_bridge_not_commanding_holds_the_service_and_its_return_restarts_from_the_me
         .iter()
         .all(|c| c.status.hold_reason != "robot not commanding"));
 }
+
+#[test]
+fn a_bridge_that_starts_commanding_away_from_the_board_is_planned_for_from_the_preferred_posture() {
+    // `robot-bridge --sim` starts its arm at a home posture away from the board: planning from
+    // that posture's IK branch ran into "ik failed" within centimetres.
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.01, 0.01, 0.0, 0.0);
+    net.commanding = Some(true);
+    net.q_measured = robot_bridge::sim::SimConfig::default().initial_q.to_vec();
+    let mut op = wave_operator();
+    let cycles: Vec<Cycle> = (0..300)
+        .map(|k| net.cycle(Some((op.sample(k as f64 * DT).unwrap().h, true))))
+        .collect();
+    let failed = cycles
+        .iter()
+        .filter(|c| c.status.hold_reason == "ik failed")
+        .count();
+    assert_eq!(failed, 0);
+    assert_eq!(mode(cycles.last().unwrap().plan.mode), v1::Mode::Shared);
+}

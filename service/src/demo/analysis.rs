@@ -47,6 +47,7 @@ use proto::v1;
 use proto::Message;
 use robot_bridge::fri::State;
 use robot_bridge::node::NodeReport;
+use robot_bridge::plan::PlanRejection;
 use robot_bridge::sim::Transition;
 use serde::Serialize;
 
@@ -202,6 +203,8 @@ pub struct BridgeFigures {
     /// Plans the bridge accepted, refused (its validation) and dropped (inbox full).
     pub plans_accepted: u64,
     pub plans_rejected: u64,
+    /// The refused plans by reason (`joint_plan/…`; only reasons that occurred).
+    pub plans_rejected_by_reason: BTreeMap<String, u64>,
     pub plans_dropped: u64,
     /// FRI answers the bridge sent.
     pub answers: u64,
@@ -235,6 +238,11 @@ impl BridgeFigures {
         let mut f = Self {
             plans_accepted: s.plan_counters.accepted,
             plans_rejected: s.plan_counters.total_rejected(),
+            plans_rejected_by_reason: PlanRejection::ALL
+                .iter()
+                .map(|&why| (why.reason().to_owned(), s.plan_counters.rejected(why)))
+                .filter(|(_, n)| *n > 0)
+                .collect(),
             plans_dropped: r.plans_dropped_full,
             answers: s.counters.answers,
             answer_latency_mean_us: 1e6 * r.link.latency.mean_s,
