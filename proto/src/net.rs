@@ -22,7 +22,8 @@
 //! - without a file, the defaults fill what was not said; a node in `client` mode never takes
 //!   the default listeners;
 //! - multicast scouting is off unless the file or a setting turns it on; `connect/retry` is
-//!   [`RECONNECT_RETRY`] unless the file sets it.
+//!   [`RECONNECT_RETRY`] and the real-time queue is [`CONTROL_QUEUE`] unless the file sets
+//!   them.
 //!
 //! Contract: [`NetConfig::resolve`] returns the `zenoh::Config` and a [`ResolvedNet`] summary
 //! of what the node will do (mode, listeners, connections, TLS, access control, and where each
@@ -373,6 +374,14 @@ impl NetConfig {
         if file.and_then(|f| f.raw.pointer("/connect/retry")).is_none() {
             set(&mut config, "connect/retry", RECONNECT_RETRY.into())?;
         }
+        for (key, value) in CONTROL_QUEUE {
+            if file
+                .and_then(|f| f.raw.pointer(&format!("/{key}")))
+                .is_none()
+            {
+                set(&mut config, key, (*value).into())?;
+            }
+        }
 
         let secure = |e: &String| e.starts_with("tls/") || e.starts_with("quic/");
         let tls = file.and_then(|f| f.raw.pointer("/transport/link/tls"));
@@ -501,6 +510,20 @@ impl ResolvedNet {
         )
     }
 }
+
+/// The transmission queue of the real-time priority (the control streams), each key unless the
+/// zenoh file sets it. Zenoh's defaults (2 batches, a droppable message waits 1 ms for one)
+/// dropped 1.6 plans/s at a router forwarding the bursts a lossy link delivers after each
+/// retransmission stall (10% loss, `tests/python/test_soak.py`); a plan is the robot's next
+/// second of motion, so the queue holds the 16 batches zenoh allows and a plan waits up to
+/// 10 ms for one, still dropped rather than blocking the sender.
+pub const CONTROL_QUEUE: &[(&str, &str)] = &[
+    ("transport/link/tx/queue/size/real_time", "16"),
+    (
+        "transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+        "10000",
+    ),
+];
 
 /// How a node retries its `connect` endpoints after a link fails (zenoh `connect/retry`, set
 /// unless a zenoh file is given): first after 250 ms, backing off to at most 1 s. Zenoh's own

@@ -26,7 +26,7 @@
 //! graceful shutdown of command mode, bounded in time).
 
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -329,6 +329,34 @@ pub struct SimReport {
     pub stalled_at: Vec<f64>,
 }
 
+/// Faults injected into a running simulated controller from outside its thread (the
+/// `robot-bridge --sim` command asks for one on `SIGUSR1`).
+///
+/// A *blackout* makes the controller ignore every answer for a while, as if the link between
+/// the remote and the controller lost them: its timing quality falls and, past a few cycles, it
+/// forces monitor mode and stops the robot (a real fallback, handled as any other).
+#[derive(Clone, Debug, Default)]
+pub struct SimFaults {
+    /// Requested blackout (µs); 0: none pending.
+    blackout_us: Arc<AtomicU64>,
+}
+
+impl SimFaults {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// From the controller's next cycle, ignore the remote's answers for `d`.
+    pub fn blackout(&self, d: Duration) {
+        let us = u64::try_from(d.as_micros()).unwrap_or(u64::MAX).max(1);
+        self.blackout_us.store(us, Ordering::Relaxed);
+    }
+    /// A pending blackout (s), taken once.
+    fn take_blackout_s(&self) -> Option<f64> {
+        let us = self.blackout_us.swap(0, Ordering::Relaxed);
+        (us > 0).then_some(us as f64 * 1e-6)
+    }
+}
+
 /// The simulated controller running on its own thread over UDP.
 pub struct SimLink {
     stop: Arc<AtomicBool>,
@@ -341,12 +369,13 @@ impl SimLink {
     /// Starts a controller with `config` on a loopback socket of its own, sending its
     /// measurements to `remote` every `config.cycle_time` by its own clock. With `log`, every
     /// cycle is kept for [`SimLink::stop`]; with `realtime` its thread asks for real-time
-    /// scheduling (as a real controller has) and a CPU.
+    /// scheduling (as a real controller has) and a CPU; `faults` injects faults into it.
     pub fn spawn(
         config: SimConfig,
         remote: SocketAddr,
         log: bool,
         realtime: Realtime,
+        faults: SimFaults,
     ) -> std::io::Result<Self> {
         let sim = SimController::new(config)
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
@@ -359,7 +388,7 @@ impl SimLink {
             .name("fri-sim".into())
             .spawn(move || {
                 apply_realtime("fri-sim", realtime);
-                sim_loop(sim, socket, remote, log, &flag, &out)
+                sim_loop(sim, socket, remote, log, &flag, &out, &faults)
             })?;
         Ok(Self {
             stop,
@@ -421,6 +450,7 @@ fn sim_loop(
     log: bool,
     stop: &AtomicBool,
     shared: &Mutex<SimSnapshot>,
+    faults: &SimFaults,
 ) -> SimReport {
     // The controller's clock is the wall clock from `epoch` (the clock of the kernel's arrival
     // stamps): one clock for send times, arrivals and cycle slots.
@@ -439,6 +469,7 @@ fn sim_loop(
     let mut last_now = -1.0;
     // Slot k is at phase + k·T (the phase moves only after a stall of this thread).
     let mut phase = 0.0;
+    let mut blackout_until = f64::NEG_INFINITY;
     while !stop.load(Ordering::Relaxed) && nonblocking.is_ok() {
         let mut now = clock();
         if now <= last_now {
@@ -454,7 +485,13 @@ fn sim_loop(
             snap.overruns += 1;
             k = ((now - phase) / period) as u32; // skip the missed slots
         }
-        let n = drain_answers(&socket, epoch, &mut bufs, &mut got);
+        let mut n = drain_answers(&socket, epoch, &mut bufs, &mut got);
+        if let Some(d) = faults.take_blackout_s() {
+            blackout_until = now + d;
+        }
+        if now < blackout_until {
+            n = 0; // drained and lost
+        }
         if got[..n].iter().any(|&(_, arrival)| arrival < last_now) && stalled_at.len() < EVENTS_KEPT
         {
             stalled_at.push(last_now + epoch);

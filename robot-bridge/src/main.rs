@@ -14,6 +14,7 @@ use proto::net::{NetArgs, ResolvedNet, ATTACHED_DEFAULTS};
 use proto::signing::{choose_key, load_key, KeyChoice, PlanKey};
 use robot_bridge::bridge::BridgeConfig;
 use robot_bridge::fri::{CmdFlags, KrlRequest};
+use robot_bridge::link::SimFaults;
 use robot_bridge::node::{FriTarget, NodeOptions, DEFAULT_STATE_EVERY, DEFAULT_STATUS_PERIOD_MS};
 use robot_bridge::safety::SafetyConfig;
 use robot_bridge::sim::SimConfig;
@@ -78,6 +79,10 @@ struct Cli {
     /// and CAP_IPC_LOCK, e.g. root). Recommended at a 2 ms cycle.
     #[arg(long, value_name = "1-99")]
     rt_priority: Option<i32>,
+    /// With `--sim`: on SIGUSR1 the simulated controller ignores the bridge's answers for this
+    /// long (ms), which forces it to fall back to monitor mode (fault drills, the soak).
+    #[arg(long, default_value_t = 300.0, value_parser = blackout_ms)]
+    sim_blackout_ms: f64,
     /// Stop gracefully after this many seconds (demos, tests); default: run until signalled.
     #[arg(long)]
     duration_s: Option<f64>,
@@ -104,6 +109,30 @@ fn parse_krl(s: &str) -> Result<KrlRequest, String> {
         ["bool", b] => KrlRequest::bool(b.parse().map_err(|_| bad())?).ok_or_else(bad),
         _ => Err(bad()),
     }
+}
+
+fn blackout_ms(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (1.0..=60_000.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}`: expected a time in [1, 60000] ms")),
+    }
+}
+
+/// With the simulated controller, a blackout of its answers on every SIGUSR1 (never returns).
+async fn forced_fallbacks(faults: SimFaults, blackout: Duration) {
+    #[cfg(unix)]
+    if let Ok(mut s) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1())
+    {
+        while s.recv().await.is_some() {
+            tracing::warn!(
+                "SIGUSR1: the simulated controller ignores answers for {} ms (a forced fallback)",
+                blackout.as_millis()
+            );
+            faults.blackout(blackout);
+        }
+    }
+    let _ = (faults, blackout);
+    std::future::pending::<()>().await
 }
 
 /// The node's options, with the trusted plan keys already loaded ([`plan_keys`]).
@@ -290,10 +319,15 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let result = runtime.block_on(robot_bridge::node::run(
-        options,
-        shutdown_signal(cli.duration_s),
-    ));
+    let faults = options.sim_faults.clone();
+    let blackout = Duration::from_secs_f64(cli.sim_blackout_ms * 1e-3);
+    let sim = cli.sim;
+    let result = runtime.block_on(async move {
+        if sim {
+            tokio::spawn(forced_fallbacks(faults, blackout));
+        }
+        robot_bridge::node::run(options, shutdown_signal(cli.duration_s)).await
+    });
     match result {
         Ok(report) => {
             let s = &report.link.status;

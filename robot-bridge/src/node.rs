@@ -35,7 +35,7 @@ use proto::Message;
 
 use crate::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use crate::link::{
-    last_allowed_cpu, lock_memory, FriLink, LinkReport, Realtime, SimLink, SimReport,
+    last_allowed_cpu, lock_memory, FriLink, LinkReport, Realtime, SimFaults, SimLink, SimReport,
 };
 use crate::plan::PlanRejection;
 use crate::sim::SimConfig;
@@ -70,6 +70,8 @@ pub struct NodeOptions {
     /// Real-time (`SCHED_FIFO`) priority of the FRI thread (the simulated controller gets one
     /// more, and both share one CPU); with it the process's memory is locked.
     pub rt_priority: Option<i32>,
+    /// Faults to inject into the simulated controller (with [`FriTarget::Sim`]).
+    pub sim_faults: SimFaults,
 }
 
 /// Default of [`NodeOptions::state_every`].
@@ -97,6 +99,7 @@ impl NodeOptions {
             state_every: DEFAULT_STATE_EVERY,
             status_period: Duration::from_millis(DEFAULT_STATUS_PERIOD_MS),
             rt_priority: None,
+            sim_faults: SimFaults::new(),
         }
     }
 }
@@ -283,7 +286,11 @@ pub async fn run(
     .map_err(NodeError::Io)?;
     let sim = match sim_config {
         Some(c) => {
-            Some(SimLink::spawn(c, link.local_addr(), false, sim_rt).map_err(NodeError::Io)?)
+            let faults = options.sim_faults.clone();
+            Some(
+                SimLink::spawn(c, link.local_addr(), false, sim_rt, faults)
+                    .map_err(NodeError::Io)?,
+            )
         }
         None => None,
     };

@@ -186,6 +186,10 @@ impl ValidPlan {
 pub struct PlanCounters {
     pub accepted: u64,
     pub rejected: [u64; PlanRejection::ALL.len()],
+    /// Plans never received: the gaps in each sender's `seq` between the plans that were
+    /// (lost on the way, or dropped by the transport under congestion). A sender whose `seq`
+    /// goes back (restarted) starts afresh.
+    pub missing: u64,
 }
 
 impl PlanCounters {
@@ -381,6 +385,9 @@ impl PlanPlayer {
     }
 
     fn note_echo(&mut self, sender: &str, seq: u64, stamp_s: f64, received_s: f64) {
+        if let Some(&last) = self.echoed.get(sender) {
+            self.counters.missing += seq.saturating_sub(last.saturating_add(1));
+        }
         let newer = self.echoed.get(sender).is_none_or(|&last| seq > last)
             || self.accepted.get(sender).is_some_and(|&(_, stamp)| {
                 stamp_s > stamp + self.config.restart_gap_s // restarted sender
@@ -650,5 +657,21 @@ mod tests {
         p.offer(&plan(1, &[5.0, 6.0], |_| 0.0, 0.0), 5.0).unwrap();
         assert_eq!(p.current().unwrap().seq, 1);
         assert_eq!(p.echo().unwrap().origin_seq, 1);
+    }
+
+    #[test]
+    fn gaps_in_a_senders_seq_count_as_missing_plans() {
+        let mut p = PlanPlayer::new(PlanConfig::default());
+        p.offer(&plan(3, &[0.0, 1.0], |_| 0.0, 0.0), 0.0).unwrap();
+        p.offer(&plan(4, &[0.1, 1.0], |_| 0.0, 0.0), 0.1).unwrap();
+        // 5 and 6 never arrive; a refused plan still counts as received.
+        p.offer(&plan(7, &[-5.0, -1.0], |_| 0.0, 0.0), 0.2)
+            .unwrap_err();
+        assert_eq!(p.counters().missing, 2);
+        // A replay, and a restarted sender (seq back to 1), are no gap.
+        p.offer(&plan(4, &[0.1, 1.0], |_| 0.0, 0.0), 0.3)
+            .unwrap_err();
+        p.offer(&plan(1, &[5.0, 6.0], |_| 0.0, 0.0), 5.0).unwrap();
+        assert_eq!(p.counters().missing, 2);
     }
 }

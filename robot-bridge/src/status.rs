@@ -191,6 +191,7 @@ pub fn bridge_status(
             ),
             dropped_inbox_full: node.plans_dropped_full,
             rejections_not_published: node.rejections_not_published,
+            missing: s.plan_counters.missing,
         }),
         safety: Some(v1::SafetyCounters {
             commanded_cycles: c.commanded_cycles,

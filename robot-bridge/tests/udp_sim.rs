@@ -18,7 +18,7 @@ use robot_bridge::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use robot_bridge::fri::State;
 use robot_bridge::link::{
     last_allowed_cpu, lock_memory, set_realtime_priority, FriLink, LinkReport, PlanBytes, Realtime,
-    SimLink, SimReport, SimSample,
+    SimFaults, SimLink, SimReport, SimSample,
 };
 use robot_bridge::plan::PlanRejection;
 use robot_bridge::safety::SafetyConfig;
@@ -80,7 +80,7 @@ impl Rig {
             priority: Some(RT_PRIORITY + 10),
             cpu,
         };
-        let sim = SimLink::spawn(sim, link.local_addr(), log, sim_rt).unwrap();
+        let sim = SimLink::spawn(sim, link.local_addr(), log, sim_rt, SimFaults::new()).unwrap();
         Self {
             link,
             sim,

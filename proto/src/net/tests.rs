@@ -219,3 +219,23 @@ fn open_sessions_are_warned_about() {
     assert!(w.iter().any(|w| w.contains("client certificates")), "{w:?}");
     assert!(w.iter().any(|w| w.contains("access control")), "{w:?}");
 }
+
+#[test]
+fn the_control_queue_is_set_unless_the_file_sets_it() {
+    let queue = |c: &zenoh::Config| {
+        c.get_json("transport/link/tx/queue/size/real_time")
+            .unwrap()
+    };
+    let wait = |c: &zenoh::Config| {
+        c.get_json("transport/link/tx/queue/congestion_control/drop/wait_before_drop")
+            .unwrap()
+    };
+    let (c, _) = NetConfig::default().resolve(&ATTACHED_DEFAULTS).unwrap();
+    assert_eq!((queue(&c), wait(&c)), ("16".into(), "10000".into()));
+    let path = write(
+        "queue.json5",
+        r#"{ mode: "client", transport: { link: { tx: { queue: { size: { real_time: 4 } } } } } }"#,
+    );
+    let (c, _) = with_file(&path).resolve(&ATTACHED_DEFAULTS).unwrap();
+    assert_eq!((queue(&c), wait(&c)), ("4".into(), "10000".into()));
+}
