@@ -513,8 +513,8 @@ impl ResolvedNet {
 
 /// The transmission queue of the real-time priority (the control streams), each key unless the
 /// zenoh file sets it. Zenoh's defaults (2 batches, a droppable message waits 1 ms for one)
-/// dropped 1.6 plans/s at a router forwarding the bursts a lossy link delivers after each
-/// retransmission stall (10% loss, `tests/python/test_soak.py`); a plan is the robot's next
+/// dropped 165 plans in 76 s (outside the forced faults) of the bursts a lossy link delivers
+/// after each retransmission stall (10% loss, `tests/python/test_soak.py`, 100 s); a plan is the robot's next
 /// second of motion, so the queue holds the 16 batches zenoh allows and a plan waits up to
 /// 10 ms for one, still dropped rather than blocking the sender.
 pub const CONTROL_QUEUE: &[(&str, &str)] = &[

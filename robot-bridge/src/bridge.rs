@@ -50,6 +50,8 @@
 
 mod types;
 
+use std::net::SocketAddr;
+
 use control_core::lwr::N_JOINTS;
 use control_core::CoreResult;
 
@@ -115,6 +117,8 @@ pub struct BridgeCore {
     withdrawn: Option<Withdrawn>,
     /// Plans were dropped at the last start of commanding and none has run since.
     awaiting_plan: bool,
+    /// The controller's address: the source of the measurements while the link is up.
+    source: Option<SocketAddr>,
     status: BridgeStatus,
 }
 
@@ -143,6 +147,7 @@ impl BridgeCore {
             clock: None,
             last_seq: None,
             last_rx: None,
+            source: None,
             last_reply: None,
             shutting_down: false,
             withdrawn: None,
@@ -220,6 +225,36 @@ impl BridgeCore {
 
     /// Handles a received datagram: a measurement is answered, anything else is dropped and
     /// counted.
+    /// As [`BridgeCore::on_datagram`] for a datagram from `from`: while the link is up, only
+    /// the address the measurements come from is the controller, and a datagram from any
+    /// other is dropped unanswered (`fri/foreign_source`) — a process on the cell that reaches
+    /// the bridge's port cannot pose as the controller. With [`BridgeConfig::controller`] set,
+    /// only that host ever is; otherwise the first source of a valid measurement after the link
+    /// was lost (or at start) becomes it.
+    pub fn on_datagram_from(
+        &mut self,
+        bytes: &[u8],
+        from: SocketAddr,
+        now_r: f64,
+    ) -> Result<Reply, SourceRefusal> {
+        let link_up = self.status.link_up
+            && self
+                .last_rx
+                .is_some_and(|t| now_r - t <= self.config.link_timeout_s);
+        let foreign = match (self.config.controller, self.source) {
+            (Some(host), _) if from.ip() != host => true,
+            (_, Some(known)) => link_up && from != known,
+            _ => false,
+        };
+        if foreign {
+            self.status.counters.foreign_datagrams += 1;
+            return Err(SourceRefusal::Foreign);
+        }
+        let reply = self.on_datagram(bytes, now_r).map_err(SourceRefusal::Fri)?;
+        self.source = Some(from);
+        Ok(reply)
+    }
+
     pub fn on_datagram(&mut self, bytes: &[u8], now_r: f64) -> Result<Reply, FriError> {
         match decode_measurement(bytes) {
             Ok(m) => Ok(self.on_measurement(&m, now_r)),

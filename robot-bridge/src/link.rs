@@ -236,7 +236,7 @@ fn fri_loop(
                 let rx = Instant::now();
                 let rx_s = now_s();
                 let arrived = stamp::last_arrival(&socket);
-                if let Ok(reply) = core.on_datagram(&buf[..len], rx_s) {
+                if let Ok(reply) = core.on_datagram_from(&buf[..len], from, rx_s) {
                     // A failed send is a missed answer, which the controller counts.
                     let _ = socket.send_to(&reply.datagram, from);
                     let took = rx.elapsed().as_secs_f64();

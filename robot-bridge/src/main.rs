@@ -31,6 +31,10 @@ struct Cli {
     /// e.g. 0.0.0.0:49938.
     #[arg(long, value_name = "ADDR:PORT")]
     fri: Option<SocketAddr>,
+    /// The controller's (KRC's) IP address: FRI datagrams from any other host are dropped
+    /// (`fri/foreign_source`). Default: the source of the measurements while the link is up.
+    #[arg(long, value_name = "IP", requires = "fri")]
+    fri_controller: Option<std::net::IpAddr>,
     /// Drive the built-in simulated LWR controller over loopback UDP instead of a robot.
     #[arg(long)]
     sim: bool,
@@ -172,6 +176,7 @@ fn options(cli: &Cli, plan_keys: Vec<PlanKey>) -> Result<NodeOptions, String> {
         },
         lead_cycles: cli.lead_cycles,
         link_timeout_s: cli.link_timeout_ms / 1000.0,
+        controller: cli.fri_controller,
         ..defaults
     };
     core.validate()

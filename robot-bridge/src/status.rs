@@ -36,6 +36,9 @@ pub struct NodeCounters {
     pub board_poses_rejected: u64,
 }
 
+/// The reason of a datagram dropped for its source (`FriCounters.dropped`).
+pub const FOREIGN_SOURCE: &str = "fri/foreign_source";
+
 /// The reason string of a codec error kind (as in `FriCounters.dropped`).
 pub fn drop_reason(kind: FriErrorKind) -> &'static str {
     match kind {
@@ -175,7 +178,12 @@ pub fn bridge_status(
         fri: Some(v1::FriCounters {
             measurements: c.measurements,
             answers: c.answers,
-            dropped: nonzero(DROP_KINDS.iter().map(|&k| (drop_reason(k), c.dropped(k)))),
+            dropped: nonzero(
+                DROP_KINDS
+                    .iter()
+                    .map(|&k| (drop_reason(k), c.dropped(k)))
+                    .chain([(FOREIGN_SOURCE, c.foreign_datagrams)]),
+            ),
             duplicates: c.duplicates,
             reordered: c.reordered,
             lost_measurements: c.lost_measurements,

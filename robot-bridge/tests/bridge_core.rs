@@ -7,7 +7,7 @@
 
 use control_core::lwr::N_JOINTS;
 use proto::Message;
-use robot_bridge::bridge::{Activity, BridgeConfig, BridgeCore, IdleReason};
+use robot_bridge::bridge::{Activity, BridgeConfig, BridgeCore, IdleReason, SourceRefusal};
 use robot_bridge::fri::{FriErrorKind, State};
 use robot_bridge::safety::SafetyConfig;
 use robot_bridge::sim::{Fault, SimConfig, SimController};
@@ -153,6 +153,62 @@ fn malformed_datagrams_are_dropped_and_counted() {
     // A duplicate is answered but advances nothing.
     assert!(core.on_datagram(&good, 0.001).is_ok());
     assert_eq!(core.status().counters.duplicates, 1);
+}
+
+#[test]
+fn only_the_controller_is_answered() {
+    let controller: std::net::SocketAddr = "192.168.0.10:49938".parse().unwrap();
+    let impostor: std::net::SocketAddr = "192.168.0.66:49938".parse().unwrap();
+    let mut core = BridgeCore::new(BridgeConfig::default()).unwrap();
+    let mut sim = SimController::new(SimConfig::default()).unwrap();
+    let mut at = |k: u32| {
+        (
+            sim.cycle(f64::from(k) * 0.002, &[]).unwrap().datagram,
+            f64::from(k) * 0.002,
+        )
+    };
+    let (d, t) = at(0);
+    core.on_datagram_from(&d, controller, t).unwrap();
+    // While the link is up, another address (another host, or another port of the same host)
+    // is not answered and moves nothing.
+    let (d, t) = at(1);
+    let before = core.status().counters;
+    assert_eq!(
+        core.on_datagram_from(&d, impostor, t).err(),
+        Some(SourceRefusal::Foreign)
+    );
+    let other_port = std::net::SocketAddr::new(controller.ip(), 5000);
+    assert_eq!(
+        core.on_datagram_from(&d, other_port, t).err(),
+        Some(SourceRefusal::Foreign)
+    );
+    let after = core.status().counters;
+    assert_eq!(
+        (after.measurements, after.answers),
+        (before.measurements, before.answers)
+    );
+    assert_eq!((after.foreign_datagrams, after.total_dropped()), (2, 2));
+    core.on_datagram_from(&d, controller, t).unwrap();
+    // After the link timeout the next valid source is the controller (a restarted KRC).
+    let (d, _) = at(2);
+    core.on_datagram_from(&d, impostor, 10.0).unwrap();
+    // A configured controller host is the only one, ever.
+    let config = BridgeConfig {
+        controller: Some(controller.ip()),
+        ..BridgeConfig::default()
+    };
+    let mut core = BridgeCore::new(config).unwrap();
+    let (d, t) = at(3);
+    assert_eq!(
+        core.on_datagram_from(&d, impostor, t).err(),
+        Some(SourceRefusal::Foreign)
+    );
+    core.on_datagram_from(&d, controller, t).unwrap();
+    let (d, _) = at(4);
+    assert_eq!(
+        core.on_datagram_from(&d, impostor, 10.0).err(),
+        Some(SourceRefusal::Foreign)
+    );
 }
 
 #[test]
@@ -338,7 +394,29 @@ mod adversarial_plans {
             let c = l.core.config().safety;
             let checked = check_limits(&l.commanded, 0, &c);
             prop_assert!(checked.is_ok(), "{:?}", checked);
-            prop_assert!(l.faults.iter().all(|f| matches!(f, Fault::Timing { .. })), "{:?}", l.faults);
+            // The controller faults only for timing (the lost answers), or refuses to be
+            // commanded where its arm already stands beyond a limit: braking hard at the bound,
+            // the controller's servo (saturated at the same acceleration) runs ahead of the
+            // commands, and stopped by the controller from there (a fallback) the arm can end
+            // past the limit; the bridge then mirrors without commanding
+            // (`starts_outside_limits`). Found by the 10 000-case run with the 10 ms jerk ramp.
+            let limits = l.sim.config().limits;
+            for f in &l.faults {
+                match *f {
+                    Fault::Timing { .. } => {}
+                    Fault::PositionLimit { joint, target } => {
+                        let mirrored = l.records.iter().any(|r| {
+                            !r.commanding
+                                && r.in_command
+                                && r.measured[joint].abs() > limits.pos[joint]
+                                && (r.sent[joint] - target).abs() < 1e-6
+                        });
+                        prop_assert!(mirrored, "{:?}", l.faults);
+                        prop_assert!(l.core.status().counters.starts_outside_limits > 0);
+                    }
+                    _ => prop_assert!(false, "{:?}", l.faults),
+                }
+            }
             prop_assert!(!l.commanded.is_empty());
         }
     }

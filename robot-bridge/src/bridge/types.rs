@@ -3,7 +3,11 @@
 use control_core::lwr::N_JOINTS;
 use control_core::CoreResult;
 
-use crate::fri::{CmdFlags, FriErrorKind, InterfaceStatistics, KrlRequest, Quality, State};
+use std::net::IpAddr;
+
+use crate::fri::{
+    CmdFlags, FriError, FriErrorKind, InterfaceStatistics, KrlRequest, Quality, State,
+};
 use crate::plan::{PlanConfig, PlanCounters, PlanEcho};
 use crate::safety::{Joints, SafetyConfig};
 
@@ -32,6 +36,18 @@ pub struct BridgeConfig {
     /// After the controller forces monitor mode, when to ask for command mode again (see
     /// [`Rearm`]); `None` never asks again.
     pub rearm: Option<Rearm>,
+    /// The controller's host: datagrams from anywhere else are dropped. `None`: the source of
+    /// the measurements while the link is up (see [`BridgeCore::on_datagram_from`]).
+    pub controller: Option<IpAddr>,
+}
+
+/// Why a datagram was not taken as the controller's.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SourceRefusal {
+    /// From another address than the controller's.
+    Foreign,
+    /// From the controller, but malformed.
+    Fri(FriError),
 }
 
 /// When the bridge asks for command mode again after a forced fallback: the request stays
@@ -73,6 +89,7 @@ impl Default for BridgeConfig {
             jnt_stiffness: [1000.0; N_JOINTS],
             jnt_damping: [0.7; N_JOINTS],
             rearm: Some(Rearm::default()),
+            controller: None,
         }
     }
 }
@@ -163,6 +180,9 @@ pub struct BridgeCounters {
     pub answers: u64,
     /// Datagrams dropped by the codec, by [`FriErrorKind`] (see [`BridgeCounters::dropped`]).
     pub dropped_by_kind: [u64; 5],
+    /// Datagrams dropped unanswered because they came from another address than the
+    /// controller's (`fri/foreign_source`).
+    pub foreign_datagrams: u64,
     /// Measurements with the counter of the previous one.
     pub duplicates: u64,
     /// Measurements older than the previous one.
@@ -202,7 +222,7 @@ impl BridgeCounters {
     }
     /// Datagrams dropped for any reason.
     pub fn total_dropped(&self) -> u64 {
-        self.dropped_by_kind.iter().sum()
+        self.dropped_by_kind.iter().sum::<u64>() + self.foreign_datagrams
     }
 }
 
