@@ -374,7 +374,14 @@ fn out_of_limit_and_nan_targets_never_reach_the_controller() {
         "joint 2 reference peaked at {reached:.6} rad, bound {bound:.6}, limit {:.6}",
         c.limits.pos[1]
     );
-    assert!((reached - bound).abs() < 1e-5, "it went to the bound");
+    // It stops at the bound, or short of it by less than the smallest move the jerk limit
+    // allows in a few cycles (j dt³ ≈ 2094 rad/s³ · (2 ms)³ per cycle, ~1e-4 rad over the
+    // approach's last cycles): measured from 8.3e-5 rad short to 1e-6 over (f32 datagram
+    // rounding included) with the 10 ms jerk ramp, depending on the cycles' timing.
+    assert!(
+        reached <= bound + 1e-5 && bound - reached < 2e-4,
+        "it went to the bound"
+    );
     assert!(reference_acceleration_ratio(&sim.log, &c) <= 1.0 + 1e-6);
     assert_eq!(sim.snapshot.counters.faults, 0, "{:?}", sim.snapshot);
     assert!(status.counters.clamped_targets > 0);
