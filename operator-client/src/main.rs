@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
 use control_core::ik::BoardFrame;
-use control_core::scenario::Scenario;
+use simulation::scenario::Scenario;
 #[cfg(feature = "joystick")]
 use operator_client::joystick::{self, parse_axis, parse_button};
 use operator_client::mapping::KeyboardStick;
@@ -71,7 +71,7 @@ enum Command {
     Joystick(JoystickArgs),
     /// The keyboard as a stick (live view only).
     Keyboard(KeyboardArgs),
-    /// A simulated operator (control_core::operator_model).
+    /// A simulated operator (simulation::operator_model).
     Script(ScriptArgs),
     /// Replay recorded samples (.csv or the service's .mcap) with their original timing.
     Replay(ReplayArgs),
@@ -129,7 +129,7 @@ struct ScriptArgs {
     #[arg(long, default_value = "wave,cycloid", value_delimiter = ',')]
     skills: Vec<String>,
     /// Time between skill switches (s).
-    #[arg(long, default_value_t = control_core::operator_model::DEFAULT_SWITCH_S)]
+    #[arg(long, default_value_t = simulation::operator_model::DEFAULT_SWITCH_S)]
     switch_s: f64,
     /// Operator profile: clean, expert, novice, poor.
     #[arg(long, default_value = "novice")]
@@ -397,8 +397,9 @@ async fn run(cli: Cli) -> Result<(), ClientError> {
         }
         #[cfg(not(feature = "joystick"))]
         Command::Joystick(_) => Err(fail(
-            "this operator-client was built without joystick support (the `joystick` feature, \
-             gilrs + libudev): rebuild it with default features",
+            "this operator-client was built without joystick support. Joysticks need the system \
+             package libudev-dev (and pkg-config): `sudo apt-get install libudev-dev pkg-config`, \
+             then `cargo build --release -p operator-client --features joystick`",
         )),
         Command::Keyboard(a) => {
             if common.headless {

@@ -1,4 +1,4 @@
-//! Simulated operators as a command source: `control_core::operator_model` on a real-time grid.
+//! Simulated operators as a command source: `simulation::operator_model` on a real-time grid.
 //!
 //! The script is a list of skills `S_0, S_1, …` meant in turn, segment `k` from `k · T_switch`
 //! (each with the standard `θ` of `OperatorScript::standard_theta`, the later ones continuing the
@@ -10,7 +10,7 @@
 //! contract: same script, same times, bit-identical samples). The deadman is held throughout
 //! (the simulated operator's pauses release the stick, not the enable button).
 
-use control_core::operator_model::{
+use simulation::operator_model::{
     NoviceProfile, OperatorSample, OperatorScript, Segment, SimOperator, STANDARD_HEADING,
 };
 use control_core::skill::{builtin_skill, Skill};
@@ -50,7 +50,7 @@ impl ProfilePreset {
         }
     }
 
-    /// The profile of `control_core::operator_model`.
+    /// The profile of `simulation::operator_model`.
     pub fn profile(self) -> NoviceProfile {
         match self {
             Self::Clean => NoviceProfile::clean(),
@@ -83,7 +83,7 @@ impl Default for ScriptConfig {
     fn default() -> Self {
         Self {
             skills: vec!["wave".into(), "cycloid".into()],
-            switch_s: control_core::operator_model::DEFAULT_SWITCH_S,
+            switch_s: simulation::operator_model::DEFAULT_SWITCH_S,
             profile: ProfilePreset::Novice,
             seed: 1,
             duration_s: Some(40.0),

@@ -1,7 +1,7 @@
 //! A stand-in tracking system: the board's pose and the standard scenario's moving edge, as a
 //! tracker would report them.
 //!
-//! At scenario time `t` the edge is `control_core::scenario::Scenario::edge_at(t)`: a segment
+//! At scenario time `t` the edge is `simulation::scenario::Scenario::edge_at(t)`: a segment
 //! `a(t) b(t)` in board coordinates moving with velocity `v(t)` (a triangle-wave sweep along
 //! x1), the robot to stay on its right with a margin. It goes on the wire as
 //!
@@ -19,7 +19,7 @@
 
 use control_core::constraints::{Board, MovingEdge, Side};
 use control_core::ik::BoardFrame;
-use control_core::scenario::Scenario;
+use simulation::scenario::Scenario;
 use nalgebra::{UnitQuaternion, Vector3};
 use proto::v1::{
     obstacle::Shape, BoardBounds, BoardPose, Header, Obstacle, ObstacleUpdate, Pose, Quaternion,

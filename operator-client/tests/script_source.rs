@@ -2,7 +2,7 @@
 //! that fit the intended skill within the profile's stated noise.
 
 use control_core::model;
-use control_core::operator_model::NoviceProfile;
+use simulation::operator_model::NoviceProfile;
 use operator_client::script::{ProfilePreset, ScriptConfig, ScriptSource};
 use operator_client::source::CommandSource;
 

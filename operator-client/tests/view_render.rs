@@ -104,7 +104,7 @@ fn scripted_view() -> ViewModel {
         ..Default::default()
     });
     // At 3 s into its sweep the edge is inside the board (and longer than it).
-    let edge = control_core::scenario::Scenario::default().edge_at(3.0);
+    let edge = simulation::scenario::Scenario::default().edge_at(3.0);
     vm.on_obstacles(&ObstacleUpdate {
         header: header(1),
         obstacles: vec![Obstacle {

@@ -5,7 +5,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use control_core::scenario::Scenario;
+use simulation::scenario::Scenario;
 use operator_client::replay::{load_csv, ReplaySource};
 use operator_client::script::{ScriptConfig, ScriptSource};
 use operator_client::stream::{stream_commands, stream_tracker, StreamOptions, TrackerOptions};

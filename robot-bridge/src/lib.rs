@@ -12,6 +12,7 @@
 pub mod bridge;
 pub mod fri;
 pub mod link;
+#[cfg(feature = "node")]
 pub mod node;
 pub mod plan;
 pub mod safety;

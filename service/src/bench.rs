@@ -14,12 +14,14 @@ use control_core::ik::{BoardFrame, IkConfig, IkSolver, DEMO_PREFERRED_POSTURE, D
 use control_core::joint_plan::JointPlanner;
 use control_core::lwr::LwrModel;
 use control_core::mpc::{Mode, MpcConfig, MpcController, MpcInput, Stage, StageLaps};
-use control_core::operator_model::{NoviceProfile, SimOperator};
+use simulation::operator_model::{NoviceProfile, SimOperator};
 use control_core::optimize::PlanStatus;
 use control_core::skill::builtin_skills;
 use serde::Serialize;
 
-use control_core::scenario::Scenario;
+use crate::controller::laps::Laps;
+
+use simulation::scenario::Scenario;
 
 /// Settings of a benchmark run.
 #[derive(Clone, Debug)]
@@ -97,38 +99,6 @@ pub struct BenchReport {
     pub ik_us_p99: f64,
     /// Wall time of the whole run over simulated time.
     pub realtime_factor: f64,
-}
-
-/// Stage marks with a clock, for the core's [`StageLaps`].
-pub(crate) struct Laps {
-    last: Instant,
-    pub(crate) estimate: Option<Duration>,
-    pub(crate) identify: Option<Duration>,
-    pub(crate) optimize: Option<Duration>,
-}
-
-impl Laps {
-    pub(crate) fn start() -> Self {
-        Self {
-            last: Instant::now(),
-            estimate: None,
-            identify: None,
-            optimize: None,
-        }
-    }
-}
-
-impl StageLaps for Laps {
-    fn lap(&mut self, stage: Stage) {
-        let now = Instant::now();
-        let d = Some(now - self.last);
-        self.last = now;
-        match stage {
-            Stage::Estimate => self.estimate = d,
-            Stage::Identify => self.identify = d,
-            Stage::Optimize => self.optimize = d,
-        }
-    }
 }
 
 fn us(d: Duration) -> f64 {

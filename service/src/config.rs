@@ -26,9 +26,13 @@ use control_core::ik::{
 };
 use control_core::mpc::{Assist, MpcConfig, PlanLimits, ACCELERATION_TIME_S};
 use control_core::skill::{builtin_skill, builtin_skills, Skill};
-use proto::net::{NetConfig, SERVICE_DEFAULTS};
+use proto::net::NetConfig;
+#[cfg(feature = "node")]
+use proto::net::SERVICE_DEFAULTS;
+#[cfg(feature = "node")]
 use proto::signing::choose_key;
 use serde::{Deserialize, Serialize};
+#[cfg(feature = "node")]
 use std::path::Path;
 
 /// The default configuration, as shipped (`service/config/default.toml`).
@@ -275,13 +279,18 @@ impl ServiceConfig {
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         proto::keys::RobotKeys::new(&self.robot_id).map_err(|e| field_error("robot_id", e))?;
-        let (_, net) = self
-            .net
-            .resolve(&SERVICE_DEFAULTS)
-            .map_err(|e| field_error("net", e.0))?;
-        let key = self.security.plan_signing_key.as_deref().map(Path::new);
-        choose_key(key, &net, "security.plan_signing_key")
-            .map_err(|e| field_error("security.plan_signing_key", e.0))?;
+        // The session and the plan key are checked where a session can be opened (feature
+        // `node`); without it there is no node for them to configure.
+        #[cfg(feature = "node")]
+        {
+            let (_, net) = self
+                .net
+                .resolve(&SERVICE_DEFAULTS)
+                .map_err(|e| field_error("net", e.0))?;
+            let key = self.security.plan_signing_key.as_deref().map(Path::new);
+            choose_key(key, &net, "security.plan_signing_key")
+                .map_err(|e| field_error("security.plan_signing_key", e.0))?;
+        }
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= MAX_RATE_HZ) {
             return Err(field_error(
                 "rate_hz",
@@ -540,7 +549,7 @@ fn locate_type_error(
     field_error("*", e.message())
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "node"))]
 mod tests {
     use super::*;
 

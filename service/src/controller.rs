@@ -40,10 +40,11 @@
 //! publishes [`Controller::take_notices`], the refusals that tell a sender why.
 
 mod inputs;
+pub(crate) mod laps;
 pub mod lease;
 mod robot;
 mod status;
-#[cfg(test)]
+#[cfg(all(test, feature = "tools"))]
 mod tests;
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
@@ -59,7 +60,7 @@ use proto::keys::Stream;
 use proto::v1;
 use proto::Message;
 
-use crate::bench::Laps;
+use laps::Laps;
 use crate::config::{ConfigError, ServiceConfig};
 use crate::latency::{Echo, EchoRejection, PeerClock, PeerEstimate};
 use inputs::{

@@ -1,7 +1,7 @@
 //! `service eval`: the paper's experiments (IV-B to IV-E) and a latency sweep, simulated closed
 //! loop and faster than real time, with SVG plots and `metrics.json`.
 //!
-//! The sessions and their measures are the core's (`control_core::experiments`); this shell
+//! The sessions and their measures are the core's (`simulation::experiments`); this shell
 //! runs the sessions on worker threads, times every MPC step with the wall clock, writes the
 //! figures (drawn with [`crate::plot`]) and the metrics, and builds the one-line summary. No
 //! network.
@@ -15,8 +15,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use control_core::experiments::population::PopulationMetrics;
-use control_core::experiments::{
+use simulation::experiments::population::PopulationMetrics;
+use simulation::experiments::{
     run_session, Part, SessionSpec, SessionTrace, StepClock, Suite, SuiteMetrics,
 };
 use control_core::mpc::Assist;
@@ -53,7 +53,7 @@ impl Default for EvalSettings {
 /// per-operator table `operators`), then the paper's experiments, prefixed `iv_*`.
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalSummary {
-    /// The operator population (see `control_core::experiments::population`).
+    /// The operator population (see `simulation::experiments::population`).
     #[serde(flatten)]
     pub population: PopulationMetrics,
     /// IV-B: mean recognition delay of the switch over the recognised seeds (s).
@@ -344,7 +344,7 @@ pub fn run(
     let s = first_seed(&suite.switch.seeds);
     let st = first_seed(&suite.switch_tight_turns.seeds);
     let recognised =
-        |m: &control_core::experiments::SwitchMetrics| m.runs.first().and_then(|r| r.recognised_s);
+        |m: &simulation::experiments::SwitchMetrics| m.runs.first().and_then(|r| r.recognised_s);
     write(
         out,
         "posterior.svg",

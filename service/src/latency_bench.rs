@@ -17,8 +17,8 @@
 
 use std::time::Duration;
 
-use control_core::operator_model::{NoviceProfile, SimOperator};
-use control_core::scenario::Scenario;
+use simulation::operator_model::{NoviceProfile, SimOperator};
+use simulation::scenario::Scenario;
 use proto::keys::RobotKeys;
 use proto::net::{free_tcp_endpoint, NetConfig};
 use proto::v1;

@@ -9,18 +9,36 @@
 //! for tests ([`peers`]), a relay playing a bad link ([`relay`]) and a site's zenoh router
 //! ([`router`]). Pure parts are plain modules with tests; clocks, files and the network
 //! live in `node`, `recorder`, `peers` and `relay`.
+//!
+//! The deployed service is `run`, `print-config`, `doctor`, `keygen` and `router`:
+//! `cargo build --release -p service --no-default-features --features node` links the core,
+//! proto and zenoh only (feature `node`: [`node`], [`router`], [`security`] and the binary).
+//! Without features the library is the shell without the network (controller, config,
+//! recorder, latency), for the fuzz targets. The default feature `tools` adds the demo, the benchmarks, the experiments, the
+//! simulated peers and the relay, with the robot bridge, the operator client and the
+//! simulations they drive.
 
+#[cfg(feature = "tools")]
 pub mod bench;
 pub mod config;
 pub mod controller;
+#[cfg(feature = "tools")]
 pub mod demo;
+#[cfg(feature = "tools")]
 pub mod eval;
 pub mod latency;
+#[cfg(feature = "tools")]
 pub mod latency_bench;
+#[cfg(feature = "node")]
 pub mod node;
+#[cfg(feature = "tools")]
 pub mod peers;
+#[cfg(feature = "tools")]
 pub mod plot;
 pub mod recorder;
+#[cfg(feature = "tools")]
 pub mod relay;
+#[cfg(feature = "node")]
 pub mod router;
+#[cfg(feature = "node")]
 pub mod security;

@@ -2,6 +2,8 @@
 //! report), `print-config`, `bench` (the control cycle without the network), `bench-latency`
 //! (end to end over zenoh on loopback), `eval` (the experiments in simulation), `keygen` and
 //! `doctor` (plan keys; checking a deployment), and the site tools `router` and `relay`.
+//! Built with `--no-default-features` (the deployment build) it has `run`, `print-config`,
+//! `keygen`, `doctor` and `router` only.
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -31,6 +33,7 @@ enum Command {
         #[arg(long)]
         record: Option<PathBuf>,
     },
+    #[cfg(feature = "tools")]
     /// The whole system on loopback for about 40 s: the service, the robot bridge against the
     /// simulated LWR, a simulated operator (wave, then cycloid) and a moving edge; writes the
     /// recording, an HTML/SVG report and metrics.json.
@@ -40,6 +43,7 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    #[cfg(feature = "tools")]
     /// Measure end-to-end latency on loopback: operator publish -> bridge receipt of the first
     /// plan that used the sample, p50/p99 per loop rate.
     BenchLatency {
@@ -53,6 +57,7 @@ enum Command {
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
     },
+    #[cfg(feature = "tools")]
     /// Time the full control cycle on synthetic operator data (estimation, identification,
     /// optimisation with a boundary and a moving edge, IK of the horizon).
     Bench {
@@ -69,8 +74,10 @@ enum Command {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    #[cfg(feature = "tools")]
     /// Reproduce the paper's experiments (IV-B to IV-E) and a latency sweep in simulation.
     Eval(service::eval::EvalArgs),
+    #[cfg(feature = "tools")]
     /// Relay TCP connections with delay, jitter and loss (a bad long link, for tests);
     /// SIGUSR1 cuts the link, SIGUSR2 restores it.
     Relay(service::relay::RelayArgs),
@@ -165,6 +172,7 @@ fn run(config: Option<PathBuf>, record: Option<PathBuf>) -> ExitCode {
     })
 }
 
+#[cfg(feature = "tools")]
 fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64) -> ExitCode {
     if rates.is_empty()
         || rates
@@ -219,62 +227,70 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        #[cfg(feature = "tools")]
         Command::BenchLatency {
             json,
             rates,
             seconds,
         } => bench_latency(json, rates, seconds),
+        #[cfg(feature = "tools")]
         Command::Eval(args) => service::eval::main(args),
+        #[cfg(feature = "tools")]
         Command::Relay(args) => service::relay::main(args),
         Command::Router(args) => {
             init_logs();
             service::router::main(args)
         }
+        #[cfg(feature = "tools")]
         Command::Demo(args) => service::demo::main(args),
         Command::Keygen { dir } => service::security::keygen(&dir),
         Command::Doctor { config } => service::security::doctor(load_config(config.as_ref())),
+        #[cfg(feature = "tools")]
         Command::Bench {
             json,
             cycles,
             rate,
             seed,
-        } => {
-            if cycles == 0 || !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
-                eprintln!("error: --cycles must be positive and --rate in (0, 10000] Hz");
-                return ExitCode::from(2);
-            }
-            let settings = service::bench::BenchSettings {
-                cycles,
-                rate_hz: rate,
-                seed,
-            };
-            match service::bench::run(&settings) {
-                Ok(report) => {
-                    println!("{}", service::bench::describe(&report));
-                    let signing = match service::security::signing_cost(cycles.min(3000)) {
-                        Ok(s) => s,
-                        Err(e) => {
-                            eprintln!("error: {e}");
-                            return ExitCode::FAILURE;
-                        }
-                    };
-                    println!(
-                        "  plan signing ({} B plan)  sign p50 {:.1} µs p99 {:.1} µs, verify p50 {:.1} µs p99 {:.1} µs",
-                        signing.plan_bytes, signing.sign_us_p50, signing.sign_us_p99,
-                        signing.verify_us_p50, signing.verify_us_p99
-                    );
-                    if json {
-                        let mut value = serde_json::to_value(&report).unwrap_or_default();
-                        value["signing"] = serde_json::to_value(&signing).unwrap_or_default();
-                        println!("{value}");
-                    }
-                    ExitCode::SUCCESS
-                }
+        } => bench(json, cycles, rate, seed),
+    }
+}
+
+#[cfg(feature = "tools")]
+fn bench(json: bool, cycles: usize, rate: f64, seed: u64) -> ExitCode {
+    if cycles == 0 || !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
+        eprintln!("error: --cycles must be positive and --rate in (0, 10000] Hz");
+        return ExitCode::from(2);
+    }
+    let settings = service::bench::BenchSettings {
+        cycles,
+        rate_hz: rate,
+        seed,
+    };
+    match service::bench::run(&settings) {
+        Ok(report) => {
+            println!("{}", service::bench::describe(&report));
+            let signing = match service::security::signing_cost(cycles.min(3000)) {
+                Ok(s) => s,
                 Err(e) => {
                     eprintln!("error: {e}");
-                    ExitCode::FAILURE
+                    return ExitCode::FAILURE;
                 }
+            };
+            println!(
+                "  plan signing ({} B plan)  sign p50 {:.1} µs p99 {:.1} µs, verify p50 {:.1} µs p99 {:.1} µs",
+                signing.plan_bytes, signing.sign_us_p50, signing.sign_us_p99,
+                signing.verify_us_p50, signing.verify_us_p99
+            );
+            if json {
+                let mut value = serde_json::to_value(&report).unwrap_or_default();
+                value["signing"] = serde_json::to_value(&signing).unwrap_or_default();
+                println!("{value}");
             }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
         }
     }
 }

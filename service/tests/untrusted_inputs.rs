@@ -8,8 +8,8 @@
 //! counts bound their time in CI (`PROPTEST_CASES` raises them for a longer fuzzing run).
 
 use control_core::lwr::{JointLimits, N_JOINTS};
-use control_core::operator_model::{NoviceProfile, SimOperator};
-use control_core::scenario::Scenario;
+use simulation::operator_model::{NoviceProfile, SimOperator};
+use simulation::scenario::Scenario;
 use proptest::prelude::*;
 use proto::keys::Stream;
 use proto::v1;

@@ -18,7 +18,6 @@
 pub mod constraints;
 pub mod error;
 pub mod estimate;
-pub mod experiments;
 pub mod identify;
 pub mod ik;
 pub mod intervention;
@@ -28,9 +27,7 @@ pub mod lwr;
 pub mod measures;
 pub mod model;
 pub mod mpc;
-pub mod operator_model;
 pub mod optimize;
-pub mod scenario;
 pub mod skill;
 pub mod trajectory;
 

@@ -15,6 +15,9 @@
 //! joints 5–7 at the wrist, `d_7` before the flange along the tool axis, and the shoulder–wrist
 //! distance depends on the elbow alone, `‖w − s‖² = d_3² + d_5² + 2 d_3 d_5 cos q_4`.
 //!
+//! [`urdf`] writes the same arm as a URDF for viewers (`urdf/lwr4plus.urdf`, kept in sync by a
+//! test).
+//!
 //! Contract: this is the one definition of the LWR in the workspace (the control core and the
 //! robot bridge both use it). Every public function validates its input (length, finiteness)
 //! and returns a [`CoreError`] instead of panicking. Limits are in radians (per second, per
@@ -24,6 +27,8 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, SMatrix, Translation3, UnitQuatern
 use std::f64::consts::FRAC_PI_2;
 
 use crate::error::{all_finite, CoreError, CoreResult};
+
+pub mod urdf;
 
 /// Number of joints of the LWR.
 pub const N_JOINTS: usize = 7;

@@ -10,7 +10,7 @@ use proto::v1;
 use serde_json::json;
 
 use super::SENDER;
-use crate::bench::Laps;
+use super::laps::Laps;
 use crate::latency::PeerEstimate;
 
 /// The wire mode of a core mode.

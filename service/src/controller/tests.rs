@@ -1,7 +1,7 @@
 //! The controller on a simulated network: virtual time, fixed one-way delays, clock offsets.
 
 use super::*;
-use control_core::operator_model::{NoviceProfile, OperatorScript, SimOperator};
+use simulation::operator_model::{NoviceProfile, OperatorScript, SimOperator};
 use control_core::skill::builtin_skill;
 
 const DT: f64 = 0.02;

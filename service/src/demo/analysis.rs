@@ -13,7 +13,7 @@
 //!   configured start point (where the service's plans, and the arm, start).
 //! - **Violations** of the executed trajectory against the true world (the tracker's scenario
 //!   at its own time): outside the tracker's board, or closer to the moving edge than its
-//!   margin, by more than `control_core::experiments::metrics::VIOLATION_TOL`; counted in
+//!   margin, by more than `simulation::experiments::metrics::VIOLATION_TOL`; counted in
 //!   service cycles (a cycle violates when any robot sample in it does), as `service eval` does
 //!   (`Safety::of`).
 //! - **Switch and identification**: the service's statuses as a `SessionTrace` (fields the
@@ -31,13 +31,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use control_core::constraints::Environment;
-use control_core::experiments::metrics::{
+use simulation::experiments::metrics::{
     recognised_at, settled_identification, Safety, VIOLATION_TOL,
 };
-use control_core::experiments::{CycleRecord, Delays, SessionTrace};
+use simulation::experiments::{CycleRecord, Delays, SessionTrace};
 use control_core::lwr::LwrModel;
 use control_core::mpc::{Assist, Mode};
-use control_core::operator_model::SimOperator;
+use simulation::operator_model::SimOperator;
 use control_core::optimize::PlanStatus;
 use operator_client::script::ScriptConfig;
 use operator_client::stream::TrackerOptions;

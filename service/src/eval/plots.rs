@@ -1,10 +1,10 @@
 //! The figures of `service eval`, one SVG document each.
 
 use control_core::constraints::Board;
-use control_core::experiments::{
+use simulation::experiments::{
     ConstraintMetrics, LatencyMetrics, SessionTrace, UserStudyMetrics,
 };
-use control_core::scenario::Scenario;
+use simulation::scenario::Scenario;
 
 use crate::plot::{board_rect, figure, line, Mark, Panel, BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
 
@@ -163,7 +163,7 @@ pub fn user_study(m: &UserStudyMetrics) -> String {
         .iter()
         .map(|g| (g.skill.clone(), g.mode.clone()))
         .collect();
-    let panel = |title: &str, label: &str, value: fn(&control_core::experiments::Trial) -> f64| {
+    let panel = |title: &str, label: &str, value: fn(&simulation::experiments::Trial) -> f64| {
         let mut marks = Vec::new();
         for (i, (skill, mode)) in groups.iter().enumerate() {
             let color = if mode == "sc" { BLUE } else { GREY };
@@ -217,14 +217,14 @@ pub fn user_study(m: &UserStudyMetrics) -> String {
 pub fn violations(boundary: &ConstraintMetrics, edge: &ConstraintMetrics) -> String {
     let modes = ["dc", "mi", "sc"];
     let colors = [GREY, ORANGE, BLUE];
-    let top = |value: fn(&control_core::experiments::ModeSummary) -> f64| {
+    let top = |value: fn(&simulation::experiments::ModeSummary) -> f64| {
         let max = [boundary, edge]
             .iter()
             .flat_map(|e| e.modes.iter().map(value))
             .fold(0.0f64, f64::max);
         Some((0.0, 1.35 * max.max(1e-3)))
     };
-    let bars = |value: fn(&control_core::experiments::ModeSummary) -> f64, log: bool| {
+    let bars = |value: fn(&simulation::experiments::ModeSummary) -> f64, log: bool| {
         let mut marks = Vec::new();
         for (g, exp) in [boundary, edge].iter().enumerate() {
             for (k, mode) in modes.iter().enumerate() {
@@ -247,10 +247,10 @@ pub fn violations(boundary: &ConstraintMetrics, edge: &ConstraintMetrics) -> Str
         }
         marks
     };
-    fn percent(s: &control_core::experiments::ModeSummary) -> f64 {
+    fn percent(s: &simulation::experiments::ModeSummary) -> f64 {
         100.0 * s.safety.violating_cycles as f64 / s.safety.cycles.max(1) as f64
     }
-    fn depth_mm(s: &control_core::experiments::ModeSummary) -> f64 {
+    fn depth_mm(s: &simulation::experiments::ModeSummary) -> f64 {
         1e3 * s.safety.max_depth_m
     }
     let legend = vec![
@@ -293,14 +293,14 @@ pub fn violations(boundary: &ConstraintMetrics, edge: &ConstraintMetrics) -> Str
 
 /// The latency sweep: errors against the one-way delay, with and without compensation.
 pub fn latency(m: &LatencyMetrics) -> String {
-    let series = |compensated: bool, value: fn(&control_core::experiments::LatencyRow) -> f64| {
+    let series = |compensated: bool, value: fn(&simulation::experiments::LatencyRow) -> f64| {
         m.rows
             .iter()
             .filter(|r| r.compensated == compensated)
             .map(|r| [r.one_way_ms, value(r)])
             .collect::<Vec<_>>()
     };
-    let panel = |title: &str, y: &str, value: fn(&control_core::experiments::LatencyRow) -> f64| {
+    let panel = |title: &str, y: &str, value: fn(&simulation::experiments::LatencyRow) -> f64| {
         let (on, off) = (series(true, value), series(false, value));
         Panel {
             title: title.into(),

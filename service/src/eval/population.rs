@@ -4,17 +4,17 @@
 
 use std::path::Path;
 
-use control_core::experiments::population::{
+use simulation::experiments::population::{
     replay_detector, DetectorPoint, Population, PopulationMetrics,
 };
-use control_core::experiments::{Part, SessionTrace};
+use simulation::experiments::{Part, SessionTrace};
 use control_core::identify::IdentifierConfig;
 use control_core::mpc::MpcConfig;
 
 use crate::plot::{figure, line, Mark, Panel, BLUE, GREEN, ORANGE, RED};
 
-type Operator = control_core::experiments::population::PopulationOperator;
-type Tagged = (Part, control_core::experiments::SessionSpec);
+type Operator = simulation::experiments::population::PopulationOperator;
+type Tagged = (Part, simulation::experiments::SessionSpec);
 
 /// The population shipped with the service (`config/population.toml`).
 pub const DEFAULT_POPULATION: &str = include_str!("../../config/population.toml");
@@ -174,7 +174,7 @@ pub fn table(m: &PopulationMetrics) -> String {
         "| operator | κ_turn 1/m | A cm | f Hz | v m/s | skills | ident % | turns % | straights % | max delay s | missed | false/min | fid. wave | fid. cycloid | tremor SC/DC | plan v max | viol. SC |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in &m.operators {
-        let turn = if r.steering == control_core::experiments::population::Steering::Board {
+        let turn = if r.steering == simulation::experiments::population::Steering::Board {
             f(r.turn_curvature, 1)
         } else {
             "open".into()

@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use control_core::operator_model::{NoviceProfile, SimOperator};
-use control_core::scenario::Scenario;
+use simulation::operator_model::{NoviceProfile, SimOperator};
+use simulation::scenario::Scenario;
 use proto::keys::RobotKeys;
 use proto::net::NetConfig;
 use proto::v1;

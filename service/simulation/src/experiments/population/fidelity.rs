@@ -12,8 +12,8 @@
 //!
 //! Contract: pure; a window whose fit fails is skipped (never a panic).
 
-use crate::measures::{local_fit_x, MeasureConfig};
-use crate::skill::SkillPattern;
+use control_core::measures::{local_fit_x, MeasureConfig};
+use control_core::skill::SkillPattern;
 
 use super::super::session::SessionTrace;
 
@@ -70,7 +70,7 @@ fn rms_of_fit(
 pub fn window_fidelity(
     dc: &SessionTrace,
     sc: &SessionTrace,
-    skills: &[crate::skill::Skill],
+    skills: &[control_core::skill::Skill],
     from_t: f64,
     window_s: f64,
     turn_threshold: f64,
@@ -97,7 +97,7 @@ pub fn window_fidelity(
                     .any(|c| c.detail.path_curvature.abs() > turn_threshold);
                 let shared = sc.cycles[k..end]
                     .iter()
-                    .all(|c| c.mode == crate::mpc::Mode::Shared);
+                    .all(|c| c.mode == control_core::mpc::Mode::Shared);
                 let pattern = skills[skill].as_ref();
                 if let (Some(d), Some(s)) = (
                     rms_of_fit(pattern, &t, &xd, &cfg),

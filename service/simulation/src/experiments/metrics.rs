@@ -1,11 +1,11 @@
 //! Measures of a session trace: violations and clearances, switch recognition, identification
 //! accuracy, fit measures of the executed path and of the commands, tracking errors.
 
-use crate::error::{CoreError, CoreResult};
-use crate::measures::{fit_measure_h, fit_measure_x, FitMeasure, MeasureConfig};
-use crate::model::RHO;
-use crate::mpc::Mode;
-use crate::skill::SkillPattern;
+use control_core::error::{CoreError, CoreResult};
+use control_core::measures::{fit_measure_h, fit_measure_x, FitMeasure, MeasureConfig};
+use control_core::model::RHO;
+use control_core::mpc::Mode;
+use control_core::skill::SkillPattern;
 
 use super::session::{CycleRecord, SessionTrace};
 

@@ -17,12 +17,12 @@
 
 use std::f64::consts::PI;
 
-use crate::constraints::Environment;
-use crate::error::{CoreError, CoreResult};
-use crate::measures::MeasureConfig;
-use crate::mpc::Assist;
+use control_core::constraints::Environment;
+use control_core::error::{CoreError, CoreResult};
+use control_core::measures::MeasureConfig;
+use control_core::mpc::Assist;
 use crate::operator_model::NoviceProfile;
-use crate::skill::builtin_skill;
+use control_core::skill::builtin_skill;
 
 use super::constrained::{mode_name, script_from_centre};
 use super::metrics::{command_fit, executed_fit, intended_path_fit, mean, median};

@@ -14,8 +14,8 @@
 //! compensation the robot is on time but a new plan, computed from fresher samples, may take
 //! over from a slightly different point.
 
-use crate::error::CoreResult;
-use crate::mpc::Assist;
+use control_core::error::CoreResult;
+use control_core::mpc::Assist;
 use crate::operator_model::NoviceProfile;
 use crate::scenario::Scenario;
 

@@ -1,8 +1,8 @@
 use std::sync::Arc;
 
 use super::*;
-use crate::model::{self, PathEval, ALPHA, PHI0, PHI1, RHO};
-use crate::skill::{Cycloid, Line, Wave};
+use control_core::model::{self, PathEval, ALPHA, PHI0, PHI1, RHO};
+use control_core::skill::{Cycloid, Line, Wave};
 
 const RATE_HZ: f64 = 50.0;
 
@@ -195,7 +195,7 @@ fn switches_continue_the_path() {
                 ("wave", "cycloid")
             );
             let turn = model::heading(&before.theta, 0.0).0 - after.theta[ALPHA];
-            assert!(crate::skill::wrap_angle(turn).abs() < 1e-6, "{turn}");
+            assert!(control_core::skill::wrap_angle(turn).abs() < 1e-6, "{turn}");
             // Curvature carries over too (up to one tick of steering).
             assert!((after.theta[PHI0] - before.theta[PHI0]).abs() < 0.2);
             assert!((after.theta[PHI1] - before.theta[PHI1]).abs() < 0.2);
@@ -321,7 +321,7 @@ fn an_unsteered_path_runs_straight_off_the_board() {
     let samples = run(&mut operator(script), 10.0);
     assert!(samples
         .iter()
-        .all(|s| s.theta[ALPHA] == crate::skill::wrap_angle(heading)));
+        .all(|s| s.theta[ALPHA] == control_core::skill::wrap_angle(heading)));
     let last = samples.last().unwrap();
     assert!(last.dc_position[0] < -0.5, "{:?}", last.dc_position);
     assert!(last.path_position[1].abs() < 1e-12);

@@ -41,11 +41,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::constraints::{Board, Environment};
-use crate::error::{in_range, CoreError, CoreResult};
-use crate::mpc::{Assist, MpcConfig};
+use control_core::constraints::{Board, Environment};
+use control_core::error::{in_range, CoreError, CoreResult};
+use control_core::mpc::{Assist, MpcConfig};
 use crate::operator_model::{NoviceProfile, OperatorScript, PathStart, Segment, SteeringRegion};
-use crate::skill::builtin_skill;
+use control_core::skill::builtin_skill;
 
 use super::session::{SessionSpec, World};
 

@@ -1,10 +1,10 @@
 use super::metrics::{recognised_at, settled_identification, Safety};
 use super::*;
-use crate::constraints::Environment;
-use crate::error::CoreError;
-use crate::mpc::{Assist, Mode};
+use control_core::constraints::Environment;
+use control_core::error::CoreError;
+use control_core::mpc::{Assist, Mode};
 use crate::operator_model::NoviceProfile;
-use crate::optimize::PlanStatus;
+use control_core::optimize::PlanStatus;
 
 fn short_boundary() -> BoundaryExperiment {
     BoundaryExperiment {
@@ -98,7 +98,7 @@ fn without_delays_the_robot_is_where_the_newest_plan_says() {
     let spec = SessionSpec::new(
         "free",
         crate::operator_model::OperatorScript::single(
-            crate::skill::builtin_skill("wave").unwrap(),
+            control_core::skill::builtin_skill("wave").unwrap(),
             5,
             NoviceProfile::novice(),
         ),

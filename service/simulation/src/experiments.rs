@@ -51,8 +51,8 @@ pub use user_study::{
     profile_named, Group, Paired, Participant, Trial, UserStudy, UserStudyMetrics, STUDY_MODES,
 };
 
-use crate::error::{CoreError, CoreResult};
-use crate::measures::MeasureConfig;
+use control_core::error::{CoreError, CoreResult};
+use control_core::measures::MeasureConfig;
 
 /// Which experiment a session belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]

@@ -25,7 +25,7 @@
 use std::f64::consts::FRAC_PI_2;
 
 use super::SteeringRegion;
-use crate::skill::wrap_angle;
+use control_core::skill::wrap_angle;
 
 /// Signed distance of `p` inside the box `[lo, hi]` (negative outside, along the worst axis).
 fn inside_distance(p: [f64; 2], lo: [f64; 2], hi: [f64; 2]) -> f64 {

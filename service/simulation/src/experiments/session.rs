@@ -19,15 +19,15 @@
 //! position, not by the robot's, so the same script gives the same commands in every mode
 //! (the modes are compared on identical input).
 
-use crate::constraints::Environment;
-use crate::error::{finite, in_range, CoreError, CoreResult};
-use crate::estimate::Sample;
-use crate::model::PHI0;
-use crate::mpc::{Assist, Mode, MpcConfig, MpcController, MpcInput, MpcOutput};
+use control_core::constraints::Environment;
+use control_core::error::{finite, in_range, CoreError, CoreResult};
+use control_core::estimate::Sample;
+use control_core::model::PHI0;
+use control_core::mpc::{Assist, Mode, MpcConfig, MpcController, MpcInput, MpcOutput};
 use crate::operator_model::{OperatorScript, SimOperator};
-use crate::optimize::PlanStatus;
+use control_core::optimize::PlanStatus;
 use crate::scenario::Scenario;
-use crate::skill::builtin_skills;
+use control_core::skill::builtin_skills;
 
 /// Slack on delivery times, so that a delay that is a whole number of cycles arrives on time
 /// despite rounding.

@@ -17,13 +17,13 @@
 
 use std::f64::consts::PI;
 
-use crate::constraints::{Board, Environment};
-use crate::error::{CoreError, CoreResult};
-use crate::measures::MeasureConfig;
-use crate::mpc::Assist;
+use control_core::constraints::{Board, Environment};
+use control_core::error::{CoreError, CoreResult};
+use control_core::measures::MeasureConfig;
+use control_core::mpc::Assist;
 use crate::operator_model::{NoviceProfile, OperatorScript, Segment, SimOperator};
 use crate::scenario::Scenario;
-use crate::skill::builtin_skill;
+use control_core::skill::builtin_skill;
 
 use super::metrics::{direct_path_fit, executed_fit, fitted_amplitude, mean, Safety};
 use super::session::{SessionSpec, SessionTrace, World};

@@ -28,9 +28,9 @@ use super::noise::{
 };
 use super::steering::steer;
 use super::{OperatorScript, PathStart, MAX_SESSION_S, PAUSE_RAMP_S, TICK_S};
-use crate::error::{finite, in_range, CoreError, CoreResult};
-use crate::model::{self, PathEval, ALPHA, PHI0, PHI1, RHO, V0};
-use crate::skill::{Skill, SkillPattern};
+use control_core::error::{finite, in_range, CoreError, CoreResult};
+use control_core::model::{self, PathEval, ALPHA, PHI0, PHI1, RHO, V0};
+use control_core::skill::{Skill, SkillPattern};
 
 /// What the simulated operator does at one time, with the ground truth behind it.
 #[derive(Clone, Debug)]

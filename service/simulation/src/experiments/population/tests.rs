@@ -1,6 +1,6 @@
 use super::*;
 use crate::experiments::session::{run_session, SessionTrace};
-use crate::mpc::Mode;
+use control_core::mpc::Mode;
 
 /// The population shipped with the service (`service/config/population.toml`).
 pub(crate) fn shipped() -> Population {
@@ -74,7 +74,7 @@ fn a_small_subset_runs_and_measures() {
     assert_eq!(m.violations_sc, 0);
     let sc: Vec<&SessionTrace> = traces.iter().skip(1).step_by(2).collect();
     let settings: Vec<_> = [0.6, 0.9]
-        .map(|th| crate::identify::IdentifierConfig {
+        .map(|th| control_core::identify::IdentifierConfig {
             switch_threshold: th,
             ..mpc.identification
         })
@@ -110,7 +110,7 @@ fn debug_fidelity() {
         .iter()
         .map(|s| run_session(s, &mut ()).unwrap())
         .collect();
-    let skills = crate::skill::builtin_skills();
+    let skills = control_core::skill::builtin_skills();
     for w in fidelity::window_fidelity(&traces[0], &traces[1], &skills, 1.5, 2.0, 2.0) {
         println!("{w:?}");
     }
@@ -166,7 +166,7 @@ fn population_report() {
         mpc.pause_min = v;
     }
     if std::env::var("NO_LIMITS").is_ok() {
-        mpc.plan_limits = crate::mpc::PlanLimits {
+        mpc.plan_limits = control_core::mpc::PlanLimits {
             max_speed: 1e3,
             max_acceleration: 1e6,
             operator_speed_factor: 1e3,
@@ -220,7 +220,7 @@ fn population_report() {
     let settings: Vec<_> = [0.5, 0.7, 0.9, 0.97]
         .iter()
         .flat_map(|&th| {
-            [0.003, 0.01, 0.03].map(|q| crate::identify::IdentifierConfig {
+            [0.003, 0.01, 0.03].map(|q| control_core::identify::IdentifierConfig {
                 switch_threshold: th,
                 switch_probability: q,
                 ..mpc.identification

@@ -21,9 +21,9 @@
 
 use serde::Serialize;
 
-use crate::error::CoreResult;
-use crate::identify::{Identifier, IdentifierConfig};
-use crate::mpc::Mode;
+use control_core::error::CoreResult;
+use control_core::identify::{Identifier, IdentifierConfig};
+use control_core::mpc::Mode;
 
 use super::super::session::SessionTrace;
 

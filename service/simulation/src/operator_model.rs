@@ -61,9 +61,9 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{finite, in_range, CoreError, CoreResult};
-use crate::model::{validate_theta, V0};
-use crate::skill::{builtin_skill, Cycloid, Line, Skill, SkillPattern, Wave};
+use control_core::error::{finite, in_range, CoreError, CoreResult};
+use control_core::model::{validate_theta, V0};
+use control_core::skill::{builtin_skill, Cycloid, Line, Skill, SkillPattern, Wave};
 
 /// Spacing of the internal grid on which the random processes and the steering run (s).
 /// Fine against the fastest modelled dynamics (tremor correlation times ≥ 0.05 s, patterns

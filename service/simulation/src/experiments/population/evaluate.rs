@@ -10,10 +10,10 @@
 
 use serde::Serialize;
 
-use crate::error::{CoreError, CoreResult};
-use crate::measures::{fit_measure_x, MeasureConfig};
-use crate::mpc::{Assist, MpcConfig};
-use crate::skill::{builtin_skills, Skill};
+use control_core::error::{CoreError, CoreResult};
+use control_core::measures::{fit_measure_x, MeasureConfig};
+use control_core::mpc::{Assist, MpcConfig};
+use control_core::skill::{builtin_skills, Skill};
 
 use super::super::metrics::VIOLATION_TOL;
 use super::super::session::{SessionSpec, SessionTrace};
@@ -305,7 +305,7 @@ impl Population {
         let plan_speed = sc
             .cycles
             .iter()
-            .filter(|c| c.mode != crate::mpc::Mode::Hold)
+            .filter(|c| c.mode != control_core::mpc::Mode::Hold)
             .map(|c| c.detail.plan_speed_max)
             .fold(0.0, f64::max);
         pooled.plan_speed = pooled.plan_speed.max(plan_speed);

@@ -11,8 +11,8 @@
 //! accuracy = settled shared cycles choosing the true skill / settled shared cycles
 //! ```
 
-use crate::error::{CoreError, CoreResult};
-use crate::mpc::{Assist, MpcConfig};
+use control_core::error::{CoreError, CoreResult};
+use control_core::mpc::{Assist, MpcConfig};
 use crate::operator_model::NoviceProfile;
 use crate::scenario::Scenario;
 

@@ -7,8 +7,8 @@
 //! triangle-wave motion, and the robot must stay to its right. Pure: everything is a function of
 //! time.
 
-use crate::constraints::{Board, Environment, MovingEdge, Side};
-use crate::ik::DEMO_BOARD_HALF_EXTENTS;
+use control_core::constraints::{Board, Environment, MovingEdge, Side};
+use control_core::ik::DEMO_BOARD_HALF_EXTENTS;
 use crate::operator_model::{NoviceProfile, OperatorScript};
 
 /// Parameters of the standard session.

@@ -1,0 +1,67 @@
+//! The deployment build links the core, proto and zenoh only.
+//!
+//! `cargo build --release -p service --no-default-features` (README, "Deploying the service") must
+//! not pull in the robot bridge, the operator client, its terminal UI or joystick stack, CSV, or
+//! the simulations: a deployed service carries none of them. This asks cargo for the normal
+//! dependency tree of exactly that command and checks the packages in it.
+
+use std::collections::BTreeSet;
+use std::process::Command;
+
+/// Packages the deployed service must not contain, with why each would be there.
+const FORBIDDEN: &[(&str, &str)] = &[
+    ("robot-bridge", "the bridge runs at the robot, not in the service"),
+    ("operator-client", "the operator client runs at the operator's site"),
+    ("simulation", "simulated operators and experiments are tools"),
+    ("ratatui", "the operator client's terminal UI"),
+    ("gilrs", "the joystick stack (links libudev)"),
+    ("csv", "the operator client's replay of CSV recordings"),
+];
+
+fn deployment_tree() -> BTreeSet<String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "tree",
+            "-p",
+            "service",
+            "--no-default-features",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+            "--format",
+            "{p}",
+        ])
+        .output()
+        .expect("cargo runs");
+    assert!(
+        out.status.success(),
+        "cargo tree failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .map(str::to_owned)
+        .collect()
+}
+
+#[test]
+fn the_deployment_build_links_no_tools() {
+    let tree = deployment_tree();
+    for needed in ["service", "control-core", "proto", "zenoh"] {
+        assert!(tree.contains(needed), "{needed} missing from {tree:?}");
+    }
+    let found: Vec<String> = FORBIDDEN
+        .iter()
+        .filter(|(name, _)| tree.contains(*name))
+        .map(|(name, why)| format!("{name} ({why})"))
+        .collect();
+    assert!(
+        found.is_empty(),
+        "the deployment build links {}",
+        found.join(", ")
+    );
+}
