@@ -2,9 +2,9 @@
 //! that fit the intended skill within the profile's stated noise.
 
 use control_core::model;
-use control_core::operator_model::NoviceProfile;
 use operator_client::script::{ProfilePreset, ScriptConfig, ScriptSource};
 use operator_client::source::CommandSource;
+use simulation::operator_model::NoviceProfile;
 
 fn config(seed: u64, profile: ProfilePreset) -> ScriptConfig {
     ScriptConfig {

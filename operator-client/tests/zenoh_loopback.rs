@@ -5,7 +5,6 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use control_core::scenario::Scenario;
 use operator_client::replay::{load_csv, ReplaySource};
 use operator_client::script::{ScriptConfig, ScriptSource};
 use operator_client::stream::{stream_commands, stream_tracker, StreamOptions, TrackerOptions};
@@ -16,6 +15,7 @@ use proto::v1::{
     obstacle::Shape, BoardPose, ControllerStatus, Header, JoystickSample, ObstacleUpdate,
 };
 use proto::Message;
+use simulation::scenario::Scenario;
 use tokio::sync::watch;
 
 /// A listening session (the service's side) and a connecting one (the client's).

@@ -17,12 +17,12 @@
 
 use std::time::Duration;
 
-use control_core::operator_model::{NoviceProfile, SimOperator};
-use control_core::scenario::Scenario;
 use proto::keys::RobotKeys;
 use proto::net::{free_tcp_endpoint, NetConfig};
 use proto::v1;
 use serde::Serialize;
+use simulation::operator_model::{NoviceProfile, SimOperator};
+use simulation::scenario::Scenario;
 
 use crate::bench::Percentiles;
 use crate::config::ServiceConfig;

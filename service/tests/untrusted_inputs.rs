@@ -8,14 +8,14 @@
 //! counts bound their time in CI (`PROPTEST_CASES` raises them for a longer fuzzing run).
 
 use control_core::lwr::{JointLimits, N_JOINTS};
-use control_core::operator_model::{NoviceProfile, SimOperator};
-use control_core::scenario::Scenario;
 use proptest::prelude::*;
 use proto::keys::Stream;
 use proto::v1;
 use proto::Message;
 use service::config::ServiceConfig;
 use service::controller::{Controller, Verdict};
+use simulation::operator_model::{NoviceProfile, SimOperator};
+use simulation::scenario::Scenario;
 
 const T0: f64 = 1.0e9;
 

@@ -1,5 +1,6 @@
 //! Tests of the session settings: the precedence rules of the module docs, one by one.
 
+use super::session::endpoints_for;
 use super::*;
 
 fn write(name: &str, text: &str) -> String {

@@ -2,6 +2,7 @@
 //! them, and the key choice rule.
 
 use super::*;
+#[cfg(feature = "zenoh")]
 use crate::net::{NetConfig, ATTACHED_DEFAULTS};
 use crate::v1::{Header, JointPlan, JointPoint};
 use prost::Message;
@@ -124,6 +125,8 @@ fn key_pairs_are_written_once_and_load_back() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+// Resolving a session needs zenoh.
+#[cfg(feature = "zenoh")]
 #[test]
 fn only_loopback_nodes_fall_back_to_the_development_key() {
     let (_, local) = NetConfig::default().resolve(&ATTACHED_DEFAULTS).unwrap();

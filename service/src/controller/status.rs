@@ -9,8 +9,8 @@ use control_core::optimize::PlanStatus;
 use proto::v1;
 use serde_json::json;
 
+use super::laps::Laps;
 use super::SENDER;
-use crate::bench::Laps;
 use crate::latency::PeerEstimate;
 
 /// The wire mode of a core mode.

@@ -1,8 +1,8 @@
 //! The controller on a simulated network: virtual time, fixed one-way delays, clock offsets.
 
 use super::*;
-use control_core::operator_model::{NoviceProfile, OperatorScript, SimOperator};
 use control_core::skill::builtin_skill;
+use simulation::operator_model::{NoviceProfile, OperatorScript, SimOperator};
 
 const DT: f64 = 0.02;
 

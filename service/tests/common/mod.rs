@@ -4,14 +4,14 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use control_core::operator_model::{NoviceProfile, SimOperator};
-use control_core::scenario::Scenario;
 use proto::keys::RobotKeys;
 use proto::net::NetConfig;
 use proto::v1;
 use proto::Message;
 use service::config::ServiceConfig;
 use service::peers::StatusWatcher;
+use simulation::operator_model::{NoviceProfile, SimOperator};
+use simulation::scenario::Scenario;
 
 /// The tests run one at a time.
 pub static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());

@@ -14,10 +14,10 @@
 //! compensation the robot is on time but a new plan, computed from fresher samples, may take
 //! over from a slightly different point.
 
-use crate::error::CoreResult;
-use crate::mpc::Assist;
 use crate::operator_model::NoviceProfile;
 use crate::scenario::Scenario;
+use control_core::error::CoreResult;
+use control_core::mpc::Assist;
 
 use super::constrained::intruding_edge;
 use super::metrics::{cycles_from, mean, Safety};

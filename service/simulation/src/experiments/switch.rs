@@ -11,10 +11,10 @@
 //! accuracy = settled shared cycles choosing the true skill / settled shared cycles
 //! ```
 
-use crate::error::{CoreError, CoreResult};
-use crate::mpc::{Assist, MpcConfig};
 use crate::operator_model::NoviceProfile;
 use crate::scenario::Scenario;
+use control_core::error::{CoreError, CoreResult};
+use control_core::mpc::{Assist, MpcConfig};
 
 use super::metrics::{mean, median, recognised_at, settled_identification};
 use super::session::{SessionSpec, SessionTrace, World};
