@@ -15,11 +15,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
-# The client lives with the Python tests: tests/python/skillctl.py.
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests" / "python"))
-import skillctl  # noqa: E402
+# The client package: `pip install proto/python` (scripts/setup puts it into .venv).
+import skillctl
 
 
 def main() -> int:

@@ -40,10 +40,11 @@ from functools import cache
 from pathlib import Path
 from typing import Sequence
 
+import paths
 import skillctl
 
-LWR_RS = skillctl.REPO / "service" / "control-core" / "src" / "lwr.rs"
-SAFETY_RS = skillctl.REPO / "robot-bridge" / "src" / "safety.rs"
+LWR_RS = paths.REPO / "service" / "control-core" / "src" / "lwr.rs"
+SAFETY_RS = paths.REPO / "robot-bridge" / "src" / "safety.rs"
 
 #: Rest: every joint moves less than this over REST_WINDOW_S (rad).
 REST_TOL_RAD = 1e-4

@@ -18,9 +18,10 @@ from pathlib import Path
 
 import pytest
 
+import paths
 import skillctl
 
-BIN_DIR = Path(os.environ.get("SKILLCTL_BIN_DIR", skillctl.REPO / "target" / "release"))
+BIN_DIR = Path(os.environ.get("SKILLCTL_BIN_DIR", paths.REPO / "target" / "release"))
 #: How long a node may take to come up on a loaded machine.
 START_TIMEOUT_S = 20.0
 #: How long a node may take to stop after SIGTERM before it is killed.

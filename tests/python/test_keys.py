@@ -7,9 +7,10 @@ import re
 
 import pytest
 
+import paths
 import skillctl
 
-KEYS_RS = skillctl.REPO / "proto" / "src" / "keys.rs"
+KEYS_RS = paths.REPO / "proto" / "src" / "keys.rs"
 
 
 def rust_fn_body(source: str, name: str) -> str:

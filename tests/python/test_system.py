@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import paths
 import skillctl
 
 pb = skillctl.schema()
@@ -282,7 +283,7 @@ def test_malformed_nan_and_out_of_order_inputs_are_refused_counted_and_harmless(
 def test_the_wave_example_drives_the_service(system):
     """examples/python/wave.py against the running service: it streams, prints status lines
     that reach shared control, and ends with the service holding."""
-    script = skillctl.REPO / "examples" / "python" / "wave.py"
+    script = paths.REPO / "examples" / "python" / "wave.py"
     run = subprocess.run(
         [sys.executable, str(script), "--connect", system.endpoint, "--seconds", "6",
          "--wall", "0.2"],

@@ -4,8 +4,9 @@ What it gives:
 
 - the key expressions (`RobotKeys`, `STREAMS`), spelled as `proto/src/keys.rs` spells them —
   that file is the source; `test_keys.py` checks this copy against it and against the schema;
-- the protobuf schema (`schema()`): `proto/proto/skillctl.proto` compiled at first use with
-  grpcio-tools into a temporary folder (no system protoc, nothing generated is kept);
+- the protobuf schema (`schema()`, the module `skillctl.skillctl_pb2`): `proto/proto/skillctl.proto`
+  compiled when the package is built (`pip install proto/python`; grpcio-tools' protoc, no
+  system protoc), with type stubs;
 - `Client`: one zenoh session that publishes joystick samples (each echoing the newest
   `ControllerStatus` it received, for the service's clock estimate), obstacle updates and raw
   payloads, keeps what the service and the bridge publish, waits for nodes and messages, and
@@ -29,22 +30,40 @@ stream; the sender id is the operator id.
 from __future__ import annotations
 
 import collections
-import importlib.util
 import json
 import math
 import re
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from types import ModuleType
+from typing import Any, Callable, Iterable, Sequence
 
 import zenoh
 
-REPO = Path(__file__).resolve().parents[2]
-PROTO_DIR = REPO / "proto" / "proto"
-PROTO_FILE = PROTO_DIR / "skillctl.proto"
+from skillctl import skillctl_pb2
+
+__all__ = [
+    "KEY_ROOT",
+    "PACKAGE",
+    "STREAMS",
+    "Client",
+    "Received",
+    "RobotKeys",
+    "Streamer",
+    "bounds",
+    "circle",
+    "half_plane",
+    "message_class",
+    "mode_name",
+    "rejections",
+    "schema",
+    "segment",
+    "skillctl_pb2",
+    "status_line",
+    "wave",
+    "zenoh_config",
+]
 
 # --- Key expressions: a copy of proto/src/keys.rs (the source), checked by test_keys.py. ---
 
@@ -73,7 +92,7 @@ _ROBOT_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 class RobotKeys:
     """Every key of one robot (`keys::RobotKeys`): `skillctl/<robot>/<stream>` and friends."""
 
-    def __init__(self, robot_id: str):
+    def __init__(self, robot_id: str) -> None:
         if not _ROBOT_ID.fullmatch(robot_id):
             raise ValueError(f"robot id `{robot_id}` must be 1-64 characters of [A-Za-z0-9_-]")
         self.robot_id = robot_id
@@ -97,30 +116,13 @@ class RobotKeys:
 
 # --- The schema. ---
 
-_schema = None
-_schema_lock = threading.Lock()
+
+def schema() -> ModuleType:
+    """The generated protobuf module of `skillctl.proto` (`skillctl.skillctl_pb2`)."""
+    return skillctl_pb2
 
 
-def schema():
-    """The generated protobuf module of `skillctl.proto` (compiled once per process)."""
-    global _schema
-    with _schema_lock:
-        if _schema is None:
-            from grpc_tools import protoc  # noqa: PLC0415 - only needed here
-
-            with tempfile.TemporaryDirectory(prefix="skillctl-pb2-") as out:
-                args = ["protoc", f"-I{PROTO_DIR}", f"--python_out={out}", str(PROTO_FILE)]
-                if protoc.main(args) != 0:
-                    raise RuntimeError(f"protoc failed on {PROTO_FILE}")
-                path = Path(out) / "skillctl_pb2.py"
-                spec = importlib.util.spec_from_file_location("skillctl_pb2", path)
-                module = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(module)
-            _schema = module
-        return _schema
-
-
-def message_class(stream: str):
+def message_class(stream: str) -> Any:
     """The generated class of the message a stream carries."""
     return getattr(schema(), STREAMS[stream])
 
@@ -153,7 +155,7 @@ class Received:
     """A message as received: the client's clock at receipt and the decoded message."""
 
     t: float
-    msg: object
+    msg: Any
 
 
 class Client:
@@ -225,7 +227,7 @@ class Client:
 
     # --- What arrived. ---
 
-    def latest(self, stream: str):
+    def latest(self, stream: str) -> Any:
         """The newest message of `stream`, or None."""
         with self._lock:
             q = self._received[stream]
@@ -243,7 +245,7 @@ class Client:
         predicate: Callable[[object], bool] = lambda m: True,
         timeout: float = 10.0,
         since: float = -math.inf,
-    ):
+    ) -> Any:
         """The first message of `stream` received at or after `since` that satisfies
         `predicate`; TimeoutError after `timeout` seconds."""
         deadline = time.monotonic() + timeout
@@ -266,7 +268,7 @@ class Client:
                 roles.add(str(reply.ok.key_expr).removeprefix(prefix))
         return roles
 
-    def wait_for_nodes(self, roles: Iterable[str] = ("service",), timeout: float = 20.0):
+    def wait_for_nodes(self, roles: Iterable[str] = ("service",), timeout: float = 20.0) -> None:
         """Waits until every role has a liveliness token and the streams this client subscribes
         to are flowing for the publishing nodes among them, and until the service has seen the
         joystick publisher (so that no sample is lost at the start)."""
@@ -296,19 +298,27 @@ class Client:
         for reply in self.session.get(self.keys.query(), timeout=timeout):
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())
-            raise RuntimeError(f"query refused: {reply.err.payload.to_string()}")
+            err = reply.err
+            raise RuntimeError(f"query refused: {err.payload.to_string() if err else 'no reason'}")
         raise TimeoutError(f"no answer on {self.keys.query()} within {timeout} s")
 
     # --- What to send. ---
 
-    def header(self, stream: str):
+    def header(self, stream: str) -> skillctl_pb2.Header:
         """The next header of one of this client's streams (stamp now, seq + 1)."""
         with self._lock:
             self._seq[stream] += 1
             seq = self._seq[stream]
         return self.pb.Header(stamp_s=time.time(), seq=seq, sender=self.sender)
 
-    def joystick_sample(self, vx: float, vy: float, deadman: bool = True, axes=(), buttons=0):
+    def joystick_sample(
+        self,
+        vx: float,
+        vy: float,
+        deadman: bool = True,
+        axes: Sequence[float] = (),
+        buttons: int = 0,
+    ) -> skillctl_pb2.JoystickSample:
         """A joystick sample with the next header, echoing the newest status received."""
         msg = self.pb.JoystickSample(deadman=deadman, axes=list(axes), buttons=buttons)
         msg.velocity.x, msg.velocity.y = vx, vy
@@ -323,12 +333,15 @@ class Client:
         msg.header.CopyFrom(self.header("joystick"))
         return msg
 
-    def send_joystick(self, vx: float, vy: float, deadman: bool = True, **kw):
+    def send_joystick(
+        self, vx: float, vy: float, deadman: bool = True, **kw: Any
+    ) -> skillctl_pb2.JoystickSample:
+        """Publishes `joystick_sample(...)` with the control QoS and returns it."""
         msg = self.joystick_sample(vx, vy, deadman, **kw)
         self._joystick.put(msg.SerializeToString())
         return msg
 
-    def publish(self, stream: str, msg_or_bytes):
+    def publish(self, stream: str, msg_or_bytes: Any) -> None:
         """Publishes a message (or raw bytes, e.g. garbage) on one of the robot's streams, with
         the control QoS for the joystick."""
         if isinstance(msg_or_bytes, bytes):
@@ -342,7 +355,9 @@ class Client:
         else:
             self.session.put(self.keys.stream(stream), payload)
 
-    def obstacle_update(self, obstacles: Sequence):
+    def obstacle_update(
+        self, obstacles: Sequence[skillctl_pb2.Obstacle]
+    ) -> skillctl_pb2.ObstacleUpdate:
         """An ObstacleUpdate with the next header; each obstacle is an `Obstacle` (see
         `half_plane`, `circle`, `segment`, `bounds`), numbered from 1 where it has no id."""
         msg = self.pb.ObstacleUpdate()
@@ -354,12 +369,15 @@ class Client:
         msg.header.CopyFrom(self.header("obstacles"))
         return msg
 
-    def send_obstacles(self, obstacles: Sequence):
+    def send_obstacles(
+        self, obstacles: Sequence[skillctl_pb2.Obstacle]
+    ) -> skillctl_pb2.ObstacleUpdate:
+        """Publishes `obstacle_update(obstacles)` and returns it."""
         msg = self.obstacle_update(obstacles)
         self._obstacles.put(msg.SerializeToString())
         return msg
 
-    def close(self):
+    def close(self) -> None:
         for s in self._subs:
             s.undeclare()
         self._token.undeclare()
@@ -367,24 +385,28 @@ class Client:
         self._obstacles.undeclare()
         self.session.close()
 
-    def __enter__(self):
+    def __enter__(self) -> "Client":
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
 # --- Obstacle shapes (board coordinates, metres). ---
 
 
-def half_plane(normal: tuple[float, float], offset: float):
+def half_plane(normal: tuple[float, float], offset: float) -> skillctl_pb2.Obstacle:
     """Keep-in half-plane `normal . x <= offset` (unit normal)."""
     pb = schema()
     normal = pb.Vec2(x=normal[0], y=normal[1])
     return pb.Obstacle(half_plane=pb.HalfPlane(normal=normal, offset=offset))
 
 
-def circle(center: tuple[float, float], radius: float, velocity=(0.0, 0.0)):
+def circle(
+    center: tuple[float, float],
+    radius: float,
+    velocity: tuple[float, float] = (0.0, 0.0),
+) -> skillctl_pb2.Obstacle:
     """Keep-out disc."""
     pb = schema()
     return pb.Obstacle(
@@ -396,7 +418,14 @@ def circle(center: tuple[float, float], radius: float, velocity=(0.0, 0.0)):
     )
 
 
-def segment(a, b, side: int, margin: float, velocity=(0.0, 0.0), angular_velocity=0.0):
+def segment(
+    a: tuple[float, float],
+    b: tuple[float, float],
+    side: int,
+    margin: float,
+    velocity: tuple[float, float] = (0.0, 0.0),
+    angular_velocity: float = 0.0,
+) -> skillctl_pb2.Obstacle:
     """A (moving) straight edge; keep `margin` on `side` (+1 left of a->b, -1 right)."""
     pb = schema()
     return pb.Obstacle(
@@ -411,7 +440,7 @@ def segment(a, b, side: int, margin: float, velocity=(0.0, 0.0), angular_velocit
     )
 
 
-def bounds(lo: tuple[float, float], hi: tuple[float, float]):
+def bounds(lo: tuple[float, float], hi: tuple[float, float]) -> skillctl_pb2.Obstacle:
     """Board bounds (intersected with the board's own)."""
     pb = schema()
     box = pb.BoardBounds(min=pb.Vec2(x=lo[0], y=lo[1]), max=pb.Vec2(x=hi[0], y=hi[1]))
@@ -455,7 +484,7 @@ class Streamer:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="skillctl-stream", daemon=True)
 
-    def start(self):
+    def start(self) -> "Streamer":
         self._thread.start()
         return self
 
@@ -485,23 +514,29 @@ class Streamer:
         except BaseException as e:  # noqa: BLE001 - reported by stop()/join()
             self.error = e
 
-    def join(self, timeout: float | None = None):
+    def join(self, timeout: float | None = None) -> None:
         self._thread.join(timeout)
         if self.error is not None:
             raise self.error
 
-    def stop(self):
+    def stop(self) -> None:
         self._stop.set()
         self.join(timeout=5.0)
 
-    def __enter__(self):
+    def __enter__(self) -> "Streamer":
         return self.start()
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 
-def wave(t: float, v0: float = 0.12, amplitude: float = 0.05, f: float = 5.0, heading: float = 0.0):
+def wave(
+    t: float,
+    v0: float = 0.12,
+    amplitude: float = 0.05,
+    f: float = 5.0,
+    heading: float = 0.0,
+) -> tuple[float, float]:
     """The paper's wave as a stick velocity at time t: the velocity of
     `x(s) = s e + A sin(2 pi f s) n` at `s = v0 t` along the heading `e` (n is `e` turned by
     +90 deg): `u = v0 (e + 2 pi f A cos(2 pi f v0 t) n)`. Defaults: the standard wave of the
@@ -517,12 +552,12 @@ def mode_name(mode: int) -> str:
     return schema().Mode.Name(mode).removeprefix("MODE_").lower()
 
 
-def rejections(status) -> dict[str, int]:
+def rejections(status: Any) -> dict[str, int]:
     """A status's refusal counts by reason."""
     return {r.reason: r.count for r in status.rejections}
 
 
-def status_line(status) -> str:
+def status_line(status: Any) -> str:
     """One ControllerStatus as a line, like the service's own log line."""
     if status is None:
         return "no status yet"
