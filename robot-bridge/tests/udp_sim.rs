@@ -5,6 +5,8 @@
 // Joint-wise checks index several arrays by the same joint.
 #![allow(clippy::needless_range_loop)]
 
+mod common;
+
 use std::net::UdpSocket;
 use std::sync::mpsc::{sync_channel, SyncSender};
 use std::sync::{Arc, Mutex};
@@ -12,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use control_core::lwr::N_JOINTS;
 use proto::net::now_s;
-use proto::v1::{Header, JointPlan, JointPoint};
+use proto::v1::{Header, JointPlan};
 use proto::Message;
 use robot_bridge::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use robot_bridge::fri::State;
@@ -146,18 +148,7 @@ fn tolerant() -> SimConfig {
 
 fn plan_of(t0: f64, n: usize, dt: f64, f: &dyn Fn(f64) -> ([f64; 7], [f64; 7])) -> JointPlan {
     JointPlan {
-        points: (0..n)
-            .map(|j| {
-                let t = t0 + j as f64 * dt;
-                let (q, qd) = f(t);
-                JointPoint {
-                    t_s: t,
-                    q: q.to_vec(),
-                    qd: qd.to_vec(),
-                    board: None,
-                }
-            })
-            .collect(),
+        points: common::points(t0, n, dt, f),
         ..JointPlan::default()
     }
 }

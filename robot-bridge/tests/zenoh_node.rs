@@ -5,6 +5,8 @@
 //! On loopback the bridge trusts the development plan key, so the test signs with it; an
 //! unsigned plan is refused (`joint_plan/signature`).
 
+mod common;
+
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -14,8 +16,8 @@ use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, free_tcp_endpoint, now_s, NetConfig};
 use proto::signing::dev_signer;
 use proto::v1::{
-    BoardPose, BridgeStatus, Header, JointPlan, JointPoint, JointState, Mode, PlaybackPhase,
-    PlaybackReason, Pose, Quaternion, RejectedInput, Vec3,
+    BoardPose, BridgeStatus, Header, JointPlan, JointState, Mode, PlaybackPhase, PlaybackReason,
+    Pose, Quaternion, RejectedInput, Vec3,
 };
 use proto::Message;
 
@@ -74,18 +76,7 @@ fn plan(seq: u64, t0: f64, epoch: f64) -> JointPlan {
             sender: "service".into(),
         }),
         mode: Mode::Shared as i32,
-        points: (0..26)
-            .map(|j| {
-                let t = t0 + j as f64 * 0.04;
-                let (q, qd) = q(t);
-                JointPoint {
-                    t_s: t,
-                    q: q.to_vec(),
-                    qd: qd.to_vec(),
-                    board: None,
-                }
-            })
-            .collect(),
+        points: common::points(t0, 26, 0.04, q),
         robot_clock_offset_s: 0.0,
         ..JointPlan::default()
     }

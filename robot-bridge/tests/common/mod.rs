@@ -168,21 +168,31 @@ pub fn plan(
             seq,
             sender: "service".into(),
         }),
-        points: (0..n)
-            .map(|j| {
-                let t = t0 + j as f64 * dt;
-                let (q, qd) = q(t);
-                JointPoint {
-                    t_s: t,
-                    q: q.to_vec(),
-                    qd: qd.to_vec(),
-                    board: None,
-                }
-            })
-            .collect(),
+        points: points(t0, n, dt, q),
         robot_clock_offset_s: 0.0,
         ..JointPlan::default()
     }
+}
+
+/// `n` plan points from `t0`, `dt` apart, with the joints `q(t)` gives (no board point).
+pub fn points(
+    t0: f64,
+    n: usize,
+    dt: f64,
+    q: impl Fn(f64) -> ([f64; 7], [f64; 7]),
+) -> Vec<JointPoint> {
+    (0..n)
+        .map(|j| {
+            let t = t0 + j as f64 * dt;
+            let (q, qd) = q(t);
+            JointPoint {
+                t_s: t,
+                q: q.to_vec(),
+                qd: qd.to_vec(),
+                board: None,
+            }
+        })
+        .collect()
 }
 
 /// A smooth motion around the simulator's start posture.
