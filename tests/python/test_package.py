@@ -37,16 +37,14 @@ def test_pip_install_gives_a_typed_client_with_its_compiled_schema(fresh_venv):
          "import pathlib, skillctl; pb = skillctl.schema(); "
          "pkg = pathlib.Path(skillctl.__file__).parent; "
          "print(pb.JointPlan.DESCRIPTOR.full_name, skillctl.RobotKeys('lwr').stream('joint_plan'), "
-         "(pkg / 'py.typed').exists(), (pkg / 'skillctl_pb2.pyi').exists())"],
+         "(pkg / 'py.typed').exists(), (pkg / 'skillctl_pb2.pyi').exists(), pkg)"],
         capture_output=True, text=True, timeout=60,
     )
     print(probe.stdout, probe.stderr)
     assert probe.returncode == 0
-    assert probe.stdout.split() == ["skillctl.v1.JointPlan", "skillctl/lwr/joint_plan", "True",
-                                    "True"]
+    *found, where = probe.stdout.split()
+    assert found == ["skillctl.v1.JointPlan", "skillctl/lwr/joint_plan", "True", "True"]
     # The installed package is not the repository's source folder.
-    where = subprocess.run([str(fresh_venv), "-c", "import skillctl; print(skillctl.__file__)"],
-                           capture_output=True, text=True, timeout=60).stdout.strip()
     assert "site-packages" in where, where
 
 

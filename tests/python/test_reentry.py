@@ -57,16 +57,14 @@ def test_a_fallback_at_the_edges_closest_approach_reenters_at_the_measured_joint
     t_fault = wait_for_closest_approach(lab.client)
     lab.bridge.signal(signal.SIGUSR1)
 
-    left = lab.client.wait_for("joint_state", lambda s: not s.commanding, since=t_fault,
-                               timeout=5)
-    assert left is not None
+    # wait_for raises if the bridge does not stop, or does not command again, in time.
+    lab.client.wait_for("joint_state", lambda s: not s.commanding, since=t_fault, timeout=5)
     t_left = time.time()
-    back = lab.client.wait_for("joint_state", lambda s: s.commanding, since=t_left, timeout=20)
+    first = lab.client.wait_for("joint_state", lambda s: s.commanding, since=t_left, timeout=20)
     t_back = time.time()
     recovery = faults.judge_recovery(lab.client, t_back)
     time.sleep(2.0)
 
-    first = back
     first_gap = max(abs(c - m) for c, m in zip(first.q_commanded, first.q_measured))
     assert first_gap <= FIRST_TARGET_TOL, (list(first.q_commanded), list(first.q_measured))
 
