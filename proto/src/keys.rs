@@ -13,6 +13,7 @@
 //! | `skillctl/<robot>/status` | `ControllerStatus` | service |
 //! | `skillctl/<robot>/bridge_status` | `BridgeStatus` | robot bridge |
 //! | `skillctl/<robot>/rejected` | `RejectedInput` | robot bridge (refused plans); the service records its refusals under this key |
+//! | `skillctl/<robot>/journal` | `ControllerJournal` | recordings only, never published: what `service replay` needs besides the inputs |
 //! | `skillctl/<robot>/query` | queryable: active config and status | service |
 //! | `skillctl/<robot>/alive/<role>` | liveliness tokens | each node |
 
@@ -126,6 +127,14 @@ impl RobotKeys {
     pub fn stream(&self, stream: Stream) -> String {
         format!("{ROOT}/{}/{}", self.robot_id, stream.chunk())
     }
+
+    /// Recording topic of the controller's journal (`ControllerJournal`; never published).
+    pub fn journal(&self) -> String {
+        format!("{ROOT}/{}/journal", self.robot_id)
+    }
+
+    /// Fully qualified protobuf name of the journal's message.
+    pub const JOURNAL_MESSAGE: &'static str = "skillctl.v1.ControllerJournal";
 
     /// Key of the service's queryable (active config and status).
     pub fn query(&self) -> String {

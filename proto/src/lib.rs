@@ -22,4 +22,4 @@ pub const FILE_DESCRIPTOR_SET: &[u8] =
 /// The schema source, for tools that want the text.
 pub const SCHEMA_SOURCE: &str = include_str!("../proto/skillctl.proto");
 
-pub use prost::Message;
+pub use prost::{DecodeError, Message};

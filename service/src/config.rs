@@ -276,6 +276,18 @@ impl ServiceConfig {
         Ok(cfg)
     }
 
+    /// Parses `text` (partial TOML) layered over `base` (TOML too, e.g. a recording's full
+    /// configuration) over the defaults: what `text` leaves out keeps `base`'s value, as if the
+    /// two files were one.
+    pub fn from_toml_layers(base: &str, text: &str) -> Result<Self, ConfigError> {
+        let syntax = |e: toml::de::Error| ConfigError::Syntax(e.to_string());
+        let mut merged: toml::Table = base.parse().map_err(syntax)?;
+        merge(&mut merged, text.parse().map_err(syntax)?);
+        let text = toml::to_string(&merged)
+            .map_err(|e| ConfigError::Syntax(format!("layers do not serialise: {e}")))?;
+        Self::from_toml(&text)
+    }
+
     /// Checks every value; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         proto::keys::RobotKeys::new(&self.robot_id).map_err(|e| field_error("robot_id", e))?;

@@ -28,9 +28,11 @@
 //!
 //! Contract: [`Controller::ingest`] decodes and validates one payload (never panics; every
 //! refusal is counted by reason, `<stream>/<why>`); [`Controller::step`] runs one cycle at time
-//! `now` (service clock) and returns the plan and the status to publish. Time is an argument; a
-//! monotonic clock is read only to report stage durations, and the caller's publication clock
-//! stamps the headers. Holds: no/stale joystick input or deadman released (the core decides from
+//! `now` (service clock) and returns the plan and the status to publish. Everything that varies
+//! is an argument: the time, the compute-time estimate the plan's lead is made with (the shell
+//! keeps it, [`ComputeEstimate`], from the durations the cycles report), and the publication
+//! clock that stamps the headers; a monotonic clock is read only to report stage durations. So a
+//! recording of the inputs and these arguments replays to the same plans ([`crate::replay`]). Holds: no/stale joystick input or deadman released (the core decides from
 //! the sample ages and flags), and — once a tracker has been seen — stale board pose or
 //! obstacles (`limits.tracker_timeout_s`); and a bridge that reports it does not command the arm
 //! ("robot not commanding"; the plans restart from the measured joints when it does again, see
@@ -71,16 +73,39 @@ use laps::Laps;
 pub use lease::RefusalNotice;
 use lease::{sender_of, Departures, Notices};
 use robot::Robot;
-pub use status::status_json;
+pub use status::{mode_name, status_json};
 
 /// Sender id of the service in every header.
 pub const SENDER: &str = "service";
+/// The `why` of a refusal the shell makes before the controller sees an input, its queue being
+/// full (`<stream>/queue_full`, counted with [`Controller::count_rejection`]).
+pub const QUEUE_FULL: &str = "queue_full";
 /// Own messages remembered for checking echoes.
 const SENT_HISTORY: usize = 4096;
 /// Receipt-time samples in the fallback clock's window.
 const RECEIPT_WINDOW: usize = 256;
 /// Weight of the newest cycle in the smoothed compute time.
 const COMPUTE_SMOOTHING: f64 = 0.1;
+
+/// The shell's estimate of a cycle's compute time (s): an exponential average, weight
+/// `COMPUTE_SMOOTHING` on the newest, of the durations [`Cycle::compute_s`] reports. Kept outside
+/// the controller because it is a measurement of this machine, not a function of the inputs.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ComputeEstimate(f64);
+
+impl ComputeEstimate {
+    /// The estimate (s); 0 before the first cycle.
+    pub fn seconds(self) -> f64 {
+        self.0
+    }
+
+    /// Takes in one cycle's measured compute time (s); a non-finite or negative one is ignored.
+    pub fn observe(&mut self, measured_s: f64) {
+        if measured_s.is_finite() && measured_s >= 0.0 {
+            self.0 += COMPUTE_SMOOTHING * (measured_s - self.0);
+        }
+    }
+}
 
 /// What became of one input.
 #[derive(Clone, Debug, PartialEq)]
@@ -96,6 +121,8 @@ pub enum Verdict {
 pub struct Cycle {
     pub plan: v1::JointPlan,
     pub status: v1::ControllerStatus,
+    /// How long the computation took (s, monotonic clock; a report, for [`ComputeEstimate`]).
+    pub compute_s: f64,
 }
 
 /// The operator in control and what is known about its clock.
@@ -163,7 +190,6 @@ pub struct Controller {
     sent_plans: SentStamps,
     plan_seq: u64,
     status_seq: u64,
-    compute_s: f64,
     window: Vec<Sample>,
 }
 
@@ -218,7 +244,6 @@ impl Controller {
             sent_plans: SentStamps::new(SENT_HISTORY),
             plan_seq: 0,
             status_seq: 0,
-            compute_s: 0.0,
             window: Vec::new(),
             cfg: cfg.clone(),
         })
@@ -450,9 +475,15 @@ impl Controller {
         Some(env)
     }
 
-    /// One control cycle at `now` (service clock). `clock` stamps the outgoing headers (it is
-    /// read after the computation, just before publication).
-    pub fn step(&mut self, now: f64, clock: &dyn Fn() -> f64) -> Cycle {
+    /// One control cycle at `now` (service clock), planning with the compute-time estimate
+    /// `compute_s` (s). `clock` stamps the outgoing headers (it is read after the computation,
+    /// just before publication).
+    pub fn step(&mut self, now: f64, compute_s: f64, clock: &dyn Fn() -> f64) -> Cycle {
+        let compute_s = if compute_s.is_finite() {
+            compute_s.max(0.0)
+        } else {
+            0.0
+        };
         let begin = Instant::now();
         let mut laps = Laps::start();
         let offset = self.operator.as_ref().and_then(Operator::offset);
@@ -483,7 +514,7 @@ impl Controller {
             enabled,
             hold: shell_hold.is_some(),
             env: &env,
-            commit_until: Some(now + self.compute_s + robot_delay),
+            commit_until: Some(now + compute_s + robot_delay),
         };
         let out: MpcOutput = match self.mpc.step(&input, &mut laps) {
             Ok(out) => out.clone(),
@@ -497,7 +528,6 @@ impl Controller {
         let ik_ok = self.planner.plan(&out.times, &out.positions).is_ok();
         let ik_us = ik_start.elapsed().as_secs_f64() * 1e6;
         let compute = begin.elapsed().as_secs_f64();
-        self.compute_s += COMPUTE_SMOOTHING * (compute - self.compute_s);
 
         let hold_reason = match (ik_ok, out.hold_reason) {
             (false, _) => "ik failed".to_owned(),
@@ -515,8 +545,7 @@ impl Controller {
             }),
             _ => None,
         };
-        let lead =
-            op_latency.map_or(0.0, |e| e.delay_s) + self.compute_s + robot_delay + self.period;
+        let lead = op_latency.map_or(0.0, |e| e.delay_s) + compute_s + robot_delay + self.period;
         let lead_exceeds = lead > self.cfg.mpc.optimization.horizon;
         let in_control = self
             .operator_in_control(now)
@@ -558,7 +587,11 @@ impl Controller {
         });
         self.sent_plans.push(self.plan_seq, stamp);
         self.sent_status.push(self.status_seq, stamp);
-        Cycle { plan, status }
+        Cycle {
+            plan,
+            status,
+            compute_s: compute,
+        }
     }
 
     /// Commanding (re)started with the arm at `q`: the plans start afresh from there instead of

@@ -2,7 +2,8 @@
 //!
 //! The imperative shell around `control-core`: [`config`] (TOML over defaults), [`controller`]
 //! (input validation, clock alignment and the cycle, without the network), [`node`] (the zenoh
-//! node and its fixed-rate loop), [`recorder`] (MCAP), [`latency`] (clock estimation from
+//! node and its fixed-rate loop), [`recorder`] (MCAP), [`replay`] (a recording fed back through
+//! the controller, compared with what it recorded), [`latency`] (clock estimation from
 //! echoes), the benchmarks ([`bench`], [`latency_bench`]), the experiments ([`eval`]), the
 //! one-command demo of the whole system ([`demo`]: service, robot bridge, operator and tracker
 //! in one process, with a report), the SVG plotter both draw with ([`plot`]), simulated peers
@@ -14,7 +15,7 @@
 //! `cargo build --release -p service --no-default-features --features node` links the core,
 //! proto and zenoh only (feature `node`: [`node`], [`router`], [`security`] and the binary).
 //! Without features the library is the shell without the network (controller, config,
-//! recorder, latency), for the fuzz targets. The default feature `tools` adds the demo, the benchmarks, the experiments, the
+//! recorder, replay, latency), for the fuzz targets. The default feature `tools` adds the demo, the benchmarks, the experiments, the
 //! simulated peers and the relay, with the robot bridge, the operator client and the
 //! simulations they drive.
 
@@ -38,6 +39,7 @@ pub mod plot;
 pub mod recorder;
 #[cfg(feature = "tools")]
 pub mod relay;
+pub mod replay;
 #[cfg(feature = "node")]
 pub mod router;
 #[cfg(feature = "node")]

@@ -1,9 +1,9 @@
-//! The `service` command: `run` (the node), `demo` (the whole system on loopback with a
-//! report), `print-config`, `bench` (the control cycle without the network), `bench-latency`
+//! The `service` command: `run` (the node), `replay` (a recording fed back through the
+//! controller), `demo` (the whole system on loopback with a report), `print-config`, `bench` (the control cycle without the network), `bench-latency`
 //! (end to end over zenoh on loopback), `eval` (the experiments in simulation), `keygen` and
 //! `doctor` (plan keys; checking a deployment), and the site tools `router` and `relay`.
 //! Built with `--no-default-features --features node` (the deployment build) it has `run`,
-//! `print-config`, `keygen`, `doctor` and `router` only.
+//! `replay`, `print-config`, `keygen`, `doctor` and `router` only.
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -90,6 +90,20 @@ enum Command {
         #[arg(default_value_os_t = service::security::default_key_dir())]
         dir: PathBuf,
     },
+    /// Feed a recording back through the controller: report the first divergence from the
+    /// recorded plans and status, or "identical". With --config, a what-if run: the recorded
+    /// configuration with FILE layered over it, and a summary of what changed. Exit 0 when
+    /// identical (or with --config), 1 on a divergence, 2 on an error.
+    Replay {
+        /// The MCAP recording (`service run --record`, `service demo`).
+        session: PathBuf,
+        /// A partial TOML layered over the recorded configuration.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Print the report as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Check a deployment: print the effective zenoh session (mode, listeners, connections,
     /// TLS, access control, overrides), the plan signing and warnings; exit 2 if `run` would
     /// not start.
@@ -172,6 +186,40 @@ fn run(config: Option<PathBuf>, record: Option<PathBuf>) -> ExitCode {
     })
 }
 
+fn replay(session: &std::path::Path, config: Option<&std::path::Path>, json: bool) -> ExitCode {
+    let read = |p: &std::path::Path| {
+        std::fs::read(p).map_err(|e| format!("cannot read {}: {e}", p.display()))
+    };
+    let inputs = read(session).and_then(|bytes| {
+        let over = config
+            .map(|c| read(c).map(|b| String::from_utf8_lossy(&b).into_owned()))
+            .transpose()?;
+        Ok((bytes, over))
+    });
+    let report = inputs.and_then(|(bytes, over)| {
+        service::replay::replay(&bytes, over.as_deref())
+            .map_err(|e| format!("{}: {e}", session.display()))
+    });
+    match report {
+        Ok(report) => {
+            if json {
+                println!("{}", service::replay::to_json(&report));
+            } else {
+                print!("{}", service::replay::render(&report));
+            }
+            if report.identical() || config.is_some() {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
 #[cfg(feature = "tools")]
 fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64) -> ExitCode {
     if rates.is_empty()
@@ -217,6 +265,11 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Run { config, record } => run(config, record),
+        Command::Replay {
+            session,
+            config,
+            json,
+        } => replay(&session, config.as_deref(), json),
         Command::PrintConfig { config } => match load_config(config.as_ref()) {
             Ok(cfg) => {
                 print!("{}", cfg.to_toml());

@@ -41,8 +41,8 @@ use proto::Message;
 use zenoh::Wait;
 
 use crate::config::ServiceConfig;
-use crate::controller::{status_json, Controller, Verdict};
-use crate::recorder::{secs_to_ns, Record, RecorderThread};
+use crate::controller::{status_json, ComputeEstimate, Controller, Verdict, QUEUE_FULL};
+use crate::recorder::{ns_to_secs, secs_to_ns, Record, RecorderThread};
 
 /// The input streams the service subscribes to.
 pub const INPUTS: [Stream; 4] = [
@@ -133,7 +133,8 @@ impl ServiceNode {
     pub async fn start(cfg: ServiceConfig, record: Option<PathBuf>) -> Result<Self, String> {
         cfg.validate().map_err(|e| e.to_string())?;
         let keys = RobotKeys::new(&cfg.robot_id).map_err(|e| e.to_string())?;
-        let controller = Controller::new(&cfg, now_s()).map_err(|e| e.to_string())?;
+        let created_s = now_s();
+        let controller = Controller::new(&cfg, created_s).map_err(|e| e.to_string())?;
         let recording = record.or_else(|| cfg.recording.as_ref().map(PathBuf::from));
         let recorder = recording
             .as_deref()
@@ -168,19 +169,22 @@ impl ServiceNode {
         let mut subscribers = Vec::new();
         let mut queues = Vec::new();
         for (i, stream) in INPUTS.into_iter().enumerate() {
-            let (tx, rx): (SyncSender<(f64, Vec<u8>)>, Receiver<_>) =
+            let (tx, rx): (SyncSender<(u64, Vec<u8>)>, Receiver<_>) =
                 mpsc::sync_channel(cfg.limits.queue_capacity);
             let key = keys.stream(stream);
             let rejected = rejected_topic(&keys);
-            let reason = format!("{}/queue_full", stream.chunk());
+            let reason = format!("{}/{QUEUE_FULL}", stream.chunk());
             let shared_cb = shared.clone();
             let sub = session
                 .declare_subscriber(key.clone())
                 .callback(move |sample| {
-                    let received = now_s();
+                    // Whole nanoseconds, as recorded: a replay takes in the same receive time.
+                    let received_ns = secs_to_ns(now_s());
                     let payload = sample.payload().to_bytes().into_owned();
-                    if let Err(TrySendError::Full((t, payload))) = tx.try_send((received, payload))
+                    if let Err(TrySendError::Full((t_ns, payload))) =
+                        tx.try_send((received_ns, payload))
                     {
+                        let t = ns_to_secs(t_ns);
                         shared_cb.dropped[i].fetch_add(1, Ordering::Relaxed);
                         if let Ok(guard) = shared_cb.recorder.lock() {
                             if let Some(rec) = guard.as_ref() {
@@ -247,6 +251,7 @@ impl ServiceNode {
         });
 
         let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
+        let keys_journal = keys.journal();
         let context = LoopContext {
             controller,
             keys,
@@ -259,6 +264,12 @@ impl ServiceNode {
             recorder: recorder.as_ref().and_then(RecorderThread::sender),
             rate_hz: cfg.rate_hz,
             signer,
+            journal: Journal {
+                topic: keys_journal,
+                created_s,
+                compute: ComputeEstimate::default(),
+                external: Vec::new(),
+            },
         };
         let loop_thread = std::thread::Builder::new()
             .name("control-loop".into())
@@ -350,8 +361,8 @@ impl Drop for ServiceNode {
     }
 }
 
-/// An input stream's queue end: `(receive time, payload)`.
-type InputQueue = (Stream, Receiver<(f64, Vec<u8>)>);
+/// An input stream's queue end: `(receive time in ns since the UNIX epoch, payload)`.
+type InputQueue = (Stream, Receiver<(u64, Vec<u8>)>);
 
 /// What the loop thread owns.
 struct LoopContext {
@@ -368,6 +379,18 @@ struct LoopContext {
     rate_hz: f64,
     /// Signs every plan before it is published.
     signer: PlanSigner,
+    journal: Journal,
+}
+
+/// What the loop feeds the controller besides the inputs, kept and recorded for replay
+/// (`ControllerJournal` on [`RobotKeys::journal`]).
+struct Journal {
+    topic: String,
+    /// When the controller was made (service clock).
+    created_s: f64,
+    compute: ComputeEstimate,
+    /// Refusals counted outside the controller since the last cycle.
+    external: Vec<v1::Rejection>,
 }
 
 impl LoopContext {
@@ -375,7 +398,7 @@ impl LoopContext {
         &self,
         topic: String,
         message_name: &'static str,
-        log: f64,
+        log_ns: u64,
         publish: f64,
         data: Vec<u8>,
     ) {
@@ -383,10 +406,32 @@ impl LoopContext {
             let _ = rec.send(Record {
                 topic,
                 message_name,
-                log_time_ns: secs_to_ns(log),
+                log_time_ns: log_ns,
                 publish_time_ns: secs_to_ns(publish),
                 data,
             });
+        }
+    }
+
+    /// Records one journal entry, logged at `at` (service clock).
+    fn record_journal(&self, entry: v1::controller_journal::Entry, at: f64) {
+        let msg = v1::ControllerJournal { entry: Some(entry) };
+        self.record(
+            self.journal.topic.clone(),
+            RobotKeys::JOURNAL_MESSAGE,
+            secs_to_ns(at),
+            at,
+            msg.encode_to_vec(),
+        );
+    }
+
+    /// Counts a refusal made outside the controller, for the status and the journal.
+    fn count_external(&mut self, reason: String, n: u64) {
+        if n > 0 {
+            self.controller.count_rejection(&reason, n);
+            self.journal
+                .external
+                .push(v1::Rejection { reason, count: n });
         }
     }
 
@@ -405,6 +450,14 @@ impl LoopContext {
                 break;
             }
             let p = self.pending_presence.pop_front().expect("front exists");
+            self.record_journal(
+                v1::controller_journal::Entry::Presence(v1::JournalPresence {
+                    operator_id: p.operator_id.clone(),
+                    joined: p.joined,
+                    received_s: p.received,
+                }),
+                p.received,
+            );
             if p.joined {
                 self.controller.operator_joined(&p.operator_id);
                 // A token alone proves nothing (anyone a router admits may declare one): the
@@ -442,14 +495,14 @@ impl LoopContext {
             self.pending_presence.push_back(p);
         }
         let dropped = self.shared.liveliness_dropped.swap(0, Ordering::Relaxed);
-        self.controller
-            .count_rejection("liveliness/queue_full", dropped);
+        self.count_external(format!("liveliness/{QUEUE_FULL}"), dropped);
         let rejected = rejected_topic(&self.keys);
         for q in 0..self.queues.len() {
             let stream = self.queues[q].0;
             let key = self.keys.stream(stream);
             let mut taken = 0;
-            while let Ok((received, payload)) = self.queues[q].1.try_recv() {
+            while let Ok((received_ns, payload)) = self.queues[q].1.try_recv() {
+                let received = ns_to_secs(received_ns);
                 self.apply_presence(received);
                 match self.controller.ingest(stream, &payload, received) {
                     Verdict::Accepted { stamp_s } => {
@@ -457,7 +510,7 @@ impl LoopContext {
                         self.record(
                             key.clone(),
                             stream.message_name(),
-                            received,
+                            received_ns,
                             stamp_s,
                             payload,
                         );
@@ -478,8 +531,7 @@ impl LoopContext {
             }
             let dropped = self.shared.dropped[q].swap(0, Ordering::Relaxed);
             summary.inputs_rejected += dropped;
-            self.controller
-                .count_rejection(&format!("{}/queue_full", stream.chunk()), dropped);
+            self.count_external(format!("{}/{QUEUE_FULL}", stream.chunk()), dropped);
         }
         self.apply_presence(now_s());
     }
@@ -506,6 +558,14 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
         }
     };
     drop(ready);
+    ctx.record_journal(
+        v1::controller_journal::Entry::Start(v1::JournalStart {
+            config_toml: ctx.controller.config().to_toml(),
+            created_s: ctx.journal.created_s,
+            version: env!("CARGO_PKG_VERSION").to_owned(),
+        }),
+        ctx.journal.created_s,
+    );
 
     let period = Duration::from_secs_f64(1.0 / ctx.rate_hz);
     let period_ns = period.as_nanos() as u64;
@@ -528,7 +588,9 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
         }
         ctx.drain(&mut summary);
         ctx.publish_notices(&rejected_pub);
-        let cycle = ctx.controller.step(now_s(), &now_s);
+        let (cycle_now, compute_estimate) = (now_s(), ctx.journal.compute.seconds());
+        let cycle = ctx.controller.step(cycle_now, compute_estimate, &now_s);
+        ctx.journal.compute.observe(cycle.compute_s);
         let plan_bytes = ctx
             .signer
             .sign(ctx.keys.robot_id(), cycle.plan.encode_to_vec());
@@ -540,17 +602,27 @@ fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -
             tracing::warn!("publishing the status: {e}");
         }
         let stamp = cycle.plan.header.as_ref().map_or(0.0, |h| h.stamp_s);
+        let external = std::mem::take(&mut ctx.journal.external);
+        ctx.record_journal(
+            v1::controller_journal::Entry::Cycle(v1::JournalCycle {
+                now_s: cycle_now,
+                compute_estimate_s: compute_estimate,
+                stamp_s: stamp,
+                external_rejections: external,
+            }),
+            cycle_now,
+        );
         ctx.record(
             plan_key.clone(),
             Stream::JointPlan.message_name(),
-            stamp,
+            secs_to_ns(stamp),
             stamp,
             plan_bytes,
         );
         ctx.record(
             status_key.clone(),
             Stream::Status.message_name(),
-            stamp,
+            secs_to_ns(stamp),
             stamp,
             status_bytes,
         );

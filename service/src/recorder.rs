@@ -176,6 +176,12 @@ pub fn secs_to_ns(t: f64) -> u64 {
     }
 }
 
+/// Whole nanoseconds since the UNIX epoch back to seconds (f64): the receive times the node
+/// takes in, and a replay reads from the recording's log times, are this of the same integer.
+pub fn ns_to_secs(ns: u64) -> f64 {
+    ns as f64 * 1e-9
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,6 +1,7 @@
 //! `service demo` end to end, shortened: the service, the robot bridge against the simulated
 //! LWR, the tracker and the scripted novice (the wave part only) over zenoh on loopback, then
-//! the report read back. The run takes about 13 s of wall time.
+//! the report read back, and the recording replayed through a fresh controller. The run takes
+//! about 13 s of wall time.
 
 use std::collections::BTreeSet;
 
@@ -108,5 +109,9 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     ] {
         assert!(topics.contains(&keys.stream(stream)), "{topics:?}");
     }
+    // Fed back through a fresh controller, the recording gives the same plans and statuses.
+    let replayed = service::replay::replay(&bytes, None).expect("the recording replays");
+    assert!(replayed.identical(), "{:?}", replayed.divergence);
+    assert_eq!(replayed.cycles, num("plans_published") as u64);
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -300,7 +300,7 @@ fn run(
                 refused += 1;
             }
         }
-        let cycle = ctl.step(now + 0.005, &|| now + 0.006);
+        let cycle = ctl.step(now + 0.005, 0.0, &|| now + 0.006);
         check_plan(&cycle.plan, &limits)?;
         prop_assert!(cycle.status.theta_hat.iter().all(|v| v.is_finite()));
         prop_assert!(cycle.status.theta_star.iter().all(|v| v.is_finite()));
@@ -369,7 +369,7 @@ proptest! {
         let verdict = ctl.ingest(stream, &bytes, T0);
         let counted: u64 = ctl.rejections().values().sum();
         prop_assert_eq!(counted, u64::from(matches!(verdict, Verdict::Rejected { .. })));
-        check_plan(&ctl.step(T0 + 0.02, &|| T0 + 0.02).plan, &JointLimits::controller())?;
+        check_plan(&ctl.step(T0 + 0.02, 0.0, &|| T0 + 0.02).plan, &JointLimits::controller())?;
     }
 
     /// Random configuration text never panics the parser; what it accepts, the controller runs.
@@ -377,7 +377,7 @@ proptest! {
     fn random_config_text_is_parsed_or_refused(text in ".{0,200}") {
         if let Ok(cfg) = ServiceConfig::from_toml(&text) {
             let mut ctl = Controller::new(&cfg, T0).unwrap();
-            check_plan(&ctl.step(T0, &|| T0).plan, &JointLimits::controller())?;
+            check_plan(&ctl.step(T0, 0.0, &|| T0).plan, &JointLimits::controller())?;
         }
     }
 
@@ -409,7 +409,7 @@ proptest! {
         if let Ok(cfg) = ServiceConfig::from_toml(&text) {
             match Controller::new(&cfg, T0) {
                 Ok(mut ctl) => {
-                    check_plan(&ctl.step(T0, &|| T0).plan, &JointLimits::controller())?;
+                    check_plan(&ctl.step(T0, 0.0, &|| T0).plan, &JointLimits::controller())?;
                 }
                 Err(e) => prop_assert!(false, "accepted `{text}` but the controller refused: {e}"),
             }

@@ -30,7 +30,9 @@ import skillctl  # noqa: E402
 import faults  # noqa: E402
 import motion  # noqa: E402
 import sites  # noqa: E402
-from nodes import START_TIMEOUT_S, Node, binary, free_endpoint, wait_listening  # noqa: E402
+from nodes import (  # noqa: E402
+    RECORDING, START_TIMEOUT_S, Node, binary, free_endpoint, wait_listening,
+)
 
 
 def pytest_terminal_summary(terminalreporter):
@@ -68,7 +70,8 @@ def start_service(tmp: Path) -> tuple[str, Node]:
             "connect = []\n"
             "multicast_scouting = false\n"
         )
-        node = Node("service", [binary("service"), "run", "--config", config],
+        node = Node("service", [binary("service"), "run", "--config", config,
+                                "--record", tmp / RECORDING],
                     tmp / f"service-{attempt}.log")
         if wait_listening(node, port, START_TIMEOUT_S):
             return endpoint, node

@@ -24,6 +24,8 @@ import skillctl
 BIN_DIR = Path(os.environ.get("SKILLCTL_BIN_DIR", paths.REPO / "target" / "release"))
 #: How long a node may take to come up on a loaded machine.
 START_TIMEOUT_S = 20.0
+#: The `system` fixture's service records its session here, in the test's tmp directory.
+RECORDING = "session.mcap"
 #: How long a node may take to stop after SIGTERM before it is killed.
 STOP_TIMEOUT_S = 10.0
 

@@ -7,6 +7,7 @@ are generous (a loaded 2-core machine); the assertions are on behaviour, not on 
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import time
 
 import paths
 import skillctl
+from nodes import RECORDING, binary
 
 pb = skillctl.schema()
 
@@ -278,6 +280,30 @@ def test_malformed_nan_and_out_of_order_inputs_are_refused_counted_and_harmless(
     for r in client.received("joint_plan", since=start):
         assert plan_problems(r.msg) == [], r.msg
     assert system.stop() == {"bridge": 0, "service": 0}
+
+    # `service replay` feeds the session's recording, refusals and all, back through a fresh
+    # controller: every plan, status and verdict as recorded.
+    recording = system.tmp / RECORDING
+    report = replay(recording)
+    assert report["identical"], report["divergence"]
+    assert report["cycles"] > 150 and report["inputs"] > 300, report
+    assert report["recorded"]["modes"].get("shared", 0) > 50, report
+    # A what-if: the same inputs under minimal intervention, and what changed.
+    what_if = system.tmp / "mi.toml"
+    what_if.write_text('assist = "minimal_intervention"\n')
+    report = replay(recording, "--config", what_if)
+    assert not report["identical"] and report["config_changes"] == ["assist", "mpc.assist"]
+    assert "replayed minimal_intervention" in report["divergence"]["what"], report
+    assert report["replayed"]["modes"].get("shared", 0) == 0, report
+    assert report["replayed"]["modes"]["minimal_intervention"] > 50, report
+
+
+def replay(recording, *args) -> dict:
+    """`service replay RECORDING --json ARGS`: its report (exit 0: identical, or a what-if)."""
+    run = subprocess.run([binary("service"), "replay", recording, "--json", *args],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+    return json.loads(run.stdout.strip().splitlines()[-1])
 
 
 def test_the_wave_example_drives_the_service(system):

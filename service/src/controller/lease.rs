@@ -277,7 +277,7 @@ mod tests {
         let last = 101.0 - 0.02;
         // Silent past stale_after: the robot holds, op-1 keeps the lease, op-2 is refused.
         let t = last + stale_after + 0.1;
-        let c = ctl.step(t, &|| t);
+        let c = ctl.step(t, 0.0, &|| t);
         assert_eq!(c.status.mode, v1::Mode::Hold as i32);
         assert_eq!(c.status.operator_in_control, "op-1");
         assert!(refused(
@@ -297,7 +297,10 @@ mod tests {
         let last = resume + 0.1; // at or after the last sample
         let after = last + lease + 0.01;
         assert_eq!(ctl.operator_in_control(after), None);
-        assert_eq!(ctl.step(after, &|| after).status.operator_in_control, "");
+        assert_eq!(
+            ctl.step(after, 0.0, &|| after).status.operator_in_control,
+            ""
+        );
         assert!(accepted(&stream(
             &mut ctl,
             "op-2",
@@ -326,7 +329,7 @@ mod tests {
         // op-1's token goes: the lease ends now, the robot holds.
         assert!(ctl.operator_left("op-1", 101.0));
         assert_eq!(ctl.operator_in_control(101.0), None);
-        let c = ctl.step(101.0, &|| 101.0);
+        let c = ctl.step(101.0, 0.0, &|| 101.0);
         assert_eq!(c.status.mode, v1::Mode::Hold as i32);
         assert_eq!(c.status.operator_in_control, "");
         // A sample of op-1 still in flight does not give it the lease back.

@@ -203,7 +203,8 @@ pub fn controller_status(p: StatusParts) -> v1::ControllerStatus {
     }
 }
 
-fn mode_name(mode: i32) -> &'static str {
+/// The mode's name as the status JSON spells it (`minimal_intervention`).
+pub fn mode_name(mode: i32) -> &'static str {
     match v1::Mode::try_from(mode) {
         Ok(v1::Mode::Direct) => "direct",
         Ok(v1::Mode::Shared) => "shared",

@@ -5,6 +5,8 @@ use control_core::skill::builtin_skill;
 use simulation::operator_model::{NoviceProfile, OperatorScript, SimOperator};
 
 const DT: f64 = 0.02;
+/// The compute-time estimate the simulated network's cycles are given (s).
+const COMPUTE_S: f64 = 0.001;
 
 fn header(stamp_s: f64, seq: u64, sender: &str) -> Option<v1::Header> {
     Some(v1::Header {
@@ -135,7 +137,7 @@ impl Net {
         for (arrive, stream, bytes) in due {
             self.ctl.ingest(stream, &bytes, arrive);
         }
-        let cycle = self.ctl.step(t, &|| t);
+        let cycle = self.ctl.step(t, COMPUTE_S, &|| t);
         self.to_operator
             .push((t + self.d_op, cycle.status.header.clone().unwrap()));
         let extra = match self.down_jitter.len() {
@@ -205,7 +207,7 @@ fn on_a_jittery_stalling_robot_link_plans_start_only_once_they_have_arrived() {
         "{} of 500 plans late: {late:?}",
         late.len()
     );
-    let lead = net.ctl.step(net.t, &|| net.t).status.lead_s;
+    let lead = net.ctl.step(net.t, COMPUTE_S, &|| net.t).status.lead_s;
     // The lead covers the slowest arrival of the last seconds (at most 0.41 s here).
     assert!(lead > 0.3 && lead < 0.5, "lead {lead}");
 }
@@ -252,8 +254,13 @@ fn a_wave_through_delays_gives_shared_plans_over_the_full_lead() {
     assert!((robot.clock_offset_s - off_r).abs() < 1e-6, "{robot:?}");
     assert!((robot.delay_s - d_r).abs() < 1e-6, "{robot:?}");
     assert!((c.plan.robot_clock_offset_s - off_r).abs() < 1e-6);
-    // Lead: both delays, one cycle, and the (small, measured) computation.
-    assert!(c.status.lead_s > d_op + d_r + DT && c.status.lead_s < d_op + d_r + DT + 0.05);
+    // Lead: both delays, one cycle, and the compute-time estimate the cycle was given.
+    let lead = d_op + d_r + DT + COMPUTE_S;
+    assert!(
+        (c.status.lead_s - lead).abs() < 1e-9,
+        "{} s",
+        c.status.lead_s
+    );
     assert!(!c.status.lead_exceeds_horizon);
     // The plan starts when it reaches the robot (this cycle's time + computation + the robot's
     // delay, in the service clock), from where the previous plan is then, and covers a horizon.
@@ -445,7 +452,7 @@ fn bad_joystick_samples_are_refused_by_reason() {
     assert_eq!(count("joystick/echo_unknown"), 1);
     assert_eq!(count("joystick/stale"), 1);
     // Status lists them.
-    let c = ctl.step(100.33, &|| 100.33);
+    let c = ctl.step(100.33, 0.0, &|| 100.33);
     assert_eq!(c.status.rejections.len(), r.len());
 }
 
