@@ -53,5 +53,8 @@ pub const MEASUREMENT_SIZE: usize = layout::MEASUREMENT_SIZE;
 pub const COMMAND_SIZE: usize = layout::COMMAND_SIZE;
 /// The FRI version this layout belongs to.
 pub const FRI_VERSION: &str = "1.0.4101.8198";
+/// The FRI cycle the bridge and the simulated controller assume until the controller reports
+/// its own (s): 2 ms, the usual LWR setting (`shared/docs/fri-lwr.md`).
+pub const DEFAULT_CYCLE_S: f64 = 0.002;
 /// The usual UDP port of the remote PC.
 pub const DEFAULT_REMOTE_PORT: u16 = 49938;

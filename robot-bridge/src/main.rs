@@ -2,50 +2,57 @@
 //! (`--fri ADDR:PORT`), or to the built-in simulated controller over loopback UDP (`--sim`).
 //! Only plans signed by the service's key (`--plan-key`) are executed; `--check` prints what
 //! the bridge would do (session, listeners, TLS, access control, plan signing) and exits.
+//! Its settings are data (`robot_bridge::config`): the defaults, then `--config FILE`, then the
+//! flags; `print-config` prints the result.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use clap::{ArgGroup, Parser, ValueEnum};
+use clap::{ArgGroup, Parser, Subcommand};
 use proto::keys::RobotKeys;
-use proto::net::{NetArgs, ResolvedNet, ATTACHED_DEFAULTS};
+use proto::net::{NetArgs, NetConfig, ResolvedNet, ATTACHED_DEFAULTS};
 use proto::signing::{choose_key, load_key, KeyChoice, PlanKey};
-use robot_bridge::bridge::BridgeConfig;
-use robot_bridge::fri::{CmdFlags, KrlRequest};
+use robot_bridge::config::{BridgeSettings, Control, SettingsError};
+use robot_bridge::fri::KrlRequest;
 use robot_bridge::link::SimFaults;
-use robot_bridge::node::{FriTarget, NodeOptions, DEFAULT_STATE_EVERY, DEFAULT_STATUS_PERIOD_MS};
-use robot_bridge::safety::SafetyConfig;
-use robot_bridge::sim::SimConfig;
+use robot_bridge::node::{FriTarget, NodeOptions};
 
 #[derive(Parser, Debug)]
 #[command(
     name = "robot-bridge",
     version,
     about = "Joint plans to KUKA LWR commands over FRI 1.x, with a safety layer",
-    group(ArgGroup::new("link").required(true).args(["fri", "sim"]))
+    group(ArgGroup::new("link").args(["fri", "sim"]))
 )]
 struct Cli {
+    #[command(subcommand)]
+    command: Option<Sub>,
+    /// TOML configuration over the defaults (`robot-bridge print-config` prints them all); the
+    /// flags below override it.
+    #[arg(long, global = true, value_name = "FILE")]
+    config: Option<PathBuf>,
     /// Act as the FRI remote on this local address (the controller sends its measurements here),
-    /// e.g. 0.0.0.0:49938.
+    /// e.g. 0.0.0.0:49938. One of --fri and --sim is needed to run.
     #[arg(long, value_name = "ADDR:PORT")]
     fri: Option<SocketAddr>,
     /// The controller's (KRC's) IP address: FRI datagrams from any other host are dropped
-    /// (`fri/foreign_source`). Default: the source of the measurements while the link is up.
-    #[arg(long, value_name = "IP", requires = "fri")]
+    /// (`fri/foreign_source`) [config: fri.controller; default: the source of the measurements
+    /// while the link is up].
+    #[arg(long, value_name = "IP")]
     fri_controller: Option<std::net::IpAddr>,
     /// Drive the built-in simulated LWR controller over loopback UDP instead of a robot.
     #[arg(long)]
     sim: bool,
-    /// Robot id (the second chunk of every key).
-    #[arg(long, default_value = "lwr")]
-    robot_id: String,
+    /// Robot id, the second chunk of every key [config: robot_id].
+    #[arg(long)]
+    robot_id: Option<String>,
     #[command(flatten)]
     net: NetArgs,
-    /// The service's public plan key (SPKI PEM; repeatable during a key rotation). Required
-    /// when deployed (a zenoh file, or endpoints beyond loopback); on loopback the default is
-    /// the per-user development key (`proto::signing::dev_key_path`).
+    /// The service's public plan key (SPKI PEM; repeatable during a key rotation) [config:
+    /// plan_keys]. Required when deployed (a zenoh file, or endpoints beyond loopback); on
+    /// loopback the default is the per-user development key (`proto::signing::dev_key_path`).
     #[arg(long, value_name = "FILE")]
     plan_key: Vec<PathBuf>,
     /// Print the effective session (mode, listeners, connections, TLS, access control) and
@@ -53,74 +60,130 @@ struct Cli {
     #[arg(long)]
     check: bool,
     /// Cycle time (ms) of the simulated controller, and the nominal cycle until the controller
-    /// reports its own; in [1, 100].
-    #[arg(long, default_value_t = 1e3 * SimConfig::default().cycle_time)]
-    cycle_ms: f64,
+    /// reports its own; in [1, 100] [config: fri.cycle_ms].
+    #[arg(long)]
+    cycle_ms: Option<f64>,
     /// How to ask the KRL program for command mode: `int:INDEX:REQUEST:IDLE` (intData[INDEX])
-    /// or `bool:BIT` (boolData bit). Default: the bridge's (intData[1], 1 to request, 0 idle).
-    #[arg(long, value_parser = parse_krl)]
+    /// or `bool:BIT` (boolData bit) [config: fri.krl].
+    #[arg(long)]
     krl: Option<KrlRequest>,
-    /// Control strategy the commands are for. Default: the bridge's (position).
+    /// Control strategy the commands are for [config: fri.control].
     #[arg(long, value_enum)]
     control: Option<Control>,
-    /// Cycles from a measurement to the controller reaching the answered target.
-    #[arg(long, default_value_t = BridgeConfig::default().lead_cycles)]
-    lead_cycles: f64,
-    /// Margin kept inside the joint position limits (deg). Default: the bridge's (0.5°).
+    /// Cycles from a measurement to the controller reaching the answered target [config:
+    /// fri.lead_cycles].
+    #[arg(long)]
+    lead_cycles: Option<f64>,
+    /// Margin kept inside the joint position limits (deg) [config: safety.position_margin_rad].
     #[arg(long)]
     margin_deg: Option<f64>,
-    /// Silence (ms) after which the FRI link counts as lost.
-    #[arg(long, default_value_t = 1e3 * BridgeConfig::default().link_timeout_s)]
-    link_timeout_ms: f64,
-    /// Publish JointState every this many FRI cycles.
-    #[arg(long, default_value_t = DEFAULT_STATE_EVERY)]
-    state_every: u32,
-    /// Period (ms) of the bridge status.
-    #[arg(long, default_value_t = DEFAULT_STATUS_PERIOD_MS)]
-    status_period_ms: u64,
+    /// Silence (ms) after which the FRI link counts as lost [config: fri.link_timeout_ms].
+    #[arg(long)]
+    link_timeout_ms: Option<f64>,
+    /// Publish JointState every this many FRI cycles [config: node.state_every].
+    #[arg(long)]
+    state_every: Option<u32>,
+    /// Period (ms) of the bridge status [config: node.status_period_ms].
+    #[arg(long)]
+    status_period_ms: Option<u64>,
     /// Run the FRI thread (and the simulated controller, one higher, on the same CPU) under
     /// SCHED_FIFO with this priority and lock the process's memory (1-99; needs CAP_SYS_NICE
-    /// and CAP_IPC_LOCK, e.g. root). Recommended at a 2 ms cycle.
+    /// and CAP_IPC_LOCK, e.g. root). Recommended at a 2 ms cycle [config: node.rt_priority].
     #[arg(long, value_name = "1-99")]
     rt_priority: Option<i32>,
     /// With `--sim`: on SIGUSR1 the simulated controller ignores the bridge's answers for this
-    /// long (ms), which forces it to fall back to monitor mode (fault drills, the soak).
-    #[arg(long, default_value_t = 300.0, value_parser = blackout_ms)]
-    sim_blackout_ms: f64,
+    /// long (ms), which forces it to fall back to monitor mode (fault drills, the soak)
+    /// [config: sim.blackout_ms].
+    #[arg(long)]
+    sim_blackout_ms: Option<f64>,
     /// Stop gracefully after this many seconds (demos, tests); default: run until signalled.
     #[arg(long)]
     duration_s: Option<f64>,
 }
 
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum Control {
-    Position,
-    JointImpedance,
+#[derive(Subcommand, Debug)]
+enum Sub {
+    /// Print the configuration that would run (the defaults, then --config FILE, then the
+    /// flags given before the subcommand) as TOML, and exit.
+    PrintConfig,
 }
 
-fn parse_krl(s: &str) -> Result<KrlRequest, String> {
-    let parts: Vec<&str> = s.split(':').collect();
-    let bad = || format!("`{s}`: expected int:INDEX:REQUEST:IDLE or bool:BIT (indices 0-15)");
-    match parts.as_slice() {
-        ["int", i, r, d] => {
-            let (i, r, d) = (
-                i.parse().map_err(|_| bad())?,
-                r.parse().map_err(|_| bad())?,
-                d.parse().map_err(|_| bad())?,
-            );
-            KrlRequest::int(i, r, d).ok_or_else(bad)
+/// The settings in force: the defaults, the file, then the flags; checked.
+fn settings(cli: &Cli) -> Result<BridgeSettings, String> {
+    let mut s = match &cli.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            BridgeSettings::from_toml(&text).map_err(|e| format!("{}: {e}", path.display()))?
         }
-        ["bool", b] => KrlRequest::bool(b.parse().map_err(|_| bad())?).ok_or_else(bad),
-        _ => Err(bad()),
+        None => BridgeSettings::default(),
+    };
+    let flags = cli.net.net_config();
+    s.net = NetConfig {
+        mode: flags.mode.or(s.net.mode),
+        listen: flags.listen.or(s.net.listen),
+        connect: flags.connect.or(s.net.connect),
+        multicast_scouting: flags.multicast_scouting.or(s.net.multicast_scouting),
+        zenoh_config_file: flags.zenoh_config_file.or(s.net.zenoh_config_file),
+    };
+    if let Some(id) = &cli.robot_id {
+        s.robot_id.clone_from(id);
     }
+    if !cli.plan_key.is_empty() {
+        s.plan_keys = cli
+            .plan_key
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect();
+    }
+    let f = &mut s.fri;
+    f.cycle_ms = cli.cycle_ms.unwrap_or(f.cycle_ms);
+    f.lead_cycles = cli.lead_cycles.unwrap_or(f.lead_cycles);
+    f.link_timeout_ms = cli.link_timeout_ms.unwrap_or(f.link_timeout_ms);
+    f.controller = cli.fri_controller.or(f.controller);
+    f.control = cli.control.unwrap_or(f.control);
+    if let Some(krl) = &cli.krl {
+        f.krl = krl.to_string();
+    }
+    if let Some(m) = cli.margin_deg {
+        s.safety.position_margin_rad = m.to_radians();
+    }
+    let n = &mut s.node;
+    n.state_every = cli.state_every.unwrap_or(n.state_every);
+    n.status_period_ms = cli.status_period_ms.unwrap_or(n.status_period_ms);
+    n.rt_priority = cli.rt_priority.or(n.rt_priority);
+    s.sim.blackout_ms = cli.sim_blackout_ms.unwrap_or(s.sim.blackout_ms);
+    let origin = if cli.config.is_some() {
+        "configuration (file and flags)"
+    } else {
+        "configuration (flags)"
+    };
+    s.validate().map_err(|e| match e {
+        SettingsError::Field { field, message } => {
+            let flag = FLAGS
+                .iter()
+                .find(|(f, _)| *f == field)
+                .map_or(String::new(), |(_, flag)| format!(" ({flag})"));
+            format!("{origin}: field `{field}`{flag}: {message}")
+        }
+        e => format!("{origin}: {e}"),
+    })?;
+    Ok(s)
 }
 
-fn blackout_ms(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if (1.0..=60_000.0).contains(&v) => Ok(v),
-        _ => Err(format!("`{s}`: expected a time in [1, 60000] ms")),
-    }
-}
+/// The flag that sets each field, for the error messages.
+const FLAGS: [(&str, &str); 10] = [
+    ("robot_id", "--robot-id"),
+    ("fri.cycle_ms", "--cycle-ms"),
+    ("fri.krl", "--krl"),
+    ("fri.lead_cycles", "--lead-cycles"),
+    ("fri.link_timeout_ms", "--link-timeout-ms"),
+    ("fri.controller", "--fri-controller"),
+    ("safety.position_margin_rad", "--margin-deg"),
+    ("node", "--state-every, --status-period-ms"),
+    ("node.rt_priority", "--rt-priority"),
+    ("sim.blackout_ms", "--sim-blackout-ms"),
+];
 
 /// With the simulated controller, a blackout of its answers on every SIGUSR1 (never returns).
 async fn forced_fallbacks(faults: SimFaults, blackout: Duration) {
@@ -140,80 +203,42 @@ async fn forced_fallbacks(faults: SimFaults, blackout: Duration) {
 }
 
 /// The node's options, with the trusted plan keys already loaded ([`plan_keys`]).
-fn options(cli: &Cli, plan_keys: Vec<PlanKey>) -> Result<NodeOptions, String> {
-    let robot = RobotKeys::new(&cli.robot_id).map_err(|e| e.to_string())?;
-    if !(1.0..=100.0).contains(&cli.cycle_ms) {
-        return Err(format!("--cycle-ms {} is outside [1, 100]", cli.cycle_ms));
-    }
-    if cli.state_every == 0 || cli.status_period_ms == 0 {
-        return Err("--state-every and --status-period-ms must be positive".into());
-    }
-    if let Some(p) = cli.rt_priority {
-        if !(1..=99).contains(&p) {
-            return Err(format!("--rt-priority {p} is outside 1-99"));
-        }
-    }
+fn options(cli: &Cli, s: &BridgeSettings, plan_keys: Vec<PlanKey>) -> Result<NodeOptions, String> {
+    let robot = RobotKeys::new(&s.robot_id).map_err(|e| e.to_string())?;
     if let Some(d) = cli.duration_s {
         if !(d.is_finite() && d > 0.0) {
             return Err(format!("--duration-s {d} must be positive"));
         }
     }
-    let cycle_time = cli.cycle_ms / 1000.0;
-    let defaults = BridgeConfig::default();
-    let core = BridgeConfig {
-        krl: cli.krl.unwrap_or(defaults.krl),
-        cmd_flags: match cli.control {
-            None => defaults.cmd_flags,
-            Some(Control::Position) => CmdFlags::JOINT_POSITION,
-            Some(Control::JointImpedance) => CmdFlags::JOINT_IMPEDANCE,
-        },
-        safety: SafetyConfig {
-            position_margin: cli
-                .margin_deg
-                .map_or(defaults.safety.position_margin, f64::to_radians),
-            cycle_time,
-            ..defaults.safety
-        },
-        lead_cycles: cli.lead_cycles,
-        link_timeout_s: cli.link_timeout_ms / 1000.0,
-        controller: cli.fri_controller,
-        ..defaults
-    };
-    core.validate()
-        .map_err(|e| format!("bridge configuration: {e}"))?;
+    if cli.fri_controller.is_some() && cli.fri.is_none() {
+        return Err("--fri-controller needs --fri ADDR:PORT".into());
+    }
+    let core = s.bridge_config().map_err(|e| e.to_string())?;
     let target = match (cli.fri, cli.sim) {
         (Some(addr), false) => FriTarget::Robot(addr),
-        (None, true) => {
-            let sim = SimConfig {
-                cycle_time,
-                answer_deadline: cycle_time,
-                krl_request: core.krl,
-                ..SimConfig::default()
-            };
-            sim.validate()
-                .map_err(|e| format!("simulated controller: {e}"))?;
-            FriTarget::Sim(Box::new(sim))
-        }
+        (None, true) => FriTarget::Sim(Box::new(s.sim_config().map_err(|e| e.to_string())?)),
         _ => return Err("give exactly one of --fri ADDR:PORT and --sim".into()),
     };
-    let net = cli.net.net_config();
     Ok(NodeOptions {
         core,
-        state_every: cli.state_every,
-        status_period: Duration::from_millis(cli.status_period_ms),
-        rt_priority: cli.rt_priority,
-        ..NodeOptions::new(robot, net, target, plan_keys)
+        state_every: s.node.state_every,
+        status_period: Duration::from_millis(s.node.status_period_ms),
+        rt_priority: s.node.rt_priority,
+        ..NodeOptions::new(robot, s.net.clone(), target, plan_keys)
     })
 }
 
 /// The trusted plan keys (`proto::signing::choose_key`'s rule) and where they came from.
-fn plan_keys(cli: &Cli, net: &ResolvedNet) -> Result<(Vec<KeyChoice>, Vec<PlanKey>), String> {
-    let choices = if cli.plan_key.is_empty() {
+fn plan_keys(
+    s: &BridgeSettings,
+    net: &ResolvedNet,
+) -> Result<(Vec<KeyChoice>, Vec<PlanKey>), String> {
+    let choices = if s.plan_keys.is_empty() {
         vec![choose_key(None, net, "--plan-key FILE").map_err(|e| e.to_string())?]
     } else {
-        cli.plan_key
+        s.plan_keys
             .iter()
-            .map(|p| KeyChoice::File(p.clone()))
+            .map(|p| KeyChoice::File(PathBuf::from(p)))
             .collect()
     };
     let keys = choices
@@ -225,7 +250,14 @@ fn plan_keys(cli: &Cli, net: &ResolvedNet) -> Result<(Vec<KeyChoice>, Vec<PlanKe
 
 /// `--check`: what the bridge would do, one fact a line.
 fn check(cli: &Cli) -> ExitCode {
-    let resolved = match cli.net.net_config().resolve(&ATTACHED_DEFAULTS) {
+    let s = match settings(cli) {
+        Ok(s) => s,
+        Err(e) => {
+            println!("options       REFUSED: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    let resolved = match s.net.resolve(&ATTACHED_DEFAULTS) {
         Ok((_, r)) => r,
         Err(e) => {
             println!("session       REFUSED: {e}");
@@ -235,7 +267,7 @@ fn check(cli: &Cli) -> ExitCode {
     for line in resolved.report() {
         println!("{line}");
     }
-    let keys = match plan_keys(cli, &resolved) {
+    let keys = match plan_keys(&s, &resolved) {
         Ok((choices, keys)) => {
             for (c, k) in choices.iter().zip(&keys) {
                 println!("plan signing  on: trusts key {} ({c})", k.fingerprint());
@@ -248,7 +280,7 @@ fn check(cli: &Cli) -> ExitCode {
         }
     };
     // The other options are checked whatever the keys did (each refusal said once).
-    let options_ok = match options(cli, keys.clone().unwrap_or_default()) {
+    let options_ok = match options(cli, &s, keys.clone().unwrap_or_default()) {
         Ok(_) => true,
         Err(e) => {
             println!("options       REFUSED: {e}");
@@ -259,14 +291,14 @@ fn check(cli: &Cli) -> ExitCode {
 }
 
 /// The session resolved (`proto::net`), then the trusted plan keys, then the options.
-fn startup(cli: &Cli) -> Result<NodeOptions, String> {
-    let (_, resolved) = cli
+fn startup(cli: &Cli) -> Result<(NodeOptions, BridgeSettings), String> {
+    let s = settings(cli)?;
+    let (_, resolved) = s
         .net
-        .net_config()
         .resolve(&ATTACHED_DEFAULTS)
         .map_err(|e| e.to_string())?;
-    let (_, keys) = plan_keys(cli, &resolved)?;
-    options(cli, keys)
+    let (_, keys) = plan_keys(&s, &resolved)?;
+    Ok((options(cli, &s, keys)?, s))
 }
 
 async fn shutdown_signal(duration: Option<f64>) {
@@ -296,6 +328,18 @@ async fn shutdown_signal(duration: Option<f64>) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(Sub::PrintConfig) = cli.command {
+        return match settings(&cli) {
+            Ok(s) => {
+                print!("{}", s.to_toml());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        };
+    }
     if cli.check {
         return check(&cli);
     }
@@ -306,7 +350,7 @@ fn main() -> ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    let options = match startup(&cli) {
+    let (options, settings) = match startup(&cli) {
         Ok(o) => o,
         Err(e) => {
             eprintln!("error: {e}");
@@ -325,7 +369,7 @@ fn main() -> ExitCode {
         }
     };
     let faults = options.sim_faults.clone();
-    let blackout = Duration::from_secs_f64(cli.sim_blackout_ms * 1e-3);
+    let blackout = Duration::from_secs_f64(settings.sim.blackout_ms / 1e3);
     let sim = cli.sim;
     let result = runtime.block_on(async move {
         if sim {

@@ -34,6 +34,7 @@ use proto::v1::{self, Header};
 use proto::Message;
 
 use crate::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
+use crate::config::BridgeSettings;
 use crate::link::{
     last_allowed_cpu, lock_memory, FriLink, LinkReport, Realtime, SimFaults, SimLink, SimReport,
 };
@@ -74,31 +75,27 @@ pub struct NodeOptions {
     pub sim_faults: SimFaults,
 }
 
-/// Default of [`NodeOptions::state_every`].
-pub const DEFAULT_STATE_EVERY: u32 = 5;
-/// Default of [`NodeOptions::status_period`] (ms).
-pub const DEFAULT_STATUS_PERIOD_MS: u64 = 500;
-
 impl NodeOptions {
-    /// The `robot-bridge` command's defaults (the one definition, also used by the service's
-    /// demo): the default bridge core ([`BridgeConfig::default`]), joint state every
-    /// [`DEFAULT_STATE_EVERY`] measurements, status every [`DEFAULT_STATUS_PERIOD_MS`], no
-    /// real-time priority.
+    /// The `robot-bridge` command's defaults ([`BridgeSettings::default`], the one
+    /// definition, also used by the service's demo): its bridge core, joint state every
+    /// `node.state_every` measurements, status every `node.status_period_ms`, no real-time
+    /// priority.
     pub fn new(
         robot: RobotKeys,
         net: NetConfig,
         target: FriTarget,
         plan_keys: Vec<PlanKey>,
     ) -> Self {
+        let defaults = BridgeSettings::default().node;
         Self {
             robot,
             net,
             target,
             plan_keys,
             core: BridgeConfig::default(),
-            state_every: DEFAULT_STATE_EVERY,
-            status_period: Duration::from_millis(DEFAULT_STATUS_PERIOD_MS),
-            rt_priority: None,
+            state_every: defaults.state_every,
+            status_period: Duration::from_millis(defaults.status_period_ms),
+            rt_priority: defaults.rt_priority,
             sim_faults: SimFaults::new(),
         }
     }

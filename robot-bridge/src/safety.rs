@@ -112,7 +112,7 @@ impl Default for SafetyConfig {
             limits: JointLimits::conservative(),
             jerk: default_jerk(&JointLimits::conservative()),
             position_margin: DEFAULT_POSITION_MARGIN,
-            cycle_time: 0.002,
+            cycle_time: crate::fri::DEFAULT_CYCLE_S,
             stop_fraction: 0.5,
             approach_fraction: 0.5,
             tracking_time_constant_s: 0.01,

@@ -84,8 +84,8 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
-            cycle_time: 0.002,
-            answer_deadline: 0.002,
+            cycle_time: crate::fri::DEFAULT_CYCLE_S,
+            answer_deadline: crate::fri::DEFAULT_CYCLE_S,
             limits: JointLimits::controller(),
             servo_bandwidth: 60.0,
             stats_window: 100,

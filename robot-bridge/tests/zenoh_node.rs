@@ -20,6 +20,7 @@ use proto::v1::{
     Pose, Quaternion, RejectedInput, Vec3,
 };
 use proto::Message;
+use robot_bridge::config::BridgeSettings;
 
 /// A plan as the service sends it: signed for `robot` with the development key.
 fn signed(p: &JointPlan, robot: &str) -> Vec<u8> {
@@ -360,6 +361,57 @@ fn bad_arguments_are_clear_errors() {
     let (code, err) = run(&["--sim", "--plan-key", "/nonexistent.pem"]);
     assert_eq!(code, Some(2));
     assert!(err.contains("/nonexistent.pem"), "{err}");
+}
+
+#[test]
+fn the_configuration_is_a_file_the_flags_override_and_print_config_prints() {
+    let dir = std::env::temp_dir().join(format!("bridge-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_robot-bridge"))
+            .args(args)
+            .output()
+            .unwrap();
+        let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        (out.status.code(), text(&out.stdout), text(&out.stderr))
+    };
+    // The defaults print to a file that parses back to the same settings.
+    let (code, defaults, err) = run(&["print-config"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(
+        BridgeSettings::from_toml(&defaults).unwrap(),
+        BridgeSettings::default()
+    );
+    // A file, then a flag over it.
+    let file = dir.join("bridge.toml");
+    std::fs::write(
+        &file,
+        "[fri]\ncycle_ms = 4.0\nlead_cycles = 3.0\n[safety.limits]\nvel = [1,1,1,1,1,1,1]\n",
+    )
+    .unwrap();
+    let path = file.to_str().unwrap();
+    let (code, out, err) = run(&["--config", path, "--cycle-ms", "5", "print-config"]);
+    assert_eq!(code, Some(0), "{err}");
+    let s = BridgeSettings::from_toml(&out).unwrap();
+    assert_eq!((s.fri.cycle_ms, s.fri.lead_cycles), (5.0, 3.0));
+    assert_eq!(s.safety.limits.vel, [1.0; 7]);
+    // A file that loosens a limit, or names an unknown field, stops the bridge with the field.
+    for (text, what) in [
+        (
+            "[safety.limits]\nvel = [9,1,1,1,1,1,1]\n",
+            "safety.limits.vel[0]",
+        ),
+        ("[fri]\ncycle = 2\n", "unknown field `cycle`"),
+    ] {
+        std::fs::write(&file, text).unwrap();
+        let (code, _, err) = run(&["--sim", "--config", path]);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(err.contains(what) && err.contains(path), "{err}");
+    }
+    let (code, _, err) = run(&["--sim", "--config", "/nonexistent.toml"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("/nonexistent.toml"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -45,10 +45,9 @@ use proto::keys::Stream;
 use proto::net::{free_tcp_endpoint, NetConfig};
 use proto::v1;
 use proto::Message;
-use robot_bridge::bridge::BridgeConfig;
+use robot_bridge::config::BridgeSettings;
 use robot_bridge::fri;
 use robot_bridge::node::{FriTarget, NodeOptions, NodeReport};
-use robot_bridge::sim::SimConfig;
 use tokio::sync::{oneshot, watch};
 
 use crate::config::{ServiceConfig, DEFAULT_TOML};
@@ -258,11 +257,12 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
     cfg.net.connect = Some(Vec::new());
     cfg.recording = None;
     let keys = RobotKeys::new(&cfg.robot_id).map_err(|e| e.to_string())?;
-    let sim = SimConfig {
-        krl_request: BridgeConfig::default().krl,
-        initial_q: start_posture(&cfg)?,
-        ..SimConfig::default()
-    };
+    // The bridge binary's defaults (`robot-bridge print-config`), the arm over the start point.
+    let mut bridge_settings = BridgeSettings::default();
+    bridge_settings.sim.initial_q = start_posture(&cfg)?;
+    let sim = bridge_settings
+        .sim_config()
+        .map_err(|e| format!("the simulated controller: {e}"))?;
     let bridge_options = NodeOptions {
         rt_priority: settings.rt_priority,
         ..NodeOptions::new(

@@ -3,14 +3,13 @@ by: joint limits, rest, stop times, staying on the plan.
 
 One definition of each number:
 
-- the joint limits are those of `control_core::lwr`, read from
-  `service/control-core/src/lwr.rs`: the commanded joints are held to
-  `JointLimits::conservative()` (the bridge's safety layer and plan check use it), the measured
-  joints to `JointLimits::controller()` (the controller's own rows, which the simulated
-  controller enforces on the arm: its servo lags the command and catches up faster than the
-  conservative row allows, up to ~1.1 of it when the bridge joins the first plan);
-- the bridge's braking fraction (`SafetyConfig::default().stop_fraction`) from
-  `robot-bridge/src/safety.rs`;
+- the joint limits are the bridge's, from `robot-bridge print-config` (the configuration
+  `--sim` runs): the commanded joints are held to `safety.limits` (by default the LWR's
+  `JointLimits::conservative()`; the bridge's safety layer and plan check use it), the measured
+  joints to `sim.limits` (the controller's own rows, which the simulated controller enforces on
+  the arm: its servo lags the command and catches up faster than the conservative row allows,
+  up to ~1.1 of it when the bridge joins the first plan);
+- the bridge's braking fraction (`safety.stop_fraction`) and lead, from the same;
 - the service's timing (`mpc.stale_after`, `mpc.hold_deceleration`, the horizon, the rate, the
   tracker timeout) from `service print-config`, the configuration it runs with.
 
@@ -32,7 +31,6 @@ from __future__ import annotations
 
 import bisect
 import math
-import re
 import subprocess
 import tomllib
 from dataclasses import dataclass
@@ -40,11 +38,8 @@ from functools import cache
 from pathlib import Path
 from typing import Sequence
 
-import paths
+import nodes
 import skillctl
-
-LWR_RS = paths.REPO / "service" / "control-core" / "src" / "lwr.rs"
-SAFETY_RS = paths.REPO / "robot-bridge" / "src" / "safety.rs"
 
 #: Rest: every joint moves less than this over REST_WINDOW_S (rad).
 REST_TOL_RAD = 1e-4
@@ -66,33 +61,28 @@ class Limits:
     acc: tuple[float, ...]
 
 
-def _rust_f64_array(source: str, name: str) -> tuple[float, ...]:
-    m = re.search(rf"pub const {name}: \[f64; N_JOINTS\] =\s*\[([^\]]*)\]", source)
-    assert m, f"{name} not found in {LWR_RS}"
-    return tuple(float(x) for x in m.group(1).replace("\n", " ").split(",") if x.strip())
+@cache
+def bridge_config() -> dict:
+    """The bridge's default configuration (`robot-bridge print-config`), what `--sim` runs."""
+    out = subprocess.run([str(nodes.binary("robot-bridge")), "print-config"],
+                         capture_output=True, text=True, check=True, timeout=30).stdout
+    return tomllib.loads(out)
 
 
 @cache
 def lwr_limits(row: str = "conservative") -> Limits:
-    """`JointLimits::conservative()` (or `::controller()`), as lwr.rs defines it (rows by name,
-    degrees → radians)."""
-    source = LWR_RS.read_text()
-    body = re.search(rf"pub const fn {row}\(\) -> Self \{{(.*?)\n    \}}", source, re.S)
-    assert body, f"JointLimits::{row} not found in {LWR_RS}"
-    rows = dict(re.findall(r"(pos|vel|acc): to_radians\((\w+)\)", body.group(1)))
-    assert set(rows) == {"pos", "vel", "acc"}, rows
-    return Limits(**{k: tuple(math.radians(d) for d in _rust_f64_array(source, v))
-                     for k, v in rows.items()})
+    """The limits the bridge holds the commands to (`conservative`: its `safety.limits`, by
+    default `JointLimits::conservative()`) or the simulated controller enforces on the arm
+    (`controller`: its `sim.limits`, `JointLimits::controller()`), from `print-config`."""
+    section = {"conservative": "safety", "controller": "sim"}[row]
+    rows = bridge_config()[section]["limits"]
+    return Limits(**{k: tuple(rows[k]) for k in ("pos", "vel", "acc")})
 
 
 @cache
 def bridge_stop_fraction() -> float:
-    """The share of the acceleration limits the bridge brakes with (`SafetyConfig::default`)."""
-    body = re.search(r"impl Default for SafetyConfig \{(.*?)\n\}", SAFETY_RS.read_text(), re.S)
-    assert body, f"SafetyConfig::default not found in {SAFETY_RS}"
-    m = re.search(r"stop_fraction: ([0-9.]+)", body.group(1))
-    assert m, "stop_fraction not in SafetyConfig::default"
-    return float(m.group(1))
+    """The share of the acceleration limits the bridge brakes with (`safety.stop_fraction`)."""
+    return float(bridge_config()["safety"]["stop_fraction"])
 
 
 @cache
@@ -103,19 +93,11 @@ def service_config(service_binary: Path) -> dict:
     return tomllib.loads(out)
 
 
-@cache
-def bridge_lead_s(bridge_binary: Path, cycle_ms: float | None = None) -> float:
-    """How far ahead of a measurement the bridge commands (s): `--lead-cycles` × `--cycle-ms`
-    (`cycle_ms` if given), their defaults as `robot-bridge --help` states them."""
-    text = subprocess.run([str(bridge_binary), "--help"], capture_output=True, text=True,
-                          check=True, timeout=30).stdout
-
-    def default(option: str) -> float:
-        m = re.search(rf"--{option} <\w+>.*?\[default: ([0-9.]+)\]", text, re.S)
-        assert m, f"no default of --{option} in robot-bridge --help"
-        return float(m.group(1))
-
-    return default("lead-cycles") * (cycle_ms or default("cycle-ms")) / 1e3
+def bridge_lead_s(cycle_ms: float | None = None) -> float:
+    """How far ahead of a measurement the bridge commands (s): `fri.lead_cycles` × `fri.cycle_ms`
+    (`cycle_ms` if given, as `--cycle-ms` sets it), from `print-config`."""
+    fri = bridge_config()["fri"]
+    return fri["lead_cycles"] * (cycle_ms or fri["cycle_ms"]) / 1e3
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ def bring_up(topo, robot_link=None):
 
 
 def lead_s() -> float:
-    return motion.bridge_lead_s(binary("robot-bridge"), sites.BRIDGE_CYCLE_MS)
+    return motion.bridge_lead_s(sites.BRIDGE_CYCLE_MS)
 
 
 def all_running(topo) -> list[str]:

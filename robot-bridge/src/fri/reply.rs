@@ -54,6 +54,45 @@ impl Default for KrlRequest {
     }
 }
 
+/// `int:INDEX:REQUEST:IDLE` or `bool:BIT`, as the bridge's `--krl` and its `fri.krl` read it.
+impl std::fmt::Display for KrlRequest {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.slot {
+            Slot::Int {
+                index,
+                request,
+                idle,
+            } => write!(f, "int:{index}:{request}:{idle}"),
+            Slot::Bool { bit } => write!(f, "bool:{bit}"),
+        }
+    }
+}
+
+impl std::str::FromStr for KrlRequest {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let parts: Vec<&str> = s.split(':').collect();
+        let bad = || {
+            format!(
+                "`{s}`: expected int:INDEX:REQUEST:IDLE (REQUEST != IDLE) or bool:BIT, indices 0-15"
+            )
+        };
+        match parts.as_slice() {
+            ["int", i, r, d] => {
+                let (i, r, d) = (
+                    i.parse().map_err(|_| bad())?,
+                    r.parse().map_err(|_| bad())?,
+                    d.parse().map_err(|_| bad())?,
+                );
+                Self::int(i, r, d).ok_or_else(bad)
+            }
+            ["bool", b] => Self::bool(b.parse().map_err(|_| bad())?).ok_or_else(bad),
+            _ => Err(bad()),
+        }
+    }
+}
+
 impl KrlRequest {
     /// Request through `intData[index]`: `request` asks for command mode, `idle` for monitor
     /// mode. `None` if `index >= 16` or the two values coincide.
