@@ -102,6 +102,11 @@ class RobotKeys:
             raise ValueError(f"unknown stream {stream!r} (streams: {', '.join(STREAMS)})")
         return f"{KEY_ROOT}/{self.robot_id}/{stream}"
 
+    def journal(self) -> str:
+        """The controller journal's topic in recordings (`ControllerJournal`; never published):
+        what `service replay` feeds back besides the inputs."""
+        return f"{KEY_ROOT}/{self.robot_id}/journal"
+
     def query(self) -> str:
         """The service's queryable (active config and status, JSON)."""
         return f"{KEY_ROOT}/{self.robot_id}/query"
