@@ -8,6 +8,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
+use control_core::constraints::Polygon;
 use control_core::ik::BoardFrame;
 #[cfg(feature = "joystick")]
 use operator_client::joystick::{self, parse_axis, parse_button};
@@ -167,9 +168,45 @@ struct ObstacleArgs {
     /// Usable board inset from the demo board's edges (m).
     #[arg(long, default_value_t = Scenario::default().inset)]
     inset: f64,
+    /// A keep-out zone on the board: a polygon's vertices x1,y1,x2,y2,... in board
+    /// coordinates (m), at least three; repeatable. Sent with a margin of --keep-out-margin.
+    #[arg(long, value_delimiter = ',', value_name = "X1,Y1,X2,Y2,...")]
+    keep_out: Vec<f64>,
+    /// How many numbers each --keep-out has (2 per vertex); default all of them, one zone.
+    #[arg(long)]
+    keep_out_vertices: Option<usize>,
+    /// The distance the robot keeps from the keep-out zones (m).
+    #[arg(long, default_value_t = 0.01)]
+    keep_out_margin: f64,
     /// Run time (s); 0 runs until stopped.
     #[arg(long, default_value_t = 0.0)]
     duration_s: f64,
+}
+
+/// The keep-out zones of `--keep-out` (checked as the service will check them).
+fn keep_out_zones(a: &ObstacleArgs) -> Result<Vec<Polygon>, ClientError> {
+    use control_core::constraints::ObstacleKind;
+    if a.keep_out.is_empty() {
+        return Ok(Vec::new());
+    }
+    let per_zone = 2 * a.keep_out_vertices.unwrap_or(a.keep_out.len() / 2);
+    if per_zone < 6 || a.keep_out.len() % per_zone != 0 {
+        return Err(fail(
+            "--keep-out: x,y pairs of at least three vertices per zone (--keep-out-vertices N)",
+        ));
+    }
+    a.keep_out
+        .chunks(per_zone)
+        .map(|c| {
+            let zone = Polygon {
+                margin: a.keep_out_margin,
+                ..Polygon::fixed(c.chunks(2).map(|p| [p[0], p[1]]).collect())
+            };
+            zone.validate()
+                .map_err(|e| fail(format!("--keep-out: {e}")))?;
+            Ok(zone)
+        })
+        .collect()
 }
 
 fn duration(s: f64) -> Option<f64> {
@@ -327,6 +364,7 @@ async fn run_obstacle(
         scenario,
         frame,
         edge: EdgeReport::parse(&a.edge).map_err(fail)?,
+        keep_out: keep_out_zones(a)?,
     };
     let options = TrackerOptions {
         tracker_id: common.id.clone().unwrap_or_else(|| "tracker".into()),

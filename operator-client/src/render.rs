@@ -146,23 +146,32 @@ fn render_board(frame: &mut Frame, area: Rect, vm: &ViewModel) {
                     y2,
                     color: OBSTACLE_COLOR,
                 };
-                match *o {
-                    DrawnObstacle::Segment { a, b, .. } => {
+                match o {
+                    &DrawnObstacle::Segment { a, b, .. } => {
                         if let Some(clipped) = clip_segment(a, b, lo, hi) {
                             ctx.draw(&line(clipped));
                         }
                     }
-                    DrawnObstacle::Circle { center, radius } => ctx.draw(&Circle {
+                    &DrawnObstacle::Circle { center, radius } => ctx.draw(&Circle {
                         x: center[0],
                         y: center[1],
                         radius,
                         color: OBSTACLE_COLOR,
                     }),
-                    DrawnObstacle::HalfPlane { normal, offset } => {
+                    &DrawnObstacle::HalfPlane { normal, offset } => {
                         let clipped = half_plane_line(normal, offset, lo, hi)
                             .and_then(|[x1, y1, x2, y2]| clip_segment([x1, y1], [x2, y2], lo, hi));
                         if let Some(clipped) = clipped {
                             ctx.draw(&line(clipped));
+                        }
+                    }
+                    DrawnObstacle::Polygon { vertices } => {
+                        let n = vertices.len();
+                        for i in 0..n {
+                            let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+                            if let Some(clipped) = clip_segment(a, b, lo, hi) {
+                                ctx.draw(&line(clipped));
+                            }
                         }
                     }
                     DrawnObstacle::Tracked { .. } => {}

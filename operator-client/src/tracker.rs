@@ -13,11 +13,14 @@
 //!   (so the pose's x axis runs along the edge), length `|b − a|`, linear velocity
 //!   `R_board (v, 0)`, angular velocity `ω n` (board normal), the same side and margin.
 //!
+//! Keep-out zones ([`TrackerScene::keep_out`], static polygons in board coordinates, e.g. a
+//! fixture) go out with every update as `Polygon`s, ids from [`KEEP_OUT_FIRST_ID`].
+//!
 //! The board pose is the board frame (`ik::BoardFrame`, the demo board by default) with the
 //! scenario's controller board (`Scenario::board()`, the demo board less the inset) as its
 //! usable bounds. Contract: pure; time and header are arguments.
 
-use control_core::constraints::{Board, MovingEdge, Side};
+use control_core::constraints::{Board, MovingEdge, Polygon, Side};
 use control_core::ik::BoardFrame;
 use nalgebra::{UnitQuaternion, Vector3};
 use proto::v1::{
@@ -30,6 +33,8 @@ use simulation::scenario::Scenario;
 pub const SEGMENT_ID: u32 = 1;
 /// Obstacle id of the edge reported as a tracked 3-D edge.
 pub const TRACKED_EDGE_ID: u32 = 2;
+/// Obstacle id of the first keep-out zone (the next ones follow).
+pub const KEEP_OUT_FIRST_ID: u32 = 100;
 
 /// How the edge is reported.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,6 +75,8 @@ pub struct TrackerScene {
     pub bounds: Board,
     /// How the edge goes on the wire.
     pub edge: EdgeReport,
+    /// Static keep-out zones (board coordinates).
+    pub keep_out: Vec<Polygon>,
 }
 
 impl Default for TrackerScene {
@@ -81,6 +88,7 @@ impl Default for TrackerScene {
             scenario,
             frame: BoardFrame::demo(),
             edge: EdgeReport::Segment,
+            keep_out: Vec::new(),
         }
     }
 }
@@ -184,6 +192,16 @@ impl TrackerScene {
                 shape: Some(Shape::TrackedEdge(tracked_edge_of(&edge, &self.frame))),
             });
         }
+        for (i, zone) in self.keep_out.iter().enumerate() {
+            obstacles.push(Obstacle {
+                id: KEEP_OUT_FIRST_ID + i as u32,
+                shape: Some(Shape::Polygon(proto::v1::Polygon {
+                    vertices: zone.vertices.iter().map(|&v| v2(v)).collect(),
+                    velocity: Some(v2(zone.velocity)),
+                    margin: zone.margin,
+                })),
+            });
+        }
         ObstacleUpdate {
             header: Some(header),
             obstacles,
@@ -200,6 +218,28 @@ mod tests {
             stamp_s: 1.0,
             seq: 1,
             sender: "tracker".into(),
+        }
+    }
+
+    #[test]
+    fn keep_out_zones_go_out_with_every_update_after_the_edge() {
+        let zone = Polygon {
+            margin: 0.02,
+            ..Polygon::fixed(vec![[0.0, 0.0], [0.1, 0.0], [0.0, 0.1]])
+        };
+        let scene = TrackerScene {
+            keep_out: vec![zone.clone(), zone],
+            ..TrackerScene::default()
+        };
+        let update = scene.obstacles(header(), 1.0);
+        assert_eq!(update.obstacles.len(), 3);
+        for (k, o) in update.obstacles[1..].iter().enumerate() {
+            assert_eq!(o.id, KEEP_OUT_FIRST_ID + k as u32);
+            let Some(Shape::Polygon(p)) = &o.shape else {
+                panic!("a polygon")
+            };
+            assert_eq!(p.vertices.len(), 3);
+            assert_eq!((p.vertices[1].x, p.margin), (0.1, 0.02));
         }
     }
 

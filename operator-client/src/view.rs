@@ -33,6 +33,8 @@ pub enum DrawnObstacle {
     Circle { center: [f64; 2], radius: f64 },
     /// The boundary line of `n · x ≤ offset`.
     HalfPlane { normal: [f64; 2], offset: f64 },
+    /// A keep-out polygon, its vertices in order.
+    Polygon { vertices: Vec<[f64; 2]> },
     /// A 3-D tracked edge (not drawn).
     Tracked { id: u32 },
 }
@@ -246,6 +248,13 @@ impl ViewModel {
                         normal,
                         offset: h.offset,
                     }),
+                Some(Shape::Polygon(p)) => p
+                    .vertices
+                    .iter()
+                    .map(|v| vec2(Some(v)))
+                    .collect::<Option<Vec<_>>>()
+                    .filter(|v| v.len() >= 3)
+                    .map(|vertices| DrawnObstacle::Polygon { vertices }),
                 Some(Shape::TrackedEdge(_)) => Some(DrawnObstacle::Tracked { id: o.id }),
                 // Bounds are drawn as the board.
                 Some(Shape::Bounds(_)) | None => continue,

@@ -428,8 +428,9 @@ impl Controller {
         self.tracker
             .obstacle_seq
             .check_stamp(h.sender, h.stamp_s, received)?;
-        set.circles.iter_mut().for_each(|c| c.stamp = t);
-        set.edges.iter_mut().for_each(|e| e.stamp = t);
+        for o in &mut set.obstacles {
+            o.as_kind_mut().restamp(t);
+        }
         self.tracker
             .obstacle_seq
             .accept(h.sender, h.seq, h.stamp_s, received);
@@ -467,9 +468,7 @@ impl Controller {
             if let Some(b) = set.bounds {
                 board = intersect(board, b)?;
             }
-            env.half_planes.clone_from(&set.half_planes);
-            env.circles.clone_from(&set.circles);
-            env.edges.clone_from(&set.edges);
+            env.obstacles.clone_from(&set.obstacles);
         }
         env.board = Some(board);
         Some(env)

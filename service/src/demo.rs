@@ -33,6 +33,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use control_core::constraints::{ObstacleKind, Polygon};
 use control_core::ik::IkSolver;
 use control_core::lwr::LwrModel;
 use operator_client::script::{ScriptConfig, ScriptSource};
@@ -82,6 +83,8 @@ pub struct DemoSettings {
     /// Real-time priority of the bridge's FRI thread and the simulated controller (the
     /// bridge's `--rt-priority`; none by default, as there).
     pub rt_priority: Option<i32>,
+    /// Keep-out zones the tracker reports next to the edge (board coordinates).
+    pub keep_out: Vec<Polygon>,
 }
 
 impl Default for DemoSettings {
@@ -95,6 +98,7 @@ impl Default for DemoSettings {
             switch_s: script.switch_s,
             progress: ProgressMode::Auto,
             rt_priority: None,
+            keep_out: Vec::new(),
         }
     }
 }
@@ -114,6 +118,9 @@ impl DemoSettings {
             if !(1..=99).contains(&p) {
                 return Err(format!("--rt-priority {p} is outside 1-99"));
             }
+        }
+        for zone in &self.keep_out {
+            zone.validate().map_err(|e| format!("--keep-out: {e}"))?;
         }
         Ok(())
     }
@@ -152,6 +159,27 @@ pub struct DemoArgs {
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// A keep-out zone the tracker reports: a polygon's vertices x1,y1,x2,y2,... in board
+    /// coordinates (m), kept 10 mm away from, e.g. `0.05,-0.05,0.15,-0.05,0.15,0.05,0.05,0.05`.
+    #[arg(long, value_delimiter = ',', value_name = "X1,Y1,X2,Y2,...")]
+    pub keep_out: Vec<f64>,
+}
+
+/// Distance the demo keeps from its keep-out zone (m).
+const KEEP_OUT_MARGIN_M: f64 = 0.01;
+
+/// The zone of `--keep-out` (none if it is empty).
+fn keep_out_zone(xy: &[f64]) -> Result<Vec<Polygon>, String> {
+    if xy.is_empty() {
+        return Ok(Vec::new());
+    }
+    if xy.len() < 6 || xy.len() % 2 != 0 {
+        return Err("--keep-out: x,y pairs of at least three vertices".into());
+    }
+    Ok(vec![Polygon {
+        margin: KEEP_OUT_MARGIN_M,
+        ..Polygon::fixed(xy.chunks(2).map(|p| [p[0], p[1]]).collect())
+    }])
 }
 
 /// What a run produced.
@@ -174,6 +202,13 @@ pub fn main(args: DemoArgs) -> ExitCode {
         seed: args.seed,
         switch_s: args.switch_s,
         rt_priority: args.rt_priority,
+        keep_out: match keep_out_zone(&args.keep_out) {
+            Ok(zones) => zones,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::from(2);
+            }
+        },
         progress: if args.quiet {
             ProgressMode::Off
         } else {
@@ -277,7 +312,10 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
         cfg: cfg.clone(),
         keys,
         endpoint,
-        scene: TrackerScene::default(),
+        scene: TrackerScene {
+            keep_out: settings.keep_out.clone(),
+            ..TrackerScene::default()
+        },
     };
 
     let started = Instant::now();

@@ -33,6 +33,18 @@
 //! [`CoreError`] for NaN/inf, non-unit normals, negative radii/margins/speeds, zero-length edges
 //! and an empty board. The evaluation functions assume a validated environment.
 
+mod circle;
+mod edge;
+mod half_plane;
+mod obstacle;
+mod polygon;
+
+pub use circle::Circle;
+pub use edge::{signed_distance_to_segment, MovingEdge, Side};
+pub use half_plane::HalfPlane;
+pub use obstacle::{Obstacle, ObstacleKind};
+pub use polygon::{Polygon, MAX_POLYGON_VERTICES};
+
 use crate::error::{all_finite, finite, CoreError, CoreResult};
 
 /// Tolerance on `‖n‖ = 1` for half-plane normals.
@@ -45,56 +57,6 @@ pub struct Board {
     pub min: [f64; 2],
     /// Upper corner.
     pub max: [f64; 2],
-}
-
-/// A half-plane `normal · x ≤ offset` with a unit normal.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct HalfPlane {
-    /// Unit outward normal `n`.
-    pub normal: [f64; 2],
-    /// `c` in `n·x ≤ c` (m).
-    pub offset: f64,
-}
-
-/// A circular keep-out region, possibly moving with constant velocity.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Circle {
-    /// Centre at time `stamp` (m).
-    pub centre: [f64; 2],
-    /// Radius (m), `≥ 0`.
-    pub radius: f64,
-    /// Velocity of the centre (m/s).
-    pub velocity: [f64; 2],
-    /// Time at which `centre` was observed (s).
-    pub stamp: f64,
-}
-
-/// Which side of a directed edge `a → b` is allowed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub enum Side {
-    /// Left of `a → b` (counter-clockwise normal).
-    Left,
-    /// Right of `a → b`.
-    Right,
-}
-
-/// A straight edge (segment) tracked at `stamp`, moving rigidly.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct MovingEdge {
-    /// First end point at `stamp` (m).
-    pub a: [f64; 2],
-    /// Second end point at `stamp` (m).
-    pub b: [f64; 2],
-    /// Time of the observation (s).
-    pub stamp: f64,
-    /// Linear velocity of the midpoint (m/s).
-    pub velocity: [f64; 2],
-    /// Angular velocity about the midpoint (rad/s, counter-clockwise).
-    pub angular_velocity: f64,
-    /// The side the robot must stay on.
-    pub side: Side,
-    /// Required signed distance (m), `≥ 0`.
-    pub margin: f64,
 }
 
 /// Speed limits on the board velocity.
@@ -115,12 +77,8 @@ pub struct SpeedLimit {
 pub struct Environment {
     /// The board rectangle, if bounded.
     pub board: Option<Board>,
-    /// Static half-planes.
-    pub half_planes: Vec<HalfPlane>,
-    /// Circular keep-outs.
-    pub circles: Vec<Circle>,
-    /// Moving straight edges.
-    pub edges: Vec<MovingEdge>,
+    /// The obstacles of every kind, one row each per point, in this order.
+    pub obstacles: Vec<Obstacle>,
     /// Speed limits.
     pub speed: SpeedLimit,
 }
@@ -136,6 +94,8 @@ pub enum ConstraintKind {
     Circle,
     /// A moving edge.
     Edge,
+    /// A keep-out polygon.
+    Polygon,
     /// A speed limit.
     Speed,
 }
@@ -152,106 +112,22 @@ pub struct ConstraintValue {
 }
 
 #[inline]
-fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+pub(crate) fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
     a[0] * b[0] + a[1] * b[1]
 }
 
 #[inline]
-fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+pub(crate) fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
     [a[0] - b[0], a[1] - b[1]]
 }
 
 /// `x / ‖x‖`, or `fallback` at the origin (a subgradient there).
 #[inline]
-fn unit_or(x: [f64; 2], norm: f64, fallback: [f64; 2]) -> [f64; 2] {
+pub(crate) fn unit_or(x: [f64; 2], norm: f64, fallback: [f64; 2]) -> [f64; 2] {
     if norm > 0.0 {
         [x[0] / norm, x[1] / norm]
     } else {
         fallback
-    }
-}
-
-impl Circle {
-    /// Centre at time `t`.
-    pub fn centre_at(&self, t: f64) -> [f64; 2] {
-        let dt = t - self.stamp;
-        [
-            self.centre[0] + self.velocity[0] * dt,
-            self.centre[1] + self.velocity[1] * dt,
-        ]
-    }
-
-    /// `g = r − ‖x − c(t)‖` and `∇ₓg`.
-    pub fn constraint(&self, x: [f64; 2], t: f64) -> ([f64; 2], f64) {
-        let d = sub(x, self.centre_at(t));
-        let norm = d[0].hypot(d[1]);
-        let u = unit_or(d, norm, [1.0, 0.0]);
-        ([-u[0], -u[1]], self.radius - norm)
-    }
-}
-
-impl MovingEdge {
-    /// End points `(a(t), b(t))` extrapolated to time `t`.
-    pub fn at(&self, t: f64) -> ([f64; 2], [f64; 2]) {
-        let dt = t - self.stamp;
-        let mid = [
-            0.5 * (self.a[0] + self.b[0]) + self.velocity[0] * dt,
-            0.5 * (self.a[1] + self.b[1]) + self.velocity[1] * dt,
-        ];
-        let half = [0.5 * (self.b[0] - self.a[0]), 0.5 * (self.b[1] - self.a[1])];
-        let (s, c) = (self.angular_velocity * dt).sin_cos();
-        let h = [c * half[0] - s * half[1], s * half[0] + c * half[1]];
-        (
-            [mid[0] - h[0], mid[1] - h[1]],
-            [mid[0] + h[0], mid[1] + h[1]],
-        )
-    }
-
-    /// Signed distance `d±(x)` to the edge at time `t` and its gradient in `x` (module docs).
-    pub fn signed_distance(&self, x: [f64; 2], t: f64) -> (f64, [f64; 2]) {
-        let (a, b) = self.at(t);
-        signed_distance_to_segment(x, a, b, self.side)
-    }
-
-    /// `g = margin − d±(x, edge(t))` and `∇ₓg`.
-    pub fn constraint(&self, x: [f64; 2], t: f64) -> ([f64; 2], f64) {
-        let (d, grad) = self.signed_distance(x, t);
-        ([-grad[0], -grad[1]], self.margin - d)
-    }
-}
-
-/// Signed distance from `x` to the segment `a b` (`a ≠ b`), positive on `side`, with gradient.
-pub fn signed_distance_to_segment(
-    x: [f64; 2],
-    a: [f64; 2],
-    b: [f64; 2],
-    side: Side,
-) -> (f64, [f64; 2]) {
-    let ab = sub(b, a);
-    let len = ab[0].hypot(ab[1]);
-    let tangent = [ab[0] / len, ab[1] / len];
-    let normal = match side {
-        Side::Left => [-tangent[1], tangent[0]],
-        Side::Right => [tangent[1], -tangent[0]],
-    };
-    let ax = sub(x, a);
-    let along = dot(ax, tangent);
-    let across = dot(ax, normal);
-    let sign = if across >= 0.0 { 1.0 } else { -1.0 };
-    let end = if along < 0.0 {
-        Some(ax)
-    } else if along > len {
-        Some(sub(x, b))
-    } else {
-        None
-    };
-    match end {
-        None => (across, normal),
-        Some(r) => {
-            let dist = r[0].hypot(r[1]);
-            let u = unit_or(r, dist, normal);
-            (sign * dist, [sign * u[0], sign * u[1]])
-        }
     }
 }
 
@@ -273,16 +149,15 @@ impl Environment {
                 b.max[k] -= m;
             }
         }
-        for h in &mut env.half_planes {
-            h.offset -= margin;
-        }
-        for c in &mut env.circles {
-            c.radius += margin;
-        }
-        for e in &mut env.edges {
-            e.margin += margin;
+        for o in &mut env.obstacles {
+            o.as_kind_mut().tighten(margin);
         }
         env
+    }
+
+    /// The moving edges among the obstacles (for clearance figures).
+    pub fn edges(&self) -> impl Iterator<Item = &MovingEdge> {
+        self.obstacles.iter().filter_map(Obstacle::as_edge)
     }
 
     /// Checks every number and shape; see the module contract.
@@ -303,50 +178,8 @@ impl Environment {
                 }
             }
         }
-        for hp in &self.half_planes {
-            all_finite("half-plane", &[hp.normal[0], hp.normal[1], hp.offset])?;
-            let norm = hp.normal[0].hypot(hp.normal[1]);
-            if (norm - 1.0).abs() > UNIT_NORMAL_TOL {
-                return Err(CoreError::OutOfRange {
-                    what: "half-plane normal norm",
-                    value: norm,
-                    min: 1.0 - UNIT_NORMAL_TOL,
-                    max: 1.0 + UNIT_NORMAL_TOL,
-                });
-            }
-        }
-        for c in &self.circles {
-            all_finite(
-                "circle",
-                &[
-                    c.centre[0],
-                    c.centre[1],
-                    c.velocity[0],
-                    c.velocity[1],
-                    c.stamp,
-                ],
-            )?;
-            non_negative("circle radius", c.radius)?;
-        }
-        for e in &self.edges {
-            all_finite(
-                "edge",
-                &[
-                    e.a[0],
-                    e.a[1],
-                    e.b[0],
-                    e.b[1],
-                    e.stamp,
-                    e.velocity[0],
-                    e.velocity[1],
-                    e.angular_velocity,
-                ],
-            )?;
-            non_negative("edge margin", e.margin)?;
-            let ab = sub(e.b, e.a);
-            if ab[0].hypot(ab[1]) <= f64::EPSILON * (1.0 + e.a[0].abs().max(e.a[1].abs())) {
-                return Err(CoreError::ZeroLengthEdge);
-            }
+        for o in &self.obstacles {
+            o.as_kind().validate()?;
         }
         if let Some(v) = self.speed.v_max {
             positive("speed limit", v)?;
@@ -363,10 +196,7 @@ impl Environment {
 
     /// Number of rows [`Self::position_constraints`] appends for one point.
     pub fn n_position_rows(&self) -> usize {
-        (if self.board.is_some() { 4 } else { 0 })
-            + self.half_planes.len()
-            + self.circles.len()
-            + self.edges.len()
+        (if self.board.is_some() { 4 } else { 0 }) + self.obstacles.len()
     }
 
     /// Number of rows [`Self::speed_constraints`] appends for one velocity.
@@ -375,7 +205,7 @@ impl Environment {
     }
 
     /// Appends every position constraint at `(x, t)`, in a fixed order (board `x_min,0`,
-    /// `x_max,0`, `x_min,1`, `x_max,1`; half-planes; circles; edges).
+    /// `x_max,0`, `x_min,1`, `x_max,1`; then the obstacles in order).
     pub fn position_constraints(&self, x: [f64; 2], t: f64, out: &mut Vec<ConstraintValue>) {
         if let Some(board) = &self.board {
             for i in 0..2 {
@@ -393,25 +223,11 @@ impl Environment {
                 });
             }
         }
-        for hp in &self.half_planes {
+        for o in &self.obstacles {
+            let o = o.as_kind();
+            let (grad, g) = o.constraint(x, t);
             out.push(ConstraintValue {
-                kind: ConstraintKind::HalfPlane,
-                g: dot(hp.normal, x) - hp.offset,
-                grad: hp.normal,
-            });
-        }
-        for c in &self.circles {
-            let (grad, g) = c.constraint(x, t);
-            out.push(ConstraintValue {
-                kind: ConstraintKind::Circle,
-                g,
-                grad,
-            });
-        }
-        for e in &self.edges {
-            let (grad, g) = e.constraint(x, t);
-            out.push(ConstraintValue {
-                kind: ConstraintKind::Edge,
+                kind: o.kind(),
                 g,
                 grad,
             });
@@ -461,7 +277,7 @@ impl Environment {
     }
 }
 
-fn non_negative(what: &'static str, x: f64) -> CoreResult<()> {
+pub(crate) fn non_negative(what: &'static str, x: f64) -> CoreResult<()> {
     finite(what, x)?;
     if x < 0.0 {
         return Err(CoreError::OutOfRange {

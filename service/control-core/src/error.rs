@@ -34,6 +34,9 @@ pub enum CoreError {
     /// A straight edge whose end points coincide has no direction.
     #[error("edge has zero length")]
     ZeroLengthEdge,
+    /// A polygon that is not simple (its edges cross or touch) or has no area.
+    #[error("polygon is not simple: {0}")]
+    NotSimplePolygon(&'static str),
     /// A quaternion whose norm is too far from one to be a rotation.
     #[error("quaternion norm {norm} is not 1")]
     NonUnitQuaternion { norm: f64 },

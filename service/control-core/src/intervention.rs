@@ -158,7 +158,7 @@ pub fn minimal_intervention(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::constraints::{Board, Circle, MovingEdge, Side};
+    use crate::constraints::{Board, Circle, MovingEdge, Obstacle, Side};
     use crate::error::CoreError;
 
     fn env_with_board(x_max: f64) -> Environment {
@@ -207,13 +207,13 @@ mod tests {
         let cfg = OptimizerConfig::default();
         let mut env = env_with_board(0.05);
         env.speed.v_max = Some(0.15);
-        env.circles.push(Circle {
+        env.obstacles.push(Obstacle::Circle(Circle {
             centre: [0.0, 0.1],
             radius: 0.03,
             velocity: [0.0, 0.0],
             stamp: 0.0,
-        });
-        env.edges.push(MovingEdge {
+        }));
+        env.obstacles.push(Obstacle::Edge(MovingEdge {
             a: [-0.5, -0.05],
             b: [0.5, -0.05],
             stamp: 0.0,
@@ -221,7 +221,7 @@ mod tests {
             angular_velocity: 0.0,
             side: Side::Left,
             margin: 0.01,
-        });
+        }));
         let h = [0.12, 0.12];
         let plan = minimal_intervention(h, [0.0, 0.0], 0.0, &env, &cfg).unwrap();
         assert_eq!(plan.status, PlanStatus::Feasible, "{plan:?}");

@@ -213,6 +213,8 @@ pub struct ActiveCounts {
     pub half_plane: usize,
     pub circle: usize,
     pub edge: usize,
+    #[serde(default)]
+    pub polygon: usize,
     pub speed: usize,
     /// Parameter bounds at their limit (optimiser only).
     pub bounds: usize,
@@ -228,6 +230,7 @@ impl ActiveCounts {
                     ConstraintKind::HalfPlane => c.half_plane += 1,
                     ConstraintKind::Circle => c.circle += 1,
                     ConstraintKind::Edge => c.edge += 1,
+                    ConstraintKind::Polygon => c.polygon += 1,
                     ConstraintKind::Speed => c.speed += 1,
                 }
             }
@@ -237,7 +240,13 @@ impl ActiveCounts {
 
     /// Total number of active rows.
     pub fn total(&self) -> usize {
-        self.board + self.half_plane + self.circle + self.edge + self.speed + self.bounds
+        self.board
+            + self.half_plane
+            + self.circle
+            + self.edge
+            + self.polygon
+            + self.speed
+            + self.bounds
     }
 }
 

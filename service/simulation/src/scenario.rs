@@ -82,8 +82,8 @@ impl Scenario {
     pub fn environment(&self, t: f64) -> Environment {
         Environment {
             board: Some(self.board()),
-            edges: if self.edge {
-                vec![self.edge_at(t)]
+            obstacles: if self.edge {
+                vec![self.edge_at(t).into()]
             } else {
                 Vec::new()
             },

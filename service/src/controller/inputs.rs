@@ -6,7 +6,10 @@
 
 use std::collections::{HashMap, VecDeque};
 
-use control_core::constraints::{Board, Circle, HalfPlane, MovingEdge, Side};
+use control_core::constraints::{
+    Board, Circle, HalfPlane, MovingEdge, Obstacle, ObstacleKind, Polygon, Side,
+    MAX_POLYGON_VERTICES,
+};
 use control_core::ik::{BoardFrame, QUATERNION_NORM_TOLERANCE};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use proto::v1;
@@ -327,9 +330,9 @@ pub fn check_board_pose(msg: &v1::BoardPose) -> Result<CheckedBoardPose, Reason>
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ObstacleSet {
     pub bounds: Option<Board>,
-    pub half_planes: Vec<HalfPlane>,
-    pub circles: Vec<Circle>,
-    pub edges: Vec<MovingEdge>,
+    /// Every other shape, in the order of [`ConstraintKind`] (and of the message within a
+    /// kind): the order the controller's constraint rows have always had.
+    pub obstacles: Vec<Obstacle>,
 }
 
 fn side(s: i32) -> Result<Side, Reason> {
@@ -390,29 +393,29 @@ pub fn obstacle_set(
                 if (norm - 1.0).abs() > NORMAL_TOLERANCE {
                     return Err("non_unit_normal");
                 }
-                set.half_planes.push(HalfPlane {
+                set.obstacles.push(Obstacle::HalfPlane(HalfPlane {
                     normal: [n[0] / norm, n[1] / norm],
                     offset: offset / norm,
-                });
+                }));
             }
             Shape::Circle(c) => {
                 let radius = finite_number(c.radius)?;
                 if radius < 0.0 {
                     return Err("negative_radius");
                 }
-                set.circles.push(Circle {
+                set.obstacles.push(Obstacle::Circle(Circle {
                     centre: vec2(&c.center)?,
                     radius,
                     velocity: vec2_or_zero(&c.velocity)?,
                     stamp,
-                });
+                }));
             }
             Shape::Segment(s) => {
                 let (a, b) = (vec2(&s.a)?, vec2(&s.b)?);
                 if (b[0] - a[0]).hypot(b[1] - a[1]) < MIN_EDGE_LENGTH {
                     return Err("zero_length");
                 }
-                set.edges.push(MovingEdge {
+                set.obstacles.push(Obstacle::Edge(MovingEdge {
                     a,
                     b,
                     stamp,
@@ -420,12 +423,45 @@ pub fn obstacle_set(
                     angular_velocity: finite_number(s.angular_velocity)?,
                     side: side(s.side)?,
                     margin: margin(s.margin)?,
-                });
+                }));
             }
-            Shape::TrackedEdge(e) => set.edges.push(project_edge(e, stamp, frame)?),
+            Shape::TrackedEdge(e) => set
+                .obstacles
+                .push(Obstacle::Edge(project_edge(e, stamp, frame)?)),
+            Shape::Polygon(p) => set.obstacles.push(Obstacle::Polygon(polygon(p, stamp)?)),
         }
     }
+    set.obstacles.sort_by_key(|o| o.as_kind().kind() as u8);
     Ok(set)
+}
+
+/// A keep-out polygon in board coordinates, observed at `stamp` (service clock).
+fn polygon(p: &v1::Polygon, stamp: f64) -> Result<Polygon, Reason> {
+    if p.vertices.len() > MAX_POLYGON_VERTICES {
+        return Err("too_many_vertices");
+    }
+    if p.vertices.len() < 3 {
+        return Err("too_few_vertices");
+    }
+    let vertices = p
+        .vertices
+        .iter()
+        .map(|v| {
+            if v.x.is_finite() && v.y.is_finite() {
+                Ok([v.x, v.y])
+            } else {
+                Err("non_finite")
+            }
+        })
+        .collect::<Result<Vec<_>, Reason>>()?;
+    let polygon = Polygon {
+        vertices,
+        velocity: vec2_or_zero(&p.velocity)?,
+        stamp,
+        margin: margin(p.margin)?,
+    };
+    polygon.validate().map_err(|_| "not_simple")?;
+    Ok(polygon)
 }
 
 /// A tracked 3-D edge on the board: its end points `p ± (L/2) R x̂` in board coordinates, its

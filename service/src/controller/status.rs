@@ -160,6 +160,7 @@ pub fn controller_status(p: StatusParts) -> v1::ControllerStatus {
         ("circle", a.circle),
         ("segment", a.edge),
         ("speed", a.speed),
+        ("polygon", a.polygon),
     ]
     .into_iter()
     .map(|(kind, n)| v1::ConstraintActivity {

@@ -1,6 +1,7 @@
 //! The controller on a simulated network: virtual time, fixed one-way delays, clock offsets.
 
 use super::*;
+use control_core::constraints::{MovingEdge, Obstacle};
 use control_core::skill::builtin_skill;
 use simulation::operator_model::{NoviceProfile, OperatorScript, SimOperator};
 
@@ -556,8 +557,14 @@ fn obstacles_and_board_poses_are_validated_and_converted() {
         Verdict::Accepted { .. }
     ));
     let (set, _) = ctl.tracker.obstacles.clone().unwrap();
-    assert_eq!(set.edges.len(), 3);
-    let e = set.edges[2];
+    let edges: Vec<MovingEdge> = set
+        .obstacles
+        .iter()
+        .filter_map(Obstacle::as_edge)
+        .copied()
+        .collect();
+    assert_eq!(edges.len(), 3);
+    let e = edges[2];
     // Base ŷ is board −e1: the edge runs along x1 through (0.1, 0.05), and the tracker's
     // −y velocity is +x1 on the board.
     let mid = [(e.a[0] + e.b[0]) / 2.0, (e.a[1] + e.b[1]) / 2.0];
@@ -605,6 +612,112 @@ fn obstacles_and_board_poses_are_validated_and_converted() {
     ));
     assert!((ctl.board_frame().origin().x - 0.7).abs() < 1e-12);
     assert_eq!(ctl.environment().unwrap().board.unwrap().max, [0.2, 0.1]);
+}
+
+fn keep_out(vertices: &[[f64; 2]], margin: f64) -> v1::Obstacle {
+    v1::Obstacle {
+        id: 7,
+        shape: Some(v1::obstacle::Shape::Polygon(v1::Polygon {
+            vertices: vertices
+                .iter()
+                .map(|v| v1::Vec2 { x: v[0], y: v[1] })
+                .collect(),
+            velocity: None,
+            margin,
+        })),
+    }
+}
+
+#[test]
+fn a_keep_out_polygon_is_validated_and_the_plans_keep_out_of_it() {
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.0, 0.0, 0.0, 0.0);
+    let t0 = net.t;
+    let many: Vec<[f64; 2]> = (0..65)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 65.0;
+            [0.1 * a.cos(), 0.1 * a.sin()]
+        })
+        .collect();
+    let square = [[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]];
+    for (k, (zone, margin, why)) in [
+        (
+            &[[0.0, 0.0], [0.1, 0.1], [0.1, 0.0], [0.0, 0.1]][..],
+            0.01,
+            "not_simple",
+        ),
+        (&[[0.0, 0.0], [0.1, 0.0]][..], 0.01, "too_few_vertices"),
+        (&many[..], 0.01, "too_many_vertices"),
+        (
+            &[[0.0, 0.0], [f64::NAN, 0.0], [0.0, 0.1]][..],
+            0.01,
+            "non_finite",
+        ),
+        (&square[..], -0.01, "negative_margin"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let bytes = update(t0, k as u64 + 1, vec![keep_out(zone, margin)]);
+        assert_eq!(
+            net.ctl.ingest(Stream::Obstacles, &bytes, t0),
+            Verdict::Rejected {
+                reason: format!("obstacles/{why}")
+            }
+        );
+    }
+    // A notched zone in the wave's way (this novice draws it towards −x), reported every cycle;
+    // the plans bend around it.
+    let zone = [
+        [-0.14, -0.06],
+        [-0.20, -0.06],
+        [-0.20, 0.06],
+        [-0.17, 0.0],
+        [-0.14, 0.06],
+    ];
+    let core = control_core::constraints::Polygon {
+        margin: 0.01,
+        ..control_core::constraints::Polygon::fixed(zone.to_vec())
+    };
+    let mut op = wave_operator();
+    let (mut active, mut closest, mut best_effort) = (0, f64::INFINITY, Vec::new());
+    for k in 0..500 {
+        let bytes = update(net.t, 10 + k, vec![keep_out(&zone, 0.01)]);
+        let verdict = net.ctl.ingest(Stream::Obstacles, &bytes, net.t);
+        assert!(matches!(verdict, Verdict::Accepted { .. }), "{verdict:?}");
+        let s = op.sample(k as f64 * DT).unwrap();
+        let c = net.cycle(Some((s.h, true)));
+        let nearest = c
+            .plan
+            .points
+            .iter()
+            .filter_map(|p| p.board)
+            .map(|p| core.signed_distance([p.x, p.y], 0.0).0)
+            .fold(f64::INFINITY, f64::min);
+        if c.status.infeasible {
+            best_effort.push(nearest);
+        } else {
+            closest = closest.min(nearest);
+        }
+        let polygon = c.status.constraints.iter().find(|a| a.kind == "polygon");
+        active += usize::from(polygon.is_some_and(|a| a.active > 0));
+    }
+    println!("zone active in {active} cycles; feasible plans at least {closest} m from it; best efforts {best_effort:?}");
+    assert!(active > 100, "the zone was in the way in {active} cycles");
+    // The optimiser holds the rows on its grid; the plan's points lie between grid points,
+    // where a path bending round a corner cuts it by a little (measured: 1.9 mm).
+    assert!(
+        closest > 0.01 - 2.5e-3,
+        "a feasible plan came {closest} m from the zone"
+    );
+    // When no admissible plan exists the optimiser's best effort is published, flagged
+    // `infeasible`, and it is not bounded: here 7 of 500 cycles, the deepest 6.4 mm inside the
+    // zone (README, "Not done yet"). What is asserted is that this stays rare.
+    assert!(
+        best_effort.len() <= 10,
+        "{} best-effort cycles",
+        best_effort.len()
+    );
 }
 
 #[test]

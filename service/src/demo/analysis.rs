@@ -30,7 +30,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use control_core::constraints::Environment;
+use control_core::constraints::{Environment, Obstacle};
 use control_core::lwr::LwrModel;
 use control_core::mpc::{Assist, Mode};
 use control_core::optimize::PlanStatus;
@@ -468,13 +468,14 @@ fn board_clearance(env: &Environment, x: [f64; 2]) -> Option<f64> {
 /// The world's verdict on a board point at tracker time `tau`: violation, edge and board
 /// clearance.
 fn judge(scene: &TrackerScene, x: [f64; 2], tau: f64) -> (f64, Option<f64>, Option<f64>) {
-    let env = Environment {
+    let mut env = Environment {
         board: Some(scene.bounds),
         ..scene.scenario.environment(tau)
     };
+    env.obstacles
+        .extend(scene.keep_out.iter().cloned().map(Obstacle::from));
     let edge = env
-        .edges
-        .iter()
+        .edges()
         .map(|e| e.signed_distance(x, tau).0)
         .reduce(f64::min);
     (

@@ -56,6 +56,7 @@ __all__ = [
     "half_plane",
     "message_class",
     "mode_name",
+    "polygon",
     "rejections",
     "schema",
     "segment",
@@ -419,6 +420,22 @@ def circle(
             center=pb.Vec2(x=center[0], y=center[1]),
             radius=radius,
             velocity=pb.Vec2(x=velocity[0], y=velocity[1]),
+        )
+    )
+
+
+def polygon(
+    vertices: list[tuple[float, float]],
+    margin: float = 0.01,
+    velocity: tuple[float, float] = (0.0, 0.0),
+) -> skillctl_pb2.Obstacle:
+    """Keep-out polygon (3 to 64 vertices in order, edges not crossing); keep `margin` away."""
+    pb = schema()
+    return pb.Obstacle(
+        polygon=pb.Polygon(
+            vertices=[pb.Vec2(x=x, y=y) for x, y in vertices],
+            velocity=pb.Vec2(x=velocity[0], y=velocity[1]),
+            margin=margin,
         )
     )
 

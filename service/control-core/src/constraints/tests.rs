@@ -13,23 +13,47 @@ fn edge(a: [f64; 2], b: [f64; 2], side: Side) -> MovingEdge {
     }
 }
 
+/// `full_env`'s obstacles by kind.
+fn half_plane(env: &mut Environment) -> &mut HalfPlane {
+    match &mut env.obstacles[0] {
+        Obstacle::HalfPlane(h) => h,
+        o => panic!("{o:?}"),
+    }
+}
+
+fn circle(env: &mut Environment) -> &mut Circle {
+    match &mut env.obstacles[1] {
+        Obstacle::Circle(c) => c,
+        o => panic!("{o:?}"),
+    }
+}
+
+fn moving_edge(env: &mut Environment) -> &mut MovingEdge {
+    match &mut env.obstacles[2] {
+        Obstacle::Edge(e) => e,
+        o => panic!("{o:?}"),
+    }
+}
+
 fn full_env() -> Environment {
     Environment {
         board: Some(Board {
             min: [-0.5, -0.4],
             max: [0.5, 0.4],
         }),
-        half_planes: vec![HalfPlane {
-            normal: [0.6, 0.8],
-            offset: 0.3,
-        }],
-        circles: vec![Circle {
-            centre: [0.1, 0.1],
-            radius: 0.05,
-            velocity: [0.02, -0.01],
-            stamp: 1.0,
-        }],
-        edges: vec![edge([-0.2, 0.0], [0.2, 0.1], Side::Left)],
+        obstacles: vec![
+            Obstacle::HalfPlane(HalfPlane {
+                normal: [0.6, 0.8],
+                offset: 0.3,
+            }),
+            Obstacle::Circle(Circle {
+                centre: [0.1, 0.1],
+                radius: 0.05,
+                velocity: [0.02, -0.01],
+                stamp: 1.0,
+            }),
+            edge([-0.2, 0.0], [0.2, 0.1], Side::Left).into(),
+        ],
         speed: SpeedLimit {
             v_max: Some(0.3),
             per_axis: Some([0.25, 0.2]),
@@ -96,13 +120,13 @@ proptest! {
     fn other_gradients_match_finite_differences(
         px in -1.0f64..1.0, py in -1.0f64..1.0, t in 0.0f64..3.0,
     ) {
-        let env = full_env();
+        let mut env = full_env();
         let x = [px, py];
         let mut rows = Vec::new();
         env.position_constraints(x, t, &mut rows);
-        let c = env.circles[0].centre_at(t);
+        let c = circle(&mut env).centre_at(t);
         prop_assume!(sub(x, c)[0].hypot(sub(x, c)[1]) > 1e-4);
-        prop_assume!(!near_edge_kink(&env.edges[0], x, t, 1e-4));
+        prop_assume!(!near_edge_kink(moving_edge(&mut env), x, t, 1e-4));
         for (k, row) in rows.iter().enumerate() {
             let g = |y: [f64; 2]| {
                 let mut r = Vec::new();
@@ -194,15 +218,16 @@ fn validation_rejects_bad_input_with_typed_errors() {
     assert_eq!(Environment::unconstrained().validate(), Ok(()));
 
     let mut env = full_env();
-    env.edges[0].b = env.edges[0].a;
+    let e = moving_edge(&mut env);
+    e.b = e.a;
     assert_eq!(env.validate(), Err(CoreError::ZeroLengthEdge));
 
     let mut env = full_env();
-    env.edges[0].a[1] = f64::NAN;
+    moving_edge(&mut env).a[1] = f64::NAN;
     assert!(matches!(env.validate(), Err(CoreError::NonFinite { .. })));
 
     let mut env = full_env();
-    env.half_planes[0].normal = [1.0, 1.0];
+    half_plane(&mut env).normal = [1.0, 1.0];
     assert!(matches!(
         env.validate(),
         Err(CoreError::OutOfRange {
@@ -212,7 +237,7 @@ fn validation_rejects_bad_input_with_typed_errors() {
     ));
 
     let mut env = full_env();
-    env.circles[0].radius = -0.1;
+    circle(&mut env).radius = -0.1;
     assert!(matches!(
         env.validate(),
         Err(CoreError::OutOfRange {
@@ -222,7 +247,7 @@ fn validation_rejects_bad_input_with_typed_errors() {
     ));
 
     let mut env = full_env();
-    env.edges[0].margin = -0.01;
+    moving_edge(&mut env).margin = -0.01;
     assert!(matches!(
         env.validate(),
         Err(CoreError::OutOfRange {
@@ -247,6 +272,6 @@ fn validation_rejects_bad_input_with_typed_errors() {
     assert!(matches!(env.validate(), Err(CoreError::OutOfRange { .. })));
 
     let mut env = full_env();
-    env.circles[0].velocity[0] = f64::INFINITY;
+    circle(&mut env).velocity[0] = f64::INFINITY;
     assert!(matches!(env.validate(), Err(CoreError::NonFinite { .. })));
 }

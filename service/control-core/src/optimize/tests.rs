@@ -1,5 +1,5 @@
 use super::*;
-use crate::constraints::{Board, MovingEdge, Side};
+use crate::constraints::{Board, MovingEdge, Obstacle, Side};
 use crate::model::propagate;
 use crate::skill::{Cycloid, Wave};
 
@@ -69,9 +69,10 @@ fn nothing_active_returns_theta_hat_bitwise_without_qp() {
     let mut opt = optimizer();
     let hat = wave_theta();
     let mut env = board(1.0);
-    env.edges.push(sweeping_edge(0.0, 0.0));
-    env.edges[0].a[0] = 0.9;
-    env.edges[0].b[0] = 0.9;
+    let mut edge = sweeping_edge(0.0, 0.0);
+    edge.a[0] = 0.9;
+    edge.b[0] = 0.9;
+    env.obstacles.push(Obstacle::Edge(edge));
     let out = opt.optimize(&Wave, &hat, [0.0, 0.0], 5.0, &env).unwrap();
     assert_eq!(out.plan.status, PlanStatus::Unconstrained);
     assert_eq!(out.plan.qp_solves, 0);
@@ -121,7 +122,7 @@ fn moving_edge_sweeping_towards_the_path_is_avoided() {
         let mut opt = optimizer();
         let t_c = 3.0;
         let mut env = board(1.0);
-        env.edges.push(sweeping_edge(0.2, t_c));
+        env.obstacles.push(Obstacle::Edge(sweeping_edge(0.2, t_c)));
         // Without optimisation the pattern would cross the edge within the horizon.
         let mut naive = PathEval::default();
         let grid = opt.config().grid();
@@ -158,7 +159,7 @@ fn impossible_cases_return_a_flagged_best_effort_plan() {
     // grid point (~4 m/s) and be admissible; at 0.5 m/s it cannot.
     let mut env = board(1.0);
     env.speed.v_max = Some(0.5);
-    env.edges.push(MovingEdge {
+    env.obstacles.push(Obstacle::Edge(MovingEdge {
         a: [-0.5, 0.1],
         b: [0.5, 0.1],
         stamp: 0.0,
@@ -166,7 +167,7 @@ fn impossible_cases_return_a_flagged_best_effort_plan() {
         angular_velocity: 0.0,
         side: Side::Left,
         margin: 0.01,
-    });
+    }));
     let out = opt.optimize(&Wave, &hat, [0.0, 0.0], 0.0, &env).unwrap();
     assert_eq!(out.plan.status, PlanStatus::Infeasible);
     assert!(out.plan.max_violation > 0.0 && out.plan.max_violation.is_finite());
@@ -240,10 +241,10 @@ fn bad_input_is_a_typed_error() {
         Err(CoreError::NonFinite { .. })
     ));
     let mut bad_env = env.clone();
-    bad_env.edges.push(MovingEdge {
+    bad_env.obstacles.push(Obstacle::Edge(MovingEdge {
         b: [0.3, -0.6],
         ..sweeping_edge(0.1, 0.0)
-    });
+    }));
     assert_eq!(
         opt.optimize(&Wave, &wave_theta(), [0.0, 0.0], 0.0, &bad_env),
         Err(CoreError::ZeroLengthEdge)

@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use super::qp::{self, QpData};
 use super::*;
-use crate::constraints::{Board, MovingEdge, Side};
+use crate::constraints::{Board, MovingEdge, Obstacle, Side};
 use crate::model::propagate;
 use crate::skill::{Cycloid, Wave};
 
@@ -136,7 +136,7 @@ fn corner(config: &OptimizerConfig, warm_start: bool) -> Vec<Stats> {
             };
             // An edge that drifts back and forth across the path.
             let phase = (t_c * 0.7).sin();
-            env.edges.push(MovingEdge {
+            env.obstacles.push(Obstacle::Edge(MovingEdge {
                 a: [-0.6, 0.1 + 0.05 * phase],
                 b: [0.6, 0.05 + 0.05 * phase],
                 stamp: t_c,
@@ -144,7 +144,7 @@ fn corner(config: &OptimizerConfig, warm_start: bool) -> Vec<Stats> {
                 angular_velocity: 0.05,
                 side: Side::Right,
                 margin: 0.01,
-            });
+            }));
             let warm = if warm_start { prev.as_deref() } else { None };
             let (res, us) = timed(|| opt.optimize_warm(skill, &hat, x, t_c, &env, warm));
             stats.record(us, &res.plan);
@@ -181,7 +181,7 @@ fn service_env(t: f64) -> Environment {
             min: [-0.3, -0.2],
             max: [0.3, 0.2],
         }),
-        edges: vec![MovingEdge {
+        obstacles: vec![Obstacle::Edge(MovingEdge {
             a: [ex, -0.3],
             b: [ex, 0.3],
             stamp: t,
@@ -190,7 +190,7 @@ fn service_env(t: f64) -> Environment {
             // Up the board, the allowed side is to the left: x < edge.
             side: Side::Left,
             margin: 0.01,
-        }],
+        })],
         ..Environment::default()
     }
 }

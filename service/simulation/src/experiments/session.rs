@@ -314,8 +314,7 @@ fn board_clearance(env: &Environment, x: [f64; 2]) -> Option<f64> {
 }
 
 fn edge_clearance(env: &Environment, x: [f64; 2], t: f64) -> Option<f64> {
-    env.edges
-        .iter()
+    env.edges()
         .map(|e| e.signed_distance(x, t).0)
         .reduce(f64::min)
 }
