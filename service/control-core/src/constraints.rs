@@ -83,7 +83,8 @@ pub struct Environment {
     pub speed: SpeedLimit,
 }
 
-/// Kind of a constraint row, for counting active constraints.
+/// Kind of a constraint row, for counting active constraints. The order is the order of the
+/// rows of one point (board, then the obstacle kinds) and of the status's activity list.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum ConstraintKind {
     /// A board bound.
@@ -94,10 +95,34 @@ pub enum ConstraintKind {
     Circle,
     /// A moving edge.
     Edge,
-    /// A keep-out polygon.
-    Polygon,
     /// A speed limit.
     Speed,
+    /// A keep-out polygon.
+    Polygon,
+}
+
+impl ConstraintKind {
+    /// Every kind, in order.
+    pub const ALL: [Self; 6] = [
+        Self::Board,
+        Self::HalfPlane,
+        Self::Circle,
+        Self::Edge,
+        Self::Speed,
+        Self::Polygon,
+    ];
+
+    /// The kind's name in the status (`ControllerStatus.constraints[].kind`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Board => "bounds",
+            Self::HalfPlane => "half_plane",
+            Self::Circle => "circle",
+            Self::Edge => "segment",
+            Self::Speed => "speed",
+            Self::Polygon => "polygon",
+        }
+    }
 }
 
 /// One evaluated constraint `g ≤ 0` with its gradient.

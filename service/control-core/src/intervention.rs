@@ -158,7 +158,7 @@ pub fn minimal_intervention(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::constraints::{Board, Circle, MovingEdge, Obstacle, Side};
+    use crate::constraints::{Board, Circle, ConstraintKind, MovingEdge, Obstacle, Side};
     use crate::error::CoreError;
 
     fn env_with_board(x_max: f64) -> Environment {
@@ -226,7 +226,7 @@ mod tests {
         let plan = minimal_intervention(h, [0.0, 0.0], 0.0, &env, &cfg).unwrap();
         assert_eq!(plan.status, PlanStatus::Feasible, "{plan:?}");
         admissible(&plan, &env);
-        assert!(plan.active.board > 0);
+        assert!(plan.active.of(ConstraintKind::Board) > 0);
         // The command is changed only where needed: the first step is close to h_c.
         let u0 = plan.velocities[0];
         assert!(u0[0].hypot(u0[1]) <= 0.15 + 1e-6);

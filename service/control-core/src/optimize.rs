@@ -209,13 +209,8 @@ pub enum PlanStatus {
 /// Number of active rows (`g ≥ −ACTIVE_TOL`) over the grid, per kind.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ActiveCounts {
-    pub board: usize,
-    pub half_plane: usize,
-    pub circle: usize,
-    pub edge: usize,
-    #[serde(default)]
-    pub polygon: usize,
-    pub speed: usize,
+    /// By [`ConstraintKind`], indexed in [`ConstraintKind::ALL`]'s order.
+    pub rows: [usize; ConstraintKind::ALL.len()],
     /// Parameter bounds at their limit (optimiser only).
     pub bounds: usize,
 }
@@ -225,28 +220,20 @@ impl ActiveCounts {
         let mut c = Self::default();
         for (g, kind) in rows.g.iter().zip(&rows.kind) {
             if *g >= -ACTIVE_TOL {
-                match kind {
-                    ConstraintKind::Board => c.board += 1,
-                    ConstraintKind::HalfPlane => c.half_plane += 1,
-                    ConstraintKind::Circle => c.circle += 1,
-                    ConstraintKind::Edge => c.edge += 1,
-                    ConstraintKind::Polygon => c.polygon += 1,
-                    ConstraintKind::Speed => c.speed += 1,
-                }
+                c.rows[*kind as usize] += 1;
             }
         }
         c
     }
 
+    /// Active rows of one kind.
+    pub fn of(&self, kind: ConstraintKind) -> usize {
+        self.rows[kind as usize]
+    }
+
     /// Total number of active rows.
     pub fn total(&self) -> usize {
-        self.board
-            + self.half_plane
-            + self.circle
-            + self.edge
-            + self.polygon
-            + self.speed
-            + self.bounds
+        self.rows.iter().sum::<usize>() + self.bounds
     }
 }
 

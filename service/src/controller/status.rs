@@ -2,6 +2,7 @@
 
 use std::collections::BTreeMap;
 
+use control_core::constraints::ConstraintKind;
 use control_core::joint_plan::JointTrajectory;
 use control_core::lwr::N_JOINTS;
 use control_core::mpc::{Mode, MpcOutput};
@@ -154,20 +155,13 @@ pub fn controller_status(p: StatusParts) -> v1::ControllerStatus {
         })
         .collect();
     let a = out.active;
-    let constraints = [
-        ("bounds", a.board),
-        ("half_plane", a.half_plane),
-        ("circle", a.circle),
-        ("segment", a.edge),
-        ("speed", a.speed),
-        ("polygon", a.polygon),
-    ]
-    .into_iter()
-    .map(|(kind, n)| v1::ConstraintActivity {
-        kind: kind.into(),
-        active: n as u32,
-    })
-    .collect();
+    let constraints = ConstraintKind::ALL
+        .into_iter()
+        .map(|kind| v1::ConstraintActivity {
+            kind: kind.name().into(),
+            active: a.of(kind) as u32,
+        })
+        .collect();
     let us = |d: Option<std::time::Duration>| d.map_or(0.0, |d| d.as_secs_f64() * 1e6);
     v1::ControllerStatus {
         header: header(p.seq, p.stamp),

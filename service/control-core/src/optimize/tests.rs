@@ -103,7 +103,7 @@ fn board_boundary_bends_a_wave_and_a_cycloid() {
         assert_plan_admissible(&out.plan, &env);
         assert_pattern_kept(&out.theta, &hat);
         assert_eq!(out.theta[ALPHA].to_bits(), hat[ALPHA].to_bits());
-        assert!(out.plan.active.board > 0);
+        assert!(out.plan.active.of(ConstraintKind::Board) > 0);
         // The path bent: the curvature changed, and the plan starts at x_c.
         assert!(
             out.theta[PHI0].abs() + out.theta[PHI1].abs() > 1.0,
@@ -140,7 +140,7 @@ fn moving_edge_sweeping_towards_the_path_is_avoided() {
         );
         assert_plan_admissible(&out.plan, &env);
         assert_pattern_kept(&out.theta, &hat);
-        assert!(out.plan.active.edge > 0);
+        assert!(out.plan.active.of(ConstraintKind::Edge) > 0);
     }
 }
 
@@ -183,7 +183,7 @@ fn speed_limit_is_respected() {
     let out = opt.optimize(&Wave, &hat, [0.0, 0.0], 0.0, &env).unwrap();
     assert_eq!(out.plan.status, PlanStatus::Feasible, "{:?}", out.plan);
     assert_plan_admissible(&out.plan, &env);
-    assert!(out.plan.active.speed > 0);
+    assert!(out.plan.active.of(ConstraintKind::Speed) > 0);
 }
 
 #[test]
