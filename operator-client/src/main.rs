@@ -183,30 +183,10 @@ struct ObstacleArgs {
     duration_s: f64,
 }
 
-/// The keep-out zones of `--keep-out` (checked as the service will check them).
+/// The keep-out zones of `--keep-out`.
 fn keep_out_zones(a: &ObstacleArgs) -> Result<Vec<Polygon>, ClientError> {
-    use control_core::constraints::ObstacleKind;
-    if a.keep_out.is_empty() {
-        return Ok(Vec::new());
-    }
-    let per_zone = 2 * a.keep_out_vertices.unwrap_or(a.keep_out.len() / 2);
-    if per_zone < 6 || a.keep_out.len() % per_zone != 0 {
-        return Err(fail(
-            "--keep-out: x,y pairs of at least three vertices per zone (--keep-out-vertices N)",
-        ));
-    }
-    a.keep_out
-        .chunks(per_zone)
-        .map(|c| {
-            let zone = Polygon {
-                margin: a.keep_out_margin,
-                ..Polygon::fixed(c.chunks(2).map(|p| [p[0], p[1]]).collect())
-            };
-            zone.validate()
-                .map_err(|e| fail(format!("--keep-out: {e}")))?;
-            Ok(zone)
-        })
-        .collect()
+    operator_client::tracker::keep_out_zones(&a.keep_out, a.keep_out_vertices, a.keep_out_margin)
+        .map_err(fail)
 }
 
 fn duration(s: f64) -> Option<f64> {

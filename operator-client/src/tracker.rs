@@ -209,6 +209,37 @@ impl TrackerScene {
     }
 }
 
+/// Keep-out zones from a flat list `x1,y1,x2,y2,...` (board coordinates, m): `vertices` per
+/// zone (all of them, one zone, if `None`), each kept `margin` away from and checked as the
+/// service checks it. Empty: none. Errors say which flag is wrong (`--keep-out`).
+pub fn keep_out_zones(
+    xy: &[f64],
+    vertices: Option<usize>,
+    margin: f64,
+) -> Result<Vec<Polygon>, String> {
+    use control_core::constraints::ObstacleKind;
+    if xy.is_empty() {
+        return Ok(Vec::new());
+    }
+    let per_zone = 2 * vertices.unwrap_or(xy.len() / 2);
+    if per_zone < 6 || xy.len() % per_zone != 0 {
+        return Err(
+            "--keep-out: x,y pairs of at least three vertices per zone (--keep-out-vertices N)"
+                .into(),
+        );
+    }
+    xy.chunks(per_zone)
+        .map(|c| {
+            let zone = Polygon {
+                margin,
+                ..Polygon::fixed(c.chunks(2).map(|p| [p[0], p[1]]).collect())
+            };
+            zone.validate().map_err(|e| format!("--keep-out: {e}"))?;
+            Ok(zone)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -168,20 +168,6 @@ pub struct DemoArgs {
 /// Distance the demo keeps from its keep-out zone (m).
 const KEEP_OUT_MARGIN_M: f64 = 0.01;
 
-/// The zone of `--keep-out` (none if it is empty).
-fn keep_out_zone(xy: &[f64]) -> Result<Vec<Polygon>, String> {
-    if xy.is_empty() {
-        return Ok(Vec::new());
-    }
-    if xy.len() < 6 || xy.len() % 2 != 0 {
-        return Err("--keep-out: x,y pairs of at least three vertices".into());
-    }
-    Ok(vec![Polygon {
-        margin: KEEP_OUT_MARGIN_M,
-        ..Polygon::fixed(xy.chunks(2).map(|p| [p[0], p[1]]).collect())
-    }])
-}
-
 /// What a run produced.
 #[derive(Clone, Debug)]
 pub struct DemoReport {
@@ -202,7 +188,11 @@ pub fn main(args: DemoArgs) -> ExitCode {
         seed: args.seed,
         switch_s: args.switch_s,
         rt_priority: args.rt_priority,
-        keep_out: match keep_out_zone(&args.keep_out) {
+        keep_out: match operator_client::tracker::keep_out_zones(
+            &args.keep_out,
+            None,
+            KEEP_OUT_MARGIN_M,
+        ) {
             Ok(zones) => zones,
             Err(e) => {
                 eprintln!("error: {e}");

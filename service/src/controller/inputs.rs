@@ -258,7 +258,10 @@ pub struct CheckedBoardPose {
 }
 
 fn vec2(v: &Option<v1::Vec2>) -> Result<[f64; 2], Reason> {
-    let v = v.as_ref().ok_or("missing_field")?;
+    finite_vec2(v.as_ref().ok_or("missing_field")?)
+}
+
+fn finite_vec2(v: &v1::Vec2) -> Result<[f64; 2], Reason> {
     if v.x.is_finite() && v.y.is_finite() {
         Ok([v.x, v.y])
     } else {
@@ -446,13 +449,7 @@ fn polygon(p: &v1::Polygon, stamp: f64) -> Result<Polygon, Reason> {
     let vertices = p
         .vertices
         .iter()
-        .map(|v| {
-            if v.x.is_finite() && v.y.is_finite() {
-                Ok([v.x, v.y])
-            } else {
-                Err("non_finite")
-            }
-        })
+        .map(finite_vec2)
         .collect::<Result<Vec<_>, Reason>>()?;
     let polygon = Polygon {
         vertices,

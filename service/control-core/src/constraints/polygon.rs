@@ -149,9 +149,6 @@ impl ObstacleKind for Polygon {
                 return Err(CoreError::NotSimplePolygon("an edge has zero length"));
             }
         }
-        if self.signed_area().abs() <= tiny * tiny {
-            return Err(CoreError::NotSimplePolygon("no area"));
-        }
         for i in 0..n {
             // Edges that share no vertex must not meet.
             for j in i + 2..n {
@@ -164,6 +161,9 @@ impl ObstacleKind for Polygon {
                     return Err(CoreError::NotSimplePolygon("two edges cross or touch"));
                 }
             }
+        }
+        if self.signed_area().abs() <= tiny * tiny {
+            return Err(CoreError::NotSimplePolygon("no area"));
         }
         Ok(())
     }
