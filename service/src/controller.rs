@@ -77,6 +77,14 @@ pub use status::{mode_name, status_json};
 
 /// Sender id of the service in every header.
 pub const SENDER: &str = "service";
+/// The streams [`Controller::ingest`] takes in (every other stream is refused as
+/// `not_an_input`).
+pub const INPUTS: [Stream; 4] = [
+    Stream::Joystick,
+    Stream::Obstacles,
+    Stream::BoardPose,
+    Stream::JointState,
+];
 /// The `why` of a refusal the shell makes before the controller sees an input, its queue being
 /// full (`<stream>/queue_full`, counted with [`Controller::count_rejection`]).
 pub const QUEUE_FULL: &str = "queue_full";

@@ -44,13 +44,8 @@ use crate::config::ServiceConfig;
 use crate::controller::{status_json, ComputeEstimate, Controller, Verdict, QUEUE_FULL};
 use crate::recorder::{ns_to_secs, secs_to_ns, Record, RecorderThread};
 
-/// The input streams the service subscribes to.
-pub const INPUTS: [Stream; 4] = [
-    Stream::Joystick,
-    Stream::Obstacles,
-    Stream::BoardPose,
-    Stream::JointState,
-];
+/// The input streams the service subscribes to: those the controller takes in.
+pub use crate::controller::INPUTS;
 
 /// Recording topic of refused inputs ([`Stream::Rejected`]: `skillctl/<robot>/rejected`).
 pub fn rejected_topic(keys: &RobotKeys) -> String {

@@ -34,7 +34,7 @@ use proto::v1::{self, controller_journal::Entry};
 use proto::Message;
 
 use crate::config::ServiceConfig;
-use crate::controller::{Controller, Verdict, QUEUE_FULL};
+use crate::controller::{Controller, Verdict, INPUTS, QUEUE_FULL};
 use crate::recorder::ns_to_secs;
 pub use diff::{Deviation, RunFigures};
 
@@ -209,7 +209,7 @@ fn read(bytes: &[u8]) -> Result<(v1::JournalStart, Vec<Event>), ReplayError> {
             )));
         } else if topic == keys.stream(Stream::Rejected) {
             let r = v1::RejectedInput::decode(data).map_err(damaged)?;
-            let stream = INPUT_STREAMS.into_iter().find(|&s| keys.stream(s) == r.key);
+            let stream = INPUTS.into_iter().find(|&s| keys.stream(s) == r.key);
             let shell_refusal = r.reason.rsplit('/').next() == Some(QUEUE_FULL);
             if let (Some(stream), false) = (stream, shell_refusal) {
                 events.push(Event::Input {
@@ -219,7 +219,7 @@ fn read(bytes: &[u8]) -> Result<(v1::JournalStart, Vec<Event>), ReplayError> {
                     recorded: Verdict::Rejected { reason: r.reason },
                 });
             }
-        } else if let Some(stream) = INPUT_STREAMS.into_iter().find(|&s| keys.stream(s) == topic) {
+        } else if let Some(stream) = INPUTS.into_iter().find(|&s| keys.stream(s) == topic) {
             events.push(Event::Input {
                 stream,
                 payload: data.to_vec(),
@@ -233,14 +233,6 @@ fn read(bytes: &[u8]) -> Result<(v1::JournalStart, Vec<Event>), ReplayError> {
     let (start, _) = start.ok_or(ReplayError::NoJournal)?;
     Ok((start, events))
 }
-
-/// The streams the controller takes in.
-const INPUT_STREAMS: [Stream; 4] = [
-    Stream::Joystick,
-    Stream::Obstacles,
-    Stream::BoardPose,
-    Stream::JointState,
-];
 
 /// The robot id a recorded configuration names (the default's if it names none).
 fn robot_id_of(config_toml: &str) -> String {
