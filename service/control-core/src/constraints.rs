@@ -1,4 +1,5 @@
-//! The environment `ẽ` on the board: bounds, half-planes, circles, moving straight edges, speeds.
+//! The environment `ẽ` on the board: bounds, half-planes, circles, moving straight edges,
+//! keep-out polygons, speeds.
 //!
 //! Every constraint is written in the one form the solvers use,
 //!
@@ -15,7 +16,11 @@
 //! | half-plane  | `n·x ≤ c`, `‖n‖ = 1`                 | `n·x − c`                            |
 //! | circle      | centre `c(t) = c₀ + v (t − t₀)`, `r` | `r − ‖x − c(t)‖` (keep-out)           |
 //! | moving edge | segment `a(t) b(t)`, side, margin    | `margin − d±(x, a(t) b(t))`          |
+//! | polygon     | vertices `vᵢ + v (t − t₀)`, margin    | `margin − s(x)`, `s` signed distance  |
 //! | speed       | `‖u‖ ≤ v_max`, `|u_i| ≤ v_max,i`     | `‖u‖ − v_max`, `±u_i − v_max,i`       |
+//!
+//! The obstacles (every row but the board's and the speeds') are an open set: each kind is a
+//! module implementing [`ObstacleKind`], named by a variant of [`Obstacle`] (see [`obstacle`]).
 //!
 //! A moving edge is tracked at stamp `t₀` with end points `a₀, b₀`; it is extrapolated rigidly: its
 //! midpoint moves with the linear velocity and its half-vector `(b − a)/2` turns with the angular
@@ -36,7 +41,7 @@
 mod circle;
 mod edge;
 mod half_plane;
-mod obstacle;
+pub mod obstacle;
 mod polygon;
 
 pub use circle::Circle;

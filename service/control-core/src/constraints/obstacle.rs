@@ -14,7 +14,7 @@
 //! The model is Clarabel's cones: an open set behind one trait and a user-facing enum.
 //!
 //! Contract: [`ObstacleKind::constraint`] is pure and assumes [`ObstacleKind::validate`]
-//! passed; `validate` returns a typed [`CoreError`] for anything non-finite or ill-shaped.
+//! passed; `validate` returns a typed [`CoreError`](crate::error::CoreError) for anything non-finite or ill-shaped.
 
 use super::{Circle, ConstraintKind, HalfPlane, MovingEdge, Polygon};
 use crate::error::CoreResult;
