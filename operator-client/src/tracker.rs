@@ -222,7 +222,7 @@ pub fn keep_out_zones(
         return Ok(Vec::new());
     }
     let per_zone = 2 * vertices.unwrap_or(xy.len() / 2);
-    if per_zone < 6 || xy.len() % per_zone != 0 {
+    if per_zone < 6 || !xy.len().is_multiple_of(per_zone) {
         return Err(
             "--keep-out: x,y pairs of at least three vertices per zone (--keep-out-vertices N)"
                 .into(),

@@ -43,7 +43,7 @@ fn same_seed_same_commands_whatever_the_wake_pattern_and_another_seed_differs() 
     let late = run(
         &mut ScriptSource::new(&config(7, ProfilePreset::Novice)).unwrap(),
         |t| {
-            if (t * 50.0).round() as u64 % 7 == 0 {
+            if ((t * 50.0).round() as u64).is_multiple_of(7) {
                 t + 0.05
             } else {
                 t

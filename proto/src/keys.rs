@@ -133,6 +133,12 @@ impl RobotKeys {
         format!("{ROOT}/{}/journal", self.robot_id)
     }
 
+    /// Topic of a viewer channel (`skillctl/<robot>/viz/<view>`, Foxglove schemas): in
+    /// recordings and on the live Foxglove view, never on zenoh.
+    pub fn viz(&self, view: &str) -> String {
+        format!("{ROOT}/{}/viz/{view}", self.robot_id)
+    }
+
     /// Fully qualified protobuf name of the journal's message.
     pub const JOURNAL_MESSAGE: &'static str = "skillctl.v1.ControllerJournal";
 

@@ -246,7 +246,7 @@ fn fri_loop(
                     n = n.wrapping_add(1);
                 }
                 take_plans(&mut core, &plans, &mut on_rejected);
-                if n % status_every == 0 {
+                if n.is_multiple_of(status_every) {
                     on_status(core.status(), &latency);
                 }
             }
@@ -546,7 +546,7 @@ fn sim_loop(
         snap.stats = sim.statistics();
         snap.q = sim.q();
         snap.reference = sim.reference();
-        if k % 16 == 0 {
+        if k.is_multiple_of(16) {
             // Never wait for a reader (which may be a normal-priority thread).
             if let Ok(mut s) = shared.try_lock() {
                 s.clone_from(&snap);

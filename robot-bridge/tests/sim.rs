@@ -163,7 +163,7 @@ fn no_request_or_jittery_timing_never_reaches_command_mode() {
 
     // The classic failure: latency alternating 0.1 / 0.9 ms, jitter 0.4 ms = 0.2 T.
     let mut jittery = Run::new(SimConfig::default());
-    let latency = |k: usize| Some(if k % 2 == 0 { 0.0001 } else { 0.0009 });
+    let latency = |k: usize| Some(if k.is_multiple_of(2) { 0.0001 } else { 0.0009 });
     jittery.cycles(
         500,
         &Plan {
@@ -273,7 +273,7 @@ fn frequent_losses_fall_back_through_the_answer_rate() {
     let k0 = run.k;
     // Every 10th answer lost: 90 % answered, below OK's 95 %, never a run.
     let latency = move |k: usize| {
-        if k > k0 && k % 10 == 0 {
+        if k > k0 && k.is_multiple_of(10) {
             None
         } else {
             Some(0.0003)

@@ -70,6 +70,9 @@ pub struct ServiceConfig {
     pub limits: InputLimits,
     /// MCAP recording of every input and output (`--record` overrides it).
     pub recording: Option<String>,
+    /// Serve the live Foxglove view here: `PORT` (on loopback), `HOST:PORT` (`--foxglove`
+    /// overrides it). Unset: no live view.
+    pub foxglove: Option<String>,
 }
 
 /// How plans are signed.
@@ -148,6 +151,7 @@ impl Default for ServiceConfig {
             board: BoardConfig::default(),
             limits,
             recording: None,
+            foxglove: None,
         }
     }
 }

@@ -85,6 +85,8 @@ pub struct DemoSettings {
     pub rt_priority: Option<i32>,
     /// Keep-out zones the tracker reports next to the edge (board coordinates).
     pub keep_out: Vec<Polygon>,
+    /// Serve the live Foxglove view here (`--foxglove`, as `service run`'s).
+    pub foxglove: Option<String>,
 }
 
 impl Default for DemoSettings {
@@ -99,6 +101,7 @@ impl Default for DemoSettings {
             progress: ProgressMode::Auto,
             rt_priority: None,
             keep_out: Vec::new(),
+            foxglove: None,
         }
     }
 }
@@ -163,6 +166,10 @@ pub struct DemoArgs {
     /// coordinates (m), kept 10 mm away from, e.g. `0.05,-0.05,0.15,-0.05,0.15,0.05,0.05,0.05`.
     #[arg(long, value_delimiter = ',', value_name = "X1,Y1,X2,Y2,...")]
     pub keep_out: Vec<f64>,
+    /// Serve the live Foxglove view on ADDR while the demo runs: PORT (on loopback) or
+    /// HOST:PORT, as `service run --foxglove`.
+    #[arg(long, value_name = "ADDR")]
+    pub foxglove: Option<String>,
 }
 
 /// Distance the demo keeps from its keep-out zone (m).
@@ -188,6 +195,7 @@ pub fn main(args: DemoArgs) -> ExitCode {
         seed: args.seed,
         switch_s: args.switch_s,
         rt_priority: args.rt_priority,
+        foxglove: args.foxglove,
         keep_out: match operator_client::tracker::keep_out_zones(
             &args.keep_out,
             None,
@@ -281,6 +289,7 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
     cfg.net.listen = Some(vec![endpoint.clone()]);
     cfg.net.connect = Some(Vec::new());
     cfg.recording = None;
+    cfg.foxglove = settings.foxglove.clone();
     let keys = RobotKeys::new(&cfg.robot_id).map_err(|e| e.to_string())?;
     // The bridge binary's defaults (`robot-bridge print-config`), the arm over the start point.
     let mut bridge_settings = BridgeSettings::default();

@@ -32,6 +32,8 @@ pub mod latency;
 pub mod latency_bench;
 #[cfg(feature = "node")]
 pub mod node;
+#[cfg(feature = "node")]
+pub mod outlet;
 #[cfg(feature = "tools")]
 pub mod peers;
 #[cfg(feature = "tools")]
@@ -44,3 +46,4 @@ pub mod replay;
 pub mod router;
 #[cfg(feature = "node")]
 pub mod security;
+pub mod viz;

@@ -32,6 +32,10 @@ enum Command {
         /// Record every input and output to this MCAP file (overrides `recording`).
         #[arg(long)]
         record: Option<PathBuf>,
+        /// Serve the live Foxglove view on ADDR: PORT (on loopback) or HOST:PORT (overrides
+        /// `foxglove`). View it from elsewhere through `ssh -L 8765:127.0.0.1:8765 HOST`.
+        #[arg(long, value_name = "ADDR")]
+        foxglove: Option<String>,
     },
     #[cfg(feature = "tools")]
     /// The whole system on loopback for about 40 s: the service, the robot bridge against the
@@ -140,9 +144,12 @@ fn runtime() -> Result<tokio::runtime::Runtime, String> {
         .map_err(|e| format!("cannot start the async runtime: {e}"))
 }
 
-fn run(config: Option<PathBuf>, record: Option<PathBuf>) -> ExitCode {
+fn run(config: Option<PathBuf>, record: Option<PathBuf>, foxglove: Option<String>) -> ExitCode {
     let cfg = match load_config(config.as_ref()) {
-        Ok(cfg) => cfg,
+        Ok(cfg) => ServiceConfig {
+            foxglove: foxglove.or(cfg.foxglove.clone()),
+            ..cfg
+        },
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(2);
@@ -264,7 +271,11 @@ fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64) -> ExitCode {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { config, record } => run(config, record),
+        Command::Run {
+            config,
+            record,
+            foxglove,
+        } => run(config, record, foxglove),
         Command::Replay {
             session,
             config,

@@ -33,6 +33,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, now_s, SERVICE_DEFAULTS};
 use proto::signing::{choose_key, load_signer, PlanSigner};
@@ -42,7 +43,8 @@ use zenoh::Wait;
 
 use crate::config::ServiceConfig;
 use crate::controller::{status_json, ComputeEstimate, Controller, Verdict, QUEUE_FULL};
-use crate::recorder::{ns_to_secs, secs_to_ns, Record, RecorderThread};
+use crate::outlet::{parse_foxglove_addr, Outlet};
+use crate::recorder::{ns_to_secs, secs_to_ns, Record};
 
 /// The input streams the service subscribes to: those the controller takes in.
 pub use crate::controller::INPUTS;
@@ -102,7 +104,7 @@ pub struct ServiceNode {
     token: Option<zenoh::liveliness::LivelinessToken>,
     query_task: tokio::task::JoinHandle<()>,
     loop_thread: Option<JoinHandle<RunSummary>>,
-    recorder: Option<RecorderThread>,
+    outlet: Option<Outlet>,
 }
 
 fn rejected_record(topic: &str, key: &str, reason: &str, payload: &[u8], received: f64) -> Record {
@@ -131,10 +133,13 @@ impl ServiceNode {
         let created_s = now_s();
         let controller = Controller::new(&cfg, created_s).map_err(|e| e.to_string())?;
         let recording = record.or_else(|| cfg.recording.as_ref().map(PathBuf::from));
-        let recorder = recording
+        let live = cfg
+            .foxglove
             .as_deref()
-            .map(RecorderThread::create)
+            .map(parse_foxglove_addr)
             .transpose()?;
+        let model = LwrModel::default();
+        let outlet = Outlet::start(recording.as_deref(), live, &keys, &model, &cfg.board).await?;
         let (zcfg, resolved) = cfg
             .net
             .resolve(&SERVICE_DEFAULTS)
@@ -157,7 +162,7 @@ impl ServiceNode {
             stop: AtomicBool::new(false),
             status: Mutex::new(None),
             dropped: Default::default(),
-            recorder: Mutex::new(recorder.as_ref().and_then(RecorderThread::sender)),
+            recorder: Mutex::new(outlet.as_ref().and_then(Outlet::sender)),
             liveliness_dropped: AtomicU64::new(0),
         });
 
@@ -256,7 +261,7 @@ impl ServiceNode {
             presence,
             pending_presence: VecDeque::new(),
             shared: shared.clone(),
-            recorder: recorder.as_ref().and_then(RecorderThread::sender),
+            recorder: outlet.as_ref().and_then(Outlet::sender),
             rate_hz: cfg.rate_hz,
             signer,
             journal: Journal {
@@ -282,6 +287,7 @@ impl ServiceNode {
             robot = %cfg.robot_id,
             rate_hz = cfg.rate_hz,
             recording = ?recording,
+            foxglove_port = ?outlet.as_ref().and_then(Outlet::live_port),
             "service running; zenoh session: {}",
             resolved.summary()
         );
@@ -292,7 +298,7 @@ impl ServiceNode {
             token: Some(token),
             query_task,
             loop_thread: Some(loop_thread),
-            recorder,
+            outlet,
         })
     }
 
@@ -332,10 +338,8 @@ impl ServiceNode {
         if let Err(e) = self.session.close().await {
             tracing::warn!("closing the session: {e}");
         }
-        if let Some(rec) = self.recorder.take() {
-            summary.recorded = tokio::task::spawn_blocking(move || rec.finish())
-                .await
-                .map_err(|e| e.to_string())??;
+        if let Some(outlet) = self.outlet.take() {
+            summary.recorded = outlet.finish().await?;
         }
         Ok(summary)
     }

@@ -2,7 +2,8 @@
 //!
 //! Contract: every message handed to [`Recorder::record`] is written, in order, to an MCAP file
 //! whose channels are named by key expression and whose schemas are the protobuf descriptors of
-//! `proto` (MCAP's `protobuf` profile), so Foxglove/Lichtblick and the Python `mcap` +
+//! `proto`, or of Foxglove's well-known schemas for the views (`foxglove.*`, [`crate::viz`];
+//! the URDF is one JSON channel), so Foxglove/Lichtblick, Rerun and the Python `mcap` +
 //! `mcap-protobuf-support` packages can open it. [`RecorderThread`] moves the file writing off the
 //! control loop: sending never blocks and never drops (the queue is unbounded), and `finish`
 //! flushes and closes the file.
@@ -18,7 +19,8 @@ use std::thread::JoinHandle;
 pub struct Record {
     /// Channel topic: the key expression it travelled on.
     pub topic: String,
-    /// Fully qualified protobuf message name (`skillctl.v1.JoystickSample`).
+    /// Fully qualified protobuf message name (`skillctl.v1.JoystickSample`, or a Foxglove
+    /// schema's such as `foxglove.SceneUpdate`).
     pub message_name: &'static str,
     /// When it was received or sent here, ns since the UNIX epoch.
     pub log_time_ns: u64,
@@ -53,11 +55,10 @@ impl<W: Write + Seek> Recorder<W> {
         let schema_id = match self.schemas.get(rec.message_name) {
             Some(&id) => id,
             None => {
-                let id = self.writer.add_schema(
-                    rec.message_name,
-                    "protobuf",
-                    proto::FILE_DESCRIPTOR_SET,
-                )?;
+                let e = encoding(rec.message_name);
+                let id = self
+                    .writer
+                    .add_schema(rec.message_name, e.schema_encoding, e.schema)?;
                 self.schemas.insert(rec.message_name, id);
                 id
             }
@@ -71,7 +72,7 @@ impl<W: Write + Seek> Recorder<W> {
                 let id = self.writer.add_channel(
                     schema_id,
                     &rec.topic,
-                    "protobuf",
+                    encoding(rec.message_name).message_encoding,
                     &Default::default(),
                 )?;
                 self.channels.insert(rec.topic.clone(), (id, 0));
@@ -101,6 +102,16 @@ impl<W: Write + Seek> Recorder<W> {
         self.writer.finish()?;
         Ok(self.written)
     }
+}
+
+/// How messages named `message_name` are encoded: the views' own ([`crate::viz::encoding`]),
+/// else protobuf with our descriptor set.
+pub fn encoding(message_name: &str) -> crate::viz::Encoding {
+    crate::viz::encoding(message_name).unwrap_or(crate::viz::Encoding {
+        schema_encoding: "protobuf",
+        schema: proto::FILE_DESCRIPTOR_SET,
+        message_encoding: "protobuf",
+    })
 }
 
 /// A recorder on its own thread, fed by an unbounded queue.

@@ -149,12 +149,12 @@ pub fn replay(bytes: &[u8], config_override: Option<&str>) -> Result<ReplayRepor
 }
 
 /// The recorded configuration (with `over` layered on it) as the controller needs it: the
-/// session, the plan key and the recording file are the node's, not the controller's, and may
-/// not exist where the replay runs, so they are reset.
+/// session, the plan key, the recording file and the live view are the node's, not the
+/// controller's, and may not exist where the replay runs, so they are reset.
 fn replayable_config(recorded: &str, over: Option<&str>) -> Result<ServiceConfig, ReplayError> {
     let config = |e: &dyn std::fmt::Display| ReplayError::Config(e.to_string());
     let mut table: toml::Table = recorded.parse().map_err(|e| config(&e))?;
-    for node_only in ["net", "security", "recording"] {
+    for node_only in ["net", "security", "recording", "foxglove"] {
         table.remove(node_only);
     }
     // The dump repeats `assist` as `mpc.assist`; the top-level one is the setting, so an

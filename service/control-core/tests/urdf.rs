@@ -88,3 +88,32 @@ fn the_urdf_parses_and_its_fk_is_the_models_within_1e_9_m() {
     assert!(worst_p < 1e-9, "position differs by {worst_p:e} m");
     assert!(worst_r < 1e-9, "rotation differs by {worst_r:e} rad");
 }
+
+#[test]
+fn link_transforms_follow_the_urdf_link_by_link_and_compose_to_the_models_fk() {
+    let robot = urdf_rs::read_from_string(&std::fs::read_to_string(CHECKED_IN).unwrap()).unwrap();
+    let model = LwrModel::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    for _ in 0..200 {
+        let q: [f64; N_JOINTS] = std::array::from_fn(|i| {
+            let l = POSITION_LIMITS_DEG[i].to_radians();
+            rng.random_range(-l..=l)
+        });
+        let chain = urdf::link_transforms(&q);
+        assert_eq!(chain.len(), N_JOINTS + 1);
+        assert_eq!(chain[0].parent, urdf::BASE_LINK);
+        assert_eq!(chain[N_JOINTS].child, urdf::FLANGE_LINK);
+        let mut pose = Isometry3::identity();
+        for (k, t) in chain.iter().enumerate() {
+            if k > 0 {
+                assert_eq!(t.parent, chain[k - 1].child, "the chain is a path");
+            }
+            pose *= t.pose;
+            let want = urdf_fk(&robot, &t.child, &q);
+            assert!((want.translation.vector - pose.translation.vector).norm() < 1e-12);
+            assert!(want.rotation.angle_to(&pose.rotation) < 1e-12);
+        }
+        let fk = model.fk(&q).unwrap();
+        assert!((fk.translation.vector - pose.translation.vector).norm() < 1e-12);
+    }
+}

@@ -15,6 +15,9 @@
 //! here, so no torque limit is stated (`effort="0"`). The geometry is simple cylinders along each
 //! link and spheres at the joints, for viewers; no inertias.
 //!
+//! [`link_transforms`] gives the same chain at a joint vector, each link in its parent's frame,
+//! for viewers that animate the URDF from transforms (Foxglove's `FrameTransforms`).
+//!
 //! Contract: pure; the same text every call (the checked-in `lwr4plus.urdf` is compared with it
 //! by a test, so the file cannot drift from the model).
 
@@ -22,6 +25,7 @@ use super::{
     CONSERVATIVE_VELOCITY_LIMITS_DEG, DH_A, DH_ALPHA, DH_D, JOINT_NAMES, N_JOINTS,
     POSITION_LIMITS_DEG,
 };
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::fmt::Write;
 
 /// Name of the URDF's root link.
@@ -115,6 +119,53 @@ pub fn urdf() -> String {
     link(w, FLANGE_LINK, None, false);
     let _ = writeln!(w, "</robot>");
     out
+}
+
+/// One link's pose in its parent's frame: `parent → child` by `pose`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinkTransform {
+    /// The parent link's URDF name.
+    pub parent: String,
+    /// The child link's URDF name.
+    pub child: String,
+    /// The child's frame in the parent's.
+    pub pose: Isometry3<f64>,
+}
+
+/// The URDF's chain at joint vector `q`, root first: `lwr_base_link → lwr_link_1 → ⋯ →
+/// lwr_link_7 → lwr_flange`. Each joint's transform is its origin (the fixed part of the previous
+/// DH step) turned by `q_i` about `z`, exactly as a URDF viewer composes the file, so the product
+/// of the eight is [`LwrModel::fk`](super::LwrModel::fk) with the identity tool.
+pub fn link_transforms(q: &[f64; N_JOINTS]) -> Vec<LinkTransform> {
+    let mut out = Vec::with_capacity(N_JOINTS + 1);
+    for (i, &qi) in q.iter().enumerate() {
+        let (parent, origin) = if i == 0 {
+            (BASE_LINK.to_owned(), Isometry3::identity())
+        } else {
+            (link_name(i - 1), fixed_isometry(i - 1))
+        };
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), qi);
+        out.push(LinkTransform {
+            parent,
+            child: link_name(i),
+            pose: origin * Isometry3::from_parts(Translation3::identity(), turn),
+        });
+    }
+    out.push(LinkTransform {
+        parent: link_name(N_JOINTS - 1),
+        child: FLANGE_LINK.to_owned(),
+        pose: fixed_isometry(N_JOINTS - 1),
+    });
+    out
+}
+
+/// [`fixed_part`] as an isometry: the translation, then the roll about `x`.
+fn fixed_isometry(i: usize) -> Isometry3<f64> {
+    let (xyz, rpy) = fixed_part(i);
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
 }
 
 /// The fixed part of DH step `i`, `Tz(d_i) · Tx(a_i) · Rx(α_i)`, as URDF `xyz` and `rpy`.

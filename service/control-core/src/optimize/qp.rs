@@ -81,7 +81,7 @@ fn slack(qp: &QpData, i: usize, x: &[f64]) -> f64 {
         qp.b[i] - a.iter().zip(x).map(|(a, x)| a * x).sum::<f64>()
     } else {
         let k = (i - m) / 2;
-        if (i - m) % 2 == 0 {
+        if (i - m).is_multiple_of(2) {
             qp.hi[k] - x[k]
         } else {
             x[k] - qp.lo[k]
@@ -99,7 +99,7 @@ fn normal(qp: &QpData, i: usize, out: &mut [f64]) {
     } else {
         out.fill(0.0);
         let k = (i - m) / 2;
-        out[k] = if (i - m) % 2 == 0 { -1.0 } else { 1.0 };
+        out[k] = if (i - m).is_multiple_of(2) { -1.0 } else { 1.0 };
     }
 }
 

@@ -1,0 +1,490 @@
+//! Foxglove views of a session: what a 3-D viewer needs, derived from what the service records.
+//!
+//! Given the stream of recorded messages `r_1, r_2, …` (accepted inputs, plans, statuses, each
+//! with its log time `t_k`), [`VizBuilder::take`] maps each `r_k` to zero or more messages in
+//! Foxglove's well-known protobuf schemas, logged at `t_k`:
+//!
+//! | topic (`skillctl/<robot>/viz/…`) | schema | from | at most |
+//! |---|---|---|---|
+//! | `tf` | `foxglove.FrameTransforms` | the whole tree in every message: the newest joint state's `lwr_base_link → lwr_link_1 → ⋯ → lwr_flange → tool` and the newest board pose's `lwr_base_link → board` | on joint states [`TF_PERIOD_NS`]; on board poses [`BOARD_TF_PERIOD_NS`] while no joint states come |
+//! | `scene` | `foxglove.SceneUpdate` | board poses and obstacle updates: the board, each obstacle, the tracked edge | on change, [`SCENE_PERIOD_NS`]; again every [`SCENE_REFRESH_NS`] |
+//! | `plan` | `foxglove.SceneUpdate` | every plan: its board path, coloured by mode | every plan |
+//! | `paths` | `foxglove.SceneUpdate` | the executed path (joint states' board points) and the direct-control path (the operator's commands integrated from the executed point where they began) | [`PATHS_PERIOD_NS`] |
+//! | `robot_description` | `std_msgs/msg/String` as JSON ([`robot_description`]), what a URDF layer takes from a topic | the URDF | every [`DESCRIPTION_REFRESH_NS`] |
+//!
+//! The link transforms are [`control_core::lwr::urdf::link_transforms`] of the measured joints,
+//! so a viewer that loads `lwr4plus.urdf` animates it. Every transforms message holds the whole
+//! tree, because a viewer that seeks keeps only a topic's newest message. Board entities are
+//! drawn in the `board` frame, in board coordinates, so they follow the tracked board; until a
+//! tracker reports one, the board is the configured one, from the first record on. The skill
+//! posterior and the mode need no view of their own: the status channel's fields plot as they
+//! are.
+//!
+//! Contract: pure and deterministic (no clock, no I/O): the same records give the same views.
+//! Inputs are taken as recorded, that is validated by the controller, but a record that does not
+//! decode is skipped, never a panic. The refresh periods let a viewer that connects late (the
+//! live view keeps no history) see the board and the robot within a second.
+
+mod scene;
+
+use control_core::lwr::{urdf, LwrModel, N_JOINTS};
+use foxglove::messages as fg;
+use foxglove::Encode;
+use nalgebra::Isometry3;
+use proto::keys::{RobotKeys, Stream};
+use proto::v1;
+use proto::Message;
+use std::collections::VecDeque;
+
+use crate::config::BoardConfig;
+use crate::recorder::Record;
+
+/// The board's frame: board coordinates in its plane, `z` its normal.
+pub const BOARD_FRAME: &str = "board";
+/// The tool's frame, on the flange.
+pub const TOOL_FRAME: &str = "tool";
+// The spacings are a tenth short of the rates' periods, so that inputs at a multiple of the rate
+// give the rate whatever their jitter (the bridge's 100 Hz joint states: transforms at 50 Hz).
+
+/// Shortest spacing of the arm's transforms (about 50 Hz).
+pub const TF_PERIOD_NS: u64 = 18_000_000;
+/// Shortest spacing of the board's transform (about 10 Hz).
+pub const BOARD_TF_PERIOD_NS: u64 = 90_000_000;
+/// Shortest spacing of scene updates (about 10 Hz).
+pub const SCENE_PERIOD_NS: u64 = 90_000_000;
+/// The scene is sent again after this long without a change (1 s).
+pub const SCENE_REFRESH_NS: u64 = 1_000_000_000;
+/// Shortest spacing of the paths' updates (about 5 Hz).
+pub const PATHS_PERIOD_NS: u64 = 180_000_000;
+/// Shortest spacing of the points kept on each path (about 20 Hz).
+pub const PATH_POINT_PERIOD_NS: u64 = 45_000_000;
+/// Most points kept on each path (60 s at 20 Hz); the oldest go first.
+pub const PATH_POINTS: usize = 1200;
+/// The URDF is sent again after this long (5 s).
+pub const DESCRIPTION_REFRESH_NS: u64 = 5_000_000_000;
+
+/// One view channel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum View {
+    /// `foxglove.FrameTransforms`: the arm's links and the board.
+    Tf,
+    /// `foxglove.SceneUpdate`: the board, the obstacles, the tracked edge.
+    Scene,
+    /// `foxglove.SceneUpdate`: the current plan's board path.
+    Plan,
+    /// `foxglove.SceneUpdate`: the executed and direct-control paths.
+    Paths,
+    /// The URDF ([`robot_description`]).
+    RobotDescription,
+}
+
+impl View {
+    /// Every view, in the order of the table above.
+    pub const ALL: [View; 5] = [
+        View::Tf,
+        View::Scene,
+        View::Plan,
+        View::Paths,
+        View::RobotDescription,
+    ];
+
+    /// Its name under `skillctl/<robot>/viz/`.
+    pub fn name(self) -> &'static str {
+        match self {
+            View::Tf => "tf",
+            View::Scene => "scene",
+            View::Plan => "plan",
+            View::Paths => "paths",
+            View::RobotDescription => "robot_description",
+        }
+    }
+
+    /// The schema name of its messages.
+    pub fn message_name(self) -> &'static str {
+        match self {
+            View::Tf => "foxglove.FrameTransforms",
+            View::Scene | View::Plan | View::Paths => "foxglove.SceneUpdate",
+            View::RobotDescription => DESCRIPTION_SCHEMA,
+        }
+    }
+}
+
+/// How a view's messages are encoded, for MCAP and the live view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Encoding {
+    /// The schema's encoding (`protobuf`, `jsonschema`).
+    pub schema_encoding: &'static str,
+    /// The schema data: a protobuf descriptor set, or a JSON schema.
+    pub schema: &'static [u8],
+    /// The messages' encoding (`protobuf`, `json`).
+    pub message_encoding: &'static str,
+}
+
+/// Schema name of the robot description: the one a viewer's URDF layer takes from a topic
+/// (Foxglove and Lichtblick filter on this name; ROS is not needed).
+pub const DESCRIPTION_SCHEMA: &str = "std_msgs/msg/String";
+
+/// The JSON schema of [`DESCRIPTION_SCHEMA`]: one string, `data`.
+const DESCRIPTION_JSON_SCHEMA: &[u8] =
+    br#"{"type":"object","properties":{"data":{"type":"string"}},"required":["data"]}"#;
+
+/// The encoding of the view messages named `name` (a Foxglove schema, or the robot
+/// description's); `None` for any other name.
+pub fn encoding(name: &str) -> Option<Encoding> {
+    if name == DESCRIPTION_SCHEMA {
+        return Some(Encoding {
+            schema_encoding: "jsonschema",
+            schema: DESCRIPTION_JSON_SCHEMA,
+            message_encoding: "json",
+        });
+    }
+    fn of<T: Encode>() -> Option<(String, &'static [u8])> {
+        let schema = T::get_schema()?;
+        match schema.data {
+            std::borrow::Cow::Borrowed(data) => Some((schema.name, data)),
+            std::borrow::Cow::Owned(_) => None,
+        }
+    }
+    [of::<fg::FrameTransforms>(), of::<fg::SceneUpdate>()]
+        .into_iter()
+        .flatten()
+        .find(|(n, _)| n == name)
+        .map(|(_, schema)| Encoding {
+            schema_encoding: "protobuf",
+            schema,
+            message_encoding: "protobuf",
+        })
+}
+
+/// The robot description message: the URDF as `{"data": "<robot …>"}`.
+pub fn robot_description() -> Vec<u8> {
+    serde_json::json!({ "data": urdf::urdf() })
+        .to_string()
+        .into_bytes()
+}
+
+/// The configured board (`[board]`) as a tracker would report it.
+pub fn configured_board(b: &BoardConfig) -> v1::BoardPose {
+    let [w, x, y, z] = b.orientation;
+    let [px, py, pz] = b.position;
+    let vec2 = |v: [f64; 2]| Some(v1::Vec2 { x: v[0], y: v[1] });
+    v1::BoardPose {
+        header: None,
+        pose: Some(v1::Pose {
+            position: Some(v1::Vec3 {
+                x: px,
+                y: py,
+                z: pz,
+            }),
+            orientation: Some(v1::Quaternion { w, x, y, z }),
+        }),
+        bounds: Some(v1::BoardBounds {
+            min: vec2(b.min),
+            max: vec2(b.max),
+        }),
+    }
+}
+
+/// A path kept for drawing: board points, one per [`PATH_POINT_PERIOD_NS`] at most.
+#[derive(Clone, Debug, Default)]
+struct Trace {
+    points: VecDeque<[f64; 2]>,
+    last_ns: Option<u64>,
+}
+
+impl Trace {
+    fn push(&mut self, at_ns: u64, x: [f64; 2]) {
+        if self
+            .last_ns
+            .is_some_and(|t| at_ns < t.saturating_add(PATH_POINT_PERIOD_NS))
+        {
+            return;
+        }
+        self.last_ns = Some(at_ns);
+        if self.points.len() == PATH_POINTS {
+            self.points.pop_front();
+        }
+        self.points.push_back(x);
+    }
+}
+
+/// The direct-control path: the operator's velocity commands integrated over receive time.
+#[derive(Clone, Debug, Default)]
+struct DirectControl {
+    /// Where the integration stands, and the command and time it continues with.
+    state: Option<([f64; 2], [f64; 2], u64)>,
+    trace: Trace,
+}
+
+impl DirectControl {
+    /// Takes one sample; `anchor` (the executed point) starts the integration.
+    fn take(&mut self, at_ns: u64, command: [f64; 2], anchor: Option<[f64; 2]>) {
+        let x = match self.state {
+            Some((x, v, t)) => {
+                let dt = at_ns.saturating_sub(t) as f64 * 1e-9;
+                [x[0] + v[0] * dt, x[1] + v[1] * dt]
+            }
+            None => match anchor {
+                Some(a) => a,
+                None => return,
+            },
+        };
+        self.state = Some((x, command, at_ns));
+        self.trace.push(at_ns, x);
+    }
+}
+
+/// What the views are drawn from, kept between records.
+#[derive(Debug)]
+pub struct VizBuilder {
+    topics: Topics,
+    /// The newest log time seen (ns): the clock the rates are kept on.
+    clock: u64,
+    tool: Isometry3<f64>,
+    board: Option<v1::BoardPose>,
+    /// The newest arm transforms (from the newest joint state).
+    arm: Vec<fg::FrameTransform>,
+    obstacles: Vec<v1::Obstacle>,
+    scene_changed: bool,
+    last_scene_ns: Option<u64>,
+    last_tf_ns: Option<u64>,
+    last_board_tf_ns: Option<u64>,
+    last_paths_ns: Option<u64>,
+    last_description_ns: Option<u64>,
+    executed: Trace,
+    last_executed: Option<[f64; 2]>,
+    direct: DirectControl,
+}
+
+/// The input topics read and the view topics written.
+#[derive(Debug)]
+struct Topics {
+    joint_state: String,
+    board_pose: String,
+    obstacles: String,
+    joystick: String,
+    plan: String,
+    views: [String; 5],
+}
+
+impl VizBuilder {
+    /// Views of robot `keys` with the arm's tool `model.tool`, on `board` until a tracker
+    /// reports one.
+    pub fn new(keys: &RobotKeys, model: &LwrModel, board: Option<v1::BoardPose>) -> Self {
+        Self {
+            topics: Topics {
+                joint_state: keys.stream(Stream::JointState),
+                board_pose: keys.stream(Stream::BoardPose),
+                obstacles: keys.stream(Stream::Obstacles),
+                joystick: keys.stream(Stream::Joystick),
+                plan: keys.stream(Stream::JointPlan),
+                views: View::ALL.map(|v| keys.viz(v.name())),
+            },
+            tool: model.tool,
+            clock: 0,
+            scene_changed: board.is_some(),
+            board,
+            arm: Vec::new(),
+            obstacles: Vec::new(),
+            last_scene_ns: None,
+            last_tf_ns: None,
+            last_board_tf_ns: None,
+            last_paths_ns: None,
+            last_description_ns: None,
+            executed: Trace::default(),
+            last_executed: None,
+            direct: DirectControl::default(),
+        }
+    }
+
+    /// The topic of `view`.
+    pub fn topic(&self, view: View) -> &str {
+        &self.topics.views[view as usize]
+    }
+
+    /// The views that record `rec` gives, logged at its log time.
+    pub fn take(&mut self, rec: &Record) -> Vec<Record> {
+        let at = rec.log_time_ns;
+        // Log times are receive times for inputs and stamps for outputs, so they interleave out
+        // of order by up to a cycle: the rates are kept on the newest time seen.
+        self.clock = self.clock.max(at);
+        let mut out = Vec::new();
+        if due(self.last_description_ns, self.clock, DESCRIPTION_REFRESH_NS) {
+            self.last_description_ns = Some(self.clock);
+            out.push(Record {
+                topic: self.topic(View::RobotDescription).to_owned(),
+                message_name: DESCRIPTION_SCHEMA,
+                log_time_ns: at,
+                publish_time_ns: at,
+                data: robot_description(),
+            });
+        }
+        if self.last_board_tf_ns.is_none() && self.last_tf_ns.is_none() && self.board.is_some() {
+            // The configured board, in the tree from the first record on.
+            self.last_board_tf_ns = Some(self.clock);
+            out.push(self.tree(at));
+        }
+        let t = &self.topics;
+        if rec.topic == t.joint_state {
+            if let Ok(js) = v1::JointState::decode(&rec.data[..]) {
+                self.joint_state(at, &js, &mut out);
+            }
+        } else if rec.topic == t.board_pose {
+            if let Ok(b) = v1::BoardPose::decode(&rec.data[..]) {
+                self.board = Some(b);
+                self.scene_changed = true;
+                // While joint states flow, their trees carry the board too.
+                if due(self.last_board_tf_ns, self.clock, BOARD_TF_PERIOD_NS)
+                    && due(self.last_tf_ns, self.clock, BOARD_TF_PERIOD_NS)
+                {
+                    self.last_board_tf_ns = Some(self.clock);
+                    out.push(self.tree(at));
+                }
+            }
+        } else if rec.topic == t.obstacles {
+            if let Ok(o) = v1::ObstacleUpdate::decode(&rec.data[..]) {
+                self.obstacles = o.obstacles;
+                self.scene_changed = true;
+            }
+        } else if rec.topic == t.joystick {
+            if let Ok(j) = v1::JoystickSample::decode(&rec.data[..]) {
+                let v = match (&j.velocity, j.deadman) {
+                    (Some(v), true) if v.x.is_finite() && v.y.is_finite() => [v.x, v.y],
+                    _ => [0.0, 0.0],
+                };
+                self.direct.take(at, v, self.last_executed);
+            }
+        } else if rec.topic == t.plan {
+            if let Ok(p) = v1::JointPlan::decode(&rec.data[..]) {
+                out.push(self.view(View::Plan, at, &scene::plan(at, &p)));
+            }
+        }
+        let scene_due = if self.scene_changed {
+            due(self.last_scene_ns, self.clock, SCENE_PERIOD_NS)
+        } else {
+            self.last_scene_ns
+                .is_some_and(|t| self.clock >= t.saturating_add(SCENE_REFRESH_NS))
+        };
+        if scene_due && (self.board.is_some() || !self.obstacles.is_empty()) {
+            self.last_scene_ns = Some(self.clock);
+            self.scene_changed = false;
+            let msg = scene::board_and_obstacles(at, self.board.as_ref(), &self.obstacles);
+            out.push(self.view(View::Scene, at, &msg));
+        }
+        if !self.executed.points.is_empty() && due(self.last_paths_ns, self.clock, PATHS_PERIOD_NS)
+        {
+            self.last_paths_ns = Some(self.clock);
+            let msg = scene::paths(at, &self.executed.points, &self.direct.trace.points);
+            out.push(self.view(View::Paths, at, &msg));
+        }
+        out
+    }
+
+    fn joint_state(&mut self, at: u64, js: &v1::JointState, out: &mut Vec<Record>) {
+        if let Some(b) = js
+            .board
+            .as_ref()
+            .filter(|b| b.x.is_finite() && b.y.is_finite())
+        {
+            self.last_executed = Some([b.x, b.y]);
+            self.executed.push(at, [b.x, b.y]);
+        }
+        let Ok(q) = <[f64; N_JOINTS]>::try_from(js.q_measured.as_slice()) else {
+            return;
+        };
+        if !q.iter().all(|v| v.is_finite()) || !due(self.last_tf_ns, self.clock, TF_PERIOD_NS) {
+            return;
+        }
+        self.last_tf_ns = Some(self.clock);
+        let stamp = timestamp(at);
+        self.arm = urdf::link_transforms(&q)
+            .into_iter()
+            .map(|l| frame_transform(stamp, l.parent, l.child, &l.pose))
+            .collect();
+        self.arm.push(frame_transform(
+            stamp,
+            urdf::FLANGE_LINK.into(),
+            TOOL_FRAME.into(),
+            &self.tool,
+        ));
+        out.push(self.tree(at));
+    }
+
+    /// The whole tree as known: the arm's newest transforms, then the board's.
+    fn tree(&self, at: u64) -> Record {
+        let mut transforms = self.arm.clone();
+        transforms.extend(self.board_transform(at));
+        self.view(View::Tf, at, &fg::FrameTransforms { transforms })
+    }
+
+    fn board_transform(&self, at: u64) -> Option<fg::FrameTransform> {
+        let pose = self.board.as_ref()?.pose.as_ref()?;
+        let (p, q) = (pose.position.as_ref()?, pose.orientation.as_ref()?);
+        Some(fg::FrameTransform {
+            timestamp: Some(timestamp(at)),
+            parent_frame_id: urdf::BASE_LINK.into(),
+            child_frame_id: BOARD_FRAME.into(),
+            translation: Some(fg::Vector3 {
+                x: p.x,
+                y: p.y,
+                z: p.z,
+            }),
+            rotation: Some(fg::Quaternion {
+                x: q.x,
+                y: q.y,
+                z: q.z,
+                w: q.w,
+            }),
+        })
+    }
+
+    fn view(&self, view: View, at: u64, msg: &impl Message) -> Record {
+        Record {
+            topic: self.topic(view).to_owned(),
+            message_name: view.message_name(),
+            log_time_ns: at,
+            publish_time_ns: at,
+            data: msg.encode_to_vec(),
+        }
+    }
+}
+
+/// Whether a view last sent at `last` is due again at `now`, `period` later.
+fn due(last: Option<u64>, now: u64, period: u64) -> bool {
+    last.is_none_or(|t| now >= t.saturating_add(period))
+}
+
+/// A log time in ns as Foxglove's timestamp.
+pub(crate) fn timestamp(ns: u64) -> fg::Timestamp {
+    let sec = u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX);
+    fg::Timestamp::new(sec, (ns % 1_000_000_000) as u32)
+}
+
+fn frame_transform(
+    stamp: fg::Timestamp,
+    parent: String,
+    child: String,
+    pose: &Isometry3<f64>,
+) -> fg::FrameTransform {
+    let t = pose.translation.vector;
+    let r = pose.rotation;
+    fg::FrameTransform {
+        timestamp: Some(stamp),
+        parent_frame_id: parent,
+        child_frame_id: child,
+        translation: Some(fg::Vector3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        }),
+        rotation: Some(fg::Quaternion {
+            x: r.i,
+            y: r.j,
+            z: r.k,
+            w: r.w,
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests;
