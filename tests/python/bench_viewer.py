@@ -1,9 +1,11 @@
-"""Does a connected Foxglove viewer disturb the control loop? One run, two demos of the same
-script: `service demo` alone, then `service demo --foxglove PORT` with a viewer subscribed to
-every channel for the whole session. Prints both cycle-time distributions (the service's
-stage times), overruns and plan latency, and their ratios.
+"""Does a connected Foxglove viewer disturb the control loop? One run, pairs of demos of
+the same script, alternating: `service demo` alone, then `service demo --foxglove PORT` with a
+viewer subscribed to every channel for the whole session. Prints each run's cycle-time
+distribution (the service's stage times), overruns and plan latency, then the medians of each
+kind with their range (the noise) and the ratios.
 
-    SKILLCTL_BIN_DIR=target/release .venv/bin/python tests/python/bench_viewer.py [--duration 30]
+    SKILLCTL_BIN_DIR=target/release .venv/bin/python tests/python/bench_viewer.py \
+        [--duration 30] [--pairs 3]
 
 Not a test (timing on a shared machine is noisy): the README quotes its output.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import threading
@@ -33,17 +36,28 @@ def run_demo(out: Path, duration: float, viewer: bool) -> tuple[dict, dict]:
     received: dict = {}
     if viewer:
         assert wait_listening(node, port, 60.0), node.tail()
-        view = views.LiveView(f"ws://127.0.0.1:{port}")
 
         def watch():
+            # A real viewer runs on another machine: this one yields the shared cores (the
+            # server's work, in the service, keeps its priority). Niceness is per thread on
+            # Linux and inherited by the client's own receiving thread, made after it.
+            os.nice(19)
+            started = (time.monotonic(), time.process_time())
+            # Counts without decoding: the viewer shares this machine's two cores with the loop.
+            view = views.LiveView(f"ws://127.0.0.1:{port}", decode=False)
+            subscribed: set[str] = set()
             try:
-                view.wait_for_channels([views.view_topic("tf")], timeout=15.0)
-                view.collect(0.5)  # every channel advertised by now
-                view.subscribe(sorted(view.channels))
                 while node.running():
                     view.collect(0.5)
+                    new = sorted(set(view.channels) - subscribed)
+                    if new:
+                        view.subscribe(new)
+                        subscribed.update(new)
             except Exception as e:  # the server closes at the demo's end
                 received["error"] = repr(e)
+            wall, cpu = time.monotonic() - started[0], time.process_time() - started[1]
+            received["cpu_share"] = cpu / wall
+            received.update({t: len(m) for t, m in view.received.items()})
 
         watcher = threading.Thread(target=watch)
         watcher.start()
@@ -51,7 +65,6 @@ def run_demo(out: Path, duration: float, viewer: bool) -> tuple[dict, dict]:
         time.sleep(0.2)
     if viewer:
         watcher.join(10.0)
-        received.update({t: len(m) for t, m in view.received.items()})
     assert node.stop() == 0, node.tail()
     return json.loads((out / "metrics.json").read_text()), received
 
@@ -59,25 +72,39 @@ def run_demo(out: Path, duration: float, viewer: bool) -> tuple[dict, dict]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=30.0)
-    duration = parser.parse_args().duration
+    parser.add_argument("--pairs", type=int, default=3,
+                        help="demos without and with a viewer, alternating (the spread between "
+                             "runs of the same kind is the noise)")
+    args = parser.parse_args()
+    rows: dict[bool, list[dict]] = {False: [], True: []}
     with tempfile.TemporaryDirectory() as tmp:
-        rows = []
-        for viewer in (False, True):
-            m, received = run_demo(Path(tmp) / f"demo-{int(viewer)}", duration, viewer)
-            rows.append(m)
-            name = "with a viewer" if viewer else "without viewer"
-            print(f"{name:15} cycles {m['cycles']:5d} overruns {m['overruns']:3d}  cycle p50 "
-                  f"{m['cycle_us_p50']:7.1f} us p99 {m['cycle_us_p99']:7.1f} us max "
-                  f"{m['cycle_us_max']:7.1f} us  plan latency p50 "
-                  f"{m['plan_latency']['p50_ms']:.2f} ms p99 {m['plan_latency']['p99_ms']:.2f} ms")
-            if viewer:
-                total = sum(v for k, v in received.items() if k != "error")
-                print(f"{'':15} the viewer received {total} messages on {len(received)} channels"
-                      + (f" ({received['error']})" if "error" in received else ""))
-        a, b = rows
-        print(f"ratio (with / without): cycle p50 {b['cycle_us_p50'] / a['cycle_us_p50']:.2f}, "
-              f"p99 {b['cycle_us_p99'] / a['cycle_us_p99']:.2f}; plan latency p99 "
-              f"{b['plan_latency']['p99_ms'] / a['plan_latency']['p99_ms']:.2f}")
+        for k in range(args.pairs):
+            for viewer in (False, True):
+                m, received = run_demo(Path(tmp) / f"demo-{k}-{int(viewer)}", args.duration, viewer)
+                rows[viewer].append(m)
+                name = "with a viewer" if viewer else "without viewer"
+                print(f"{name:15} cycles {m['cycles']:5d} overruns {m['overruns']:3d}  cycle p50 "
+                      f"{m['cycle_us_p50']:7.1f} us p99 {m['cycle_us_p99']:7.1f} us max "
+                      f"{m['cycle_us_max']:7.1f} us  plan latency p50 "
+                      f"{m['plan_latency']['p50_ms']:.2f} ms p99 "
+                      f"{m['plan_latency']['p99_ms']:.2f} ms", flush=True)
+                if viewer:
+                    counts = [v for k2, v in received.items() if k2 not in ("error", "cpu_share")]
+                    print(f"{'':15} the viewer received {sum(counts)} messages on "
+                          f"{len(counts)} channels; this process used "
+                          f"{received['cpu_share']:.0%} of a core",
+                          flush=True)
+
+    def spread(key, viewer, sub=None):
+        vals = sorted(r[key][sub] if sub else r[key] for r in rows[viewer])
+        return vals[len(vals) // 2], vals[0], vals[-1]
+
+    for label, key, sub in (("cycle p50 (us)", "cycle_us_p50", None),
+                            ("cycle p99 (us)", "cycle_us_p99", None),
+                            ("plan latency p99 (ms)", "plan_latency", "p99_ms")):
+        (a, a0, a1), (b, b0, b1) = spread(key, False, sub), spread(key, True, sub)
+        print(f"{label:22} median without {a:8.2f} [{a0:.2f}-{a1:.2f}]  with {b:8.2f} "
+              f"[{b0:.2f}-{b1:.2f}]  ratio {b / a:.2f}")
 
 
 if __name__ == "__main__":

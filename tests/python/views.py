@@ -155,13 +155,14 @@ class LiveView:
     """A client of the Foxglove WebSocket protocol (`foxglove.sdk.v1`): advertised channels,
     subscriptions, and each message's receive time and decoded payload."""
 
-    def __init__(self, url: str, timeout: float = 10.0):
+    def __init__(self, url: str, timeout: float = 10.0, decode: bool = True):
         self.ws = connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=timeout,
                           max_size=None, legacy=True)
         self.channels: dict[str, dict] = {}
         self.received: dict[str, list] = defaultdict(list)
         self._subscriptions: dict[int, str] = {}
         self._classes: dict[str, type] = {}
+        self._decode = decode
 
     def close(self):
         self.ws.close()
@@ -204,10 +205,15 @@ class LiveView:
         sub_id, log_time = struct.unpack_from("<IQ", frame, 1)
         topic = self._subscriptions.get(sub_id)
         if topic is not None:
-            self.received[topic].append((now, log_time, self.decode(topic, frame[13:])))
+            data = frame[13:]
+            self.received[topic].append(
+                (now, log_time, self.decode(topic, data) if self._decode else data))
 
     def decode(self, topic: str, data: bytes):
-        """Decodes with the schema the server advertised (a base64 FileDescriptorSet)."""
+        """Decodes with the schema the server advertised: JSON as JSON, protobuf with the
+        advertised FileDescriptorSet (base64)."""
+        if self.channels[topic]["encoding"] == "json":
+            return json.loads(data)
         name = self.channels[topic]["schemaName"]
         if name not in self._classes:
             fds = descriptor_pb2.FileDescriptorSet.FromString(
