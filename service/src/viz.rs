@@ -6,7 +6,7 @@
 //!
 //! | topic (`skillctl/<robot>/viz/…`) | schema | from | at most |
 //! |---|---|---|---|
-//! | `tf` | `foxglove.FrameTransforms` | the whole tree in every message: the newest joint state's `lwr_base_link → lwr_link_1 → ⋯ → lwr_flange → tool` and the newest board pose's `lwr_base_link → board` | on joint states [`TF_PERIOD_NS`]; on board poses [`BOARD_TF_PERIOD_NS`] while no joint states come |
+//! | `tf` | `foxglove.FrameTransforms` | the whole tree in every message: the newest joint state's `lwr_base_link → lwr_link_1 → ⋯ → lwr_flange → tool` and the newest board pose's `lwr_base_link → board` | on joint states [`TF_PERIOD_NS`]; on board poses [`BOARD_TF_PERIOD_NS`] while no joint states come; again every [`SCENE_REFRESH_NS`] |
 //! | `scene` | `foxglove.SceneUpdate` | board poses and obstacle updates: the board, each obstacle, the tracked edge | on change, [`SCENE_PERIOD_NS`]; again every [`SCENE_REFRESH_NS`] |
 //! | `plan` | `foxglove.SceneUpdate` | every plan: its board path, coloured by mode | every plan |
 //! | `paths` | `foxglove.SceneUpdate` | the executed path (joint states' board points) and the direct-control path (the operator's commands integrated from the executed point where they began) | [`PATHS_PERIOD_NS`] |
@@ -249,6 +249,8 @@ pub struct VizBuilder {
     last_scene_ns: Option<u64>,
     last_tf_ns: Option<u64>,
     last_board_tf_ns: Option<u64>,
+    /// When any tree was last sent.
+    last_tree_ns: Option<u64>,
     last_paths_ns: Option<u64>,
     last_description_ns: Option<u64>,
     executed: Trace,
@@ -289,6 +291,7 @@ impl VizBuilder {
             last_scene_ns: None,
             last_tf_ns: None,
             last_board_tf_ns: None,
+            last_tree_ns: None,
             last_paths_ns: None,
             last_description_ns: None,
             executed: Trace::default(),
@@ -318,11 +321,6 @@ impl VizBuilder {
                 publish_time_ns: at,
                 data: robot_description(),
             });
-        }
-        if self.last_board_tf_ns.is_none() && self.last_tf_ns.is_none() && self.board.is_some() {
-            // The configured board, in the tree from the first record on.
-            self.last_board_tf_ns = Some(self.clock);
-            out.push(self.tree(at));
         }
         let t = &self.topics;
         if rec.topic == t.joint_state {
@@ -371,6 +369,12 @@ impl VizBuilder {
             let msg = scene::board_and_obstacles(at, self.board.as_ref(), &self.obstacles);
             out.push(self.view(View::Scene, at, &msg));
         }
+        // The tree as known (the configured board from the first record on), again after a
+        // quiet second: a viewer that joins late can place the board without joint states.
+        let known = self.board.is_some() || !self.arm.is_empty();
+        if known && due(self.last_tree_ns, self.clock, SCENE_REFRESH_NS) {
+            out.push(self.tree(at));
+        }
         if !self.executed.points.is_empty() && due(self.last_paths_ns, self.clock, PATHS_PERIOD_NS)
         {
             self.last_paths_ns = Some(self.clock);
@@ -411,7 +415,8 @@ impl VizBuilder {
     }
 
     /// The whole tree as known: the arm's newest transforms, then the board's.
-    fn tree(&self, at: u64) -> Record {
+    fn tree(&mut self, at: u64) -> Record {
+        self.last_tree_ns = Some(self.clock);
         let mut transforms = self.arm.clone();
         transforms.extend(self.board_transform(at));
         self.view(View::Tf, at, &fg::FrameTransforms { transforms })

@@ -170,3 +170,41 @@ def test_the_live_view_serves_scenes_and_transforms_while_the_demo_runs(tmp_path
     assert [t.child_frame_id for t in tf.transforms] == views.CHAIN[1:] + ["board"]
     scene = view.received[topics[1]][-1][2]
     assert "board" in {e.id for e in scene.entities}
+
+
+def test_service_run_serves_the_live_view_with_the_configured_board(tmp_path):
+    """`service run --foxglove PORT`, as a user starts it, with no bridge or tracker yet: the
+    configured board is in the tree and the scene at once, the statuses flow, and a bad address
+    is refused with a clear error."""
+    endpoint, zport = free_endpoint()
+    _, port = free_endpoint()
+    config = tmp_path / "service.toml"
+    config.write_text("[net]\nmode = \"peer\"\n"
+                      f"listen = [\"{endpoint}\"]\nconnect = []\nmulticast_scouting = false\n")
+    node = Node("service", [binary("service"), "run", "--config", config, "--foxglove", str(port)],
+                tmp_path / "service.log")
+    try:
+        assert wait_listening(node, port, 30.0), node.tail()
+        view = views.LiveView(f"ws://127.0.0.1:{port}")
+        topics = [views.view_topic("tf"), views.view_topic("scene"),
+                  f"skillctl/{views.ROBOT}/status"]
+        try:
+            view.wait_for_channels(topics, timeout=15.0)
+            view.subscribe(topics)
+            view.collect(2.5)
+        finally:
+            view.close()
+    finally:
+        assert node.stop() == 0, node.tail()
+    tf = view.received[topics[0]]
+    scenes = view.received[topics[1]]
+    # No joint states, no tracker: the configured board's tree and scene come every second.
+    assert len(scenes) >= 2 and len(tf) >= 2, (len(scenes), len(tf))
+    assert {e.id for e in scenes[-1][2].entities} == {"board"}
+    assert [t.child_frame_id for t in tf[-1][2].transforms] == ["board"]
+    assert len(view.received[topics[2]]) > 50
+
+    bad = subprocess.run([binary("service"), "run", "--config", config, "--foxglove", "nowhere:x"],
+                         capture_output=True, text=True, timeout=30)
+    assert bad.returncode != 0
+    assert "HOST:PORT" in bad.stderr, bad.stderr

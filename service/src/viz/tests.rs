@@ -325,3 +325,18 @@ fn every_transforms_message_holds_the_whole_tree_from_the_first_record() {
     assert!(sizes.len() > 90, "{}", sizes.len());
     assert!(sizes.iter().all(|&n| n == N_JOINTS + 3), "{sizes:?}");
 }
+
+#[test]
+fn the_tree_is_sent_again_after_a_quiet_second_for_late_viewers() {
+    let mut b = VizBuilder::new(&keys(), &LwrModel::default(), Some(board_pose()));
+    let sample = v1::JoystickSample::default();
+    let mut sent = Vec::new();
+    // 3 s of joystick samples alone at 50 Hz: no joint state, no board pose.
+    for k in 0..150u64 {
+        let at = T0 + k * 20 * MS;
+        if !on(&b.take(&record(Stream::Joystick, at, &sample)), View::Tf).is_empty() {
+            sent.push((at - T0) / MS);
+        }
+    }
+    assert_eq!(sent, [0, 1000, 2000]);
+}
