@@ -89,14 +89,25 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     assert_eq!(m["bridge"]["left_command_mode"], true, "{m}");
     assert_eq!(m["final_mode"], "hold", "{m}");
 
-    // The recording opens with every stream of the session, protobuf schemas embedded.
+    // The recording opens with every stream of the session and the views, schemas embedded:
+    // protobuf for all but the URDF, which viewers take as JSON `std_msgs/msg/String`.
     let bytes = std::fs::read(out.join(RECORDING_FILE)).unwrap();
     let mut topics = BTreeSet::new();
     for message in mcap::MessageStream::new(&bytes).unwrap() {
         let message = message.expect("a readable MCAP");
         let schema = message.channel.schema.as_ref().expect("a schema");
-        assert_eq!(schema.encoding, "protobuf");
+        let want = service::recorder::encoding(&schema.name);
+        assert_eq!(schema.encoding, want.schema_encoding, "{}", schema.name);
+        assert_eq!(message.channel.message_encoding, want.message_encoding);
+        let protobuf = schema.name != service::viz::DESCRIPTION_SCHEMA;
+        assert_eq!(schema.encoding == "protobuf", protobuf, "{}", schema.name);
         topics.insert(message.channel.topic.clone());
+    }
+    for view in service::viz::View::ALL {
+        assert!(
+            topics.contains(&keys_view(view)),
+            "{view:?} missing: {topics:?}"
+        );
     }
     let keys = RobotKeys::new("lwr").unwrap();
     for stream in [
@@ -109,9 +120,14 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     ] {
         assert!(topics.contains(&keys.stream(stream)), "{topics:?}");
     }
-    // Fed back through a fresh controller, the recording gives the same plans and statuses.
+    // Fed back through a fresh controller (the views ignored), the recording gives the same
+    // plans and statuses.
     let replayed = service::replay::replay(&bytes, None).expect("the recording replays");
     assert!(replayed.identical(), "{:?}", replayed.divergence);
     assert_eq!(replayed.cycles, num("plans_published") as u64);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+fn keys_view(view: service::viz::View) -> String {
+    RobotKeys::new("lwr").unwrap().viz(view.name())
 }

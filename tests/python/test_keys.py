@@ -57,17 +57,18 @@ def test_key_expressions_are_spelled_as_in_keys_rs(keys_rs):
     # The format strings of RobotKeys, with the robot id and role filled in as Rust does.
     formats = dict(re.findall(r"pub fn (\w+)\(&self[^)]*\) -> String \{\s*format!\(\"([^\"]+)\"",
                               keys_rs))
-    assert set(formats) == {"stream", "journal", "query", "alive", "alive_any"}, formats
+    assert set(formats) == {"stream", "journal", "viz", "query", "alive", "alive_any"}, formats
 
     def rust(fmt: str, robot: str, last: str = "") -> str:
         return fmt.replace("{ROOT}", skillctl.KEY_ROOT).replace("{}", robot, 1) \
-                  .replace("{}", last).replace("{role}", last)
+                  .replace("{}", last).replace("{role}", last).replace("{view}", last)
 
     keys = skillctl.RobotKeys("lwr-1")
     for stream in skillctl.STREAMS:
         assert keys.stream(stream) == rust(formats["stream"], "lwr-1", stream)
     assert keys.query() == rust(formats["query"], "lwr-1")
     assert keys.journal() == rust(formats["journal"], "lwr-1")
+    assert keys.viz("tf") == rust(formats["viz"], "lwr-1", "tf")
     assert keys.alive("bridge") == rust(formats["alive"], "lwr-1", "bridge")
     assert keys.alive_any() == rust(formats["alive_any"], "lwr-1")
 

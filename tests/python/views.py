@@ -24,6 +24,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from websockets.sync.client import connect
 
 import paths
+import skillctl
 
 URDF = paths.REPO / "service" / "control-core" / "urdf" / "lwr4plus.urdf"
 ROBOT = "lwr"
@@ -33,7 +34,7 @@ CHAIN = [ROOT] + [f"lwr_link_{i}" for i in range(1, 8)] + ["lwr_flange", "tool"]
 
 
 def view_topic(view: str) -> str:
-    return f"skillctl/{ROBOT}/viz/{view}"
+    return skillctl.RobotKeys(ROBOT).viz(view)
 
 
 # --- rigid transforms as 4x4 nested lists ------------------------------------------------------

@@ -91,7 +91,8 @@ pub fn read_mcap(bytes: &[u8]) -> BTreeMap<String, Vec<Vec<u8>>> {
     for m in mcap::MessageStream::new(bytes).unwrap() {
         let m = m.unwrap();
         let schema = m.channel.schema.as_ref().unwrap();
-        assert_eq!(schema.encoding, "protobuf");
+        let want = service::recorder::encoding(&schema.name);
+        assert_eq!(schema.encoding, want.schema_encoding, "{}", schema.name);
         by_topic
             .entry(m.channel.topic.clone())
             .or_default()

@@ -108,6 +108,11 @@ class RobotKeys:
         what `service replay` feeds back besides the inputs."""
         return f"{KEY_ROOT}/{self.robot_id}/journal"
 
+    def viz(self, view: str) -> str:
+        """A viewer channel's topic (`tf`, `scene`, `plan`, `paths`, `robot_description`; Foxglove
+        schemas): in recordings and on the live Foxglove view (`--foxglove`), never on zenoh."""
+        return f"{KEY_ROOT}/{self.robot_id}/viz/{view}"
+
     def query(self) -> str:
         """The service's queryable (active config and status, JSON)."""
         return f"{KEY_ROOT}/{self.robot_id}/query"
