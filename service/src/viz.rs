@@ -425,22 +425,18 @@ impl VizBuilder {
     fn board_transform(&self, at: u64) -> Option<fg::FrameTransform> {
         let pose = self.board.as_ref()?.pose.as_ref()?;
         let (p, q) = (pose.position.as_ref()?, pose.orientation.as_ref()?);
-        Some(fg::FrameTransform {
-            timestamp: Some(timestamp(at)),
-            parent_frame_id: urdf::BASE_LINK.into(),
-            child_frame_id: BOARD_FRAME.into(),
-            translation: Some(fg::Vector3 {
-                x: p.x,
-                y: p.y,
-                z: p.z,
-            }),
-            rotation: Some(fg::Quaternion {
-                x: q.x,
-                y: q.y,
-                z: q.z,
-                w: q.w,
-            }),
-        })
+        let board = Isometry3::from_parts(
+            nalgebra::Translation3::new(p.x, p.y, p.z),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                q.w, q.x, q.y, q.z,
+            )),
+        );
+        Some(frame_transform(
+            timestamp(at),
+            urdf::BASE_LINK.into(),
+            BOARD_FRAME.into(),
+            &board,
+        ))
     }
 
     fn view(&self, view: View, at: u64, msg: &impl Message) -> Record {
