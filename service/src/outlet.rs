@@ -3,12 +3,13 @@
 //! Contract: an [`Outlet`] takes every record the node makes (inputs as accepted, refusals,
 //! plans, statuses, the journal) on an unbounded queue, so the control loop never waits for it.
 //! Its own thread derives the Foxglove views from them ([`crate::viz`]) and hands records and
-//! views, in order, to the MCAP recording (every one is written) and to the live view (a Foxglove
-//! WebSocket server: lossy, a slow viewer loses messages, never the loop its time).
+//! views, in order, to the live view (a Foxglove WebSocket server: lossy, a slow viewer loses
+//! messages, never the loop its time) and writes them to the MCAP recording (every one, until a
+//! write fails; the first failure is returned by [`Outlet::finish`]).
 //! [`Outlet::finish`] drains the queue, closes the recording and stops the server.
 
 use crate::config::BoardConfig;
-use crate::recorder::{encoding, Record, RecorderThread};
+use crate::recorder::{create_file, encoding, FileRecorder, Record};
 use crate::viz::{configured_board, VizBuilder};
 use control_core::lwr::LwrModel;
 use proto::keys::RobotKeys;
@@ -119,8 +120,19 @@ impl LiveView {
     }
 }
 
+/// Writes `records` in order; the first failure ends it.
+fn write<'a>(
+    recorder: &mut FileRecorder,
+    records: impl Iterator<Item = &'a Record>,
+) -> Result<(), String> {
+    for rec in records {
+        recorder.record(rec).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
 /// What the outlet's thread leaves: the records written, and the live view to stop.
-type Finished = Result<(u64, Option<LiveView>), String>;
+type Finished = (Result<u64, String>, Option<LiveView>);
 
 /// The node's records' way out: a thread that derives the views and feeds the sinks.
 pub struct Outlet {
@@ -142,7 +154,7 @@ impl Outlet {
         if recording.is_none() && live.is_none() {
             return Ok(None);
         }
-        let recorder = recording.map(RecorderThread::create).transpose()?;
+        let mut recorder = recording.map(create_file).transpose()?;
         let mut live = match live {
             Some(addr) => Some(LiveView::start(addr).await?),
             None => None,
@@ -153,22 +165,23 @@ impl Outlet {
         let handle = std::thread::Builder::new()
             .name("outlet".into())
             .spawn(move || {
+                let mut failed: Option<String> = None;
                 for rec in rx {
                     let derived = views.take(&rec);
                     if let Some(l) = live.as_mut() {
                         l.log(&rec);
                         derived.iter().for_each(|v| l.log(v));
                     }
-                    if let Some(r) = &recorder {
-                        r.record(rec);
-                        derived.into_iter().for_each(|v| r.record(v));
+                    if let (Some(r), None) = (recorder.as_mut(), &failed) {
+                        failed = write(r, std::iter::once(&rec).chain(&derived)).err();
                     }
                 }
-                let written = match recorder {
-                    Some(r) => r.finish()?,
-                    None => 0,
+                let written = match (recorder, failed) {
+                    (_, Some(e)) => Err(format!("writing the recording: {e}")),
+                    (Some(r), None) => r.finish().map_err(|e| e.to_string()),
+                    (None, None) => Ok(0),
                 };
-                Ok((written, live))
+                (written, live)
             })
             .map_err(|e| format!("cannot start the outlet: {e}"))?;
         Ok(Some(Self {
@@ -199,11 +212,11 @@ impl Outlet {
         let (written, live) = tokio::task::spawn_blocking(move || h.join())
             .await
             .map_err(|e| e.to_string())?
-            .map_err(|_| "the outlet thread panicked".to_string())??;
+            .map_err(|_| "the outlet thread panicked".to_string())?;
         if let Some(l) = live {
             l.stop().await;
         }
-        Ok(written)
+        written
     }
 }
 

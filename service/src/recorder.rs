@@ -4,15 +4,12 @@
 //! whose channels are named by key expression and whose schemas are the protobuf descriptors of
 //! `proto`, or of Foxglove's well-known schemas for the views (`foxglove.*`, [`crate::viz`];
 //! the URDF is one JSON channel), so Foxglove/Lichtblick, Rerun and the Python `mcap` +
-//! `mcap-protobuf-support` packages can open it. [`RecorderThread`] moves the file writing off the
-//! control loop: sending never blocks and never drops (the queue is unbounded), and `finish`
-//! flushes and closes the file.
+//! `mcap-protobuf-support` packages can open it. The node writes it off the control loop, from
+//! its outlet's thread (`crate::outlet`); `finish` flushes and closes the file.
 
 use std::collections::HashMap;
 use std::io::{Seek, Write};
 use std::path::Path;
-use std::sync::mpsc;
-use std::thread::JoinHandle;
 
 /// One message to record.
 #[derive(Clone, Debug)]
@@ -114,68 +111,15 @@ pub fn encoding(message_name: &str) -> crate::viz::Encoding {
     })
 }
 
-/// A recorder on its own thread, fed by an unbounded queue.
-pub struct RecorderThread {
-    tx: Option<mpsc::Sender<Record>>,
-    handle: Option<JoinHandle<Result<u64, String>>>,
-}
+/// A recording file being written.
+pub type FileRecorder = Recorder<std::io::BufWriter<std::fs::File>>;
 
-impl RecorderThread {
-    /// Creates the file and starts the writer thread.
-    pub fn create(path: &Path) -> Result<Self, String> {
-        let file = std::fs::File::create(path)
-            .map_err(|e| format!("cannot create recording {}: {e}", path.display()))?;
-        let mut recorder = Recorder::new(std::io::BufWriter::new(file))
-            .map_err(|e| format!("cannot start recording {}: {e}", path.display()))?;
-        let (tx, rx) = mpsc::channel::<Record>();
-        let handle = std::thread::Builder::new()
-            .name("recorder".into())
-            .spawn(move || {
-                for rec in rx {
-                    recorder.record(&rec).map_err(|e| e.to_string())?;
-                }
-                recorder.finish().map_err(|e| e.to_string())
-            })
-            .map_err(|e| e.to_string())?;
-        Ok(Self {
-            tx: Some(tx),
-            handle: Some(handle),
-        })
-    }
-
-    /// A cheap handle for other threads to record through.
-    pub fn sender(&self) -> Option<mpsc::Sender<Record>> {
-        self.tx.clone()
-    }
-
-    /// Queues one record; never blocks.
-    pub fn record(&self, rec: Record) {
-        if let Some(tx) = &self.tx {
-            // A send fails only if the writer thread died; its error surfaces in `finish`.
-            let _ = tx.send(rec);
-        }
-    }
-
-    /// Closes the queue, waits for the writer and returns how many records it wrote.
-    /// Every other [`sender`](Self::sender) must have been dropped first.
-    pub fn finish(mut self) -> Result<u64, String> {
-        self.tx.take();
-        match self.handle.take() {
-            Some(h) => h
-                .join()
-                .map_err(|_| "recorder thread panicked".to_string())?,
-            None => Ok(0),
-        }
-    }
-}
-
-impl Drop for RecorderThread {
-    fn drop(&mut self) {
-        self.tx.take();
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
-    }
+/// Creates the recording file at `path` and starts its MCAP stream.
+pub fn create_file(path: &Path) -> Result<FileRecorder, String> {
+    let file = std::fs::File::create(path)
+        .map_err(|e| format!("cannot create recording {}: {e}", path.display()))?;
+    Recorder::new(std::io::BufWriter::new(file))
+        .map_err(|e| format!("cannot start recording {}: {e}", path.display()))
 }
 
 /// Seconds (f64) to whole nanoseconds, saturating at the ends of `u64`.

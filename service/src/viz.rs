@@ -27,6 +27,7 @@
 
 mod scene;
 
+use control_core::ik::BoardFrame;
 use control_core::lwr::{urdf, LwrModel, N_JOINTS};
 use foxglove::messages as fg;
 use foxglove::Encode;
@@ -185,6 +186,15 @@ pub fn configured_board(b: &BoardConfig) -> v1::BoardPose {
     }
 }
 
+/// The board velocity a sample commands under direct control: its velocity while the deadman
+/// is held and the velocity finite, else none.
+pub fn direct_command(sample: &v1::JoystickSample) -> [f64; 2] {
+    match (&sample.velocity, sample.deadman) {
+        (Some(v), true) if v.x.is_finite() && v.y.is_finite() => [v.x, v.y],
+        _ => [0.0, 0.0],
+    }
+}
+
 /// A path kept for drawing: board points, one per [`PATH_POINT_PERIOD_NS`] at most.
 #[derive(Clone, Debug, Default)]
 struct Trace {
@@ -194,10 +204,7 @@ struct Trace {
 
 impl Trace {
     fn push(&mut self, at_ns: u64, x: [f64; 2]) {
-        if self
-            .last_ns
-            .is_some_and(|t| at_ns < t.saturating_add(PATH_POINT_PERIOD_NS))
-        {
+        if !due(self.last_ns, at_ns, PATH_POINT_PERIOD_NS) {
             return;
         }
         self.last_ns = Some(at_ns);
@@ -241,6 +248,8 @@ pub struct VizBuilder {
     /// The newest log time seen (ns): the clock the rates are kept on.
     clock: u64,
     tool: Isometry3<f64>,
+    /// [`robot_description`], made once.
+    description: Vec<u8>,
     board: Option<v1::BoardPose>,
     /// The newest arm transforms (from the newest joint state).
     arm: Vec<fg::FrameTransform>,
@@ -248,8 +257,7 @@ pub struct VizBuilder {
     scene_changed: bool,
     last_scene_ns: Option<u64>,
     last_tf_ns: Option<u64>,
-    last_board_tf_ns: Option<u64>,
-    /// When any tree was last sent.
+    /// When a tree was last sent (for a joint state, a board pose or a refresh).
     last_tree_ns: Option<u64>,
     last_paths_ns: Option<u64>,
     last_description_ns: Option<u64>,
@@ -283,6 +291,7 @@ impl VizBuilder {
                 views: View::ALL.map(|v| keys.viz(v.name())),
             },
             tool: model.tool,
+            description: robot_description(),
             clock: 0,
             scene_changed: board.is_some(),
             board,
@@ -290,7 +299,6 @@ impl VizBuilder {
             obstacles: Vec::new(),
             last_scene_ns: None,
             last_tf_ns: None,
-            last_board_tf_ns: None,
             last_tree_ns: None,
             last_paths_ns: None,
             last_description_ns: None,
@@ -314,13 +322,7 @@ impl VizBuilder {
         let mut out = Vec::new();
         if due(self.last_description_ns, self.clock, DESCRIPTION_REFRESH_NS) {
             self.last_description_ns = Some(self.clock);
-            out.push(Record {
-                topic: self.topic(View::RobotDescription).to_owned(),
-                message_name: DESCRIPTION_SCHEMA,
-                log_time_ns: at,
-                publish_time_ns: at,
-                data: robot_description(),
-            });
+            out.push(self.record(View::RobotDescription, at, self.description.clone()));
         }
         let t = &self.topics;
         if rec.topic == t.joint_state {
@@ -332,10 +334,7 @@ impl VizBuilder {
                 self.board = Some(b);
                 self.scene_changed = true;
                 // While joint states flow, their trees carry the board too.
-                if due(self.last_board_tf_ns, self.clock, BOARD_TF_PERIOD_NS)
-                    && due(self.last_tf_ns, self.clock, BOARD_TF_PERIOD_NS)
-                {
-                    self.last_board_tf_ns = Some(self.clock);
+                if due(self.last_tree_ns, self.clock, BOARD_TF_PERIOD_NS) {
                     out.push(self.tree(at));
                 }
             }
@@ -346,11 +345,7 @@ impl VizBuilder {
             }
         } else if rec.topic == t.joystick {
             if let Ok(j) = v1::JoystickSample::decode(&rec.data[..]) {
-                let v = match (&j.velocity, j.deadman) {
-                    (Some(v), true) if v.x.is_finite() && v.y.is_finite() => [v.x, v.y],
-                    _ => [0.0, 0.0],
-                };
-                self.direct.take(at, v, self.last_executed);
+                self.direct.take(at, direct_command(&j), self.last_executed);
             }
         } else if rec.topic == t.plan {
             if let Ok(p) = v1::JointPlan::decode(&rec.data[..]) {
@@ -425,12 +420,8 @@ impl VizBuilder {
     fn board_transform(&self, at: u64) -> Option<fg::FrameTransform> {
         let pose = self.board.as_ref()?.pose.as_ref()?;
         let (p, q) = (pose.position.as_ref()?, pose.orientation.as_ref()?);
-        let board = Isometry3::from_parts(
-            nalgebra::Translation3::new(p.x, p.y, p.z),
-            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                q.w, q.x, q.y, q.z,
-            )),
-        );
+        let frame = BoardFrame::from_pose([p.x, p.y, p.z], [q.w, q.x, q.y, q.z]).ok()?;
+        let board = Isometry3::from_parts(frame.origin().into(), frame.rotation());
         Some(frame_transform(
             timestamp(at),
             urdf::BASE_LINK.into(),
@@ -440,12 +431,16 @@ impl VizBuilder {
     }
 
     fn view(&self, view: View, at: u64, msg: &impl Message) -> Record {
+        self.record(view, at, msg.encode_to_vec())
+    }
+
+    fn record(&self, view: View, at: u64, data: Vec<u8>) -> Record {
         Record {
             topic: self.topic(view).to_owned(),
             message_name: view.message_name(),
             log_time_ns: at,
             publish_time_ns: at,
-            data: msg.encode_to_vec(),
+            data,
         }
     }
 }

@@ -654,10 +654,7 @@ pub fn measure(
         let Some((t, _)) = stamp(&m.header) else {
             continue;
         };
-        let h = match (&m.velocity, m.deadman) {
-            (Some(v), true) if v.x.is_finite() && v.y.is_finite() => [v.x, v.y],
-            _ => [0.0, 0.0],
-        };
+        let h = crate::viz::direct_command(m);
         if let Some((t0, h0)) = previous {
             let dt = (t - t0).max(0.0);
             x = [x[0] + h0[0] * dt, x[1] + h0[1] * dt];
