@@ -26,18 +26,22 @@
 //! graceful shutdown of command mode, bounded in time).
 
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use proto::net::now_s;
 
 use crate::bridge::{BridgeCore, BridgeStatus};
-use crate::fri::{Quality, State, LBR_MNJ};
 use crate::plan::PlanRejection;
-use crate::sim::{Answer, SimConfig, SimController, SimCounters, TimingStatistics, Transition};
+
+mod realtime;
+mod sim_link;
+
+pub use realtime::{last_allowed_cpu, lock_memory, pin_to_cpu, set_realtime_priority, Realtime};
+pub use sim_link::{SimFaults, SimLink, SimReport, SimSample, SimSnapshot, SPIN_BEFORE_SLOT};
 
 /// A plan as received: payload and robot time of receipt.
 pub type PlanBytes = (Vec<u8>, f64);
@@ -49,12 +53,6 @@ pub type StatusSink = Box<dyn FnMut(&BridgeStatus, &LatencyStats) + Send>;
 /// (called on the FRI thread: must not block).
 pub type RejectSink = Box<dyn FnMut(PlanRejection, Vec<u8>, f64) + Send>;
 
-/// The simulated controller busy-waits this long before each cycle's slot instead of sleeping
-/// (a timer wakes a thread tens of µs late; the spin costs ~5 % of one core at 2 ms).
-pub const SPIN_BEFORE_SLOT: Duration = Duration::from_micros(100);
-/// Answers the simulated controller takes per cycle (more stay queued for the next).
-const MAX_ANSWERS_PER_CYCLE: usize = 8;
-
 /// Longest graceful shutdown of the FRI link.
 const SHUTDOWN_TIMEOUT: Duration = Duration::from_secs(2);
 /// Receive buffer: larger than any FRI datagram, so that oversized ones are seen (and dropped).
@@ -62,25 +60,6 @@ const RX_BUFFER: usize = 2048;
 
 /// Slow answers whose time is kept in [`LatencyStats::slow_at`].
 const SLOW_KEPT: usize = 10_000;
-
-/// How a link thread is scheduled.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Realtime {
-    /// `SCHED_FIFO` priority (1–99), see [`set_realtime_priority`].
-    pub priority: Option<i32>,
-    /// Run only on this CPU, see [`pin_to_cpu`].
-    pub cpu: Option<usize>,
-}
-
-impl Realtime {
-    /// Real-time scheduling at `priority` on any CPU.
-    pub fn priority(priority: i32) -> Self {
-        Self {
-            priority: Some(priority),
-            cpu: None,
-        }
-    }
-}
 
 /// Answer latency seen by the FRI thread: from the thread's receipt of the measurement to the
 /// answer's send, and from the kernel's arrival stamp (so including the thread's wake-up).
@@ -275,310 +254,8 @@ fn take_plans(core: &mut BridgeCore, plans: &Receiver<PlanBytes>, on_rejected: &
     }
 }
 
-/// One cycle of the simulated controller, as logged.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SimSample {
-    /// Wall clock at the cycle ([`now_s`], the bridge's robot clock on this machine).
-    pub t_s: f64,
-    pub state: State,
-    pub quality: Quality,
-    /// This cycle took an answer in time (otherwise the controller extrapolated or held).
-    pub answered: bool,
-    /// How late this cycle started after its slot (s): the simulator's own scheduling.
-    pub late_s: f64,
-    /// Joint positions and velocities of the simulated arm.
-    pub q: [f64; LBR_MNJ],
-    pub qd: [f64; LBR_MNJ],
-    /// The reference the controller follows (what the remote commanded).
-    pub reference: [f64; LBR_MNJ],
-}
-
-/// The simulated controller's state, readable while it runs.
-#[derive(Clone, Debug, Default)]
-pub struct SimSnapshot {
-    pub cycles: u64,
-    pub state: State,
-    pub quality: Quality,
-    pub counters: SimCounters,
-    pub stats: TimingStatistics,
-    pub q: [f64; LBR_MNJ],
-    pub reference: [f64; LBR_MNJ],
-    /// Transitions with the wall-clock time they happened.
-    pub transitions: Vec<(f64, Transition)>,
-    /// Cycles the simulator itself started more than one cycle late (its own scheduling).
-    pub overruns: u64,
-    /// Largest lateness of a cycle start (s).
-    pub max_late_s: f64,
-}
-
-/// Events kept by the simulated controller's thread (room reserved up front).
-const EVENTS_KEPT: usize = 10_000;
-
-/// What the simulated controller leaves behind.
-#[derive(Clone, Debug)]
-pub struct SimReport {
-    pub snapshot: SimSnapshot,
-    /// Every cycle, if logging was asked for.
-    pub log: Vec<SimSample>,
-    /// Wall clock ([`now_s`]) of the cycles that found no answer in time (the first 10 000).
-    pub missed_at: Vec<f64>,
-    /// Wall clock of the cycles where the machine stalled the controller's side: the cycle
-    /// started more than half a cycle late, its measurement left more than half a cycle after the
-    /// cycle's time, or an answer stamped before the previous cycle took its answers reached
-    /// the socket only after it (the kernel delivered it late) (the first 10 000).
-    pub stalled_at: Vec<f64>,
-}
-
-/// Faults injected into a running simulated controller from outside its thread (the
-/// `robot-bridge --sim` command asks for one on `SIGUSR1`).
-///
-/// A *blackout* makes the controller ignore every answer for a while, as if the link between
-/// the remote and the controller lost them: its timing quality falls and, past a few cycles, it
-/// forces monitor mode and stops the robot (a real fallback, handled as any other).
-#[derive(Clone, Debug, Default)]
-pub struct SimFaults {
-    /// Requested blackout (µs); 0: none pending.
-    blackout_us: Arc<AtomicU64>,
-}
-
-impl SimFaults {
-    pub fn new() -> Self {
-        Self::default()
-    }
-    /// From the controller's next cycle, ignore the remote's answers for `d`.
-    pub fn blackout(&self, d: Duration) {
-        let us = u64::try_from(d.as_micros()).unwrap_or(u64::MAX).max(1);
-        self.blackout_us.store(us, Ordering::Relaxed);
-    }
-    /// A pending blackout (s), taken once.
-    fn take_blackout_s(&self) -> Option<f64> {
-        let us = self.blackout_us.swap(0, Ordering::Relaxed);
-        (us > 0).then_some(us as f64 * 1e-6)
-    }
-}
-
-/// The simulated controller running on its own thread over UDP.
-pub struct SimLink {
-    stop: Arc<AtomicBool>,
-    handle: JoinHandle<SimReport>,
-    shared: Arc<Mutex<SimSnapshot>>,
-    local_addr: SocketAddr,
-}
-
-impl SimLink {
-    /// Starts a controller with `config` on a loopback socket of its own, sending its
-    /// measurements to `remote` every `config.cycle_time` by its own clock. With `log`, every
-    /// cycle is kept for [`SimLink::stop`]; with `realtime` its thread asks for real-time
-    /// scheduling (as a real controller has) and a CPU; `faults` injects faults into it.
-    pub fn spawn(
-        config: SimConfig,
-        remote: SocketAddr,
-        log: bool,
-        realtime: Realtime,
-        faults: SimFaults,
-    ) -> std::io::Result<Self> {
-        let sim = SimController::new(config)
-            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
-        let socket = UdpSocket::bind(("127.0.0.1", 0))?;
-        let local_addr = socket.local_addr()?;
-        let stop = Arc::new(AtomicBool::new(false));
-        let shared = Arc::new(Mutex::new(SimSnapshot::default()));
-        let (flag, out) = (stop.clone(), shared.clone());
-        let handle = std::thread::Builder::new()
-            .name("fri-sim".into())
-            .spawn(move || {
-                apply_realtime("fri-sim", realtime);
-                sim_loop(sim, socket, remote, log, &flag, &out, &faults)
-            })?;
-        Ok(Self {
-            stop,
-            handle,
-            shared,
-            local_addr,
-        })
-    }
-
-    /// The controller's address.
-    pub fn local_addr(&self) -> SocketAddr {
-        self.local_addr
-    }
-
-    /// The controller's state now.
-    pub fn snapshot(&self) -> SimSnapshot {
-        self.shared.lock().map(|s| s.clone()).unwrap_or_default()
-    }
-
-    /// Stops the controller and returns its report.
-    pub fn stop(self) -> SimReport {
-        self.stop.store(true, Ordering::Relaxed);
-        let snapshot = self.snapshot();
-        self.handle.join().unwrap_or(SimReport {
-            snapshot,
-            log: Vec::new(),
-            missed_at: Vec::new(),
-            stalled_at: Vec::new(),
-        })
-    }
-}
-
-/// The answers queued on the controller's socket, taken without waiting: up to
-/// [`MAX_ANSWERS_PER_CYCLE`] datagrams into `bufs`, their lengths and arrival times (s on the
-/// controller's clock, wall clock − `epoch`: the kernel's arrival stamp where there is one,
-/// else the time they were read) into `got`; returns how many.
-fn drain_answers(
-    socket: &UdpSocket,
-    epoch: f64,
-    bufs: &mut [[u8; RX_BUFFER]; MAX_ANSWERS_PER_CYCLE],
-    got: &mut [(usize, f64); MAX_ANSWERS_PER_CYCLE],
-) -> usize {
-    let mut n = 0;
-    while n < MAX_ANSWERS_PER_CYCLE {
-        let Ok((len, _)) = socket.recv_from(&mut bufs[n]) else {
-            break; // WouldBlock: nothing more queued (or a transient error)
-        };
-        let wall = stamp::last_arrival(socket).unwrap_or_else(now_s);
-        got[n] = (len, wall - epoch);
-        n += 1;
-    }
-    n
-}
-
-fn sim_loop(
-    mut sim: SimController,
-    socket: UdpSocket,
-    remote: SocketAddr,
-    log: bool,
-    stop: &AtomicBool,
-    shared: &Mutex<SimSnapshot>,
-    faults: &SimFaults,
-) -> SimReport {
-    // The controller's clock is the wall clock from `epoch` (the clock of the kernel's arrival
-    // stamps): one clock for send times, arrivals and cycle slots.
-    let period = sim.config().cycle_time;
-    let nonblocking = socket.set_nonblocking(true);
-    stamp::enable(&socket);
-    let epoch = now_s();
-    let clock = || now_s() - epoch;
-    let mut k: u32 = 0;
-    let mut bufs = [[0u8; RX_BUFFER]; MAX_ANSWERS_PER_CYCLE];
-    let mut got = [(0usize, 0.0f64); MAX_ANSWERS_PER_CYCLE];
-    let mut samples = Vec::new();
-    let mut missed_at = Vec::with_capacity(EVENTS_KEPT);
-    let mut stalled_at = Vec::with_capacity(EVENTS_KEPT);
-    let mut snap = SimSnapshot::default();
-    let mut last_now = -1.0;
-    // Slot k is at phase + k·T (the phase moves only after a stall of this thread).
-    let mut phase = 0.0;
-    let mut blackout_until = f64::NEG_INFINITY;
-    while !stop.load(Ordering::Relaxed) && nonblocking.is_ok() {
-        let mut now = clock();
-        if now <= last_now {
-            now = last_now + 1e-9; // the controller's cycle times must increase
-        }
-        let late = now - (phase + f64::from(k) * period);
-        snap.max_late_s = snap.max_late_s.max(late);
-        // Half a cycle late already halves the bridge's time to answer before the next cycle.
-        if late > 0.5 * period && stalled_at.len() < EVENTS_KEPT {
-            stalled_at.push(now + epoch);
-        }
-        if late > period {
-            snap.overruns += 1;
-            k = ((now - phase) / period) as u32; // skip the missed slots
-        }
-        let mut n = drain_answers(&socket, epoch, &mut bufs, &mut got);
-        if let Some(d) = faults.take_blackout_s() {
-            blackout_until = now + d;
-        }
-        if now < blackout_until {
-            n = 0; // drained and lost
-        }
-        if got[..n].iter().any(|&(_, arrival)| arrival < last_now) && stalled_at.len() < EVENTS_KEPT
-        {
-            stalled_at.push(last_now + epoch);
-        }
-        let answers: [Answer; MAX_ANSWERS_PER_CYCLE] = std::array::from_fn(|i| Answer {
-            bytes: &bufs[i][..got[i].0.min(RX_BUFFER)],
-            arrival: got[i].1.min(now),
-        });
-        let in_time = sim.counters().in_time;
-        let missed = sim.statistics().miss_counter;
-        if let Ok(out) = sim.cycle(now, &answers[..n]) {
-            // Before the send: no answer can arrive before it.
-            let sending = now_s() - epoch;
-            let _ = socket.send_to(&out.datagram, remote);
-            let wall = now_s();
-            let slow_send = wall - epoch - now > 0.5 * period;
-            if slow_send && late <= 0.5 * period && stalled_at.len() < EVENTS_KEPT {
-                stalled_at.push(wall);
-            }
-            // Held up past half a cycle (this thread's stall, not the bridge's): latency counts
-            // from the actual send, and the schedule shifts so that the bridge still has a
-            // full cycle to answer, as a controller that is never late would give it.
-            let slot = phase + f64::from(k) * period;
-            if sending - slot > 0.5 * period {
-                sim.mark_sent(sending);
-                phase += sending - slot;
-            }
-            if let Some(t) = out.transition {
-                snap.transitions.push((wall, t));
-            }
-            if log {
-                samples.push(SimSample {
-                    t_s: wall,
-                    state: sim.state(),
-                    quality: sim.quality(),
-                    answered: sim.counters().in_time > in_time,
-                    late_s: late,
-                    q: sim.q(),
-                    qd: sim.qd(),
-                    reference: sim.reference(),
-                });
-            }
-        }
-        if sim.statistics().miss_counter > missed && missed_at.len() < EVENTS_KEPT {
-            missed_at.push(now + epoch);
-        }
-        last_now = now;
-        snap.cycles += 1;
-        snap.state = sim.state();
-        snap.quality = sim.quality();
-        snap.counters = sim.counters();
-        snap.stats = sim.statistics();
-        snap.q = sim.q();
-        snap.reference = sim.reference();
-        if k.is_multiple_of(16) {
-            // Never wait for a reader (which may be a normal-priority thread).
-            if let Ok(mut s) = shared.try_lock() {
-                s.clone_from(&snap);
-            }
-        }
-        k += 1;
-        sleep_until(phase + f64::from(k) * period, &clock);
-    }
-    if let Ok(mut s) = shared.lock() {
-        s.clone_from(&snap);
-    }
-    SimReport {
-        snapshot: snap,
-        log: samples,
-        missed_at,
-        stalled_at,
-    }
-}
-
-/// Sleeps until `clock()` reaches `slot` (s), busy-waiting the last [`SPIN_BEFORE_SLOT`].
-fn sleep_until(slot: f64, clock: &dyn Fn() -> f64) {
-    let left = slot - clock() - SPIN_BEFORE_SLOT.as_secs_f64();
-    if left > 0.0 {
-        std::thread::sleep(Duration::from_secs_f64(left.min(1.0)));
-    }
-    // Bounded: a wall clock stepped back does not spin for long.
-    let until = Instant::now() + Duration::from_secs_f64((slot - clock()).clamp(0.0, 0.01));
-    while clock() < slot && Instant::now() < until {
-        std::hint::spin_loop();
-    }
-}
-
+/// Asks for `realtime` scheduling on the calling thread (named `thread` in the log); a refusal
+/// is logged, and the thread runs on without it.
 fn apply_realtime(thread: &str, realtime: Realtime) {
     if let Some(cpu) = realtime.cpu {
         match pin_to_cpu(cpu) {
@@ -592,40 +269,6 @@ fn apply_realtime(thread: &str, realtime: Realtime) {
             Err(e) => tracing::warn!(thread, priority = p, "no real-time scheduling: {e}"),
         }
     }
-}
-
-/// Restricts the calling thread to CPU `cpu` (`sched_setaffinity`). The simulated controller
-/// and the bridge's FRI thread are put on one CPU when they run together: the bridge then
-/// answers as soon as the controller's cycle is done, and the pair depends on one CPU being run
-/// on time, not two (on a virtual machine each virtual CPU is descheduled on its own). Linux
-/// only.
-pub fn pin_to_cpu(cpu: usize) -> std::io::Result<()> {
-    rt::pin(cpu)
-}
-
-/// The highest-numbered CPU the calling thread may run on (Linux; `None` elsewhere or on error).
-pub fn last_allowed_cpu() -> Option<usize> {
-    rt::last_allowed_cpu()
-}
-
-/// Puts the calling thread under `SCHED_FIFO` with `priority` (1–99), as FRI remotes are usually
-/// run: a 2 ms cycle on a loaded machine otherwise loses answers to the scheduler. Needs
-/// `CAP_SYS_NICE` (or root); an error otherwise. Linux only (elsewhere `Unsupported`).
-pub fn set_realtime_priority(priority: i32) -> std::io::Result<()> {
-    if !(1..=99).contains(&priority) {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            format!("real-time priority {priority} is outside 1-99"),
-        ));
-    }
-    rt::set_fifo(priority)
-}
-
-/// Locks the process's memory, present and future (`mlockall(MCL_CURRENT | MCL_FUTURE)`), so
-/// that no page fault (a first touch, reclaim) stalls a real-time thread. Needs `CAP_IPC_LOCK`
-/// (or root) or a large enough `RLIMIT_MEMLOCK`; an error otherwise. Linux only.
-pub fn lock_memory() -> std::io::Result<()> {
-    rt::lock_memory()
 }
 
 /// Kernel receive stamps of UDP sockets (`SIOCGSTAMPNS`): the wall clock when the last datagram
@@ -676,112 +319,6 @@ mod stamp {
     use std::net::UdpSocket;
     pub(super) fn enable(_socket: &UdpSocket) {}
     pub(super) fn last_arrival(_socket: &UdpSocket) -> Option<f64> {
-        None
-    }
-}
-
-#[cfg(target_os = "linux")]
-mod rt {
-    use std::os::raw::{c_int, c_ulong};
-
-    #[repr(C)]
-    struct SchedParam {
-        sched_priority: c_int,
-    }
-
-    const SCHED_FIFO: c_int = 1;
-
-    const MCL_CURRENT: c_int = 1;
-    const MCL_FUTURE: c_int = 2;
-
-    extern "C" {
-        fn pthread_self() -> c_ulong;
-        fn pthread_setschedparam(thread: c_ulong, policy: c_int, param: *const SchedParam)
-            -> c_int;
-        fn mlockall(flags: c_int) -> c_int;
-        fn sched_setaffinity(pid: c_int, size: usize, mask: *const u64) -> c_int;
-        fn sched_getaffinity(pid: c_int, size: usize, mask: *mut u64) -> c_int;
-    }
-
-    /// `cpu_set_t`: 1024 bits.
-    const MASK_WORDS: usize = 16;
-
-    pub(super) fn pin(cpu: usize) -> std::io::Result<()> {
-        if cpu >= MASK_WORDS * 64 {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                format!("CPU {cpu} is beyond the affinity mask"),
-            ));
-        }
-        let mut mask = [0u64; MASK_WORDS];
-        mask[cpu / 64] = 1 << (cpu % 64);
-        // SAFETY: the mask is a live array of the size passed; pid 0 is the calling thread.
-        let rc = unsafe { sched_setaffinity(0, std::mem::size_of_val(&mask), mask.as_ptr()) };
-        if rc == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error())
-        }
-    }
-
-    pub(super) fn last_allowed_cpu() -> Option<usize> {
-        let mut mask = [0u64; MASK_WORDS];
-        // SAFETY: the kernel writes at most the size passed into the live array.
-        let rc = unsafe { sched_getaffinity(0, std::mem::size_of_val(&mask), mask.as_mut_ptr()) };
-        if rc < 0 {
-            return None;
-        }
-        (0..MASK_WORDS * 64)
-            .rev()
-            .find(|&c| mask[c / 64] & (1 << (c % 64)) != 0)
-    }
-
-    pub(super) fn lock_memory() -> std::io::Result<()> {
-        // SAFETY: mlockall takes flags only and touches no memory of ours.
-        if unsafe { mlockall(MCL_CURRENT | MCL_FUTURE) } == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error())
-        }
-    }
-
-    pub(super) fn set_fifo(priority: i32) -> std::io::Result<()> {
-        let param = SchedParam {
-            sched_priority: priority,
-        };
-        // SAFETY: glibc's pthread_self has no preconditions; pthread_setschedparam reads one
-        // sched_param through a pointer to a live, properly laid out value (pthread_t is an
-        // unsigned long on Linux).
-        let rc = unsafe { pthread_setschedparam(pthread_self(), SCHED_FIFO, &param) };
-        if rc == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::from_raw_os_error(rc))
-        }
-    }
-}
-
-#[cfg(not(target_os = "linux"))]
-mod rt {
-    pub(super) fn set_fifo(_priority: i32) -> std::io::Result<()> {
-        Err(std::io::Error::new(
-            std::io::ErrorKind::Unsupported,
-            "real-time scheduling is only implemented for Linux",
-        ))
-    }
-    pub(super) fn lock_memory() -> std::io::Result<()> {
-        Err(std::io::Error::new(
-            std::io::ErrorKind::Unsupported,
-            "memory locking is only implemented for Linux",
-        ))
-    }
-    pub(super) fn pin(_cpu: usize) -> std::io::Result<()> {
-        Err(std::io::Error::new(
-            std::io::ErrorKind::Unsupported,
-            "CPU affinity is only implemented for Linux",
-        ))
-    }
-    pub(super) fn last_allowed_cpu() -> Option<usize> {
         None
     }
 }

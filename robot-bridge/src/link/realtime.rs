@@ -1,0 +1,166 @@
+//! Real-time scheduling of the link threads: `SCHED_FIFO` priority
+//! ([`set_realtime_priority`]), a CPU of their own ([`pin_to_cpu`]) and locked memory
+//! ([`lock_memory`]), as FRI remotes are usually run. Linux only: elsewhere each call is an
+//! `Unsupported` error (and [`last_allowed_cpu`] is `None`).
+//!
+//! Contract: each call affects only the calling thread (the memory lock, the process); a
+//! refusal by the system is returned as an error, never a panic.
+
+/// How a link thread is scheduled.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Realtime {
+    /// `SCHED_FIFO` priority (1–99), see [`set_realtime_priority`].
+    pub priority: Option<i32>,
+    /// Run only on this CPU, see [`pin_to_cpu`].
+    pub cpu: Option<usize>,
+}
+
+impl Realtime {
+    /// Real-time scheduling at `priority` on any CPU.
+    pub fn priority(priority: i32) -> Self {
+        Self {
+            priority: Some(priority),
+            cpu: None,
+        }
+    }
+}
+
+/// Restricts the calling thread to CPU `cpu` (`sched_setaffinity`). The simulated controller
+/// and the bridge's FRI thread are put on one CPU when they run together: the bridge then
+/// answers as soon as the controller's cycle is done, and the pair depends on one CPU being run
+/// on time, not two (on a virtual machine each virtual CPU is descheduled on its own). Linux
+/// only.
+pub fn pin_to_cpu(cpu: usize) -> std::io::Result<()> {
+    rt::pin(cpu)
+}
+
+/// The highest-numbered CPU the calling thread may run on (Linux; `None` elsewhere or on error).
+pub fn last_allowed_cpu() -> Option<usize> {
+    rt::last_allowed_cpu()
+}
+
+/// Puts the calling thread under `SCHED_FIFO` with `priority` (1–99), as FRI remotes are usually
+/// run: a 2 ms cycle on a loaded machine otherwise loses answers to the scheduler. Needs
+/// `CAP_SYS_NICE` (or root); an error otherwise. Linux only (elsewhere `Unsupported`).
+pub fn set_realtime_priority(priority: i32) -> std::io::Result<()> {
+    if !(1..=99).contains(&priority) {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidInput,
+            format!("real-time priority {priority} is outside 1-99"),
+        ));
+    }
+    rt::set_fifo(priority)
+}
+
+/// Locks the process's memory, present and future (`mlockall(MCL_CURRENT | MCL_FUTURE)`), so
+/// that no page fault (a first touch, reclaim) stalls a real-time thread. Needs `CAP_IPC_LOCK`
+/// (or root) or a large enough `RLIMIT_MEMLOCK`; an error otherwise. Linux only.
+pub fn lock_memory() -> std::io::Result<()> {
+    rt::lock_memory()
+}
+
+#[cfg(target_os = "linux")]
+mod rt {
+    use std::os::raw::{c_int, c_ulong};
+
+    #[repr(C)]
+    struct SchedParam {
+        sched_priority: c_int,
+    }
+
+    const SCHED_FIFO: c_int = 1;
+
+    const MCL_CURRENT: c_int = 1;
+    const MCL_FUTURE: c_int = 2;
+
+    extern "C" {
+        fn pthread_self() -> c_ulong;
+        fn pthread_setschedparam(thread: c_ulong, policy: c_int, param: *const SchedParam)
+            -> c_int;
+        fn mlockall(flags: c_int) -> c_int;
+        fn sched_setaffinity(pid: c_int, size: usize, mask: *const u64) -> c_int;
+        fn sched_getaffinity(pid: c_int, size: usize, mask: *mut u64) -> c_int;
+    }
+
+    /// `cpu_set_t`: 1024 bits.
+    const MASK_WORDS: usize = 16;
+
+    pub(super) fn pin(cpu: usize) -> std::io::Result<()> {
+        if cpu >= MASK_WORDS * 64 {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("CPU {cpu} is beyond the affinity mask"),
+            ));
+        }
+        let mut mask = [0u64; MASK_WORDS];
+        mask[cpu / 64] = 1 << (cpu % 64);
+        // SAFETY: the mask is a live array of the size passed; pid 0 is the calling thread.
+        let rc = unsafe { sched_setaffinity(0, std::mem::size_of_val(&mask), mask.as_ptr()) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+
+    pub(super) fn last_allowed_cpu() -> Option<usize> {
+        let mut mask = [0u64; MASK_WORDS];
+        // SAFETY: the kernel writes at most the size passed into the live array.
+        let rc = unsafe { sched_getaffinity(0, std::mem::size_of_val(&mask), mask.as_mut_ptr()) };
+        if rc < 0 {
+            return None;
+        }
+        (0..MASK_WORDS * 64)
+            .rev()
+            .find(|&c| mask[c / 64] & (1 << (c % 64)) != 0)
+    }
+
+    pub(super) fn lock_memory() -> std::io::Result<()> {
+        // SAFETY: mlockall takes flags only and touches no memory of ours.
+        if unsafe { mlockall(MCL_CURRENT | MCL_FUTURE) } == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+
+    pub(super) fn set_fifo(priority: i32) -> std::io::Result<()> {
+        let param = SchedParam {
+            sched_priority: priority,
+        };
+        // SAFETY: glibc's pthread_self has no preconditions; pthread_setschedparam reads one
+        // sched_param through a pointer to a live, properly laid out value (pthread_t is an
+        // unsigned long on Linux).
+        let rc = unsafe { pthread_setschedparam(pthread_self(), SCHED_FIFO, &param) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::from_raw_os_error(rc))
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+mod rt {
+    pub(super) fn set_fifo(_priority: i32) -> std::io::Result<()> {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "real-time scheduling is only implemented for Linux",
+        ))
+    }
+    pub(super) fn lock_memory() -> std::io::Result<()> {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "memory locking is only implemented for Linux",
+        ))
+    }
+    pub(super) fn pin(_cpu: usize) -> std::io::Result<()> {
+        Err(std::io::Error::new(
+            std::io::ErrorKind::Unsupported,
+            "CPU affinity is only implemented for Linux",
+        ))
+    }
+    pub(super) fn last_allowed_cpu() -> Option<usize> {
+        None
+    }
+}
