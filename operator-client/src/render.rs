@@ -14,7 +14,7 @@ use ratatui::widgets::canvas::{Canvas, Circle, Line as CanvasLine, Points, Recta
 use ratatui::widgets::{Block, Borders, Paragraph, Wrap};
 use ratatui::Frame;
 
-use crate::view::{DrawnObstacle, ViewModel};
+use crate::view::{CommandView, DrawnObstacle, StatusView, ViewModel};
 
 /// Colour of the robot's trail.
 pub const TRAIL_COLOR: Color = Color::Cyan;
@@ -208,8 +208,6 @@ fn ms(v: Option<f64>) -> String {
 }
 
 fn render_panel(frame: &mut Frame, area: Rect, vm: &ViewModel, now_s: f64) {
-    let bold = Style::default().add_modifier(Modifier::BOLD);
-    let dim = Style::default().fg(Color::DarkGray);
     let mut lines: Vec<Line> = Vec::new();
     lines.push(Line::from(format!(
         "robot {}  operator {}",
@@ -220,79 +218,7 @@ fn render_panel(frame: &mut Frame, area: Rect, vm: &ViewModel, now_s: f64) {
             "no status from the service yet",
             Style::default().fg(Color::Yellow),
         ))),
-        Some(s) => {
-            let skill = if s.chosen_skill.is_empty() {
-                "-"
-            } else {
-                s.chosen_skill.as_str()
-            };
-            lines.push(Line::from(vec![
-                Span::raw("mode "),
-                Span::styled(s.mode.clone(), bold),
-                Span::raw("  skill "),
-                Span::styled(skill.to_string(), bold.fg(Color::Green)),
-                Span::raw(format!("  confidence {:.0} %", 100.0 * s.confidence)),
-            ]));
-            if !s.operator_in_control.is_empty() {
-                lines.push(Line::from(format!("in control: {}", s.operator_in_control)));
-            }
-            if let Some(r) = vm.recent_refusal(now_s) {
-                lines.push(Line::from(Span::styled(
-                    r.to_string(),
-                    Style::default().fg(Color::Red),
-                )));
-            }
-            for (name, p) in &s.posterior {
-                lines.push(Line::from(format!("{name:<8} {} {p:.2}", bar(*p))));
-            }
-            if s.infeasible {
-                lines.push(Line::from(Span::styled(
-                    "plan infeasible (best effort)",
-                    Style::default().fg(Color::Red),
-                )));
-            }
-            if !s.hold_reason.is_empty() {
-                lines.push(Line::from(Span::styled(
-                    format!("hold: {}", s.hold_reason),
-                    Style::default().fg(Color::Yellow),
-                )));
-            }
-            lines.push(Line::from(""));
-            lines.push(Line::from(format!(
-                "delay op {}  robot {}",
-                ms(s.operator_delay_ms),
-                ms(s.robot_delay_ms)
-            )));
-            lines.push(Line::from(format!(
-                "lead {:.0} ms{}",
-                s.lead_ms,
-                if s.lead_exceeds_horizon {
-                    " > horizon!"
-                } else {
-                    ""
-                }
-            )));
-            let [est, id, opt, ik, cycle] = s.times_us;
-            lines.push(Line::from(format!(
-                "µs est {est:.0} id {id:.0} opt {opt:.0} ik {ik:.0}"
-            )));
-            lines.push(Line::from(format!("cycle {cycle:.0} µs")));
-            let total: u64 = s.rejections.iter().map(|r| r.1).sum();
-            lines.push(Line::from(format!("rejected {total}")));
-            for (reason, count) in s.rejections.iter().filter(|r| r.1 > 0) {
-                lines.push(Line::from(Span::styled(format!("  {reason} {count}"), dim)));
-            }
-            if let Some(age) = vm.status_age_s(now_s) {
-                lines.push(Line::from(Span::styled(
-                    format!("status age {age:.1} s"),
-                    if age > 1.0 {
-                        Style::default().fg(Color::Red)
-                    } else {
-                        dim
-                    },
-                )));
-            }
-        }
+        Some(s) => status_lines(&mut lines, vm, s, now_s),
     }
     if !vm.plan.is_empty() {
         lines.push(Line::from(format!(
@@ -303,7 +229,97 @@ fn render_panel(frame: &mut Frame, area: Rect, vm: &ViewModel, now_s: f64) {
         )));
     }
     lines.push(Line::from(""));
-    let c = &vm.command;
+    command_lines(&mut lines, &vm.command);
+    frame.render_widget(
+        Paragraph::new(lines).wrap(Wrap { trim: false }).block(
+            Block::default()
+                .borders(Borders::ALL)
+                .title(" shared control "),
+        ),
+        area,
+    );
+}
+
+/// The panel's lines about the service's status `s` (mode, skill, posterior, delays, stage
+/// times, rejections, hold reason, the age of the status).
+fn status_lines(lines: &mut Vec<Line>, vm: &ViewModel, s: &StatusView, now_s: f64) {
+    let bold = Style::default().add_modifier(Modifier::BOLD);
+    let dim = Style::default().fg(Color::DarkGray);
+    let skill = if s.chosen_skill.is_empty() {
+        "-"
+    } else {
+        s.chosen_skill.as_str()
+    };
+    lines.push(Line::from(vec![
+        Span::raw("mode "),
+        Span::styled(s.mode.clone(), bold),
+        Span::raw("  skill "),
+        Span::styled(skill.to_string(), bold.fg(Color::Green)),
+        Span::raw(format!("  confidence {:.0} %", 100.0 * s.confidence)),
+    ]));
+    if !s.operator_in_control.is_empty() {
+        lines.push(Line::from(format!("in control: {}", s.operator_in_control)));
+    }
+    if let Some(r) = vm.recent_refusal(now_s) {
+        lines.push(Line::from(Span::styled(
+            r.to_string(),
+            Style::default().fg(Color::Red),
+        )));
+    }
+    for (name, p) in &s.posterior {
+        lines.push(Line::from(format!("{name:<8} {} {p:.2}", bar(*p))));
+    }
+    if s.infeasible {
+        lines.push(Line::from(Span::styled(
+            "plan infeasible (best effort)",
+            Style::default().fg(Color::Red),
+        )));
+    }
+    if !s.hold_reason.is_empty() {
+        lines.push(Line::from(Span::styled(
+            format!("hold: {}", s.hold_reason),
+            Style::default().fg(Color::Yellow),
+        )));
+    }
+    lines.push(Line::from(""));
+    lines.push(Line::from(format!(
+        "delay op {}  robot {}",
+        ms(s.operator_delay_ms),
+        ms(s.robot_delay_ms)
+    )));
+    lines.push(Line::from(format!(
+        "lead {:.0} ms{}",
+        s.lead_ms,
+        if s.lead_exceeds_horizon {
+            " > horizon!"
+        } else {
+            ""
+        }
+    )));
+    let [est, id, opt, ik, cycle] = s.times_us;
+    lines.push(Line::from(format!(
+        "µs est {est:.0} id {id:.0} opt {opt:.0} ik {ik:.0}"
+    )));
+    lines.push(Line::from(format!("cycle {cycle:.0} µs")));
+    let total: u64 = s.rejections.iter().map(|r| r.1).sum();
+    lines.push(Line::from(format!("rejected {total}")));
+    for (reason, count) in s.rejections.iter().filter(|r| r.1 > 0) {
+        lines.push(Line::from(Span::styled(format!("  {reason} {count}"), dim)));
+    }
+    if let Some(age) = vm.status_age_s(now_s) {
+        lines.push(Line::from(Span::styled(
+            format!("status age {age:.1} s"),
+            if age > 1.0 {
+                Style::default().fg(Color::Red)
+            } else {
+                dim
+            },
+        )));
+    }
+}
+
+/// The panel's lines about the operator's own command: velocity, deadman, samples sent.
+fn command_lines(lines: &mut Vec<Line>, c: &CommandView) {
     lines.push(Line::from(vec![
         Span::raw(format!(
             "cmd ({:+.3}, {:+.3}) m/s ",
@@ -316,14 +332,6 @@ fn render_panel(frame: &mut Frame, area: Rect, vm: &ViewModel, now_s: f64) {
         },
     ]));
     lines.push(Line::from(format!("sent {}  {}", c.published, c.source)));
-    frame.render_widget(
-        Paragraph::new(lines).wrap(Wrap { trim: false }).block(
-            Block::default()
-                .borders(Borders::ALL)
-                .title(" shared control "),
-        ),
-        area,
-    );
 }
 
 #[cfg(test)]

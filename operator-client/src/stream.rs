@@ -18,22 +18,27 @@
 //! or on the first zenoh error (returned, with the key). Incoming messages are decoded and
 //! checked; malformed ones are counted, never trusted, never a panic.
 
+mod monitor;
+mod refusals;
+#[cfg(test)]
+mod tests;
+mod tracking;
+
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, now_s, NetConfig, ATTACHED_DEFAULTS};
-use proto::v1::{
-    BoardPose, ClockEcho, ControllerStatus, Header, JointPlan, JointState, JoystickSample,
-    ObstacleUpdate, RejectedInput, Vec2,
-};
+use proto::v1::{ClockEcho, ControllerStatus, Header, JoystickSample, Vec2};
 use proto::Message;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use crate::source::{CommandSource, RateSchedule};
-use crate::tracker::TrackerScene;
-use crate::view::ViewModel;
+pub use monitor::{monitor, Monitor};
+pub use refusals::{refusal_for, watch_refusals, Refusal, RefusalWatch};
+pub use tracking::{stream_tracker, TrackerOptions, TrackerReport};
+
+use crate::source::CommandSource;
 
 /// Why the client stopped.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -273,243 +278,4 @@ pub async fn stream_commands(
     }
     report.elapsed_s = start.elapsed().as_secs_f64();
     Ok(report)
-}
-
-/// A refusal of one of our messages, as the service explained it.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Refusal {
-    /// Key the refused message arrived on.
-    pub key: String,
-    /// `<stream>/<why>`, e.g. `joystick/not_in_control`.
-    pub reason: String,
-    /// e.g. `held by op-1`, or "".
-    pub detail: String,
-    /// Service clock at receipt (s).
-    pub received_s: f64,
-}
-
-impl std::fmt::Display for Refusal {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "refused by the service: {}", self.reason)?;
-        if !self.detail.is_empty() {
-            write!(f, " ({})", self.detail)?;
-        }
-        Ok(())
-    }
-}
-
-/// The refusal notice in `payload` if it decodes and concerns `sender`.
-pub fn refusal_for(payload: &[u8], sender: &str) -> Option<Refusal> {
-    let n = RejectedInput::decode(payload).ok()?;
-    (n.origin_sender == sender).then_some(Refusal {
-        key: n.key,
-        reason: n.reason,
-        detail: n.detail,
-        received_s: n.received_s,
-    })
-}
-
-/// The subscription of [`watch_refusals`]; dropping it unsubscribes.
-pub struct RefusalWatch {
-    _subscriber: zenoh::pubsub::Subscriber<()>,
-}
-
-/// Calls `on_refusal` (from zenoh's callback: keep it short) for every refusal notice the
-/// service publishes about `operator_id`'s messages.
-pub async fn watch_refusals(
-    session: &zenoh::Session,
-    keys: &RobotKeys,
-    operator_id: &str,
-    on_refusal: impl Fn(Refusal) + Send + Sync + 'static,
-) -> Result<RefusalWatch, ClientError> {
-    let key = keys.stream(Stream::Rejected);
-    let id = operator_id.to_owned();
-    let subscriber = session
-        .declare_subscriber(&key)
-        .callback(move |sample| {
-            if let Some(r) = refusal_for(&sample.payload().to_bytes(), &id) {
-                on_refusal(r);
-            }
-        })
-        .await
-        .map_err(zerr("subscriber", &key))?;
-    Ok(RefusalWatch {
-        _subscriber: subscriber,
-    })
-}
-
-/// How the stand-in tracker runs.
-#[derive(Clone, Debug)]
-pub struct TrackerOptions {
-    /// Sender id and liveliness role.
-    pub tracker_id: String,
-    /// Publication rate (Hz) of both streams.
-    pub rate_hz: f64,
-    /// How long to run (s); `None` until stopped.
-    pub duration_s: Option<f64>,
-    /// Wait up to this long for a subscriber of the obstacle key before publishing (and fail if
-    /// none comes); `None` publishes at once.
-    pub wait_for_subscriber: Option<Duration>,
-}
-
-impl Default for TrackerOptions {
-    fn default() -> Self {
-        Self {
-            tracker_id: "tracker".into(),
-            rate_hz: 100.0,
-            duration_s: None,
-            wait_for_subscriber: None,
-        }
-    }
-}
-
-/// What the tracker did.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct TrackerReport {
-    /// Ticks published (one `BoardPose` and one `ObstacleUpdate` each).
-    pub ticks: u64,
-    /// Stream time at the end (s).
-    pub elapsed_s: f64,
-}
-
-/// Publishes the scene's board pose and obstacles at the tracker's rate, scenario time starting
-/// at zero now. `on_tick` sees each tick's obstacle update.
-pub async fn stream_tracker(
-    session: &zenoh::Session,
-    keys: &RobotKeys,
-    scene: &TrackerScene,
-    options: &TrackerOptions,
-    mut stop: watch::Receiver<bool>,
-    on_tick: &mut (dyn FnMut(&ObstacleUpdate) + Send),
-) -> Result<TrackerReport, ClientError> {
-    let mut schedule =
-        RateSchedule::new(options.rate_hz, options.duration_s).map_err(|e| ClientError(e.0))?;
-    let pose_key = keys.stream(Stream::BoardPose);
-    let obstacles_key = keys.stream(Stream::Obstacles);
-    let alive_key = keys.alive(&options.tracker_id);
-    let _token = session
-        .liveliness()
-        .declare_token(&alive_key)
-        .await
-        .map_err(zerr("liveliness token", &alive_key))?;
-    let pose_pub = control_publisher(session, pose_key.clone())
-        .await
-        .map_err(zerr("publisher", &pose_key))?;
-    let obstacles_pub = control_publisher(session, obstacles_key.clone())
-        .await
-        .map_err(zerr("publisher", &obstacles_key))?;
-    if let Some(wait) = options.wait_for_subscriber {
-        wait_for_match(&obstacles_pub, &obstacles_key, wait).await?;
-    }
-    let mut pose_stamps = Stamper::new(&options.tracker_id);
-    let mut obstacle_stamps = Stamper::new(&options.tracker_id);
-    let mut report = TrackerReport::default();
-    let start = Instant::now();
-    while let Some(due) = schedule.next_due(start.elapsed().as_secs_f64()) {
-        if sleep_or_stop(start + Duration::from_secs_f64(due), &mut stop).await {
-            break;
-        }
-        let t = start.elapsed().as_secs_f64();
-        let pose = scene.board_pose(pose_stamps.header(now_s()));
-        pose_pub
-            .put(pose.encode_to_vec())
-            .await
-            .map_err(zerr("publish", &pose_key))?;
-        let obstacles = scene.obstacles(obstacle_stamps.header(now_s()), t);
-        obstacles_pub
-            .put(obstacles.encode_to_vec())
-            .await
-            .map_err(zerr("publish", &obstacles_key))?;
-        report.ticks += 1;
-        on_tick(&obstacles);
-    }
-    report.elapsed_s = start.elapsed().as_secs_f64();
-    Ok(report)
-}
-
-/// The subscriptions that keep a [`ViewModel`] up to date; dropping it unsubscribes.
-pub struct Monitor {
-    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
-}
-
-/// Subscribes to the service's status and plans, the bridge's joint states and the tracker's
-/// obstacles and board pose, updating `view` from zenoh's callbacks (short: decode, lock,
-/// update).
-pub async fn monitor(
-    session: &zenoh::Session,
-    keys: &RobotKeys,
-    view: Arc<Mutex<ViewModel>>,
-) -> Result<Monitor, ClientError> {
-    type Apply = fn(&mut ViewModel, &[u8], f64) -> bool;
-    fn decoded<M: Message + Default>(bytes: &[u8], f: impl FnOnce(&M)) -> bool {
-        M::decode(bytes).map(|m| f(&m)).is_ok()
-    }
-    let streams: [(Stream, Apply); 5] = [
-        (Stream::Status, |vm, b, rx| {
-            decoded::<ControllerStatus>(b, |m| vm.on_status(m, rx))
-        }),
-        (Stream::JointPlan, |vm, b, _| {
-            decoded::<JointPlan>(b, |m| vm.on_plan(m))
-        }),
-        (Stream::JointState, |vm, b, _| {
-            decoded::<JointState>(b, |m| vm.on_joint_state(m))
-        }),
-        (Stream::Obstacles, |vm, b, _| {
-            decoded::<ObstacleUpdate>(b, |m| vm.on_obstacles(m))
-        }),
-        (Stream::BoardPose, |vm, b, _| {
-            decoded::<BoardPose>(b, |m| vm.on_board_pose(m))
-        }),
-    ];
-    let mut subscribers = Vec::new();
-    for (stream, apply) in streams {
-        let key = keys.stream(stream);
-        let view = view.clone();
-        let sub = session
-            .declare_subscriber(&key)
-            .callback(move |sample| {
-                let bytes = sample.payload().to_bytes();
-                if let Ok(mut vm) = view.lock() {
-                    if !apply(&mut vm, &bytes, now_s()) {
-                        vm.ignored += 1;
-                    }
-                }
-            })
-            .await
-            .map_err(zerr("subscriber", &key))?;
-        subscribers.push(sub);
-    }
-    Ok(Monitor {
-        _subscribers: subscribers,
-    })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn only_refusals_of_our_own_samples_are_shown() {
-        let notice = |sender: &str| {
-            RejectedInput {
-                key: "skillctl/lwr/joystick".into(),
-                reason: "joystick/not_in_control".into(),
-                origin_sender: sender.into(),
-                detail: "held by op-1".into(),
-                ..Default::default()
-            }
-            .encode_to_vec()
-        };
-        let mine = refusal_for(&notice("op-2"), "op-2").unwrap();
-        assert_eq!(
-            mine.to_string(),
-            "refused by the service: joystick/not_in_control (held by op-1)"
-        );
-        assert_eq!(refusal_for(&notice("op-3"), "op-2"), None);
-        assert_eq!(refusal_for(&[0xff, 0xff, 0xff], "op-2"), None);
-        let mut view = ViewModel::new("lwr", "op-2");
-        view.on_refusal(mine, 10.0);
-        assert!(view.status_line(11.0).ends_with("(held by op-1)"));
-        assert!(!view.status_line(13.0).contains("refused"));
-    }
 }

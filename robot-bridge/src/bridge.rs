@@ -48,6 +48,9 @@
 //!
 //! Contract: pure and deterministic; no input makes it panic or command outside the limits.
 
+mod clock;
+mod command;
+mod rearm;
 mod types;
 
 use std::net::SocketAddr;
@@ -62,34 +65,8 @@ use crate::fri::{
     Measurement, RemoteState, ReplyIntent, State, COMMAND_SIZE,
 };
 use crate::plan::{PlanPlayer, PlanRejection};
-use crate::safety::{Demand, Joints, SafetyConfig, SafetyFilter};
-
-/// Most controller cycles caught up after lost measurements (more is a link problem).
-const MAX_CATCH_UP: u16 = 10;
-
-/// Why a `Stop` demand: the player has nothing to follow.
-fn idle_reason(shutting_down: bool, awaiting: bool, player: &PlanPlayer) -> IdleReason {
-    if shutting_down {
-        IdleReason::ShuttingDown
-    } else if awaiting && player.current().is_none() {
-        IdleReason::Resynchronised
-    } else if player.current().is_some() {
-        IdleReason::PlanEnded
-    } else if player.pending().is_some() {
-        IdleReason::PlanPending
-    } else {
-        IdleReason::NoPlan
-    }
-}
-
-/// A withdrawn command-mode request (see [`Rearm`]).
-#[derive(Clone, Copy, Debug)]
-struct Withdrawn {
-    /// Robot time of the fallback.
-    since: f64,
-    /// Since when the link quality has been good enough.
-    steady_since: Option<f64>,
-}
+use crate::safety::{Joints, SafetyFilter};
+use rearm::Withdrawn;
 
 /// The answer to a measurement.
 #[derive(Clone, Copy, Debug)]
@@ -267,47 +244,9 @@ impl BridgeCore {
 
     /// Answers a decoded measurement received at robot time `now_r` (see the module docs).
     pub fn on_measurement(&mut self, m: &Measurement, now_r: f64) -> Reply {
-        let period = f64::from(m.intf.desired_cmd_sample_time);
-        let period = if (0.001..=0.1).contains(&period) {
-            period
-        } else {
-            self.config.safety.cycle_time
-        };
-        let silent = self
-            .last_rx
-            .is_some_and(|t| now_r - t > self.config.link_timeout_s || (now_r - t).is_nan());
-        if silent || !now_r.is_finite() {
-            self.link_lost();
-        }
-        self.last_rx = now_r.is_finite().then_some(now_r);
-        self.status.counters.measurements += 1;
-
-        let seq = m.header.send_seq_count;
-        let cycles = match self.last_seq {
-            None => 1,
-            Some(last) => match seq.wrapping_sub(last) {
-                0 => {
-                    self.status.counters.duplicates += 1;
-                    0
-                }
-                n if n > 0x8000 => {
-                    self.status.counters.reordered += 1;
-                    0
-                }
-                n => {
-                    self.status.counters.lost_measurements += u64::from(n - 1);
-                    n
-                }
-            },
-        };
-        if cycles > MAX_CATCH_UP {
-            // Too many cycles lost to catch up smoothly: start afresh.
-            self.link_lost();
-        }
-        if cycles > 0 {
-            self.last_seq = Some(seq);
-        }
-        let cycles = cycles.min(MAX_CATCH_UP);
+        let period = self.cycle_time_of(m);
+        self.note_receipt(now_r);
+        let cycles = self.cycles_since_last(m.header.send_seq_count);
         let t = self.advance_clock(cycles, period, now_r);
 
         let mirror = m.data.mirrored_jnt_pos().map(f64::from);
@@ -332,29 +271,10 @@ impl BridgeCore {
         };
         let power_on = m.robot.is_power_on();
 
-        // A forced fallback (command mode lost while asked for, also seen only when the link
-        // comes back): withdraw, which acknowledges the fault, and ask again as [`Rearm`] says.
-        let was_command = self.status.fri_state == State::Command;
-        if was_command && m.intf.state != State::Command && self.status.requesting {
-            self.status.counters.fallbacks += 1;
-            self.withdrawn = Some(Withdrawn {
-                since: t,
-                steady_since: None,
-            });
-        }
+        self.note_fallback(m, t);
         self.update_withdrawal(m, mirror, t);
         if target.is_none() {
-            self.status.reason = if !power_on {
-                IdleReason::PowerOff
-            } else if self.shutting_down {
-                IdleReason::ShuttingDown
-            } else if self.withdrawn.is_some() {
-                IdleReason::ControllerFallback
-            } else if commands_allowed(m) && outside {
-                IdleReason::SafetyStop
-            } else {
-                IdleReason::MonitorMode
-            };
+            self.status.reason = self.reason_without_target(m, power_on, outside);
         }
         // While shutting down, keep command mode only as long as the robot is still braking.
         self.status.requesting = self.withdrawn.is_none()
@@ -363,6 +283,34 @@ impl BridgeCore {
                     self.status.activity,
                     Activity::Tracking | Activity::Stopping
                 ));
+        let command = self.answer(m, target);
+        self.report(m, t, period, target.is_some(), &command);
+        Reply {
+            datagram: encode_command(&command),
+            command,
+            commanding: target.is_some(),
+        }
+    }
+
+    /// Why the bridge does not command in answer to `m` (`outside`: the controller holds the
+    /// arm beyond a position limit).
+    fn reason_without_target(&self, m: &Measurement, power_on: bool, outside: bool) -> IdleReason {
+        if !power_on {
+            IdleReason::PowerOff
+        } else if self.shutting_down {
+            IdleReason::ShuttingDown
+        } else if self.withdrawn.is_some() {
+            IdleReason::ControllerFallback
+        } else if commands_allowed(m) && outside {
+            IdleReason::SafetyStop
+        } else {
+            IdleReason::MonitorMode
+        }
+    }
+
+    /// The answer to `m` by the reply rule: the command-mode request, and `target` (`None`:
+    /// mirror).
+    fn answer(&mut self, m: &Measurement, target: Option<Joints>) -> Command {
         let intent = ReplyIntent {
             request_command_mode: self.status.requesting,
             cmd_flags: self.config.cmd_flags,
@@ -376,14 +324,25 @@ impl BridgeCore {
         self.remote = next;
         self.last_reply = Some(command);
         self.status.counters.answers += 1;
+        command
+    }
 
+    /// The status once `m` is answered with `command` at robot time `t` (cycle time `period`).
+    fn report(
+        &mut self,
+        m: &Measurement,
+        t: f64,
+        period: f64,
+        commanding: bool,
+        command: &Command,
+    ) {
         let progress = self.progress(t);
         let s = &mut self.status;
         s.link_up = true;
         s.fri_state = m.intf.state;
         s.quality = m.intf.quality;
-        s.power_on = power_on;
-        s.commanding = target.is_some();
+        s.power_on = m.robot.is_power_on();
+        s.commanding = commanding;
         s.plan = progress;
         s.krl_ack = self.config.krl.is_acknowledged(&m.krl);
         s.robot_time_s = t;
@@ -392,108 +351,6 @@ impl BridgeCore {
         s.q_measured = m.data.msr_jnt_pos.map(f64::from);
         s.q_commanded = command.cmd.jnt_pos.map(f64::from);
         s.controller_stats = m.intf.stat;
-        Reply {
-            datagram: encode_command(&command),
-            command,
-            commanding: target.is_some(),
-        }
-    }
-
-    /// Steps the safety filter `cycles` times on the plan; returns the target.
-    fn command(
-        &mut self,
-        mirror: Joints,
-        measured: Joints,
-        t: f64,
-        period: f64,
-        cycles: u16,
-    ) -> Option<Joints> {
-        let fresh = self
-            .filter
-            .as_ref()
-            .is_none_or(|f| f.config().cycle_time != period);
-        if fresh {
-            let safety = SafetyConfig {
-                cycle_time: period,
-                ..self.config.safety
-            };
-            // Both were validated (the period is in range, the mirror decoded as finite).
-            self.filter = SafetyFilter::new(safety, mirror).ok();
-            self.resync(t, measured);
-        }
-        let filter = self.filter.as_mut()?;
-        let lead = self.config.lead_cycles * period;
-        let mut last = None;
-        let first_cycle = fresh;
-        for i in 0..cycles {
-            let t_cmd = t - f64::from(cycles - 1 - i) * period + lead;
-            let demand = self.player.demand(t_cmd);
-            self.awaiting_plan &= self.player.current().is_none();
-            let step = filter.step(&demand);
-            let c = &mut self.status.counters;
-            c.commanded_cycles += 1;
-            c.non_finite_demands += u64::from(step.rejected_non_finite);
-            c.clamped_targets += u64::from(step.clamped_target);
-            c.limited_cycles += u64::from(step.limited);
-            c.velocity_limited_cycles += u64::from(step.velocity_limited);
-            c.acceleration_limited_cycles += u64::from(step.acceleration_limited);
-            c.braking_limited_cycles += u64::from(step.braking_limited);
-            c.jerk_limited_cycles += u64::from(step.jerk_limited);
-            let (activity, reason) = match demand {
-                _ if step.rejected_non_finite => (Activity::Stopping, IdleReason::SafetyStop),
-                Demand::Track { .. } => (Activity::Tracking, IdleReason::None),
-                Demand::Stop => (
-                    if step.at_rest {
-                        Activity::Holding
-                    } else {
-                        Activity::Stopping
-                    },
-                    idle_reason(self.shutting_down, self.awaiting_plan, &self.player),
-                ),
-            };
-            self.status.activity = activity;
-            self.status.reason = reason;
-            last = Some(step.q);
-        }
-        if first_cycle {
-            self.status.resync_commanded = last.unwrap_or(mirror);
-        }
-        last
-    }
-
-    /// Commanding starts at robot time `t` with the arm measured at `measured`: the plans made
-    /// before are dropped (they were made for an arm that may since have stopped or been
-    /// moved); the filter starts at rest at the controller's position.
-    fn resync(&mut self, t: f64, measured: Joints) {
-        self.awaiting_plan = self.player.resync(t);
-        let s = &mut self.status;
-        s.counters.resyncs += 1;
-        s.resynced_at_s = t;
-        s.resync_measured = measured;
-        s.plan_counters = self.player.counters();
-    }
-
-    /// Ends a withdrawal when [`Rearm`] allows: long enough withdrawn, the link steady, the
-    /// arm settled on the controller's position.
-    fn update_withdrawal(&mut self, m: &Measurement, mirror: Joints, t: f64) {
-        let Some(w) = self.withdrawn.as_mut() else {
-            return;
-        };
-        let Some(r) = self.config.rearm else {
-            return;
-        };
-        if m.intf.quality >= r.quality {
-            w.steady_since.get_or_insert(t);
-        } else {
-            w.steady_since = None;
-        }
-        let measured = m.data.msr_jnt_pos;
-        let settled =
-            (0..N_JOINTS).all(|j| (f64::from(measured[j]) - mirror[j]).abs() <= r.settle_rad);
-        let steady = w.steady_since.is_some_and(|s| t - s >= r.steady_s);
-        if t - w.since >= r.withdraw_s && steady && settled {
-            self.withdrawn = None;
-        }
     }
 
     /// The plan being played at robot time `t`.
@@ -504,21 +361,5 @@ impl BridgeCore {
             remaining_s: current.map_or(0.0, |p| (p.end_robot_s() - t).max(0.0)),
             pending: pending.is_some(),
         }
-    }
-
-    /// The cycle clock (see the module docs).
-    fn advance_clock(&mut self, cycles: u16, period: f64, now_r: f64) -> f64 {
-        let predicted = self.clock.map(|t| t + f64::from(cycles) * period);
-        let t = match predicted {
-            Some(p) if cycles == 0 => p,
-            Some(p) if (now_r - p).abs() <= self.config.clock_resync_s => {
-                p + self.config.clock_gain * (now_r - p)
-            }
-            _ => now_r,
-        };
-        if t.is_finite() {
-            self.clock = Some(t);
-        }
-        t
     }
 }

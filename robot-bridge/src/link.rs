@@ -24,6 +24,8 @@
 //!
 //! Contract: no panics on any datagram; the threads end when asked (the FRI thread after a
 //! graceful shutdown of command mode, bounded in time).
+//!
+//! [`SimController::cycle`]: crate::sim::SimController::cycle
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -20,27 +20,34 @@
 //! node with no trusted key does not start. The session's settings follow `proto::net`'s
 //! precedence; what it resolved, and every explicit override of the zenoh file, is logged.
 
+mod wiring;
+
 use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use control_core::ik::BoardFrame;
 use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
-use proto::net::{control_publisher, now_s, NetConfig, ATTACHED_DEFAULTS};
+use proto::net::{now_s, NetConfig, ATTACHED_DEFAULTS};
 use proto::signing::{PlanKey, PlanVerifier};
-use proto::v1::{self, Header};
+use proto::v1;
 use proto::Message;
+use tokio::sync::mpsc;
+use zenoh::pubsub::Subscriber;
 
 use crate::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use crate::config::BridgeSettings;
 use crate::link::{
-    last_allowed_cpu, lock_memory, FriLink, LinkReport, Realtime, SimFaults, SimLink, SimReport,
+    last_allowed_cpu, lock_memory, FriLink, LinkReport, PlanBytes, Realtime, SimFaults, SimLink,
+    SimReport,
 };
 use crate::plan::PlanRejection;
 use crate::sim::SimConfig;
-use crate::status::{self, BoardPoseCheck, NodeCounters, RateLimit};
+use crate::status::{self, BoardPoseCheck, RateLimit};
+use wiring::{subscribe_plans, Board, Outlets, Refused, SharedCounts, StatusRx};
 
 /// Average rate (per second) and burst of refused plans published on [`Stream::Rejected`].
 pub const REJECTED_RATE_HZ: f64 = 10.0;
@@ -149,90 +156,114 @@ pub async fn run(
     let verifier = PlanVerifier::new(options.plan_keys.clone(), keys.robot_id());
     let core = BridgeCore::with_verifier(options.core, verifier)
         .map_err(|e| NodeError::Config(e.to_string()))?;
-    let (zcfg, resolved) = options
-        .net
+    let session = open_session(&options.net, &options.plan_keys).await?;
+    let token = session
+        .liveliness()
+        .declare_token(keys.alive("bridge"))
+        .await
+        .map_err(zerr)?;
+    let outlets = Outlets::declare(&session, keys).await?;
+
+    let (refused_tx, refused_rx) = mpsc::channel::<Refused>(64);
+    let counts = Arc::new(SharedCounts::default());
+    let (plan_tx, plan_rx) = std::sync::mpsc::sync_channel(64);
+    let subscriber = subscribe_plans(
+        &session,
+        outlets.plan_key.clone(),
+        plan_tx,
+        refused_tx.clone(),
+        counts.clone(),
+    )
+    .await?;
+
+    // The tracker's board pose (validated in the callback; the newest valid one is used).
+    let board: Board = Arc::new(Mutex::new((BoardPoseCheck::default(), BoardFrame::demo())));
+    let board_subscriber = subscribe_board(&session, keys, board.clone(), counts.clone()).await?;
+
+    let (link, sim, status_rx) = start_fri(&options, core, plan_rx, refused_tx, counts.clone())?;
+    let inputs = (status_rx, refused_rx);
+    let period = options.status_period;
+    publish_until(
+        shutdown,
+        &outlets,
+        inputs,
+        &board,
+        &counts,
+        sim.as_ref(),
+        period,
+    )
+    .await;
+
+    let (link_report, sim_report) = stop_links(link, sim).await?;
+    drop(subscriber);
+    drop(board_subscriber);
+    drop(token);
+    let _ = session.close().await;
+    Ok(NodeReport {
+        link: link_report,
+        sim: sim_report,
+        plans_dropped_full: counts.dropped_full.load(Ordering::Relaxed),
+    })
+}
+
+/// Opens the node's zenoh session (`proto::net`'s precedence), logging what it resolved, every
+/// explicit override of the zenoh file, and the trusted plan keys.
+async fn open_session(net: &NetConfig, plan_keys: &[PlanKey]) -> Result<zenoh::Session, NodeError> {
+    let (zcfg, resolved) = net
         .resolve(&ATTACHED_DEFAULTS)
         .map_err(|e| NodeError::Config(e.to_string()))?;
     for o in &resolved.overrides {
         tracing::warn!("zenoh file overridden: {o}");
     }
     tracing::info!(
-        keys = ?options.plan_keys,
+        keys = ?plan_keys,
         "zenoh session: {}; plans must be signed",
         resolved.summary()
     );
-    let session = zenoh::open(zcfg).await.map_err(zerr)?;
-    let token = session
-        .liveliness()
-        .declare_token(keys.alive("bridge"))
-        .await
-        .map_err(zerr)?;
-    let state_pub = control_publisher(&session, keys.stream(Stream::JointState))
-        .await
-        .map_err(zerr)?;
-    let status_pub = control_publisher(&session, keys.stream(Stream::BridgeStatus))
-        .await
-        .map_err(zerr)?;
+    zenoh::open(zcfg).await.map_err(zerr)
+}
 
-    let rejected_pub = session
-        .declare_publisher(keys.stream(Stream::Rejected))
-        .await
-        .map_err(zerr)?;
-    let plan_key = keys.stream(Stream::JointPlan);
-
-    // Refused plans, from the FRI thread and the plan callback: (why, payload, receipt).
-    type Refused = (Option<PlanRejection>, Vec<u8>, f64);
-    let (refused_tx, mut refused_rx) = tokio::sync::mpsc::channel::<Refused>(64);
-    let not_published = Arc::new(AtomicU64::new(0));
-    let (plan_tx, plan_rx) = std::sync::mpsc::sync_channel(64);
-    let dropped_full = Arc::new(AtomicU64::new(0));
-    let (dropped, refused_cb, unpublished_cb) = (
-        dropped_full.clone(),
-        refused_tx.clone(),
-        not_published.clone(),
-    );
-    let subscriber = session
-        .declare_subscriber(plan_key.clone())
-        .callback(move |sample| {
-            let received = now_s();
-            let payload = sample.payload().to_bytes().into_owned();
-            if let Err(std::sync::mpsc::TrySendError::Full((payload, t))) =
-                plan_tx.try_send((payload, received))
-            {
-                dropped.fetch_add(1, Ordering::Relaxed);
-                if refused_cb.try_send((None, payload, t)).is_err() {
-                    unpublished_cb.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        })
-        .await
-        .map_err(zerr)?;
-
-    // The tracker's board pose (validated in the callback; the newest valid one is used).
-    let board = Arc::new(Mutex::new((BoardPoseCheck::default(), BoardFrame::demo())));
-    let board_counts = Arc::new([AtomicU64::new(0), AtomicU64::new(0)]);
-    let (board_cb, counts_cb) = (board.clone(), board_counts.clone());
-    let board_subscriber = session
+/// Subscribes to the tracker's board pose: each is checked in the callback, and the newest
+/// valid one kept in `board`.
+async fn subscribe_board(
+    session: &zenoh::Session,
+    keys: &RobotKeys,
+    board: Board,
+    counts: Arc<SharedCounts>,
+) -> Result<Subscriber<()>, NodeError> {
+    session
         .declare_subscriber(keys.stream(Stream::BoardPose))
         .callback(move |sample| {
             let payload = sample.payload().to_bytes();
-            if let Ok(mut guard) = board_cb.lock() {
+            if let Ok(mut guard) = board.lock() {
                 let (check, frame) = &mut *guard;
                 match check.check(&payload) {
                     Ok(f) => {
                         *frame = f;
-                        counts_cb[0].fetch_add(1, Ordering::Relaxed);
+                        counts.board[0].fetch_add(1, Ordering::Relaxed);
                     }
                     Err(why) => {
-                        counts_cb[1].fetch_add(1, Ordering::Relaxed);
+                        counts.board[1].fetch_add(1, Ordering::Relaxed);
                         tracing::debug!(why, "board pose refused");
                     }
                 }
             }
         })
         .await
-        .map_err(zerr)?;
+        .map_err(zerr)
+}
 
+/// Binds the FRI socket and starts the FRI thread on `core` with the plans from `plans` (and
+/// the simulated controller with [`FriTarget::Sim`]); with a real-time priority the process's
+/// memory is locked first. The FRI thread's refused plans go to `refused`; its status comes out
+/// of the returned channel.
+fn start_fri(
+    options: &NodeOptions,
+    core: BridgeCore,
+    plans: Receiver<PlanBytes>,
+    refused: mpsc::Sender<Refused>,
+    counts: Arc<SharedCounts>,
+) -> Result<(FriLink, Option<SimLink>, StatusRx), NodeError> {
     let (socket, sim_config) = match &options.target {
         FriTarget::Robot(addr) => (UdpSocket::bind(addr).map_err(NodeError::Io)?, None),
         FriTarget::Sim(c) => (
@@ -245,16 +276,14 @@ pub async fn run(
             tracing::warn!("memory not locked: {e}");
         }
     }
-    let (status_tx, mut status_rx) =
-        tokio::sync::mpsc::channel::<(BridgeStatus, v1::AnswerLatency)>(16);
+    let (status_tx, status_rx) = mpsc::channel::<(BridgeStatus, v1::AnswerLatency)>(16);
     let on_status = Box::new(move |s: &BridgeStatus, l: &crate::link::LatencyStats| {
         // A full channel skips a state, never blocks.
         let _ = status_tx.try_send((s.clone(), status::answer_latency(l)));
     });
-    let unpublished_fri = not_published.clone();
     let on_rejected = Box::new(move |why: PlanRejection, payload: Vec<u8>, t: f64| {
-        if refused_tx.try_send((Some(why), payload, t)).is_err() {
-            unpublished_fri.fetch_add(1, Ordering::Relaxed);
+        if refused.try_send((Some(why), payload, t)).is_err() {
+            counts.not_published.fetch_add(1, Ordering::Relaxed);
         }
     });
     // With real-time priority and the simulated controller, both FRI threads share one CPU
@@ -274,7 +303,7 @@ pub async fn run(
     let link = FriLink::spawn(
         socket,
         core,
-        plan_rx,
+        plans,
         options.state_every,
         bridge_rt,
         on_status,
@@ -294,21 +323,30 @@ pub async fn run(
     tracing::info!(
         fri = %link.local_addr(),
         sim = sim.as_ref().map(|s| s.local_addr().to_string()),
-        robot = keys.robot_id(),
+        robot = options.robot.robot_id(),
         "bridge running"
     );
+    Ok((link, sim, status_rx))
+}
 
-    let sender = keys.robot_id().to_owned();
-    let header = |seq: u64| Header {
-        stamp_s: now_s(),
-        seq,
-        sender: sender.clone(),
-    };
+/// Publishes until `shutdown` completes (or the FRI thread's status channel closes): a
+/// `JointState` for each status the FRI thread hands on, a `RejectedInput` for each refused
+/// plan (within the rate bound), and the `BridgeStatus` every `period`, the counters logged
+/// with it.
+async fn publish_until(
+    shutdown: impl std::future::Future<Output = ()>,
+    out: &Outlets<'_>,
+    (mut status_rx, mut refused_rx): (StatusRx, mpsc::Receiver<Refused>),
+    board: &Board,
+    counts: &SharedCounts,
+    sim: Option<&SimLink>,
+    period: Duration,
+) {
     let model = LwrModel::default();
     let (mut state_seq, mut status_seq, mut rejected_seq) = (0u64, 0u64, 0u64);
     let mut limit = RateLimit::new(REJECTED_RATE_HZ, REJECTED_BURST);
     let mut last: Option<(BridgeStatus, v1::AnswerLatency)> = None;
-    let mut ticker = tokio::time::interval(options.status_period);
+    let mut ticker = tokio::time::interval(period);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -321,8 +359,8 @@ pub async fn run(
                 }
                 state_seq += 1;
                 let frame = board.lock().map_or_else(|_| BoardFrame::demo(), |b| b.1);
-                let msg = status::joint_state(&s, header(state_seq), &model, &frame);
-                let _ = state_pub.put(msg.encode_to_vec()).await;
+                let msg = status::joint_state(&s, out.header(state_seq), &model, &frame);
+                let _ = out.state.put(msg.encode_to_vec()).await;
                 last = Some((s, latency));
             }
             r = refused_rx.recv() => {
@@ -331,33 +369,35 @@ pub async fn run(
                 if limit.allow(now_s()) {
                     rejected_seq += 1;
                     let msg = status::rejected_input(
-                        header(rejected_seq), &plan_key, reason, &payload, received);
-                    let _ = rejected_pub.put(msg.encode_to_vec()).await;
+                        out.header(rejected_seq), &out.plan_key, reason, &payload, received);
+                    let _ = out.rejected.put(msg.encode_to_vec()).await;
                 } else {
-                    not_published.fetch_add(1, Ordering::Relaxed);
+                    counts.not_published.fetch_add(1, Ordering::Relaxed);
                 }
                 tracing::debug!(reason, bytes = payload.len(), "plan refused");
             }
             _ = ticker.tick() => {
                 if let Some((s, latency)) = &last {
                     status_seq += 1;
-                    let node = NodeCounters {
-                        plans_dropped_full: dropped_full.load(Ordering::Relaxed),
-                        rejections_not_published: not_published.load(Ordering::Relaxed),
-                        board_poses_accepted: board_counts[0].load(Ordering::Relaxed),
-                        board_poses_rejected: board_counts[1].load(Ordering::Relaxed),
-                    };
-                    let snapshot = sim.as_ref().map(SimLink::snapshot);
+                    let node = counts.node_counters();
+                    let snapshot = sim.map(SimLink::snapshot);
                     let msg = status::bridge_status(
-                        s, header(status_seq), *latency, &node, snapshot.as_ref());
-                    let _ = status_pub.put(msg.encode_to_vec()).await;
+                        s, out.header(status_seq), *latency, &node, snapshot.as_ref());
+                    let _ = out.status.put(msg.encode_to_vec()).await;
                     tracing::debug!(counters = ?s.counters, plans = ?s.plan_counters,
                         controller = ?s.controller_stats, ?node, "bridge counters");
                 }
             }
         }
     }
+}
 
+/// Stops the FRI thread (braking the robot and releasing command mode) and the simulated
+/// controller, off the async runtime's threads.
+async fn stop_links(
+    link: FriLink,
+    sim: Option<SimLink>,
+) -> Result<(LinkReport, Option<SimReport>), NodeError> {
     tracing::info!("stopping: braking and releasing command mode");
     let link_report = tokio::task::spawn_blocking(move || link.stop())
         .await
@@ -370,15 +410,7 @@ pub async fn run(
         ),
         None => None,
     };
-    drop(subscriber);
-    drop(board_subscriber);
-    drop(token);
-    let _ = session.close().await;
-    Ok(NodeReport {
-        link: link_report,
-        sim: sim_report,
-        plans_dropped_full: dropped_full.load(Ordering::Relaxed),
-    })
+    Ok((link_report, sim_report))
 }
 
 fn changed(a: &BridgeStatus, b: &BridgeStatus) -> bool {

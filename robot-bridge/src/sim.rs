@@ -27,10 +27,15 @@
 //! answers are counted and treated as missing, nothing panics. Fields the simulation does not
 //! model (Cartesian pose, torques, Jacobian, mass matrix, gravity) are zero; the Cartesian pose
 //! will come from `control-core::lwr` once it exists.
+//!
+//! [`KrlRequest`]: crate::fri::KrlRequest
 
+mod config;
+mod measurement;
 mod servo;
 mod timing;
 
+pub use config::SimConfig;
 pub use servo::MAX_SUBSTEP;
 pub use timing::{QualityLevel, QualityThresholds, TimingStatistics};
 
@@ -38,116 +43,14 @@ use control_core::lwr::JointLimits;
 use control_core::{CoreError, CoreResult};
 
 use crate::fri::{
-    decode_command, encode_measurement, CmdFlags, Command, ControlStrategy, Header, InterfaceState,
-    KrlData, KrlRequest, Measurement, Quality, RobotData, RobotState, State, LBR_MNJ,
+    decode_command, encode_measurement, CmdFlags, Command, Measurement, Quality, State, LBR_MNJ,
     MEASUREMENT_SIZE,
 };
 use servo::{Segment, Servo};
 use timing::Timing;
 
-/// Drive power bits reported when powered (one per drive).
-const POWER_ON_BITS: u16 = 0x7f;
-/// Drive temperature reported (°C).
-const TEMPERATURE: f32 = 30.0;
 /// Send times remembered for matching reflected counters (cycles).
 const SEND_HISTORY: usize = 64;
-
-/// Configuration of the simulated controller.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SimConfig {
-    /// Nominal cycle time `T` (s), in `[0.001, 0.1]`; reported as both desired sample times.
-    pub cycle_time: f64,
-    /// Largest latency of an answer that still counts for its cycle (s), in `(0, T]`.
-    pub answer_deadline: f64,
-    /// Joint limits the controller enforces: the controller rows of `control_core::lwr` (the
-    /// controller, not the planner, is what is simulated here).
-    pub limits: JointLimits,
-    /// Servo bandwidth `ω` (rad/s), in `(0, 400]`.
-    pub servo_bandwidth: f64,
-    /// Cycles of the statistics window, `>= 1`.
-    pub stats_window: usize,
-    pub quality: QualityThresholds,
-    /// Quality required for the switch to command mode.
-    pub handshake_quality: Quality,
-    /// Consecutive cycles of at least `handshake_quality` before the switch, `>= 1`.
-    pub handshake_cycles: u32,
-    /// Command mode is kept while quality is at least this.
-    pub keep_command_quality: Quality,
-    /// How the remote asks for command mode.
-    pub krl_request: KrlRequest,
-    /// Joint positions at start (rad), inside the limits.
-    pub initial_q: [f64; LBR_MNJ],
-    /// Drive power at start.
-    pub power_on: bool,
-}
-
-impl Default for SimConfig {
-    fn default() -> Self {
-        Self {
-            cycle_time: crate::fri::DEFAULT_CYCLE_S,
-            answer_deadline: crate::fri::DEFAULT_CYCLE_S,
-            limits: JointLimits::controller(),
-            servo_bandwidth: 60.0,
-            stats_window: 100,
-            quality: QualityThresholds::default(),
-            handshake_quality: Quality::Perfect,
-            handshake_cycles: 50,
-            keep_command_quality: Quality::Ok,
-            krl_request: KrlRequest::default(),
-            initial_q: [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0],
-            power_on: true,
-        }
-    }
-}
-
-impl SimConfig {
-    /// Checks every field's range (see the field docs).
-    pub fn validate(&self) -> CoreResult<()> {
-        self.limits.validate()?;
-        self.quality.validate()?;
-        let range = |what, value: f64, min, max| {
-            if !value.is_finite() {
-                Err(CoreError::NonFinite { what })
-            } else if value < min || value > max {
-                Err(CoreError::OutOfRange {
-                    what,
-                    value,
-                    min,
-                    max,
-                })
-            } else {
-                Ok(())
-            }
-        };
-        range("cycle_time", self.cycle_time, 0.001, 0.1)?;
-        range(
-            "answer_deadline",
-            self.answer_deadline,
-            1e-6,
-            self.cycle_time,
-        )?;
-        range("servo_bandwidth", self.servo_bandwidth, 1e-3, 400.0)?;
-        if self.stats_window == 0 || self.handshake_cycles == 0 {
-            return Err(CoreError::InvalidConfig(
-                "stats_window and handshake_cycles must be >= 1".into(),
-            ));
-        }
-        for (j, &q) in self.initial_q.iter().enumerate() {
-            if !q.is_finite() {
-                return Err(CoreError::NonFinite { what: "initial_q" });
-            }
-            if !within(&self.limits, j, q) {
-                return Err(CoreError::OutOfRange {
-                    what: "initial_q",
-                    value: q,
-                    min: -self.limits.pos[j],
-                    max: self.limits.pos[j],
-                });
-            }
-        }
-        Ok(())
-    }
-}
 
 /// One datagram received by the controller, with its arrival time (s, same clock as `now`).
 #[derive(Clone, Copy, Debug)]
@@ -543,49 +446,6 @@ impl SimController {
         let q = self.servo.q;
         self.segment = Segment::hold(q, self.config.cycle_time);
         self.hold = q;
-    }
-
-    fn measurement(&self, now: f64, stats: &TimingStatistics) -> Measurement {
-        let mut krl = KrlData::default();
-        self.config
-            .krl_request
-            .write_ack(&mut krl, self.state == State::Command);
-        let hold = self.hold.map(|x| x as f32);
-        let reference = self.segment.to;
-        let offset: [f32; LBR_MNJ] = if self.state == State::Command {
-            // Offset as the difference of the f32 values, so that the remote's mirror sum
-            // reproduces the reference to f32 rounding.
-            std::array::from_fn(|j| reference[j] as f32 - hold[j])
-        } else {
-            [0.0; LBR_MNJ]
-        };
-        let t = self.config.cycle_time as f32;
-        Measurement {
-            header: Header::measurement(self.send_seq, self.refl_seq),
-            krl,
-            intf: InterfaceState {
-                timestamp: now as f32,
-                state: self.state,
-                quality: self.quality,
-                desired_msr_sample_time: t,
-                desired_cmd_sample_time: t,
-                safety_limits: 0.0,
-                stat: stats.to_wire(),
-            },
-            robot: RobotState {
-                power: if self.power_on { POWER_ON_BITS } else { 0 },
-                control: ControlStrategy::Position,
-                error: 0,
-                warning: 0,
-                temperature: [TEMPERATURE; LBR_MNJ],
-            },
-            data: RobotData {
-                msr_jnt_pos: self.servo.q.map(|x| x as f32),
-                cmd_jnt_pos: hold,
-                cmd_jnt_pos_fri_offset: offset,
-                ..RobotData::default()
-            },
-        }
     }
 }
 

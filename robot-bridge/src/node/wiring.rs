@@ -1,0 +1,127 @@
+//! The node's wiring: its publishers and the stamping of what it publishes ([`Outlets`]), the
+//! channels between the zenoh callbacks, the FRI thread and the node's task, the counts they
+//! share ([`SharedCounts`]), and the plan subscriber that fills the FRI thread's inbox.
+//!
+//! Contract: nothing here blocks a zenoh callback or the FRI thread: every hand-over is a
+//! `try_send` or a relaxed atomic, and what does not fit is counted.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::SyncSender;
+use std::sync::{Arc, Mutex};
+
+use control_core::ik::BoardFrame;
+use proto::keys::{RobotKeys, Stream};
+use proto::net::{control_publisher, now_s};
+use proto::v1::{self, Header};
+use tokio::sync::mpsc;
+use zenoh::pubsub::{Publisher, Subscriber};
+
+use super::{zerr, NodeError};
+use crate::bridge::BridgeStatus;
+use crate::link::PlanBytes;
+use crate::plan::PlanRejection;
+use crate::status::{BoardPoseCheck, NodeCounters};
+
+/// Refused plans, from the FRI thread and the plan callback: (why, payload, receipt).
+pub(super) type Refused = (Option<PlanRejection>, Vec<u8>, f64);
+
+/// The FRI thread's status, handed to the node's task.
+pub(super) type StatusRx = mpsc::Receiver<(BridgeStatus, v1::AnswerLatency)>;
+
+/// The tracker's newest valid board pose, with its check.
+pub(super) type Board = Arc<Mutex<(BoardPoseCheck, BoardFrame)>>;
+
+/// What the zenoh callbacks and the FRI thread count for the bridge status (lock-free).
+#[derive(Debug, Default)]
+pub(super) struct SharedCounts {
+    /// Plans dropped because the FRI thread's inbox was full.
+    pub(super) dropped_full: AtomicU64,
+    /// Refusals not published (beyond the rate bound, or a full queue).
+    pub(super) not_published: AtomicU64,
+    /// Board poses accepted, refused.
+    pub(super) board: [AtomicU64; 2],
+}
+
+impl SharedCounts {
+    pub(super) fn node_counters(&self) -> NodeCounters {
+        NodeCounters {
+            plans_dropped_full: self.dropped_full.load(Ordering::Relaxed),
+            rejections_not_published: self.not_published.load(Ordering::Relaxed),
+            board_poses_accepted: self.board[0].load(Ordering::Relaxed),
+            board_poses_rejected: self.board[1].load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// The node's publishers, and the stamping of what it publishes.
+pub(super) struct Outlets<'a> {
+    pub(super) state: Publisher<'a>,
+    pub(super) status: Publisher<'a>,
+    pub(super) rejected: Publisher<'a>,
+    /// The key the plans arrive on (named in each refusal notice).
+    pub(super) plan_key: String,
+    sender: String,
+}
+
+impl<'a> Outlets<'a> {
+    pub(super) async fn declare(
+        session: &'a zenoh::Session,
+        keys: &RobotKeys,
+    ) -> Result<Self, NodeError> {
+        let state = control_publisher(session, keys.stream(Stream::JointState))
+            .await
+            .map_err(zerr)?;
+        let status = control_publisher(session, keys.stream(Stream::BridgeStatus))
+            .await
+            .map_err(zerr)?;
+
+        let rejected = session
+            .declare_publisher(keys.stream(Stream::Rejected))
+            .await
+            .map_err(zerr)?;
+        Ok(Self {
+            state,
+            status,
+            rejected,
+            plan_key: keys.stream(Stream::JointPlan),
+            sender: keys.robot_id().to_owned(),
+        })
+    }
+
+    /// A header stamped now.
+    pub(super) fn header(&self, seq: u64) -> Header {
+        Header {
+            stamp_s: now_s(),
+            seq,
+            sender: self.sender.clone(),
+        }
+    }
+}
+
+/// Subscribes to the plans on `key`: the callback copies each payload with its receive time
+/// into the FRI thread's `inbox` (never blocks); a full inbox drops the plan, counts it and
+/// hands it on to `refused`.
+pub(super) async fn subscribe_plans(
+    session: &zenoh::Session,
+    key: String,
+    inbox: SyncSender<PlanBytes>,
+    refused: mpsc::Sender<Refused>,
+    counts: Arc<SharedCounts>,
+) -> Result<Subscriber<()>, NodeError> {
+    session
+        .declare_subscriber(key)
+        .callback(move |sample| {
+            let received = now_s();
+            let payload = sample.payload().to_bytes().into_owned();
+            if let Err(std::sync::mpsc::TrySendError::Full((payload, t))) =
+                inbox.try_send((payload, received))
+            {
+                counts.dropped_full.fetch_add(1, Ordering::Relaxed);
+                if refused.try_send((None, payload, t)).is_err() {
+                    counts.not_published.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        })
+        .await
+        .map_err(zerr)
+}

@@ -1,0 +1,218 @@
+//! What a plan must be to be accepted: the reasons for refusal ([`PlanRejection`], with stable
+//! names), the acceptance rules ([`PlanConfig`]), the checks of one decoded plan against them
+//! and of its order among its sender's plans, and what passes them ([`ValidPlan`]).
+//!
+//! Contract: pure (now is an argument); a check returns the first reason that applies, never
+//! panics, and changes nothing (counting the refusal is the player's).
+
+use control_core::joint_plan::JointTrajectory;
+use control_core::lwr::{JointLimits, N_JOINTS};
+use proto::v1::JointPlan;
+
+use super::PlanPlayer;
+use crate::safety::Joints;
+
+/// Why a plan was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum PlanRejection {
+    /// The payload is not a `JointPlan`.
+    Decode,
+    /// No header, or a non-finite stamp.
+    Header,
+    /// No knots, or more than `max_points`.
+    Length,
+    /// A knot without seven joints and seven velocities.
+    WrongJointCount,
+    /// A NaN or infinite time, joint, velocity or offset.
+    NonFinite,
+    /// Knot times do not strictly increase.
+    NotIncreasing,
+    /// A joint outside the position limits.
+    OutOfLimits,
+    /// The plan ended before now.
+    Stale,
+    /// The plan starts too far in the future.
+    TooFarAhead,
+    /// A duplicate or older `seq`, or an older stamp, from the same sender (a replay).
+    OutOfOrder,
+    /// No signature, or one that does not verify against the trusted keys.
+    Signature,
+    /// Made before commanding last (re)started: for an arm that may since have stopped or been
+    /// moved (see [`PlanPlayer::resync`]).
+    BeforeResync,
+}
+
+impl PlanRejection {
+    /// Every reason, in a fixed order.
+    pub const ALL: [PlanRejection; 12] = [
+        Self::Decode,
+        Self::Header,
+        Self::Length,
+        Self::WrongJointCount,
+        Self::NonFinite,
+        Self::NotIncreasing,
+        Self::OutOfLimits,
+        Self::Stale,
+        Self::TooFarAhead,
+        Self::OutOfOrder,
+        Self::Signature,
+        Self::BeforeResync,
+    ];
+
+    /// The reason as in `Rejection.reason` (`joint_plan/<reason>`).
+    pub fn reason(self) -> &'static str {
+        match self {
+            Self::Decode => "joint_plan/decode",
+            Self::Header => "joint_plan/header",
+            Self::Length => "joint_plan/length",
+            Self::WrongJointCount => "joint_plan/wrong_joint_count",
+            Self::NonFinite => "joint_plan/non_finite",
+            Self::NotIncreasing => "joint_plan/not_increasing",
+            Self::OutOfLimits => "joint_plan/out_of_limits",
+            Self::Stale => "joint_plan/stale",
+            Self::TooFarAhead => "joint_plan/too_far_ahead",
+            Self::OutOfOrder => "joint_plan/out_of_order",
+            Self::Signature => "joint_plan/signature",
+            Self::BeforeResync => "joint_plan/before_resync",
+        }
+    }
+}
+
+/// Acceptance rules for plans.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlanConfig {
+    /// Position limits a knot must respect.
+    pub limits: JointLimits,
+    /// Most knots in one plan.
+    pub max_points: usize,
+    /// Latest admissible start of a plan after now (s).
+    pub max_lead_s: f64,
+    /// A sender whose stamp jumps ahead this much (s) may restart its `seq`.
+    pub restart_gap_s: f64,
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        Self {
+            limits: JointLimits::conservative(),
+            max_points: 10_000,
+            max_lead_s: 5.0,
+            restart_gap_s: 2.0,
+        }
+    }
+}
+
+/// An accepted plan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidPlan {
+    pub seq: u64,
+    pub sender: String,
+    /// Robot clock minus service clock (s).
+    pub robot_clock_offset_s: f64,
+    /// The knots, in the service's clock.
+    pub trajectory: JointTrajectory,
+    /// Robot time of the arm state the plan was made from: the stamp of the `JointState` it
+    /// echoes, else (no echo) its receipt; never later than its receipt.
+    pub basis_s: f64,
+}
+
+impl ValidPlan {
+    /// First knot time, in robot time.
+    pub fn start_robot_s(&self) -> f64 {
+        self.trajectory.times[0] + self.robot_clock_offset_s
+    }
+    /// Last knot time, in robot time.
+    pub fn end_robot_s(&self) -> f64 {
+        self.trajectory.times[self.trajectory.times.len() - 1] + self.robot_clock_offset_s
+    }
+    /// Joints and velocities at robot time `t_r`.
+    pub fn sample_robot(&self, t_r: f64) -> (Joints, Joints) {
+        self.trajectory
+            .sample(t_r - self.robot_clock_offset_s)
+            .unwrap_or(([f64::NAN; N_JOINTS], [f64::NAN; N_JOINTS]))
+    }
+}
+
+impl PlanPlayer {
+    pub(super) fn check_order(&self, plan: &ValidPlan, stamp_s: f64) -> Result<(), PlanRejection> {
+        match self.accepted.get(&plan.sender) {
+            // An older stamp: a replay, also of a plan from before the sender restarted.
+            Some(&(_, stamp)) if stamp_s < stamp => Err(PlanRejection::OutOfOrder),
+            Some(&(seq, stamp))
+                if plan.seq <= seq && stamp_s <= stamp + self.config.restart_gap_s =>
+            {
+                Err(PlanRejection::OutOfOrder)
+            }
+            _ => Ok(()),
+        }
+    }
+
+    pub(super) fn validate(
+        &self,
+        plan: &JointPlan,
+        now_r: f64,
+    ) -> Result<ValidPlan, PlanRejection> {
+        let header = plan.header.as_ref().ok_or(PlanRejection::Header)?;
+        let points = &plan.points;
+        if points.is_empty() || points.len() > self.config.max_points {
+            return Err(PlanRejection::Length);
+        }
+        let offset = plan.robot_clock_offset_s;
+        if !offset.is_finite() {
+            return Err(PlanRejection::NonFinite);
+        }
+        let mut trajectory = JointTrajectory {
+            times: Vec::with_capacity(points.len()),
+            q: Vec::with_capacity(points.len()),
+            qd: Vec::with_capacity(points.len()),
+        };
+        for p in points {
+            if p.q.len() != N_JOINTS || p.qd.len() != N_JOINTS {
+                return Err(PlanRejection::WrongJointCount);
+            }
+            let q: Joints = std::array::from_fn(|j| p.q[j]);
+            let qd: Joints = std::array::from_fn(|j| p.qd[j]);
+            let finite = p.t_s.is_finite() && q.iter().chain(&qd).all(|x| x.is_finite());
+            if !finite {
+                return Err(PlanRejection::NonFinite);
+            }
+            if trajectory.times.last().is_some_and(|&t| p.t_s <= t) {
+                return Err(PlanRejection::NotIncreasing);
+            }
+            if self
+                .config
+                .limits
+                .position_headroom(&q)
+                .iter()
+                .any(|h| *h < 0.0)
+            {
+                return Err(PlanRejection::OutOfLimits);
+            }
+            trajectory.times.push(p.t_s);
+            trajectory.q.push(q);
+            trajectory.qd.push(qd);
+        }
+        let basis_s = plan
+            .joint_state_echo
+            .as_ref()
+            .map(|e| e.origin_stamp_s)
+            .filter(|s| s.is_finite())
+            .map_or(now_r, |s| s.min(now_r));
+        let valid = ValidPlan {
+            seq: header.seq,
+            sender: header.sender.clone(),
+            robot_clock_offset_s: offset,
+            trajectory,
+            basis_s,
+        };
+        // Robot-time checks, on the sums (an absurd offset makes them fail, not overflow).
+        if valid.end_robot_s() < now_r || valid.end_robot_s().is_nan() {
+            return Err(PlanRejection::Stale);
+        }
+        let latest = now_r + self.config.max_lead_s;
+        if valid.start_robot_s() > latest || valid.start_robot_s().is_nan() {
+            return Err(PlanRejection::TooFarAhead);
+        }
+        Ok(valid)
+    }
+}
