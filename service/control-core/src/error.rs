@@ -47,6 +47,9 @@ pub enum CoreError {
         got: usize,
         expected: usize,
     },
+    /// A fit's cold search waits for a later cycle (the per-cycle search budget is spent).
+    #[error("{what}: deferred to a later cycle")]
+    Deferred { what: &'static str },
     /// A configuration that cannot work (the message says why).
     #[error("invalid configuration: {0}")]
     InvalidConfig(String),

@@ -28,20 +28,25 @@
 //!   `1 − poor_fit` of the window's energy, the cold search runs too and replaces the warm fit if
 //!   it lowers the data cost by [`RestartPolicy::improvement`].
 //!
-//! Every solution is canonicalised ([`model::canonicalize`]).
+//! The window is first averaged onto a fixed grid (`grid_hz`, [`grid`]): a fit costs the same
+//! whatever the operator's sample rate. Every solution is canonicalised
+//! ([`model::canonicalize`]).
 //!
 //! Contract: windows are validated (finite, strictly increasing times, no sample after `t_c`,
 //! plausible speeds, enough samples and span after trimming to `t_w`); bad input is a
 //! [`CoreError`] and leaves the estimator's state untouched. Deterministic: the same sequence of
 //! calls gives the same results.
 
+mod all;
 mod config;
+mod grid;
 mod seed;
 #[cfg(test)]
 pub(crate) mod synth;
 #[cfg(test)]
 mod tests;
 
+pub use all::{estimate_all, Searches};
 pub use config::{EstimatorConfig, RegularizationWeights, RestartPolicy};
 pub(crate) use seed::dominant_oscillations;
 
@@ -166,12 +171,74 @@ struct Previous {
 }
 
 /// Result of one LM solve from one start.
+#[derive(Debug)]
 struct Solved {
     theta: Vec<f64>,
     data_cost: f64,
     reg_cost: f64,
     iterations: usize,
     converged: bool,
+}
+
+/// The warm half of one cycle's estimate ([`SkillEstimator::begin`]), to be finished by
+/// [`SkillEstimator::complete`] on the same estimator before its next `begin`.
+#[derive(Debug)]
+pub struct WarmFit {
+    t_c: f64,
+    heading: Option<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    signal_energy: f64,
+    weight_sum: f64,
+    /// The warm fit; `None` on a cold start.
+    warm: Option<Solved>,
+    /// A cold search is wanted: a cold start, or the warm-start guard fired.
+    guard: bool,
+}
+
+/// What a cold search on another thread needs besides the estimator's copy.
+#[derive(Debug)]
+struct SearchJob {
+    t_c: f64,
+    heading: Option<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    weight_sum: f64,
+    /// The data cost of the warm fit it competes with; `None` on a cold start.
+    warm_cost: Option<f64>,
+}
+
+/// A background search's answer ([`SkillEstimator::adopt`]).
+#[derive(Debug)]
+pub struct Found {
+    t_c: f64,
+    theta: Vec<f64>,
+    mean_squared_residual: f64,
+    /// Whether it beat the warm fit (always, on a cold start).
+    replaces: bool,
+}
+
+impl WarmFit {
+    fn search_job(&self) -> SearchJob {
+        SearchJob {
+            t_c: self.t_c,
+            heading: self.heading,
+            lo: self.lo.clone(),
+            hi: self.hi.clone(),
+            weight_sum: self.weight_sum,
+            warm_cost: self.warm.as_ref().map(|w| w.data_cost),
+        }
+    }
+
+    /// Whether a cold search should follow (a cold start, or the warm-start guard fired).
+    pub fn wants_search(&self) -> bool {
+        self.guard
+    }
+
+    /// Whether there is no warm fit to fall back on (a cold start).
+    pub fn is_cold(&self) -> bool {
+        self.warm.is_none()
+    }
 }
 
 /// Estimates one skill's parameters window after window, keeping the previous solution for
@@ -185,7 +252,10 @@ pub struct SkillEstimator {
     reg_sqrt: Vec<f64>,
     prev: Option<Previous>,
     cycles_since_search: usize,
+    /// Cycles in a row its wanted search waited for the budget ([`estimate_all`]).
+    deferred: usize,
     // Window buffers, reused every cycle.
+    grid: Vec<Sample>,
     tau: Vec<f64>,
     h: Vec<[f64; 2]>,
     sqrt_w: Vec<f64>,
@@ -214,6 +284,8 @@ impl SkillEstimator {
             reg_sqrt,
             prev: None,
             cycles_since_search: 0,
+            deferred: 0,
+            grid: Vec::new(),
             tau: Vec::new(),
             h: Vec::new(),
             sqrt_w: Vec::new(),
@@ -242,6 +314,7 @@ impl SkillEstimator {
     pub fn reset(&mut self) {
         self.prev = None;
         self.cycles_since_search = 0;
+        self.deferred = 0;
     }
 
     /// Estimates `θ̂` over the samples of `window` in `[t_c − t_w, t_c]`. `heading`, when given,
@@ -253,6 +326,20 @@ impl SkillEstimator {
         heading: Option<f64>,
         cold: bool,
     ) -> CoreResult<SkillEstimate> {
+        let fit = self.begin(window, t_c, heading, cold)?;
+        self.complete(fit, true)
+    }
+
+    /// The first half of [`SkillEstimator::estimate`]: loads the window and runs the warm fit,
+    /// without changing the estimator's state. [`WarmFit::wants_search`] says whether a cold
+    /// search should follow; [`SkillEstimator::complete`] finishes, with or without it.
+    pub fn begin(
+        &mut self,
+        window: &[Sample],
+        t_c: f64,
+        heading: Option<f64>,
+        cold: bool,
+    ) -> CoreResult<WarmFit> {
         finite("t_c", t_c)?;
         if let Some(a) = heading {
             finite("heading", a)?;
@@ -270,7 +357,6 @@ impl SkillEstimator {
             lo[ALPHA] = a;
             hi[ALPHA] = a;
         }
-
         let prior = match (&self.prev, cold) {
             (Some(p), false) if t_c >= p.t_c => {
                 let mut bar = model::propagate(self.skill.as_ref(), &p.theta, t_c - p.t_c);
@@ -281,36 +367,67 @@ impl SkillEstimator {
             }
             _ => None,
         };
-        let mut iterations = 0;
-        let mut searched = false;
-        let best = match prior {
+        let (warm, guard) = match prior {
             Some((bar, prev_msr)) => {
                 let warm = self.solve_from(&bar, Some(&bar), &lo, &hi, self.cfg.warm_iterations)?;
-                iterations += warm.iterations;
                 let msr = warm.data_cost / weight_sum;
                 let floor = self.cfg.restart.noise_floor.powi(2);
                 let worsened = msr > self.cfg.restart.worsening_ratio * prev_msr.max(floor);
                 let poor = warm.data_cost > self.cfg.restart.poor_fit * signal_energy
                     && msr > floor
                     && self.cycles_since_search + 1 >= self.cfg.restart.interval;
-                if worsened || poor {
-                    searched = true;
-                    let found = self.search(&lo, &hi, heading)?;
-                    iterations += found.iterations;
-                    if found.data_cost < (1.0 - self.cfg.restart.improvement) * warm.data_cost {
-                        found
-                    } else {
-                        warm
-                    }
-                } else {
-                    warm
-                }
+                (Some(warm), worsened || poor)
             }
-            None => {
-                searched = true;
+            None => (None, true),
+        };
+        Ok(WarmFit {
+            t_c,
+            heading,
+            lo,
+            hi,
+            signal_energy,
+            weight_sum,
+            warm,
+            guard,
+        })
+    }
+
+    /// Finishes what [`SkillEstimator::begin`] started on this estimator: the cold search if it
+    /// is wanted and `search` allows it (it replaces the warm fit when it lowers the data cost by
+    /// [`RestartPolicy::improvement`]), then the solution is kept for the next cycle. A cold
+    /// start that may not search is [`CoreError::Deferred`], and the state stays as it was.
+    pub fn complete(&mut self, fit: WarmFit, search: bool) -> CoreResult<SkillEstimate> {
+        let WarmFit {
+            t_c,
+            heading,
+            lo,
+            hi,
+            signal_energy,
+            weight_sum,
+            warm,
+            guard,
+        } = fit;
+        let mut iterations = warm.as_ref().map_or(0, |w| w.iterations);
+        let searched = guard && search;
+        let best = match warm {
+            Some(warm) if !searched => warm,
+            None if !searched => {
+                return Err(CoreError::Deferred {
+                    what: "cold-start search",
+                })
+            }
+            warm => {
                 let found = self.search(&lo, &hi, heading)?;
                 iterations += found.iterations;
-                found
+                match warm {
+                    Some(w)
+                        if found.data_cost
+                            >= (1.0 - self.cfg.restart.improvement) * w.data_cost =>
+                    {
+                        w
+                    }
+                    _ => found,
+                }
             }
         };
         let Solved {
@@ -345,7 +462,38 @@ impl SkillEstimator {
         })
     }
 
-    /// Validates `window`, keeps the samples in `[t_c − t_w, t_c]` and fills `τ, h, w, √w`.
+    /// The cold search of [`SkillEstimator::complete`] on a copy of the estimator made after
+    /// [`SkillEstimator::begin`] (its buffers hold that window), for another thread.
+    fn search_alone(mut self, job: SearchJob) -> CoreResult<Found> {
+        let found = self.search(&job.lo, &job.hi, job.heading)?;
+        let replaces = job
+            .warm_cost
+            .is_none_or(|w| found.data_cost < (1.0 - self.cfg.restart.improvement) * w);
+        let mut theta = found.theta;
+        model::canonicalize(self.skill.as_ref(), &mut theta);
+        Ok(Found {
+            t_c: job.t_c,
+            theta,
+            mean_squared_residual: found.data_cost / job.weight_sum,
+            replaces,
+        })
+    }
+
+    /// Takes a background search's answer: the search counts as done, and a solution that beat
+    /// the warm fit of its cycle becomes the prior of the next warm fit.
+    fn adopt(&mut self, found: Found) {
+        self.cycles_since_search = 0;
+        if found.replaces {
+            self.prev = Some(Previous {
+                t_c: found.t_c,
+                theta: found.theta,
+                mean_squared_residual: found.mean_squared_residual,
+            });
+        }
+    }
+
+    /// Validates `window`, keeps the samples in `[t_c − t_w, t_c]` on the grid ([`grid`]) and
+    /// fills `τ, h, w, √w`.
     fn load_window(&mut self, window: &[Sample], t_c: f64) -> CoreResult<()> {
         validate_samples(window, self.cfg.max_speed)?;
         if let Some(last) = window.last() {
@@ -359,7 +507,15 @@ impl SkillEstimator {
             }
         }
         let start = window.partition_point(|s| s.t < t_c - self.cfg.window - 1e-9);
-        let used = &window[start..];
+        let mut grid = std::mem::take(&mut self.grid);
+        grid::onto_grid(&window[start..], t_c, 1.0 / self.cfg.grid_hz, &mut grid);
+        let filled = self.fill(&grid, t_c);
+        self.grid = grid;
+        filled
+    }
+
+    /// Checks the trimmed, gridded window's size and span and fills `τ, h, w, √w`.
+    fn fill(&mut self, used: &[Sample], t_c: f64) -> CoreResult<()> {
         if used.len() < self.cfg.min_samples {
             return Err(CoreError::TooFewSamples {
                 what: "estimation window",
@@ -530,21 +686,4 @@ pub fn validate_samples(window: &[Sample], max_speed: f64) -> CoreResult<()> {
         }
     }
     Ok(())
-}
-
-/// Runs every estimator on the same window, in order. Sequential on purpose: measured on the
-/// 2-core development machine (`bench_estimation` in `estimate/tests.rs`, release, 75-sample
-/// windows, wave + cycloid + line), splitting the work over two scoped threads gave p50 85 µs
-/// against 69 µs sequential and a far worse p99 (thread start-up and a shared machine).
-pub fn estimate_all(
-    estimators: &mut [SkillEstimator],
-    window: &[Sample],
-    t_c: f64,
-    heading: Option<f64>,
-    cold: bool,
-) -> Vec<CoreResult<SkillEstimate>> {
-    estimators
-        .iter_mut()
-        .map(|e| e.estimate(window, t_c, heading, cold))
-        .collect()
 }

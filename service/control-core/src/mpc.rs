@@ -38,7 +38,9 @@
 
 use crate::constraints::Environment;
 use crate::error::{finite, CoreError, CoreResult};
-use crate::estimate::{estimate_all, EstimatorConfig, Sample, SkillEstimate, SkillEstimator};
+use crate::estimate::{
+    estimate_all, EstimatorConfig, Sample, Searches, SkillEstimate, SkillEstimator,
+};
 use crate::identify::{Identification, Identifier, IdentifierConfig};
 use crate::intervention::minimal_intervention;
 use crate::model::{self, ALPHA};
@@ -372,6 +374,8 @@ pub struct MpcController {
     cfg: MpcConfig,
     skills: Vec<Skill>,
     estimators: Vec<SkillEstimator>,
+    /// The estimators' cold searches (budget, background threads in flight).
+    searches: Searches,
     identifier: Identifier,
     optimizer: TrajectoryOptimizer,
     phase: Phase,
@@ -402,12 +406,22 @@ impl MpcController {
             .map(|s| SkillEstimator::new(s.clone(), cfg.estimation.clone()))
             .collect::<CoreResult<Vec<_>>>()?;
         let identifier = Identifier::new(skills.len(), cfg.identification)?;
+        let budget = match cfg.estimation.searches_per_cycle {
+            0 => usize::MAX,
+            b => b,
+        };
+        let searches = if cfg.estimation.background_search {
+            Searches::background(budget)
+        } else {
+            Searches::inline(budget)
+        };
         let optimizer = TrajectoryOptimizer::new(cfg.optimization.clone())?;
         let last = rest_plan(x0, t0);
         Ok(Self {
             cfg,
             skills,
             estimators,
+            searches,
             identifier,
             optimizer,
             phase: Phase::Hold { resume: None },
@@ -559,6 +573,7 @@ impl MpcController {
         for e in &mut self.estimators {
             e.reset();
         }
+        self.searches.clear();
         self.identifier.reset();
         self.shared = None;
         self.cold = true;

@@ -63,7 +63,11 @@ impl Default for RestartPolicy {
 pub struct EstimatorConfig {
     /// Window length `t_w` (s): older samples are ignored.
     pub window: f64,
-    /// Fewest samples a window must hold.
+    /// Rate (Hz) of the grid the window is averaged onto before fitting ([`super::grid`]): a
+    /// faster stream costs no more than one at this rate. Default 50 Hz, the operators' usual
+    /// rate, which leaves such a stream as it is and passes the fastest patterns (3 Hz).
+    pub grid_hz: f64,
+    /// Fewest samples a window must hold (on the grid).
     pub min_samples: usize,
     /// Shortest time span a window must cover (s).
     pub min_span: f64,
@@ -101,6 +105,16 @@ pub struct EstimatorConfig {
     pub n_frequencies: usize,
     /// Seeds polished by LM in a cold search (the best by initial cost).
     pub max_starts: usize,
+    /// Cold searches a cycle may run over all skills ([`super::estimate_all`]): the others wait
+    /// their turn on their warm fits, so that no cycle carries several; 0 (the default): every
+    /// skill that wants one. A budget below the number of skills biases identification towards
+    /// the skills searched first while the others wait on stale warm fits (measured on the demo:
+    /// a budget of 1 chose `line` for 11 cycles after a pause, where no budget chose none), so
+    /// it suits inline searching on a slow machine, not the background default.
+    pub searches_per_cycle: usize,
+    /// Whether cold searches run on their own thread, answered the next cycle (deterministic:
+    /// that cycle waits for the answer), rather than inside the cycle. Default true.
+    pub background_search: bool,
     /// Warm-start guard.
     pub restart: RestartPolicy,
 }
@@ -109,6 +123,7 @@ impl Default for EstimatorConfig {
     fn default() -> Self {
         Self {
             window: 1.5,
+            grid_hz: 50.0,
             min_samples: 10,
             min_span: 0.3,
             max_speed: 5.0,
@@ -132,6 +147,8 @@ impl Default for EstimatorConfig {
             frequency_range: (0.2, 4.0),
             n_frequencies: 3,
             max_starts: 4,
+            searches_per_cycle: 0,
+            background_search: true,
             restart: RestartPolicy::default(),
         }
     }
@@ -185,6 +202,17 @@ impl EstimatorConfig {
         }
         if let Some(tr) = self.recency {
             positive("recency", tr)?;
+        }
+        positive("grid_hz", self.grid_hz)?;
+        if self.grid_hz * self.min_span < 2.0 {
+            return Err(CoreError::InvalidConfig(
+                "grid_hz: the grid must put at least two samples into min_span".into(),
+            ));
+        }
+        if self.grid_hz * self.window + 1.0 < self.min_samples as f64 {
+            return Err(CoreError::InvalidConfig(
+                "grid_hz: the window on the grid holds fewer than min_samples samples".into(),
+            ));
         }
         self.lsq.validate()?;
         let pb = &self.path_bounds;

@@ -209,6 +209,17 @@ fn bad_windows_are_typed_errors() {
         Err(CoreError::TooFewSamples { .. })
     ));
     // Enough samples but too short a span.
+    let short: Vec<Sample> = (0..12)
+        .map(|k| Sample {
+            t: k as f64 * 0.02,
+            h: [0.1, 0.0],
+        })
+        .collect();
+    assert!(matches!(
+        est.estimate(&short, 0.22, None, true),
+        Err(CoreError::OutOfRange { .. })
+    ));
+    // Many samples in a burst are few on the grid.
     let dense: Vec<Sample> = (0..20)
         .map(|k| Sample {
             t: k as f64 * 1e-3,
@@ -217,7 +228,7 @@ fn bad_windows_are_typed_errors() {
         .collect();
     assert!(matches!(
         est.estimate(&dense, 0.019, None, true),
-        Err(CoreError::OutOfRange { .. })
+        Err(CoreError::TooFewSamples { got: 2, .. })
     ));
     // Samples after t_c; non-finite t_c or heading.
     assert!(est.estimate(&good, -0.5, None, true).is_err());
@@ -363,7 +374,14 @@ fn bench_estimation() {
             let window = &samples[lo..=end];
             let t_c = window[74].t;
             let t0 = Instant::now();
-            let r = estimate_all(&mut ests, window, t_c, None, false);
+            let r = estimate_all(
+                &mut ests,
+                &mut Searches::inline(usize::MAX),
+                window,
+                t_c,
+                None,
+                false,
+            );
             seq.push(t0.elapsed().as_secs_f64() * 1e6);
             searched += r
                 .iter()
@@ -381,8 +399,24 @@ fn bench_estimation() {
             let t0 = Instant::now();
             std::thread::scope(|s| {
                 let (a, b) = copy.split_at_mut(1);
-                let h = s.spawn(|| estimate_all(b, window, t_c, None, false));
-                let _ = estimate_all(a, window, t_c, None, false);
+                let h = s.spawn(|| {
+                    estimate_all(
+                        b,
+                        &mut Searches::inline(usize::MAX),
+                        window,
+                        t_c,
+                        None,
+                        false,
+                    )
+                });
+                let _ = estimate_all(
+                    a,
+                    &mut Searches::inline(usize::MAX),
+                    window,
+                    t_c,
+                    None,
+                    false,
+                );
                 let _ = h.join();
             });
             par.push(t0.elapsed().as_secs_f64() * 1e6);

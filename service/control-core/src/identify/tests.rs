@@ -1,6 +1,6 @@
 use super::*;
 use crate::estimate::synth::{Operator, Pattern, Segment};
-use crate::estimate::{estimate_all, EstimatorConfig, Sample, SkillEstimator};
+use crate::estimate::{estimate_all, EstimatorConfig, Sample, Searches, SkillEstimator};
 use crate::skill::builtin_skills;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -34,7 +34,14 @@ fn run_stream(
     for end in first..samples.len() {
         let window = &samples[end.saturating_sub(100)..=end];
         let t_c = samples[end].t;
-        let fits = estimate_all(&mut ests, window, t_c, None, end == first);
+        let fits = estimate_all(
+            &mut ests,
+            &mut Searches::inline(usize::MAX),
+            window,
+            t_c,
+            None,
+            end == first,
+        );
         let r = id.update_results(&fits, 0.02).unwrap();
         out.push((t_c, r.chosen, r.posterior));
     }

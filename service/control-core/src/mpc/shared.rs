@@ -34,9 +34,30 @@ impl MpcController {
         let mut window = std::mem::take(&mut self.virtual_window);
         self.pauses.map(samples, &mut window);
         let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
-        let fits = estimate_all(&mut self.estimators, &window, t_v, heading, self.cold);
+        let fits = estimate_all(
+            &mut self.estimators,
+            &mut self.searches,
+            &window,
+            t_v,
+            heading,
+            self.cold,
+        );
         self.virtual_window = window;
         laps.lap(Stage::Estimate);
+        let deferred = |f: &CoreResult<SkillEstimate>| matches!(f, Err(CoreError::Deferred { .. }));
+        if self.identifier.chosen().is_none() && fits.iter().any(deferred) {
+            // Cold starts take their turns, one search per cycle: identification waits until
+            // every skill has a fit, so the first to arrive does not win by default.
+            self.cold = false;
+            let ident = Identification {
+                posterior: self.identifier.posterior(),
+                log_evidence: vec![None; fits.len()],
+                evidence: vec![None; fits.len()],
+                chosen: None,
+                switched: false,
+            };
+            return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
+        }
         let dt = (t_v - self.anchor_virtual).max(0.0);
         self.anchor_virtual = t_v;
         let ident = self.identifier.update_results(&fits, dt)?;
@@ -45,7 +66,9 @@ impl MpcController {
             Some(i) if fits[i].is_ok() => i,
             // No evidence yet or the chosen fit failed: keep the operator safe meanwhile.
             _ => {
-                self.cold = true;
+                // A fit waiting for its search has not failed: starting every skill cold again
+                // would defer it once more, for ever.
+                self.cold = !fits.iter().any(deferred);
                 return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
             }
         };
