@@ -5,6 +5,11 @@
 //! [`Scenario`] active; IK turns the horizon into joints. The plan is executed exactly, so the
 //! run is closed loop, deterministic in its outcome, and faster than real time. Wall-clock time is
 //! measured only here, at the edge, around the pure core calls.
+//!
+//! Scale: `skills` beyond the three built-ins adds slanted waves ([`SlantedWave`], distinct
+//! patterns that cost what a learned skill of that shape would). The operator streams at the
+//! loop rate, and a cycle longer than the period is a deadline miss. Cycles are paced at the
+//! loop rate unless `paced` is off: a cold search runs on the second core between cycles.
 
 use std::time::{Duration, Instant};
 
@@ -15,7 +20,7 @@ use control_core::joint_plan::JointPlanner;
 use control_core::lwr::LwrModel;
 use control_core::mpc::{Mode, MpcConfig, MpcController, MpcInput};
 use control_core::optimize::PlanStatus;
-use control_core::skill::builtin_skills;
+use control_core::skill::{builtin_skills, PatternJet, SeedHint, Skill, SkillPattern, MAX_RHO};
 use serde::Serialize;
 use simulation::operator_model::{NoviceProfile, SimOperator};
 
@@ -32,6 +37,90 @@ pub struct BenchSettings {
     pub rate_hz: f64,
     /// Operator seed.
     pub seed: u64,
+    /// Skills estimated every cycle: the built-ins, then their twins (1 to [`MAX_SKILLS`]).
+    pub skills: usize,
+    /// Start cycle `k` no earlier than `k / rate_hz` after the first, as the service does (a
+    /// cold search of cycle `k` runs on the second core until cycle `k + 1`); unpaced, cycles
+    /// run back to back and wait for those searches.
+    pub paced: bool,
+}
+
+/// The most skills a benchmark runs.
+pub const MAX_SKILLS: usize = 12;
+
+/// The wave with its oscillation slanted by `gamma` from the lateral direction
+/// (`ω = π/2 + γ`): a diagonal zig-zag, the scale benchmark's stand-in for a learned skill. It
+/// costs what the wave costs and is a different pattern, so the operator's waves do not make it
+/// ambiguous.
+#[derive(Debug)]
+pub struct SlantedWave {
+    wave: Skill,
+    gamma: f64,
+    name: String,
+}
+
+impl SlantedWave {
+    /// The wave slanted by `gamma` (rad), named `wave+45` for 45°.
+    pub fn new(gamma: f64) -> Self {
+        let wave = builtin_skills()
+            .into_iter()
+            .find(|s| s.name() == "wave")
+            .expect("the wave is built in");
+        Self {
+            wave,
+            gamma,
+            name: format!("wave{:+.0}", gamma.to_degrees()),
+        }
+    }
+}
+
+impl SkillPattern for SlantedWave {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn param_names(&self) -> &[&'static str] {
+        self.wave.param_names()
+    }
+    fn bounds(&self) -> &[(f64, f64)] {
+        self.wave.bounds()
+    }
+    fn scales(&self) -> &[f64] {
+        self.wave.scales()
+    }
+    fn eval(&self, s: f64, rho: &[f64]) -> PatternJet {
+        let mut jet = self.wave.eval(s, rho);
+        jet.omega[0] += self.gamma;
+        jet
+    }
+    fn shift(&self, rho: &mut [f64], ds: f64) {
+        self.wave.shift(rho, ds)
+    }
+    fn canonicalize(&self, rho: &mut [f64]) {
+        self.wave.canonicalize(rho)
+    }
+    fn seeds(&self, hint: &SeedHint) -> Vec<[f64; MAX_RHO]> {
+        self.wave.seeds(hint)
+    }
+    fn is_degenerate(&self, rho: &[f64]) -> bool {
+        self.wave.is_degenerate(rho)
+    }
+}
+
+/// The slants of the benchmark's extra skills, in order (degrees).
+const SLANTS_DEG: [f64; MAX_SKILLS - 3] =
+    [45.0, -45.0, 60.0, -60.0, 30.0, -30.0, 75.0, -75.0, 90.0];
+
+/// `n` skills: the built-ins in order, then slanted waves `wave+45`, `wave-45`, `wave+60`, …
+pub fn skill_set(n: usize) -> Result<Vec<Skill>, String> {
+    if !(1..=MAX_SKILLS).contains(&n) {
+        return Err(format!("--skills must be in 1..={MAX_SKILLS}, got {n}"));
+    }
+    let mut skills = builtin_skills();
+    skills.truncate(n);
+    for deg in SLANTS_DEG.iter().take(n.saturating_sub(skills.len())) {
+        skills.push(std::sync::Arc::new(SlantedWave::new(deg.to_radians())));
+    }
+    Ok(skills)
 }
 
 impl Default for BenchSettings {
@@ -40,6 +129,8 @@ impl Default for BenchSettings {
             cycles: 3000,
             rate_hz: 50.0,
             seed: 7,
+            skills: 3,
+            paced: true,
         }
     }
 }
@@ -78,6 +169,9 @@ impl Percentiles {
 pub struct BenchReport {
     pub cycles: usize,
     pub rate_hz: f64,
+    pub skills: usize,
+    /// Cycles that took longer than the period `1 / rate_hz`.
+    pub deadline_misses: usize,
     pub shared_cycles: usize,
     pub constrained_cycles: usize,
     pub infeasible_cycles: usize,
@@ -97,7 +191,7 @@ pub struct BenchReport {
     pub optimize_us_p99: f64,
     pub ik_us_p50: f64,
     pub ik_us_p99: f64,
-    /// Wall time of the whole run over simulated time.
+    /// Time spent in cycles over simulated time (the loop's duty).
     pub realtime_factor: f64,
 }
 
@@ -121,7 +215,7 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     let script = scenario.operator(settings.seed, NoviceProfile::novice());
     let start = script.start;
     let mut operator = SimOperator::new(script).map_err(|e| e.to_string())?;
-    let skills = builtin_skills();
+    let skills = skill_set(settings.skills)?;
     let mut mpc = MpcController::new(skills.clone(), MpcConfig::default(), start, 0.0)
         .map_err(|e| e.to_string())?;
     let solver =
@@ -148,6 +242,14 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
         let first = window.partition_point(|x| x.t < t - keep);
         window.drain(..first);
         let env = scenario.environment(t);
+        if settings.paced {
+            // Slept, as the service's loop waits for its next input: the figures include what
+            // an idle core costs on waking (cold caches, a lower clock), `--unpaced` leaves it out.
+            let due = wall + Duration::from_secs_f64(t);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
 
         let begin = Instant::now();
         let mut laps = Laps::start();
@@ -193,7 +295,8 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
             }
         }
     }
-    let elapsed = wall.elapsed().as_secs_f64();
+    let compute = cycle.iter().sum::<f64>() * 1e-6;
+    let deadline_misses = cycle.iter().filter(|&&c| c > 1e6 * dt).count();
     let (c, e, i, o, j) = (
         Percentiles::of(&mut cycle),
         Percentiles::of(&mut est),
@@ -204,6 +307,8 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     Ok(BenchReport {
         cycles: settings.cycles,
         rate_hz: settings.rate_hz,
+        skills: settings.skills,
+        deadline_misses,
         shared_cycles: shared,
         constrained_cycles: constrained,
         infeasible_cycles: infeasible,
@@ -229,21 +334,21 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
         optimize_us_p99: o.p99,
         ik_us_p50: j.p50,
         ik_us_p99: j.p99,
-        realtime_factor: elapsed / (settings.cycles as f64 * dt),
+        realtime_factor: compute / (settings.cycles as f64 * dt),
     })
 }
 
 /// A human-readable summary.
 pub fn describe(r: &BenchReport) -> String {
     format!(
-        "{} cycles at {} Hz ({} shared, {} constrained, {} infeasible, {} IK failures, {} violations, identification {:.1} %)\n\
+        "{} cycles at {} Hz, {} skills, {} deadline misses ({} shared, {} constrained, {} infeasible, {} IK failures, {} violations, identification {:.1} %)\n\
          cycle     p50 {:>8.1} µs   p99 {:>8.1} µs   max {:>8.1} µs\n\
          estimate  p50 {:>8.1} µs   p99 {:>8.1} µs\n\
          identify  p50 {:>8.1} µs\n\
          optimize  p50 {:>8.1} µs   p99 {:>8.1} µs   ({:.2} QPs per plan)\n\
          ik        p50 {:>8.1} µs   p99 {:>8.1} µs\n\
-         run took {:.3} of real time",
-        r.cycles, r.rate_hz, r.shared_cycles, r.constrained_cycles, r.infeasible_cycles,
+         cycles took {:.3} of real time",
+        r.cycles, r.rate_hz, r.skills, r.deadline_misses, r.shared_cycles, r.constrained_cycles, r.infeasible_cycles,
         r.ik_failures, r.violations, 100.0 * r.ident_accuracy,
         r.cycle_us_p50, r.cycle_us_p99, r.cycle_us_max,
         r.estimate_us_p50, r.estimate_us_p99,
@@ -263,6 +368,7 @@ mod tests {
     fn a_short_benchmark_run_is_safe_and_reports_every_stage() {
         let r = run(&BenchSettings {
             cycles: 400,
+            paced: false,
             ..BenchSettings::default()
         })
         .unwrap();
@@ -273,6 +379,45 @@ mod tests {
         // The first seconds after the warm-up are the identifier's settling time.
         assert!(r.ident_accuracy > 0.75, "{r:?}");
         assert!(r.estimate_us_p50 > 0.0 && r.optimize_us_p50 > 0.0 && r.ik_us_p50 > 0.0);
+    }
+
+    #[test]
+    fn slanted_waves_scale_the_skill_set_and_pacing_changes_no_outcome() {
+        let names: Vec<_> = skill_set(6)
+            .unwrap()
+            .iter()
+            .map(|s| s.name().to_owned())
+            .collect();
+        assert_eq!(
+            names,
+            ["line", "wave", "cycloid", "wave+45", "wave-45", "wave+60"]
+        );
+        assert!(skill_set(0).is_err() && skill_set(MAX_SKILLS + 1).is_err());
+        let settings = BenchSettings {
+            cycles: 150,
+            skills: 6,
+            ..BenchSettings::default()
+        };
+        let paced = run(&settings).unwrap();
+        let unpaced = run(&BenchSettings {
+            paced: false,
+            ..settings
+        })
+        .unwrap();
+        assert_eq!(
+            (paced.skills, paced.violations, paced.ik_failures),
+            (6, 0, 0)
+        );
+        // Background searches are waited for: the outcome does not depend on the timing.
+        let outcome = |r: &BenchReport| {
+            (
+                r.shared_cycles,
+                r.constrained_cycles,
+                r.qp_solves_mean,
+                r.ident_accuracy,
+            )
+        };
+        assert_eq!(outcome(&paced), outcome(&unpaced), "{paced:?} {unpaced:?}");
     }
 
     #[test]

@@ -19,6 +19,9 @@
 //! [`ServiceConfig::from_toml`] returns a [`ConfigError`] naming the dotted field path for
 //! syntax errors, wrong types, unknown fields and invalid values.
 
+mod cycle;
+pub use cycle::{CycleConfig, Trigger};
+
 use control_core::constraints::Board;
 use control_core::ik::{
     BoardFrame, IkConfig, DEMO_BOARD_HALF_EXTENTS, DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION,
@@ -52,8 +55,10 @@ pub struct ServiceConfig {
     pub net: NetConfig,
     /// Plan signing (`proto::signing`).
     pub security: SecurityConfig,
-    /// Control loop rate (Hz).
+    /// Control loop rate (Hz): the timer's, while no input starts cycles (see `cycle`).
     pub rate_hz: f64,
+    /// What starts a cycle: fresh input (default) or the timer only.
+    pub cycle: CycleConfig,
     /// Assistance once a full window is there (`shared`, `minimal_intervention`, `direct`).
     /// This is the one place to set it: an `mpc.assist` that differs from it is refused.
     pub assist: Assist,
@@ -141,6 +146,7 @@ impl Default for ServiceConfig {
             net: NetConfig::default(),
             security: SecurityConfig::default(),
             rate_hz: 50.0,
+            cycle: CycleConfig::default(),
             assist: mpc.assist,
             skills: builtin_skills()
                 .iter()
@@ -311,6 +317,16 @@ impl ServiceConfig {
             return Err(field_error(
                 "rate_hz",
                 format!("must be in (0, {MAX_RATE_HZ}] Hz, got {}", self.rate_hz),
+            ));
+        }
+        let max_rate = self.cycle.max_rate_hz;
+        if !(max_rate.is_finite() && max_rate >= self.rate_hz && max_rate <= MAX_RATE_HZ) {
+            return Err(field_error(
+                "cycle.max_rate_hz",
+                format!(
+                    "must be in [rate_hz, {MAX_RATE_HZ}] = [{}, {MAX_RATE_HZ}] Hz, got {max_rate}",
+                    self.rate_hz
+                ),
             ));
         }
         self.skill_set()?;

@@ -143,6 +143,8 @@ struct Operator {
     receipt: ReceiptClock,
     last_echo_seq: Option<u64>,
     last_received: f64,
+    /// The newest accepted sample, echoed in every plan.
+    newest: Option<v1::ClockEcho>,
 }
 
 impl Operator {
@@ -155,6 +157,7 @@ impl Operator {
             receipt: ReceiptClock::new(RECEIPT_WINDOW),
             last_echo_seq: None,
             last_received: f64::NEG_INFINITY,
+            newest: None,
         }
     }
 
@@ -355,6 +358,11 @@ impl Controller {
         op.samples.push_back((h.stamp_s, stick.velocity));
         op.deadman = stick.deadman;
         op.last_received = received;
+        op.newest = Some(v1::ClockEcho {
+            origin_stamp_s: h.stamp_s,
+            received_s: received,
+            origin_seq: h.seq,
+        });
         let keep = self.cfg.mpc.estimation.window + stale_after + 0.5;
         while op.samples.front().is_some_and(|s| h.stamp_s - s.0 > keep) {
             op.samples.pop_front();
@@ -574,6 +582,7 @@ impl Controller {
             robot_offset: robot_est.map_or(0.0, |e| e.clock_offset_s),
             lead_exceeds,
             joint_state_echo: self.robot.echo,
+            operator_echo: self.operator.as_ref().and_then(|o| o.newest),
         });
         let status = status::controller_status(status::StatusParts {
             seq: self.status_seq,

@@ -87,6 +87,8 @@ pub struct DemoSettings {
     pub keep_out: Vec<Polygon>,
     /// Serve the live Foxglove view here (`--foxglove`, as `service run`'s).
     pub foxglove: Option<String>,
+    /// A partial service configuration (TOML text) layered over the defaults (`--config`).
+    pub config_layer: Option<String>,
 }
 
 impl Default for DemoSettings {
@@ -102,6 +104,7 @@ impl Default for DemoSettings {
             rt_priority: None,
             keep_out: Vec::new(),
             foxglove: None,
+            config_layer: None,
         }
     }
 }
@@ -170,6 +173,11 @@ pub struct DemoArgs {
     /// HOST:PORT, as `service run --foxglove`.
     #[arg(long, value_name = "ADDR")]
     pub foxglove: Option<String>,
+    /// A service configuration file layered over the defaults: it need only hold what it
+    /// changes, e.g. `[cycle]\ntrigger = "timer"` (the network, recording and live-view keys
+    /// are the demo's own).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// Distance the demo keeps from its keep-out zone (m).
@@ -189,7 +197,18 @@ pub struct DemoReport {
 
 /// `service demo`: runs, prints the report's path and the summary; non-zero exit on error.
 pub fn main(args: DemoArgs) -> ExitCode {
+    let config_layer = match &args.config {
+        None => None,
+        Some(path) => match std::fs::read_to_string(path) {
+            Ok(text) => Some(text),
+            Err(e) => {
+                eprintln!("error: cannot read {}: {e}", path.display());
+                return ExitCode::from(2);
+            }
+        },
+    };
     let settings = DemoSettings {
+        config_layer,
         out: args.out,
         duration_s: args.duration,
         seed: args.seed,
@@ -284,8 +303,12 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
     let recording = settings.out.join(RECORDING_FILE);
 
     let endpoint = free_tcp_endpoint().map_err(|e| format!("no free loopback port: {e}"))?;
-    let mut cfg = ServiceConfig::from_toml(DEFAULT_TOML)
-        .map_err(|e| format!("the embedded default configuration: {e}"))?;
+    let mut cfg = match &settings.config_layer {
+        None => ServiceConfig::from_toml(DEFAULT_TOML)
+            .map_err(|e| format!("the embedded default configuration: {e}"))?,
+        Some(layer) => ServiceConfig::from_toml_layers(DEFAULT_TOML, layer)
+            .map_err(|e| format!("--config: {e}"))?,
+    };
     cfg.net.listen = Some(vec![endpoint.clone()]);
     cfg.net.connect = Some(Vec::new());
     cfg.recording = None;

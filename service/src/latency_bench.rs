@@ -4,16 +4,18 @@
 //! One process runs the service (real zenoh session, listening on a free loopback port), a
 //! simulated operator (the standard wave-then-cycloid session, practised profile: no pauses, so
 //! the service never holds) streaming at the loop rate, and a simulated bridge; all clocks are
-//! the machine's. A plan starts at its newest sample's time, `t_c = τ_k − ô` (the operator
-//! offset estimate, ~0 here), so sample `k` was used by the first active (non-hold) plan with
-//! `t_c ≥ τ_k − ε` (`ε` a quarter of the sample period absorbs the offset estimate's error):
+//! the machine's. Every plan echoes the newest operator sample it took in
+//! (`JointPlan.operator_echo`), so sample `k` was first used by the first plan received whose
+//! echo is `k` or later (samples taken in together share that plan):
 //!
 //! ```text
-//! latency_k = wall time the bridge received that plan − wall time sample k was published
+//! e2e_k = wall time the bridge received that plan − wall time sample k was published
 //! ```
 //!
-//! It includes the wait for the next cycle (up to one period), the cycle's computation and two
-//! zenoh hops. Wall-clock figures, reported, never asserted.
+//! It includes the wait for the cycle (up to one period with the timer trigger; the wake-up of
+//! the loop with the input trigger), the cycle's computation and two zenoh hops, so it can never
+//! be shorter than the plan's own hop: `e2e_ms_min ≥ transport_ms_min` checks the matching.
+//! Wall-clock figures, reported, never asserted.
 
 use std::time::Duration;
 
@@ -25,22 +27,29 @@ use simulation::operator_model::{NoviceProfile, SimOperator};
 use simulation::scenario::Scenario;
 
 use crate::bench::Percentiles;
-use crate::config::ServiceConfig;
+use crate::config::{CycleConfig, ServiceConfig, Trigger};
 use crate::node::ServiceNode;
-use crate::peers::{BridgePeer, BridgeSettings, OperatorPeer, OperatorSettings, Stick};
+use crate::peers::{
+    BridgePeer, BridgeSettings, OperatorPeer, OperatorSettings, PlanReceipt, Sent, Stick,
+};
 
-/// Figures at one loop rate (latencies in ms).
+/// Figures at one loop rate and trigger (latencies in ms).
 #[derive(Clone, Debug, Serialize)]
 pub struct RateFigures {
     pub rate_hz: f64,
+    /// What started the cycles (`samples`, `timer`).
+    pub trigger: Trigger,
     pub seconds: f64,
     pub samples_sent: usize,
     /// Samples matched to a plan that used them.
     pub samples_matched: usize,
     pub plans_received: usize,
-    pub p50_ms: f64,
-    pub p99_ms: f64,
-    pub max_ms: f64,
+    pub e2e_ms_p50: f64,
+    pub e2e_ms_p99: f64,
+    pub e2e_ms_max: f64,
+    pub e2e_ms_min: f64,
+    /// The shortest plan hop: bridge receipt − the plan's stamp.
+    pub transport_ms_min: f64,
     /// Service cycle time p50 / p99 (ms), from the plans' statuses.
     pub cycle_p50_ms: f64,
     pub cycle_p99_ms: f64,
@@ -49,11 +58,42 @@ pub struct RateFigures {
     pub shared_fraction: f64,
 }
 
-/// Runs the service at `rate_hz` for `seconds` and measures.
-pub async fn measure(rate_hz: f64, seconds: f64) -> Result<RateFigures, String> {
+/// For each sample sent, in order, the latency (ms) to the first plan received whose operator
+/// echo is that sample or a later one; samples no plan echoed are left out.
+pub fn match_latencies(sent: &[Sent], plans: &[PlanReceipt]) -> Vec<f64> {
+    // The newest sample echoed so far, plan by plan in order of receipt.
+    let mut newest = 0u64;
+    let echoed: Vec<(u64, f64)> = plans
+        .iter()
+        .filter_map(|r| {
+            let seq = r.plan.operator_echo.as_ref()?.origin_seq;
+            newest = newest.max(seq);
+            Some((newest, r.wall_s))
+        })
+        .collect();
+    let mut j = 0;
+    let mut latencies = Vec::with_capacity(sent.len());
+    for s in sent {
+        while j < echoed.len() && echoed[j].0 < s.seq {
+            j += 1;
+        }
+        let Some(&(_, received)) = echoed.get(j) else {
+            break;
+        };
+        latencies.push(1e3 * (received - s.wall_s));
+    }
+    latencies
+}
+
+/// Runs the service at `rate_hz` with `trigger` for `seconds` and measures.
+pub async fn measure(rate_hz: f64, trigger: Trigger, seconds: f64) -> Result<RateFigures, String> {
     let endpoint = free_tcp_endpoint().map_err(|e| e.to_string())?;
     let cfg = ServiceConfig {
         rate_hz,
+        cycle: CycleConfig {
+            trigger,
+            ..CycleConfig::default()
+        },
         net: NetConfig::listening(&[&endpoint]),
         ..ServiceConfig::default()
     };
@@ -113,25 +153,12 @@ pub async fn measure(rate_hz: f64, seconds: f64) -> Result<RateFigures, String> 
     let _ = op_session.close().await;
     let _ = bridge_session.close().await;
 
-    let eps = 0.25 / rate_hz;
-    let active: Vec<(f64, f64)> = plans
+    let mut latencies = match_latencies(&sent, &plans);
+    let e2e_min = latencies.iter().copied().fold(f64::INFINITY, f64::min);
+    let transport_min = plans
         .iter()
-        .filter(|r| r.plan.mode != v1::Mode::Hold as i32)
-        .filter_map(|r| r.plan.points.first().map(|p| (p.t_s, r.wall_s)))
-        .collect();
-    let mut latencies = Vec::new();
-    let mut j = 0;
-    for s in &sent {
-        while j < active.len() && active[j].0 < s.stamp_s - eps {
-            j += 1;
-        }
-        if let Some(&(t_c, received)) = active.get(j) {
-            // A plan whose start is far past the sample used a later one (the sample was lost).
-            if t_c - s.stamp_s < 2.0 / rate_hz + eps {
-                latencies.push(1e3 * (received - s.wall_s));
-            }
-        }
-    }
+        .filter_map(|r| r.plan.header.as_ref().map(|h| 1e3 * (r.wall_s - h.stamp_s)))
+        .fold(f64::INFINITY, f64::min);
     let lat = Percentiles::of(&mut latencies);
     let mut cycles: Vec<f64> = all_status
         .iter()
@@ -144,13 +171,16 @@ pub async fn measure(rate_hz: f64, seconds: f64) -> Result<RateFigures, String> 
         .count();
     Ok(RateFigures {
         rate_hz,
+        trigger,
         seconds,
         samples_sent: sent.len(),
         samples_matched: lat.n,
         plans_received: plans.len(),
-        p50_ms: lat.p50,
-        p99_ms: lat.p99,
-        max_ms: lat.max,
+        e2e_ms_p50: lat.p50,
+        e2e_ms_p99: lat.p99,
+        e2e_ms_max: lat.max,
+        e2e_ms_min: e2e_min,
+        transport_ms_min: transport_min,
         cycle_p50_ms: cyc.p50,
         cycle_p99_ms: cyc.p99,
         overruns: summary.overruns,

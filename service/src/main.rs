@@ -60,6 +60,10 @@ enum Command {
         /// Streaming time per rate (s).
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+        /// What starts the cycles, comma separated: `samples` (a cycle per fresh sample),
+        /// `timer` (fixed rate); each is measured at each rate.
+        #[arg(long, value_delimiter = ',', default_value = "samples,timer")]
+        triggers: Vec<String>,
     },
     #[cfg(feature = "tools")]
     /// Time the full control cycle on synthetic operator data (estimation, identification,
@@ -77,6 +81,13 @@ enum Command {
         /// Simulated operator seed.
         #[arg(long, default_value_t = 7)]
         seed: u64,
+        /// Skills estimated every cycle: line, wave, cycloid, then twins of them (up to 12).
+        #[arg(long, default_value_t = 3)]
+        skills: usize,
+        /// Run the cycles back to back instead of one per period (faster, but each waits for
+        /// the previous cycle's background search, which real time leaves a period to finish).
+        #[arg(long)]
+        unpaced: bool,
     },
     #[cfg(feature = "tools")]
     /// Reproduce the paper's experiments (IV-B to IV-E) and a latency sweep in simulation.
@@ -228,7 +239,19 @@ fn replay(session: &std::path::Path, config: Option<&std::path::Path>, json: boo
 }
 
 #[cfg(feature = "tools")]
-fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64) -> ExitCode {
+fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64, triggers: Vec<String>) -> ExitCode {
+    use service::config::Trigger;
+    let mut modes = Vec::new();
+    for t in &triggers {
+        match t.as_str() {
+            "samples" => modes.push(Trigger::Samples),
+            "timer" => modes.push(Trigger::Timer),
+            other => {
+                eprintln!("error: --triggers takes `samples` and `timer`, got `{other}`");
+                return ExitCode::from(2);
+            }
+        }
+    }
     if rates.is_empty()
         || rates
             .iter()
@@ -246,12 +269,16 @@ fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64) -> ExitCode {
         }
     };
     let mut figures = Vec::new();
-    for rate in rates {
-        match rt.block_on(service::latency_bench::measure(rate, seconds)) {
+    for (rate, trigger) in rates
+        .iter()
+        .flat_map(|&r| modes.iter().map(move |&t| (r, t)))
+    {
+        match rt.block_on(service::latency_bench::measure(rate, trigger, seconds)) {
             Ok(f) => {
                 println!(
-                    "{:>6.0} Hz: {} samples, {} matched, latency p50 {:.2} ms p99 {:.2} ms max {:.2} ms (cycle p50 {:.2} ms p99 {:.2} ms, {} overruns, {:.0} % shared)",
-                    f.rate_hz, f.samples_sent, f.samples_matched, f.p50_ms, f.p99_ms, f.max_ms,
+                    "{:>6.0} Hz {:<7}: {} samples, {} matched, latency p50 {:.2} ms p99 {:.2} ms max {:.2} ms min {:.3} ms (plan hop min {:.3} ms; cycle p50 {:.2} ms p99 {:.2} ms, {} overruns, {:.0} % shared)",
+                    f.rate_hz, format!("{trigger:?}").to_lowercase(), f.samples_sent, f.samples_matched,
+                    f.e2e_ms_p50, f.e2e_ms_p99, f.e2e_ms_max, f.e2e_ms_min, f.transport_ms_min,
                     f.cycle_p50_ms, f.cycle_p99_ms, f.overruns, 100.0 * f.shared_fraction
                 );
                 figures.push(f);
@@ -296,7 +323,8 @@ fn main() -> ExitCode {
             json,
             rates,
             seconds,
-        } => bench_latency(json, rates, seconds),
+            triggers,
+        } => bench_latency(json, rates, seconds, triggers),
         #[cfg(feature = "tools")]
         Command::Eval(args) => service::eval::main(args),
         #[cfg(feature = "tools")]
@@ -315,21 +343,32 @@ fn main() -> ExitCode {
             cycles,
             rate,
             seed,
-        } => bench(json, cycles, rate, seed),
+            skills,
+            unpaced,
+        } => bench(
+            json,
+            service::bench::BenchSettings {
+                cycles,
+                rate_hz: rate,
+                seed,
+                skills,
+                paced: !unpaced,
+            },
+        ),
     }
 }
 
 #[cfg(feature = "tools")]
-fn bench(json: bool, cycles: usize, rate: f64, seed: u64) -> ExitCode {
+fn bench(json: bool, settings: service::bench::BenchSettings) -> ExitCode {
+    let (cycles, rate) = (settings.cycles, settings.rate_hz);
     if cycles == 0 || !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
         eprintln!("error: --cycles must be positive and --rate in (0, 10000] Hz");
         return ExitCode::from(2);
     }
-    let settings = service::bench::BenchSettings {
-        cycles,
-        rate_hz: rate,
-        seed,
-    };
+    if let Err(e) = service::bench::skill_set(settings.skills) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
     match service::bench::run(&settings) {
         Ok(report) => {
             println!("{}", service::bench::describe(&report));

@@ -1,9 +1,10 @@
-//! `service run`: the [`Controller`] on zenoh, its loop on its own thread at a fixed rate.
+//! `service run`: the [`Controller`] on zenoh, its loop on its own thread.
 //!
-//! The problem: run a cycle every `Δ = 1 / rate_hz` on the newest data, whatever the network
-//! does. Cycle `k` starts at the absolute deadline `t_0 + k Δ` (no drift: a late cycle does not
-//! push the later ones); a cycle later than one whole period skips the deadlines it missed and
-//! counts them as overruns. Zenoh's callbacks only push `(receive time, payload)` into one bounded
+//! The problem: run a cycle on the newest data as soon as a fresh operator sample or obstacle
+//! update arrives (at most `cycle.max_rate_hz`), and every `Δ = 1 / rate_hz` while none does,
+//! whatever the network does; or, with `cycle.trigger = "timer"`, at the absolute deadlines
+//! `t_0 + k Δ` only ([`schedule`]: no drift, and cycles that overrun are counted). Zenoh's
+//! callbacks only push `(receive time, payload)` into one bounded
 //! queue per input stream (a full queue drops the payload and counts it; the payload still goes
 //! to the recording as a `RejectedInput`); the loop drains the queues, lets the controller
 //! decode, validate and take them in, steps it, and publishes the plan and the status with the
@@ -25,26 +26,29 @@
 //! undeclares the inputs, lets the loop take in what is queued, stops it, closes the session and
 //! the recording (every input, accepted or refused, and every output is in it).
 
+mod control_loop;
+pub mod schedule;
+
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
 
 use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
-use proto::net::{control_publisher, now_s, SERVICE_DEFAULTS};
-use proto::signing::{choose_key, load_signer, PlanSigner};
+use proto::net::{now_s, SERVICE_DEFAULTS};
+use proto::signing::{choose_key, load_signer};
 use proto::v1;
 use proto::Message;
-use zenoh::Wait;
 
 use crate::config::ServiceConfig;
-use crate::controller::{status_json, ComputeEstimate, Controller, Verdict, QUEUE_FULL};
+use crate::controller::{status_json, ComputeEstimate, Controller, QUEUE_FULL};
 use crate::outlet::{parse_foxglove_addr, Outlet};
 use crate::recorder::{ns_to_secs, secs_to_ns, Record};
+use control_loop::{control_loop, Journal, LoopContext};
+use schedule::Schedule;
 
 /// The input streams the service subscribes to: those the controller takes in.
 pub use crate::controller::INPUTS;
@@ -166,9 +170,17 @@ impl ServiceNode {
             liveliness_dropped: AtomicU64::new(0),
         });
 
+        let schedule = Schedule::new(cfg.rate_hz, &cfg.cycle);
+        let (wake_tx, wake) = mpsc::sync_channel::<()>(1);
         let mut subscribers = Vec::new();
         let mut queues = Vec::new();
         for (i, stream) in INPUTS.into_iter().enumerate() {
+            // Only the operator's samples start cycles: trackers stream at their camera's
+            // rate (100 Hz and more) whether or not anything moved, and a cycle on each update
+            // would triple the cycle rate for nothing. An update is taken in by the next cycle,
+            // at most one operator sample or one timer period later.
+            let wakes =
+                (schedule.input_driven() && stream == Stream::Joystick).then(|| wake_tx.clone());
             let (tx, rx): (SyncSender<(u64, Vec<u8>)>, Receiver<_>) =
                 mpsc::sync_channel(cfg.limits.queue_capacity);
             let key = keys.stream(stream);
@@ -181,17 +193,25 @@ impl ServiceNode {
                     // Whole nanoseconds, as recorded: a replay takes in the same receive time.
                     let received_ns = secs_to_ns(now_s());
                     let payload = sample.payload().to_bytes().into_owned();
-                    if let Err(TrySendError::Full((t_ns, payload))) =
-                        tx.try_send((received_ns, payload))
-                    {
-                        let t = ns_to_secs(t_ns);
-                        shared_cb.dropped[i].fetch_add(1, Ordering::Relaxed);
-                        if let Ok(guard) = shared_cb.recorder.lock() {
-                            if let Some(rec) = guard.as_ref() {
-                                let _ = rec
-                                    .send(rejected_record(&rejected, &key, &reason, &payload, t));
+                    match tx.try_send((received_ns, payload)) {
+                        Ok(()) => {
+                            if let Some(w) = &wakes {
+                                // One slot: a token already there wakes the loop all the same.
+                                let _ = w.try_send(());
                             }
                         }
+                        Err(TrySendError::Full((t_ns, payload))) => {
+                            let t = ns_to_secs(t_ns);
+                            shared_cb.dropped[i].fetch_add(1, Ordering::Relaxed);
+                            if let Ok(guard) = shared_cb.recorder.lock() {
+                                if let Some(rec) = guard.as_ref() {
+                                    let _ = rec.send(rejected_record(
+                                        &rejected, &key, &reason, &payload, t,
+                                    ));
+                                }
+                            }
+                        }
+                        Err(TrySendError::Disconnected(_)) => {}
                     }
                 })
                 .await
@@ -262,7 +282,8 @@ impl ServiceNode {
             pending_presence: VecDeque::new(),
             shared: shared.clone(),
             recorder: outlet.as_ref().and_then(Outlet::sender),
-            rate_hz: cfg.rate_hz,
+            schedule,
+            wake,
             signer,
             journal: Journal {
                 topic: keys_journal,
@@ -286,6 +307,7 @@ impl ServiceNode {
         tracing::info!(
             robot = %cfg.robot_id,
             rate_hz = cfg.rate_hz,
+            trigger = ?cfg.cycle.trigger,
             recording = ?recording,
             foxglove_port = ?outlet.as_ref().and_then(Outlet::live_port),
             "service running; zenoh session: {}",
@@ -358,295 +380,6 @@ impl Drop for ServiceNode {
             let _ = h.join();
         }
     }
-}
-
-/// An input stream's queue end: `(receive time in ns since the UNIX epoch, payload)`.
-type InputQueue = (Stream, Receiver<(u64, Vec<u8>)>);
-
-/// What the loop thread owns.
-struct LoopContext {
-    controller: Controller,
-    keys: RobotKeys,
-    session: zenoh::Session,
-    runtime: tokio::runtime::Handle,
-    queues: Vec<InputQueue>,
-    presence: Receiver<Presence>,
-    /// Presence events taken from the queue, not yet applied (see [`LoopContext::apply_presence`]).
-    pending_presence: VecDeque<Presence>,
-    shared: Arc<Shared>,
-    recorder: Option<mpsc::Sender<Record>>,
-    rate_hz: f64,
-    /// Signs every plan before it is published.
-    signer: PlanSigner,
-    journal: Journal,
-}
-
-/// What the loop feeds the controller besides the inputs, kept and recorded for replay
-/// (`ControllerJournal` on [`RobotKeys::journal`]).
-struct Journal {
-    topic: String,
-    /// When the controller was made (service clock).
-    created_s: f64,
-    compute: ComputeEstimate,
-    /// Refusals counted outside the controller since the last cycle.
-    external: Vec<v1::Rejection>,
-}
-
-impl LoopContext {
-    fn record(
-        &self,
-        topic: String,
-        message_name: &'static str,
-        log_ns: u64,
-        publish: f64,
-        data: Vec<u8>,
-    ) {
-        if let Some(rec) = &self.recorder {
-            let _ = rec.send(Record {
-                topic,
-                message_name,
-                log_time_ns: log_ns,
-                publish_time_ns: secs_to_ns(publish),
-                data,
-            });
-        }
-    }
-
-    /// Records one journal entry, logged at `at` (service clock).
-    fn record_journal(&self, entry: v1::controller_journal::Entry, at: f64) {
-        let msg = v1::ControllerJournal { entry: Some(entry) };
-        self.record(
-            self.journal.topic.clone(),
-            RobotKeys::JOURNAL_MESSAGE,
-            secs_to_ns(at),
-            at,
-            msg.encode_to_vec(),
-        );
-    }
-
-    /// Counts a refusal made outside the controller, for the status and the journal.
-    fn count_external(&mut self, reason: String, n: u64) {
-        if n > 0 {
-            self.controller.count_rejection(&reason, n);
-            self.journal
-                .external
-                .push(v1::Rejection { reason, count: n });
-        }
-    }
-
-    /// Hands the operators' comings and goings that took effect by `until` to the lease, in
-    /// order of receipt: a sample received before its operator's departure took effect is taken
-    /// in as the operator's last one, a sample received after is refused (it must not give the
-    /// lease back). A departure takes effect [`DEPARTURE_GRACE_S`] after its receipt.
-    fn apply_presence(&mut self, until: f64) {
-        while let Some(p) = self.pending_presence.front() {
-            let effective = if p.joined {
-                p.received
-            } else {
-                p.received + DEPARTURE_GRACE_S
-            };
-            if effective > until {
-                break;
-            }
-            let p = self.pending_presence.pop_front().expect("front exists");
-            self.record_journal(
-                v1::controller_journal::Entry::Presence(v1::JournalPresence {
-                    operator_id: p.operator_id.clone(),
-                    joined: p.joined,
-                    received_s: p.received,
-                }),
-                p.received,
-            );
-            if p.joined {
-                self.controller.operator_joined(&p.operator_id);
-                // A token alone proves nothing (anyone a router admits may declare one): the
-                // lease is taken by accepted samples, and a token only ends it by going away.
-                tracing::info!(operator = %p.operator_id, "operator token declared");
-            } else if self.controller.operator_left(&p.operator_id, p.received) {
-                tracing::info!(operator = %p.operator_id, "operator left: lease ended, holding");
-            } else {
-                tracing::info!(operator = %p.operator_id, "operator left");
-            }
-        }
-    }
-
-    /// Publishes the controller's refusal notices on the rejected key.
-    fn publish_notices(&mut self, publisher: &zenoh::pubsub::Publisher<'_>) {
-        for n in self.controller.take_notices() {
-            let msg = v1::RejectedInput {
-                key: self.keys.stream(n.stream),
-                reason: n.reason,
-                payload: Vec::new(),
-                received_s: n.received_s,
-                origin_sender: n.sender,
-                detail: n.detail,
-                ..v1::RejectedInput::default()
-            };
-            if let Err(e) = publisher.put(msg.encode_to_vec()).wait() {
-                tracing::warn!("publishing a refusal: {e}");
-            }
-        }
-    }
-
-    /// Takes in what is queued (at most one queue's capacity per stream and cycle).
-    fn drain(&mut self, summary: &mut RunSummary) {
-        while let Ok(p) = self.presence.try_recv() {
-            self.pending_presence.push_back(p);
-        }
-        let dropped = self.shared.liveliness_dropped.swap(0, Ordering::Relaxed);
-        self.count_external(format!("liveliness/{QUEUE_FULL}"), dropped);
-        let rejected = rejected_topic(&self.keys);
-        for q in 0..self.queues.len() {
-            let stream = self.queues[q].0;
-            let key = self.keys.stream(stream);
-            let mut taken = 0;
-            while let Ok((received_ns, payload)) = self.queues[q].1.try_recv() {
-                let received = ns_to_secs(received_ns);
-                self.apply_presence(received);
-                match self.controller.ingest(stream, &payload, received) {
-                    Verdict::Accepted { stamp_s } => {
-                        summary.inputs_accepted += 1;
-                        self.record(
-                            key.clone(),
-                            stream.message_name(),
-                            received_ns,
-                            stamp_s,
-                            payload,
-                        );
-                    }
-                    Verdict::Rejected { reason } => {
-                        summary.inputs_rejected += 1;
-                        if let Some(rec) = &self.recorder {
-                            let _ = rec.send(rejected_record(
-                                &rejected, &key, &reason, &payload, received,
-                            ));
-                        }
-                    }
-                }
-                taken += 1;
-                if taken >= self.controller.config().limits.queue_capacity {
-                    break;
-                }
-            }
-            let dropped = self.shared.dropped[q].swap(0, Ordering::Relaxed);
-            summary.inputs_rejected += dropped;
-            self.count_external(format!("{}/{QUEUE_FULL}", stream.chunk()), dropped);
-        }
-        self.apply_presence(now_s());
-    }
-}
-
-fn control_loop(mut ctx: LoopContext, ready: mpsc::Sender<Result<(), String>>) -> RunSummary {
-    let session = ctx.session.clone();
-    let plan_key = ctx.keys.stream(Stream::JointPlan);
-    let status_key = ctx.keys.stream(Stream::Status);
-    let publishers = ctx.runtime.block_on(async {
-        let plan = control_publisher(&session, plan_key.clone()).await?;
-        let status = control_publisher(&session, status_key.clone()).await?;
-        let rejected = session.declare_publisher(rejected_topic(&ctx.keys)).await?;
-        zenoh::Result::Ok((plan, status, rejected))
-    });
-    let (plan_pub, status_pub, rejected_pub) = match publishers {
-        Ok(p) => {
-            let _ = ready.send(Ok(()));
-            p
-        }
-        Err(e) => {
-            let _ = ready.send(Err(format!("cannot declare the publishers: {e}")));
-            return RunSummary::default();
-        }
-    };
-    drop(ready);
-    ctx.record_journal(
-        v1::controller_journal::Entry::Start(v1::JournalStart {
-            config_toml: ctx.controller.config().to_toml(),
-            created_s: ctx.journal.created_s,
-            version: env!("CARGO_PKG_VERSION").to_owned(),
-        }),
-        ctx.journal.created_s,
-    );
-
-    let period = Duration::from_secs_f64(1.0 / ctx.rate_hz);
-    let period_ns = period.as_nanos() as u64;
-    let at = |k: u64| Duration::from_nanos(period_ns.saturating_mul(k));
-    let start = Instant::now();
-    let mut summary = RunSummary::default();
-    let mut k: u64 = 0;
-    let mut next_line = start + Duration::from_secs(1);
-    let (mut cycles_since_line, mut overruns_since_line) = (0u64, 0u64);
-    loop {
-        let deadline = start + at(k);
-        let now = Instant::now();
-        if deadline > now {
-            std::thread::sleep(deadline - now);
-        }
-        if ctx.shared.stop.load(Ordering::SeqCst) {
-            // The subscribers are gone: take in (and record) what is still queued.
-            ctx.drain(&mut summary);
-            break;
-        }
-        ctx.drain(&mut summary);
-        ctx.publish_notices(&rejected_pub);
-        let (cycle_now, compute_estimate) = (now_s(), ctx.journal.compute.seconds());
-        let cycle = ctx.controller.step(cycle_now, compute_estimate, &now_s);
-        ctx.journal.compute.observe(cycle.compute_s);
-        let plan_bytes = ctx
-            .signer
-            .sign(ctx.keys.robot_id(), cycle.plan.encode_to_vec());
-        let status_bytes = cycle.status.encode_to_vec();
-        if let Err(e) = plan_pub.put(plan_bytes.clone()).wait() {
-            tracing::warn!("publishing the plan: {e}");
-        }
-        if let Err(e) = status_pub.put(status_bytes.clone()).wait() {
-            tracing::warn!("publishing the status: {e}");
-        }
-        let stamp = cycle.plan.header.as_ref().map_or(0.0, |h| h.stamp_s);
-        let external = std::mem::take(&mut ctx.journal.external);
-        ctx.record_journal(
-            v1::controller_journal::Entry::Cycle(v1::JournalCycle {
-                now_s: cycle_now,
-                compute_estimate_s: compute_estimate,
-                stamp_s: stamp,
-                external_rejections: external,
-            }),
-            cycle_now,
-        );
-        ctx.record(
-            plan_key.clone(),
-            Stream::JointPlan.message_name(),
-            secs_to_ns(stamp),
-            stamp,
-            plan_bytes,
-        );
-        ctx.record(
-            status_key.clone(),
-            Stream::Status.message_name(),
-            secs_to_ns(stamp),
-            stamp,
-            status_bytes,
-        );
-        if let Ok(mut s) = ctx.shared.status.lock() {
-            *s = Some(cycle.status.clone());
-        }
-        summary.cycles += 1;
-        cycles_since_line += 1;
-
-        k += 1;
-        let late = Instant::now().saturating_duration_since(start + at(k));
-        if late > period {
-            let skipped = (late.as_secs_f64() / period.as_secs_f64()).floor() as u64;
-            k += skipped;
-            summary.overruns += skipped;
-            overruns_since_line += skipped;
-        }
-        if Instant::now() >= next_line {
-            tracing::info!(target: "service::status", "{}", status_line(&cycle.status, cycles_since_line, overruns_since_line));
-            next_line += Duration::from_secs(1);
-            cycles_since_line = 0;
-            overruns_since_line = 0;
-        }
-    }
-    summary
 }
 
 /// The one-line summary printed every second.

@@ -51,6 +51,8 @@ pub struct PlanParts<'a> {
     pub robot_offset: f64,
     pub lead_exceeds: bool,
     pub joint_state_echo: Option<v1::ClockEcho>,
+    /// The newest operator sample taken in (of the operator in control).
+    pub operator_echo: Option<v1::ClockEcho>,
 }
 
 /// The plan message: the core's board plan with its joints, or — if IK failed — a hold where the
@@ -96,6 +98,7 @@ pub fn joint_plan(p: PlanParts) -> v1::JointPlan {
         skill,
         lead_exceeds_horizon: p.lead_exceeds,
         joint_state_echo: p.joint_state_echo,
+        operator_echo: p.operator_echo,
         // Signed by the node as it publishes (proto::signing): the controller holds no key.
         signature: Vec::new(),
     }
