@@ -1,7 +1,7 @@
 //! `service run`: the [`Controller`] on zenoh, its loop on its own thread.
 //!
-//! The problem: run a cycle on the newest data as soon as a fresh operator sample or obstacle
-//! update arrives (at most `cycle.max_rate_hz`), and every `Δ = 1 / rate_hz` while none does,
+//! The problem: run a cycle on the newest data as soon as a fresh operator sample is accepted
+//! (at most `cycle.max_rate_hz`), and every `Δ = 1 / rate_hz` while none is,
 //! whatever the network does; or, with `cycle.trigger = "timer"`, at the absolute deadlines
 //! `t_0 + k Δ` only ([`schedule`]: no drift, and cycles that overrun are counted). Zenoh's
 //! callbacks only push `(receive time, payload)` into one bounded

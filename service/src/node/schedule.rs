@@ -5,7 +5,8 @@
 //! a cycle that ends more than a period after the next deadline skips the deadlines it missed
 //! and counts them as overruns.
 //!
-//! Driven by inputs (`Trigger::Samples`): a queued input makes a cycle due at once, but not
+//! Driven by inputs (`Trigger::Samples`): an accepted operator sample makes a cycle due at once
+//! (the loop decides what was accepted; this module only sees that an input came), but not
 //! before `last + 1 / max_rate_hz`; without input the timer is due `Δ` after the last cycle's
 //! start, or `(1 + TIMER_SLACK) Δ` after an input-driven one, so that an operator streaming at
 //! the loop rate, with jitter, is not followed by a timer cycle just before each of its
