@@ -1,0 +1,72 @@
+use super::*;
+
+/// The quick configuration writes every figure as an SVG document and a parseable
+/// `metrics.json` carrying the summary's keys.
+#[test]
+fn a_quick_run_writes_valid_svg_files_and_metrics() {
+    let out = std::env::temp_dir().join(format!("service-eval-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let settings = EvalSettings {
+        out: out.clone(),
+        quick: true,
+        threads: 2,
+        population: None,
+    };
+    let report = run(&settings, &|line| println!("{line}")).unwrap();
+    println!("{}", describe(&report.summary));
+    let svgs: Vec<&PathBuf> = report
+        .files
+        .iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "svg"))
+        .collect();
+    assert_eq!(svgs.len(), 7);
+    for p in svgs {
+        let text = std::fs::read_to_string(p).unwrap();
+        assert!(text.starts_with("<?xml"), "{}", p.display());
+        assert!(text.contains("<svg") && text.trim_end().ends_with("</svg>"));
+        assert_eq!(text.matches("<svg").count(), text.matches("</svg>").count());
+        assert!(!text.contains("NaN"), "{}", p.display());
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let summary = &json["summary"];
+    for key in [
+        "ident_accuracy",
+        "ident_accuracy_turns",
+        "ident_accuracy_straights",
+        "switch_delay_p50_s",
+        "switch_delay_p95_s",
+        "false_switches_per_min",
+        "fx_dc_wave",
+        "fx_sc_wave",
+        "fx_dc_cycloid",
+        "fx_sc_cycloid",
+        "fidelity_ratio_p50_wave",
+        "fidelity_ratio_p90_wave",
+        "fidelity_ratio_p50_cycloid",
+        "fidelity_ratio_p90_cycloid",
+        "sc_better_share_wave",
+        "sc_better_share_cycloid",
+        "plan_speed_max_ratio",
+        "violations_sc",
+        "operators",
+        "iv_b_switch_delay_s",
+        "iv_cd_violations_dc",
+        "iv_cd_violations_sc",
+        "cycle_us_p50",
+        "cycle_us_p99",
+    ] {
+        assert!(summary.get(key).is_some(), "{key} missing");
+    }
+    assert!(json["experiments"]["user_study"]["trials"].is_array());
+    let s = &report.summary;
+    assert!(
+        s.iv_cd_violations_dc > 0 && s.iv_cd_violations_sc == 0,
+        "{s:?}"
+    );
+    assert_eq!(s.population.violations_sc, 0);
+    assert!(s.population.plan_speed_max_ratio <= 1.0 + 1e-6, "{s:?}");
+    assert!(!s.population.operators.is_empty());
+    assert!(s.cycle_us_p50 > 0.0 && s.cycle_us_p99 >= s.cycle_us_p50);
+    let _ = std::fs::remove_dir_all(&out);
+}
