@@ -7,7 +7,7 @@ use control_core::model::RHO;
 use control_core::mpc::Mode;
 use control_core::skill::SkillPattern;
 
-use super::session::{CycleRecord, SessionTrace};
+use super::session::{min_opt, CycleRecord, SessionTrace};
 
 /// A position counts as a violation when it is outside a true constraint by more than this (m).
 pub const VIOLATION_TOL: f64 = 1e-6;
@@ -52,16 +52,12 @@ impl Safety {
 
     /// Both sessions' outcomes together.
     pub fn merge(self, other: Self) -> Self {
-        let min = |a: Option<f64>, b: Option<f64>| match (a, b) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        };
         Self {
             violating_cycles: self.violating_cycles + other.violating_cycles,
             cycles: self.cycles + other.cycles,
             max_depth_m: self.max_depth_m.max(other.max_depth_m),
-            min_edge_clearance_m: min(self.min_edge_clearance_m, other.min_edge_clearance_m),
-            min_board_clearance_m: min(self.min_board_clearance_m, other.min_board_clearance_m),
+            min_edge_clearance_m: min_opt(self.min_edge_clearance_m, other.min_edge_clearance_m),
+            min_board_clearance_m: min_opt(self.min_board_clearance_m, other.min_board_clearance_m),
         }
     }
 

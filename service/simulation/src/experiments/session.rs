@@ -19,7 +19,11 @@
 //! position, not by the robot's, so the same script gives the same commands in every mode
 //! (the modes are compared on identical input).
 
-use crate::operator_model::{OperatorScript, SimOperator};
+mod robot;
+
+use std::collections::VecDeque;
+
+use crate::operator_model::{OperatorSample, OperatorScript, SimOperator};
 use crate::scenario::Scenario;
 use control_core::constraints::Environment;
 use control_core::error::{finite, in_range, CoreError, CoreResult};
@@ -28,6 +32,9 @@ use control_core::model::PHI0;
 use control_core::mpc::{Assist, Mode, MpcConfig, MpcController, MpcInput, MpcOutput};
 use control_core::optimize::PlanStatus;
 use control_core::skill::builtin_skills;
+
+pub(crate) use robot::min_opt;
+use robot::{distance, Robot, RobotCycle};
 
 /// Slack on delivery times, so that a delay that is a whole number of cycles arrives on time
 /// despite rounding.
@@ -282,48 +289,30 @@ impl SessionTrace {
     }
 }
 
-/// A plan on its way to the robot, or being executed.
-struct Delivery {
-    arrival: f64,
-    plan: MpcOutput,
+/// The operator → service link: samples on their way, and the service's window of those that
+/// have arrived.
+#[derive(Default)]
+struct ServiceLink {
+    sent: VecDeque<Sample>,
+    window: Vec<Sample>,
 }
 
-impl Delivery {
-    /// The robot's target at robot time `tau`.
-    fn target(&self, tau: f64, compensated: bool) -> ([f64; 2], [f64; 2]) {
-        if compensated {
-            self.plan.sample(tau)
-        } else {
-            self.plan.sample(self.plan.t_c + (tau - self.arrival))
+impl ServiceLink {
+    /// Sends `sample`, delivers every sample stamped at or before `arrived_by`, and keeps the
+    /// window's newest `keep` seconds.
+    fn advance(&mut self, sample: Sample, arrived_by: f64, keep: f64) {
+        self.sent.push_back(sample);
+        while self
+            .sent
+            .front()
+            .is_some_and(|s| s.t <= arrived_by + TIME_EPS)
+        {
+            self.window.extend(self.sent.pop_front());
         }
-    }
-}
-
-fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
-    (a[0] - b[0]).hypot(a[1] - b[1])
-}
-
-/// Signed distance of `x` inside the board (negative outside), if there is one.
-fn board_clearance(env: &Environment, x: [f64; 2]) -> Option<f64> {
-    env.board.map(|b| {
-        (x[0] - b.min[0])
-            .min(b.max[0] - x[0])
-            .min(x[1] - b.min[1])
-            .min(b.max[1] - x[1])
-    })
-}
-
-fn edge_clearance(env: &Environment, x: [f64; 2], t: f64) -> Option<f64> {
-    env.edges()
-        .map(|e| e.signed_distance(x, t).0)
-        .reduce(f64::min)
-}
-
-fn min_opt(a: Option<f64>, b: Option<f64>) -> Option<f64> {
-    match (a, b) {
-        (Some(a), Some(b)) => Some(a.min(b)),
-        (a, None) => a,
-        (None, b) => b,
+        if let Some(newest) = self.window.last().map(|s| s.t) {
+            let first = self.window.partition_point(|s| s.t < newest - keep);
+            self.window.drain(..first);
+        }
     }
 }
 
@@ -339,30 +328,18 @@ pub fn run_session(spec: &SessionSpec, clock: &mut dyn StepClock) -> CoreResult<
     let keep = spec.mpc.estimation.window + 0.5;
     let d = spec.delays;
 
-    let mut sent: std::collections::VecDeque<Sample> = Default::default();
-    let mut window: Vec<Sample> = Vec::new();
-    let mut in_flight: std::collections::VecDeque<Delivery> = Default::default();
-    let mut active: Option<Delivery> = None;
+    let mut link = ServiceLink::default();
+    let mut robot = Robot::new(start, d.compensated);
     let mut cycles = Vec::with_capacity(spec.cycles());
 
     for k in 0..spec.cycles() {
         let t = t0 + k as f64 * dt;
         let op = operator.sample(t)?;
-        sent.push_back(Sample { t, h: op.h });
-        while sent
-            .front()
-            .is_some_and(|s| s.t <= t - d.operator_to_service_s + TIME_EPS)
-        {
-            window.extend(sent.pop_front());
-        }
-        if let Some(newest) = window.last().map(|s| s.t) {
-            let first = window.partition_point(|s| s.t < newest - keep);
-            window.drain(..first);
-        }
+        link.advance(Sample { t, h: op.h }, t - d.operator_to_service_s, keep);
         let env = spec.world.environment(t);
         let input = MpcInput {
             now: t,
-            samples: &window,
+            samples: &link.window,
             enabled: true,
             hold: false,
             env: &env,
@@ -373,78 +350,17 @@ pub fn run_session(spec: &SessionSpec, clock: &mut dyn StepClock) -> CoreResult<
         let stepped = mpc.step(&input, &mut ());
         clock.step_ends();
         let plan = stepped?.clone();
-        in_flight.push_back(Delivery {
-            arrival: t + d.service_to_robot_s,
-            plan: plan.clone(),
-        });
+        robot.send(t + d.service_to_robot_s, plan.clone());
 
         // The robot over (t − Δt, t] (just t on the first cycle).
         let substeps = if k == 0 { 1 } else { spec.robot_substeps };
-        let (mut violation, mut edge, mut board, mut jump) = (0.0f64, None, None, 0.0f64);
-        let mut executed = (start, [0.0; 2]);
-        for j in 1..=substeps {
-            let tau = t - dt + dt * j as f64 / substeps as f64;
-            let tau = if k == 0 { t } else { tau };
-            while in_flight
-                .front()
-                .is_some_and(|p| p.arrival <= tau + TIME_EPS)
-            {
-                let next = in_flight.pop_front();
-                if let (Some(old), Some(new)) = (&active, &next) {
-                    let before = old.target(tau, d.compensated).0;
-                    let after = new.target(tau, d.compensated).0;
-                    jump = jump.max(distance(before, after));
-                }
-                active = next;
-            }
-            executed = match &active {
-                Some(p) => p.target(tau, d.compensated),
-                None => (start, [0.0; 2]),
-            };
-            let truth_env = spec.world.environment(tau);
-            violation = violation.max(truth_env.position_violation(executed.0, tau));
-            edge = min_opt(edge, edge_clearance(&truth_env, executed.0, tau));
-            board = min_opt(board, board_clearance(&truth_env, executed.0));
-        }
-        finite("executed position", executed.0[0] + executed.0[1])?;
+        let moved = robot.run_cycle(&spec.world, k == 0, t, dt, substeps);
+        finite(
+            "executed position",
+            moved.executed.0[0] + moved.executed.0[1],
+        )?;
         let truth = skills.iter().position(|s| s.name() == op.skill.name());
-        cycles.push(CycleRecord {
-            t,
-            mode: plan.mode,
-            status: plan.status,
-            chosen: if plan.mode == Mode::Shared {
-                plan.skill
-            } else {
-                None
-            },
-            truth,
-            posterior: plan.posterior.clone(),
-            command: op.h,
-            intended_velocity: op.intended,
-            pausing: op.pausing,
-            dc_position: op.dc_position,
-            intended_position: op.intended_position,
-            executed: executed.0,
-            executed_velocity: executed.1,
-            plan_error: distance(executed.0, plan.sample(t).0),
-            plan_jump: jump,
-            violation,
-            edge_clearance: edge,
-            board_clearance: board,
-            sqp_iterations: plan.sqp_iterations,
-            qp_solves: plan.qp_solves,
-            estimation_iterations: plan.fits.iter().flatten().map(|f| f.iterations).sum(),
-            detail: CycleDetail {
-                path_curvature: op.theta.get(PHI0).copied().unwrap_or(0.0),
-                identified: plan.identified,
-                evidence: plan.evidence.clone(),
-                plan_speed_max: plan
-                    .velocities
-                    .iter()
-                    .map(|v| v[0].hypot(v[1]))
-                    .fold(0.0, f64::max),
-            },
-        });
+        cycles.push(cycle_record(t, &op, &plan, truth, moved));
     }
     Ok(SessionTrace {
         label: spec.label.clone(),
@@ -454,4 +370,52 @@ pub fn run_session(spec: &SessionSpec, clock: &mut dyn StepClock) -> CoreResult<
         delays: d,
         cycles,
     })
+}
+
+/// The record of the cycle at `t`: the operator's sample, the service's plan, the true skill's
+/// index and what the robot did.
+fn cycle_record(
+    t: f64,
+    op: &OperatorSample,
+    plan: &MpcOutput,
+    truth: Option<usize>,
+    moved: RobotCycle,
+) -> CycleRecord {
+    CycleRecord {
+        t,
+        mode: plan.mode,
+        status: plan.status,
+        chosen: if plan.mode == Mode::Shared {
+            plan.skill
+        } else {
+            None
+        },
+        truth,
+        posterior: plan.posterior.clone(),
+        command: op.h,
+        intended_velocity: op.intended,
+        pausing: op.pausing,
+        dc_position: op.dc_position,
+        intended_position: op.intended_position,
+        executed: moved.executed.0,
+        executed_velocity: moved.executed.1,
+        plan_error: distance(moved.executed.0, plan.sample(t).0),
+        plan_jump: moved.jump,
+        violation: moved.violation,
+        edge_clearance: moved.edge,
+        board_clearance: moved.board,
+        sqp_iterations: plan.sqp_iterations,
+        qp_solves: plan.qp_solves,
+        estimation_iterations: plan.fits.iter().flatten().map(|f| f.iterations).sum(),
+        detail: CycleDetail {
+            path_curvature: op.theta.get(PHI0).copied().unwrap_or(0.0),
+            identified: plan.identified,
+            evidence: plan.evidence.clone(),
+            plan_speed_max: plan
+                .velocities
+                .iter()
+                .map(|v| v[0].hypot(v[1]))
+                .fold(0.0, f64::max),
+        },
+    }
 }
