@@ -15,7 +15,7 @@ use control_core::measures::{fit_measure_x, MeasureConfig};
 use control_core::mpc::{Assist, MpcConfig};
 use control_core::skill::{builtin_skills, Skill};
 
-use super::super::metrics::VIOLATION_TOL;
+use super::super::metrics::{mean, VIOLATION_TOL};
 use super::super::session::{SessionSpec, SessionTrace};
 use super::fidelity::{tremor_acceleration, window_fidelity, WindowFidelity};
 use super::measure::{per_min, percentile, ratio, recognition, tracks, Recognition};
@@ -125,14 +125,27 @@ fn segment_fx(
     Ok(out)
 }
 
-fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
-    }
+/// The skill named `name`'s index in `skills`.
+fn skill_index(skills: &[Skill], name: &str) -> Option<usize> {
+    skills.iter().position(|s| s.name() == name)
 }
 
+/// The `q`-quantile of `r_SC / r_DC` over the windows of `skill` that `keep` accepts.
+fn window_percentile(
+    windows: &[WindowFidelity],
+    skill: Option<usize>,
+    q: f64,
+    keep: &dyn Fn(&WindowFidelity) -> bool,
+) -> f64 {
+    let v: Vec<f64> = windows
+        .iter()
+        .filter(|w| Some(w.skill) == skill && keep(w))
+        .map(WindowFidelity::ratio)
+        .collect();
+    percentile(&v, q)
+}
+
+/// What the operators' rows add up to.
 struct Pooled {
     rec: Recognition,
     windows: Vec<WindowFidelity>,
@@ -142,62 +155,37 @@ struct Pooled {
     violations: [usize; 2],
 }
 
-impl Population {
-    /// Measures the traces of [`Population::sessions`] (same order) for `operators`;
-    /// `plan_speed_limit` is the configured limit (m/s) the plans' speeds are compared with.
-    pub fn evaluate(
-        &self,
-        operators: &[PopulationOperator],
-        sessions: &[SessionSpec],
-        traces: &[SessionTrace],
-        plan_speed_limit: f64,
-    ) -> CoreResult<PopulationMetrics> {
-        if traces.len() != 2 * operators.len() || sessions.len() != traces.len() {
-            return Err(CoreError::InvalidConfig(format!(
-                "population: {} traces for {} operators",
-                traces.len(),
-                operators.len()
-            )));
-        }
-        let window = sessions
-            .first()
-            .map_or(MpcConfig::default().estimation.window, |s| {
-                s.mpc.estimation.window
-            });
-        let skills = builtin_skills();
-        let fx_cfg = MeasureConfig::default();
-        let mut pooled = Pooled {
+impl Pooled {
+    fn new() -> Self {
+        Self {
             rec: Recognition::default(),
             windows: Vec::new(),
             fx: Vec::new(),
             tremor: Vec::new(),
             plan_speed: 0.0,
             violations: [0, 0],
-        };
-        let mut rows = Vec::new();
-        for (op, pair) in operators.iter().zip(traces.chunks(2)) {
-            let (dc, sc) = (&pair[0], &pair[1]);
-            rows.push(self.operator_row(op, dc, sc, &skills, window, &fx_cfg, &mut pooled)?);
         }
-        let p = &pooled;
+    }
+
+    /// The population's metrics from the pooled measures and the operators' `rows`.
+    fn metrics(
+        &self,
+        skills: &[Skill],
+        rows: Vec<OperatorMetrics>,
+        plan_speed_limit: f64,
+    ) -> PopulationMetrics {
+        let p = self;
         let fx = |straight: bool, skill: &str, mode: Assist| {
-            let i = skills.iter().position(|s| s.name() == skill);
+            let i = skill_index(skills, skill);
             let v: Vec<f64> =
                 p.fx.iter()
                     .filter(|(s, k, m, _)| (*s || !straight) && Some(*k) == i && *m == mode)
                     .map(|f| f.3)
                     .collect();
-            mean(&v)
+            mean(&v).unwrap_or(f64::NAN)
         };
         let fid_of = |skill: &str, q: f64, keep: &dyn Fn(&WindowFidelity) -> bool| {
-            let i = skills.iter().position(|s| s.name() == skill);
-            let v: Vec<f64> = p
-                .windows
-                .iter()
-                .filter(|w| Some(w.skill) == i && keep(w))
-                .map(WindowFidelity::ratio)
-                .collect();
-            percentile(&v, q)
+            window_percentile(&p.windows, skill_index(skills, skill), q, keep)
         };
         let fid = |skill: &str, q: f64, turns: bool| fid_of(skill, q, &|w| w.turning || !turns);
         let fid_shared = |skill: &str, q: f64| fid_of(skill, q, &|w| w.shared);
@@ -205,14 +193,12 @@ impl Population {
             let v: Vec<f64> = rows.iter().map(f).filter(|r| r.is_finite()).collect();
             ratio(v.iter().filter(|&&r| r < 1.0).count(), v.len())
         };
-        Ok(PopulationMetrics {
-            operators_n: operators.len(),
-            ident_accuracy: ratio(p.rec.correct, p.rec.settled),
-            ident_accuracy_turns: ratio(p.rec.correct_turns, p.rec.settled_turns),
-            ident_accuracy_straights: ratio(
-                p.rec.correct - p.rec.correct_turns,
-                p.rec.settled - p.rec.settled_turns,
-            ),
+        let [ident_accuracy, ident_accuracy_turns, ident_accuracy_straights] = p.rec.accuracies();
+        PopulationMetrics {
+            operators_n: rows.len(),
+            ident_accuracy,
+            ident_accuracy_turns,
+            ident_accuracy_straights,
             switches: p.rec.delays_s.len(),
             switches_unrecognised: p.rec.unrecognised,
             switch_delay_p50_s: percentile(&p.rec.delays_s, 0.5),
@@ -250,7 +236,41 @@ impl Population {
             violations_dc: p.violations[0],
             violations_sc: p.violations[1],
             operators: rows,
-        })
+        }
+    }
+}
+
+impl Population {
+    /// Measures the traces of [`Population::sessions`] (same order) for `operators`;
+    /// `plan_speed_limit` is the configured limit (m/s) the plans' speeds are compared with.
+    pub fn evaluate(
+        &self,
+        operators: &[PopulationOperator],
+        sessions: &[SessionSpec],
+        traces: &[SessionTrace],
+        plan_speed_limit: f64,
+    ) -> CoreResult<PopulationMetrics> {
+        if traces.len() != 2 * operators.len() || sessions.len() != traces.len() {
+            return Err(CoreError::InvalidConfig(format!(
+                "population: {} traces for {} operators",
+                traces.len(),
+                operators.len()
+            )));
+        }
+        let window = sessions
+            .first()
+            .map_or(MpcConfig::default().estimation.window, |s| {
+                s.mpc.estimation.window
+            });
+        let skills = builtin_skills();
+        let fx_cfg = MeasureConfig::default();
+        let mut pooled = Pooled::new();
+        let mut rows = Vec::new();
+        for (op, pair) in operators.iter().zip(traces.chunks(2)) {
+            let (dc, sc) = (&pair[0], &pair[1]);
+            rows.push(self.operator_row(op, dc, sc, &skills, window, &fx_cfg, &mut pooled)?);
+        }
+        Ok(pooled.metrics(&skills, rows, plan_speed_limit))
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -278,15 +298,8 @@ impl Population {
             self.fidelity_window_s,
             self.turn_threshold,
         );
-        let median_ratio = |name: &str| {
-            let i = skills.iter().position(|s| s.name() == name);
-            let v: Vec<f64> = windows
-                .iter()
-                .filter(|w| Some(w.skill) == i)
-                .map(WindowFidelity::ratio)
-                .collect();
-            percentile(&v, 0.5)
-        };
+        let median_ratio =
+            |name: &str| window_percentile(&windows, skill_index(skills, name), 0.5, &|_| true);
         let straight = op.steering == Steering::None;
         for (i, pattern) in skills.iter().enumerate() {
             if pattern.n_params() == 0 {
@@ -318,6 +331,7 @@ impl Population {
         let (vd, vs) = (violations(dc), violations(sc));
         pooled.violations[0] += vd;
         pooled.violations[1] += vs;
+        let [ident_accuracy, ident_accuracy_turns, ident_accuracy_straights] = rec.accuracies();
         let row = OperatorMetrics {
             label: op.label.clone(),
             steering: op.steering,
@@ -326,12 +340,9 @@ impl Population {
             frequency_hz: op.frequency_hz,
             speed_mps: op.speed_mps,
             skills: op.skills.join(">"),
-            ident_accuracy: ratio(rec.correct, rec.settled),
-            ident_accuracy_turns: ratio(rec.correct_turns, rec.settled_turns),
-            ident_accuracy_straights: ratio(
-                rec.correct - rec.correct_turns,
-                rec.settled - rec.settled_turns,
-            ),
+            ident_accuracy,
+            ident_accuracy_turns,
+            ident_accuracy_straights,
             switches: rec.delays_s.len(),
             switch_delays_s: rec.delays_s.clone(),
             switch_delay_max_s: rec.delays_s.iter().copied().fold(f64::NAN, f64::max),

@@ -66,6 +66,18 @@ impl Recognition {
         self.false_switches += o.false_switches;
         self.steady_s += o.steady_s;
     }
+
+    /// Settled identification accuracy: overall, in turns, and on the straights.
+    pub(super) fn accuracies(&self) -> [f64; 3] {
+        [
+            ratio(self.correct, self.settled),
+            ratio(self.correct_turns, self.settled_turns),
+            ratio(
+                self.correct - self.correct_turns,
+                self.settled - self.settled_turns,
+            ),
+        ]
+    }
 }
 
 /// The tracks of a shared-control trace: `turn_threshold` (1/m), `window` = `t_w` (s).
