@@ -38,77 +38,24 @@
 
 use crate::constraints::Environment;
 use crate::error::{finite, CoreError, CoreResult};
-use crate::estimate::{
-    estimate_all, EstimatorConfig, Sample, Searches, SkillEstimate, SkillEstimator,
-};
-use crate::identify::{Identification, Identifier, IdentifierConfig};
+use crate::estimate::{estimate_all, Sample, Searches, SkillEstimate, SkillEstimator};
+use crate::identify::{Identification, Identifier};
 use crate::intervention::minimal_intervention;
 use crate::model::{self, ALPHA};
-use crate::optimize::{
-    ActiveCounts, HorizonPlan, OptimizerConfig, PlanStatus, TrajectoryOptimizer,
-};
+use crate::optimize::{PlanStatus, TrajectoryOptimizer};
 use crate::skill::Skill;
-use crate::trajectory::sample_hermite;
 
+mod config;
+mod hold;
 mod limits;
+mod output;
 mod pause;
 mod shared;
+pub use config::{Assist, MpcConfig};
 pub use limits::{PlanLimits, ACCELERATION_TIME_S};
+use output::{from_horizon, rest_plan};
+pub use output::{HoldReason, Mode, MpcOutput, SkillFit};
 use pause::PauseClock;
-
-/// The assistance an operator has chosen.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Assist {
-    /// Skill-based shared control.
-    Shared,
-    /// The minimal-intervention baseline.
-    MinimalIntervention,
-    /// Direct control, no constraints.
-    Direct,
-}
-
-/// What produced a plan.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Mode {
-    Direct,
-    Shared,
-    MinimalIntervention,
-    Hold,
-}
-
-/// Why the controller holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum HoldReason {
-    /// No operator sample yet.
-    NoInput,
-    /// The newest sample is older than `stale_after`.
-    InputStale,
-    /// The deadman / enable button is released.
-    DeadmanReleased,
-    /// The stick has been inside the dead band for `release_after`.
-    StickReleased,
-    /// The shell asked for a hold (e.g. tracker data stale).
-    External,
-    /// Neither the assistance nor its fallback produced a plan.
-    NoPlan,
-}
-
-impl HoldReason {
-    /// A short, stable name for status and logs.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            HoldReason::NoInput => "no input",
-            HoldReason::InputStale => "input stale",
-            HoldReason::DeadmanReleased => "deadman released",
-            HoldReason::StickReleased => "stick released",
-            HoldReason::External => "external",
-            HoldReason::NoPlan => "no plan",
-        }
-    }
-}
 
 /// A stage of the step, for the caller's timing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -126,138 +73,6 @@ pub trait StageLaps {
 
 impl StageLaps for () {
     fn lap(&mut self, _stage: Stage) {}
-}
-
-/// Settings of the MPC step.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct MpcConfig {
-    /// Assistance once a full window is there.
-    pub assist: Assist,
-    /// Plan during the warm-up, the first `t_w` of fresh input (`Shared` is not allowed: there
-    /// is no window yet). Unset: direct control when `assist` is direct (the paper's DC from
-    /// the first sample), minimal intervention otherwise.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub warmup: Option<Assist>,
-    /// Hold when the newest sample is older than this (s).
-    pub stale_after: f64,
-    /// Commands slower than this (m/s) count as "stick released".
-    pub dead_band: f64,
-    /// Hold after the stick has been released this long (s).
-    pub release_after: f64,
-    /// Deceleration of a hold (m/s²); raised if needed to stop within the horizon.
-    pub hold_deceleration: f64,
-    /// Tie the estimated heading `α_c` to the previous plan's, propagated (the paper's choice).
-    /// Off by default: when the plan has to bend away from where the operator pushes (into a
-    /// boundary), the tie makes every later fit start from the bent heading, the fits lose the
-    /// operator's motion (curvatures at their bounds, wrong frequencies) and the plan runs away
-    /// from the operator's intent; without it each cycle's plan starts from the operator's own
-    /// heading and the optimiser bends it again (measured in the board test of `mpc::tests`).
-    pub tie_heading: bool,
-    /// Every position constraint is tightened by this much (m) before planning. The optimiser
-    /// meets the constraints on the grid; between grid points the executed (interpolated) motion
-    /// can bulge out by ~0.1 mm, and the next plan starts there. The margin keeps the motion
-    /// itself inside the true constraints.
-    pub safety_margin: f64,
-    /// Skill estimation.
-    pub estimation: EstimatorConfig,
-    /// Skill identification.
-    pub identification: IdentifierConfig,
-    /// Trajectory optimisation (also the horizon grid of every mode).
-    pub optimization: OptimizerConfig,
-    /// Speed and acceleration limits of the assisted plans (SC and MI).
-    pub plan_limits: PlanLimits,
-    /// A still stick for at least this long (s) is an operator's pause: it is cut out of the
-    /// estimation clock, and estimation resumes after it without a warm-up (`pause`); 0 restarts
-    /// estimation after every hold instead.
-    pub pause_min: f64,
-    /// Shared control imposes the identified skill only while its posterior is at least this;
-    /// below, the cycle plans minimal intervention (0 always imposes it). The default 0.8: on
-    /// the population benchmark it lowered the p90 of the local pattern fidelity (SC over DC)
-    /// from 5.0 to 3.8 for the cycloid and from 3.4 to 3.2 for the wave, medians unchanged.
-    pub min_confidence: f64,
-}
-
-impl Default for MpcConfig {
-    fn default() -> Self {
-        Self {
-            assist: Assist::Shared,
-            warmup: None,
-            stale_after: 0.25,
-            dead_band: 0.005,
-            release_after: 0.5,
-            hold_deceleration: 0.5,
-            safety_margin: 0.002,
-            tie_heading: false,
-            estimation: EstimatorConfig::default(),
-            identification: IdentifierConfig::default(),
-            optimization: OptimizerConfig::default(),
-            plan_limits: PlanLimits::default(),
-            min_confidence: 0.8,
-            pause_min: 0.2,
-        }
-    }
-}
-
-impl MpcConfig {
-    /// The mode of the warm-up: `warmup`, or by default direct control for direct control and
-    /// minimal intervention for the assisted modes.
-    pub fn warmup_mode(&self) -> Assist {
-        match (self.warmup, self.assist) {
-            (Some(w), _) => w,
-            (None, Assist::Direct) => Assist::Direct,
-            (None, _) => Assist::MinimalIntervention,
-        }
-    }
-
-    /// Checks every setting.
-    pub fn validate(&self) -> CoreResult<()> {
-        let positive = |what: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(CoreError::InvalidConfig(format!(
-                    "{what} must be positive and finite, got {v}"
-                )))
-            }
-        };
-        positive("stale_after", self.stale_after)?;
-        positive("release_after", self.release_after)?;
-        positive("hold_deceleration", self.hold_deceleration)?;
-        if !(self.safety_margin.is_finite() && self.safety_margin >= 0.0) {
-            return Err(CoreError::InvalidConfig(format!(
-                "safety_margin must be non-negative, got {}",
-                self.safety_margin
-            )));
-        }
-        if !(self.dead_band.is_finite() && self.dead_band >= 0.0) {
-            return Err(CoreError::InvalidConfig(format!(
-                "dead_band must be non-negative, got {}",
-                self.dead_band
-            )));
-        }
-        if self.warmup == Some(Assist::Shared) {
-            return Err(CoreError::InvalidConfig(
-                "warmup cannot be shared control: there is no window yet".into(),
-            ));
-        }
-        self.estimation.validate()?;
-        self.identification.validate()?;
-        self.plan_limits.validate()?;
-        if !(self.pause_min.is_finite() && self.pause_min >= 0.0) {
-            return Err(CoreError::InvalidConfig(format!(
-                "pause_min must be non-negative, got {}",
-                self.pause_min
-            )));
-        }
-        if !(0.0..1.0).contains(&self.min_confidence) {
-            return Err(CoreError::InvalidConfig(format!(
-                "min_confidence must lie in [0, 1), got {}",
-                self.min_confidence
-            )));
-        }
-        self.optimization.validate()
-    }
 }
 
 /// One cycle's input.
@@ -279,76 +94,6 @@ pub struct MpcInput<'a> {
     /// there, from where the previous plan is at that time, so replacing one plan by the next
     /// never jumps. `None`: the plan starts at the newest sample's time `t_c`.
     pub commit_until: Option<f64>,
-}
-
-/// A skill's fit this cycle.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct SkillFit {
-    /// `θ̂_i`.
-    pub theta: Vec<f64>,
-    /// The data term of the fit.
-    pub data_cost: f64,
-    /// LM iterations.
-    pub iterations: usize,
-}
-
-/// The board plan and everything the step found out on the way.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct MpcOutput {
-    /// What produced the plan.
-    pub mode: Mode,
-    /// Why it holds (only in [`Mode::Hold`]).
-    pub hold_reason: Option<HoldReason>,
-    /// Plan start `t_c` (s, service clock).
-    pub t_c: f64,
-    /// Absolute plan times (s), `times[0] = t_c`.
-    pub times: Vec<f64>,
-    /// Planned board positions (m).
-    pub positions: Vec<[f64; 2]>,
-    /// Planned board velocities (m/s).
-    pub velocities: Vec<[f64; 2]>,
-    /// Plan status from the optimiser (SC, MI), `Unconstrained` otherwise.
-    pub status: PlanStatus,
-    /// Largest constraint violation on the grid (SC, MI).
-    pub max_violation: f64,
-    /// Active constraint rows per kind (SC, MI).
-    pub active: ActiveCounts,
-    /// SQP iterations and QP solves (SC, MI).
-    pub sqp_iterations: usize,
-    pub qp_solves: usize,
-    /// Chosen skill index (SC), into the controller's skill list.
-    pub skill: Option<usize>,
-    /// Posterior over skills (SC; empty otherwise).
-    pub posterior: Vec<f64>,
-    /// Whether the chosen skill changed this cycle.
-    pub switched: bool,
-    /// The identifier's choice (SC, also when the plan fell back to minimal intervention).
-    pub identified: Option<usize>,
-    /// The identifier's evidence `(ℓ_i, δt / Σw)` per skill (SC; see [`Identifier::filter`]).
-    pub evidence: Vec<Option<[f64; 2]>>,
-    /// Posterior of the identified skill (SC; 0 before any choice and in the other modes).
-    pub confidence: f64,
-    /// Each skill's fit (SC; `None` for a failed fit).
-    pub fits: Vec<Option<SkillFit>>,
-    /// `θ̂` and `θ*` of the chosen skill (SC).
-    pub theta_hat: Option<Vec<f64>>,
-    pub theta_star: Option<Vec<f64>>,
-}
-
-impl MpcOutput {
-    /// Plan position and velocity at absolute time `t` (Hermite; holds at the ends).
-    pub fn sample(&self, t: f64) -> ([f64; 2], [f64; 2]) {
-        let (mut p, mut v) = ([0.0; 2], [0.0; 2]);
-        sample_hermite(
-            &self.times,
-            &self.positions,
-            &self.velocities,
-            t,
-            &mut p,
-            &mut v,
-        );
-        (p, v)
-    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -632,155 +377,6 @@ impl MpcController {
         };
         self.anchor = t_c;
         Ok(out)
-    }
-
-    /// Brakes from the previous plan's motion at `max(now, t_c)` (or when the plan reaches the
-    /// robot, if later) and stays. The braking follows the previous plan's path, which kept the
-    /// constraints, slowing down along it; a straight line along the current velocity would run
-    /// off the board or into an edge wherever the path turns.
-    fn hold_plan(&mut self, input: &MpcInput, reason: HoldReason) -> MpcOutput {
-        self.shared = None;
-        let t_h = self.plan_start(input.now, input.commit_until);
-        let (p, v) = self.current_state(t_h);
-        let horizon = self.cfg.optimization.horizon;
-        let speed = v[0].hypot(v[1]);
-        let decel = self.cfg.hold_deceleration.max(speed / horizon);
-        let stop = if speed > 0.0 { speed / decel } else { 0.0 };
-        let path = PathTrace::of(&self.last, t_h, p, v);
-        let grid = self.cfg.optimization.grid();
-        let mut out = rest_plan(p, t_h);
-        out.times = grid.iter().map(|&t| t_h + t).collect();
-        out.positions.clear();
-        out.velocities.clear();
-        for &t in &grid {
-            let tau = t.min(stop);
-            let travelled = speed * tau - 0.5 * decel * tau * tau;
-            let remaining = (speed - decel * tau).max(0.0);
-            let (x, dir) = path.at(travelled);
-            out.positions.push(x);
-            out.velocities
-                .push([dir[0] * remaining, dir[1] * remaining]);
-        }
-        out.mode = Mode::Hold;
-        out.hold_reason = Some(reason);
-        out
-    }
-}
-
-/// The previous plan's path from a time on, by arc length: where a braking robot goes.
-struct PathTrace {
-    /// Points along the path and their arc length from the first.
-    points: Vec<([f64; 2], f64)>,
-    /// Direction to go on in past the path's end.
-    end_direction: [f64; 2],
-}
-
-impl PathTrace {
-    /// Samples per plan, enough to follow a pattern's turns within a fraction of a millimetre.
-    const SAMPLES: usize = 200;
-
-    fn of(plan: &MpcOutput, from: f64, p: [f64; 2], v: [f64; 2]) -> Self {
-        let end = plan.times.last().copied().unwrap_or(from).max(from);
-        let mut points = vec![(p, 0.0)];
-        let mut last_dir = unit(v);
-        if end > from {
-            for i in 1..=Self::SAMPLES {
-                let t = from + (end - from) * i as f64 / Self::SAMPLES as f64;
-                let (x, _) = plan.sample(t);
-                let (prev, s) = *points.last().expect("starts with p");
-                let step = (x[0] - prev[0]).hypot(x[1] - prev[1]);
-                if step > 1e-12 {
-                    last_dir = [(x[0] - prev[0]) / step, (x[1] - prev[1]) / step];
-                    points.push((x, s + step));
-                }
-            }
-        }
-        Self {
-            points,
-            end_direction: last_dir,
-        }
-    }
-
-    /// The point at arc length `d` and the path's direction there (straight on past the end).
-    fn at(&self, d: f64) -> ([f64; 2], [f64; 2]) {
-        // Within a nanometre of the end is the end: consecutive holds then rest on the very same
-        // point (the braking distance and the previous path's length agree only to rounding).
-        let (last, s_last) = *self.points.last().expect("non-empty");
-        if (d - s_last).abs() <= 1e-9 {
-            return (last, self.end_direction);
-        }
-        let k = self.points.partition_point(|&(_, s)| s < d);
-        if k == 0 {
-            let dir = match self.points.get(1) {
-                Some(&(x, s)) => [
-                    (x[0] - self.points[0].0[0]) / s,
-                    (x[1] - self.points[0].0[1]) / s,
-                ],
-                None => self.end_direction,
-            };
-            return (self.points[0].0, dir);
-        }
-        if k == self.points.len() {
-            let (x, s) = *self.points.last().expect("non-empty");
-            let e = self.end_direction;
-            return ([x[0] + e[0] * (d - s), x[1] + e[1] * (d - s)], e);
-        }
-        let ((a, sa), (b, sb)) = (self.points[k - 1], self.points[k]);
-        let f = (d - sa) / (sb - sa);
-        let dir = [(b[0] - a[0]) / (sb - sa), (b[1] - a[1]) / (sb - sa)];
-        ([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])], dir)
-    }
-}
-
-fn unit(v: [f64; 2]) -> [f64; 2] {
-    let n = v[0].hypot(v[1]);
-    if n > 0.0 {
-        [v[0] / n, v[1] / n]
-    } else {
-        [0.0; 2]
-    }
-}
-
-/// A plan that stays at `x` from `t`.
-fn rest_plan(x: [f64; 2], t: f64) -> MpcOutput {
-    MpcOutput {
-        mode: Mode::Hold,
-        hold_reason: Some(HoldReason::NoInput),
-        t_c: t,
-        times: vec![t],
-        positions: vec![x],
-        velocities: vec![[0.0; 2]],
-        status: PlanStatus::Unconstrained,
-        max_violation: 0.0,
-        active: ActiveCounts::default(),
-        sqp_iterations: 0,
-        qp_solves: 0,
-        skill: None,
-        posterior: Vec::new(),
-        switched: false,
-        identified: None,
-        evidence: Vec::new(),
-        confidence: 0.0,
-        fits: Vec::new(),
-        theta_hat: None,
-        theta_star: None,
-    }
-}
-
-fn from_horizon(mode: Mode, plan: &HorizonPlan) -> MpcOutput {
-    MpcOutput {
-        mode,
-        hold_reason: None,
-        t_c: plan.t_c,
-        times: plan.times.iter().map(|&t| plan.t_c + t).collect(),
-        positions: plan.positions.clone(),
-        velocities: plan.velocities.clone(),
-        status: plan.status,
-        max_violation: plan.max_violation,
-        active: plan.active,
-        sqp_iterations: plan.sqp_iterations,
-        qp_solves: plan.qp_solves,
-        ..rest_plan(plan.positions[0], plan.t_c)
     }
 }
 
