@@ -6,6 +6,14 @@ use control_core::error::CoreError;
 use control_core::mpc::{Assist, Mode};
 use control_core::optimize::PlanStatus;
 
+/// Runs every session, without timing them.
+pub(crate) fn run_all(sessions: &[SessionSpec]) -> Vec<SessionTrace> {
+    sessions
+        .iter()
+        .map(|s| run_session(s, &mut ()).unwrap())
+        .collect()
+}
+
 fn short_boundary() -> BoundaryExperiment {
     BoundaryExperiment {
         seeds: vec![1],
@@ -20,12 +28,7 @@ fn same_settings_and_seeds_give_the_same_traces_and_metrics() {
     let exp = short_boundary();
     let cfg = MeasureConfig::default();
     let once = || {
-        let traces: Vec<SessionTrace> = exp
-            .sessions()
-            .unwrap()
-            .iter()
-            .map(|s| run_session(s, &mut ()).unwrap())
-            .collect();
+        let traces = run_all(&exp.sessions().unwrap());
         let metrics = exp.evaluate(&traces, &cfg).unwrap();
         (traces, metrics)
     };
@@ -35,12 +38,7 @@ fn same_settings_and_seeds_give_the_same_traces_and_metrics() {
 #[test]
 fn shared_control_keeps_the_board_and_the_pattern_where_direct_control_leaves_it() {
     let exp = short_boundary();
-    let traces: Vec<SessionTrace> = exp
-        .sessions()
-        .unwrap()
-        .iter()
-        .map(|s| run_session(s, &mut ()).unwrap())
-        .collect();
+    let traces = run_all(&exp.sessions().unwrap());
     let m = exp.evaluate(&traces, &MeasureConfig::default()).unwrap();
     let (dc, mi, sc) = (
         m.mode("dc").unwrap(),
@@ -77,11 +75,7 @@ fn the_switch_is_recognised_and_the_skills_identified() {
         switch_at_s: 5.0,
         ..SwitchExperiment::standard()
     };
-    let traces: Vec<SessionTrace> = exp
-        .sessions()
-        .iter()
-        .map(|s| run_session(s, &mut ()).unwrap())
-        .collect();
+    let traces = run_all(&exp.sessions());
     let m = exp.evaluate(&traces).unwrap();
     println!("{m:#?}");
     assert_eq!(m.recognised, 1);
@@ -192,10 +186,7 @@ fn the_user_study_pairs_the_modes_on_the_same_commands() {
     };
     let specs = study.sessions().unwrap();
     assert_eq!(specs.len(), 2);
-    let traces: Vec<SessionTrace> = specs
-        .iter()
-        .map(|s| run_session(s, &mut ()).unwrap())
-        .collect();
+    let traces = run_all(&specs);
     let commands = |t: &SessionTrace| t.cycles.iter().map(|c| c.command).collect::<Vec<_>>();
     assert_eq!(commands(&traces[0]), commands(&traces[1]));
     // Direct control is direct from the first cycle: no warm-up in minimal intervention.

@@ -15,6 +15,30 @@ fn run(op: &mut SimOperator, seconds: f64) -> Vec<OperatorSample> {
         .collect()
 }
 
+/// A script of `skill` alone, without steering.
+fn unsteered(skill: Skill, seed: u64, profile: NoviceProfile) -> OperatorScript {
+    OperatorScript::single(skill, seed, profile).with_steering(None)
+}
+
+/// Samples a script of `skill` alone, without steering (see [`run`]).
+fn run_unsteered(
+    skill: Skill,
+    seed: u64,
+    profile: NoviceProfile,
+    seconds: f64,
+) -> Vec<OperatorSample> {
+    run(&mut operator(unsteered(skill, seed, profile)), seconds)
+}
+
+/// The clean profile with pauses at `rate_hz` lasting `mean_s` on average.
+fn pausing(rate_hz: f64, mean_s: f64) -> NoviceProfile {
+    NoviceProfile {
+        pause_rate_hz: rate_hz,
+        pause_mean_s: mean_s,
+        ..NoviceProfile::clean()
+    }
+}
+
 fn operator(script: OperatorScript) -> SimOperator {
     SimOperator::new(script).unwrap()
 }
@@ -223,8 +247,7 @@ fn tremor_has_the_stated_rms_and_correlation_time() {
         tremor_corr_s: 0.15,
         ..NoviceProfile::clean()
     };
-    let script = OperatorScript::single(Arc::new(Wave), 11, profile).with_steering(None);
-    let samples = run(&mut operator(script), 400.0);
+    let samples = run_unsteered(Arc::new(Wave), 11, profile, 400.0);
     let noise: Vec<[f64; 2]> = samples.iter().map(|s| diff(s.h, s.intended)).collect();
     let measured = rms(noise.iter().copied());
     assert!(
@@ -279,7 +302,7 @@ fn presets_fit_the_intended_skill_within_their_noise() {
         frequency_drift: 0.0,
         ..NoviceProfile::expert()
     };
-    let script = OperatorScript::single(Arc::new(Wave), 5, steady_expert).with_steering(None);
+    let script = unsteered(Arc::new(Wave), 5, steady_expert);
     let theta = script.segments[0].theta.clone();
     let lag = script.profile.lag_s;
     let samples = run(&mut operator(script), 60.0);
@@ -331,13 +354,7 @@ fn an_unsteered_path_runs_straight_off_the_board() {
 /// (plus the re-grab ramp), and release the stick completely.
 #[test]
 fn pauses_occur_at_the_configured_rate() {
-    let profile = NoviceProfile {
-        pause_rate_hz: 0.1,
-        pause_mean_s: 1.0,
-        ..NoviceProfile::clean()
-    };
-    let script = OperatorScript::single(Arc::new(Line), 21, profile).with_steering(None);
-    let samples = run(&mut operator(script), 3000.0);
+    let samples = run_unsteered(Arc::new(Line), 21, pausing(0.1, 1.0), 3000.0);
     let (mut starts, mut paused, mut released) = (0usize, 0usize, 0usize);
     for w in samples.windows(2) {
         if w[1].pausing && !w[0].pausing {
@@ -371,13 +388,7 @@ fn pauses_occur_at_the_configured_rate() {
 /// intended path.
 #[test]
 fn a_pause_stops_the_pattern_and_it_resumes_from_there() {
-    let profile = NoviceProfile {
-        pause_rate_hz: 0.2,
-        pause_mean_s: 1.5,
-        ..NoviceProfile::clean()
-    };
-    let script = OperatorScript::single(Arc::new(Cycloid), 9, profile).with_steering(None);
-    let samples = run(&mut operator(script), 60.0);
+    let samples = run_unsteered(Arc::new(Cycloid), 9, pausing(0.2, 1.5), 60.0);
     assert!(samples.iter().any(|s| s.pausing));
     for s in &samples {
         let gap = diff(s.dc_position, s.intended_position);
@@ -398,7 +409,7 @@ fn behaviours_have_independent_streams() {
         bias_mps: 0.01,
         ..tremor
     };
-    let script = |p| OperatorScript::single(Arc::new(Wave), 13, p).with_steering(None);
+    let script = |p| unsteered(Arc::new(Wave), 13, p);
     let a = run(&mut operator(script(tremor)), 20.0);
     let mut op_b = operator(script(biased));
     let bias = op_b.bias();
@@ -419,7 +430,7 @@ fn drift_is_bounded_and_relative() {
         drift_time_s: 10.0,
         ..NoviceProfile::clean()
     };
-    let script = OperatorScript::single(Arc::new(Wave), 17, profile).with_steering(None);
+    let script = unsteered(Arc::new(Wave), 17, profile);
     let base = script.segments[0].theta.clone();
     let samples = run(&mut operator(script), 300.0);
     let (mut a_lo, mut a_hi, mut f_lo, mut f_hi) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);

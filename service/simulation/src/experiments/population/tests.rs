@@ -1,10 +1,21 @@
 use super::*;
 use crate::experiments::session::{run_session, SessionTrace};
+use crate::experiments::tests::run_all;
 use control_core::mpc::Mode;
 
 /// The population shipped with the service (`service/config/population.toml`).
 pub(crate) fn shipped() -> Population {
     toml::from_str(include_str!("../../../../config/population.toml")).expect("population parses")
+}
+
+/// One operator of each group, 14 s with two switches.
+fn small_subset() -> Population {
+    let mut p = shipped().subset(1);
+    p.duration_s = 14.0;
+    for g in &mut p.groups {
+        g.segment_s = [5.0, 6.0];
+    }
+    p
 }
 
 #[test]
@@ -50,19 +61,12 @@ fn the_shipped_population_spans_the_required_ranges() {
 
 #[test]
 fn a_small_subset_runs_and_measures() {
-    let mut p = shipped().subset(1);
-    p.duration_s = 14.0;
-    for g in &mut p.groups {
-        g.segment_s = [5.0, 6.0];
-    }
+    let p = small_subset();
     let ops = p.operators().unwrap();
     let mpc = MpcConfig::default();
     let sessions = p.sessions(&ops, &mpc);
     assert_eq!(sessions.len(), 2 * ops.len());
-    let traces: Vec<_> = sessions
-        .iter()
-        .map(|s| run_session(s, &mut ()).unwrap())
-        .collect();
+    let traces = run_all(&sessions);
     let m = p
         .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
         .unwrap();
@@ -99,17 +103,10 @@ fn a_small_subset_runs_and_measures() {
 #[test]
 #[ignore]
 fn debug_fidelity() {
-    let mut p = shipped().subset(1);
-    p.duration_s = 14.0;
-    for g in &mut p.groups {
-        g.segment_s = [5.0, 6.0];
-    }
+    let p = small_subset();
     let ops = p.operators().unwrap();
     let sessions = p.sessions(&ops[1..2], &MpcConfig::default());
-    let traces: Vec<_> = sessions
-        .iter()
-        .map(|s| run_session(s, &mut ()).unwrap())
-        .collect();
+    let traces = run_all(&sessions);
     let skills = control_core::skill::builtin_skills();
     for w in fidelity::window_fidelity(&traces[0], &traces[1], &skills, 1.5, 2.0, 2.0) {
         println!("{w:?}");
