@@ -319,17 +319,21 @@ impl Segment {
 
     /// A segment of a built-in skill named `name` (`Unknown` if there is none).
     pub fn named(start_s: f64, name: &str, theta: Vec<f64>, path: PathStart) -> CoreResult<Self> {
-        let skill = builtin_skill(name).ok_or_else(|| CoreError::Unknown {
-            kind: "skill",
-            name: name.to_string(),
-        })?;
         Ok(Self {
             start_s,
-            skill,
+            skill: named_skill(name)?,
             theta,
             path,
         })
     }
+}
+
+/// The built-in skill named `name` (`Unknown` if there is none).
+pub(crate) fn named_skill(name: &str) -> CoreResult<Skill> {
+    builtin_skill(name).ok_or_else(|| CoreError::Unknown {
+        kind: "skill",
+        name: name.to_string(),
+    })
 }
 
 /// Everything that determines a simulated operator.

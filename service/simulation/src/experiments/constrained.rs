@@ -17,17 +17,16 @@
 
 use std::f64::consts::PI;
 
-use crate::operator_model::{NoviceProfile, OperatorScript, Segment, SimOperator};
+use crate::operator_model::{named_skill, NoviceProfile, OperatorScript, Segment, SimOperator};
 use crate::scenario::Scenario;
 use control_core::constraints::{Board, Environment};
-use control_core::error::{CoreError, CoreResult};
+use control_core::error::CoreResult;
 use control_core::measures::MeasureConfig;
 use control_core::mpc::Assist;
-use control_core::skill::builtin_skill;
 
 use super::metrics::{direct_path_fit, executed_fit, fitted_amplitude, mean, Safety};
 use super::session::{SessionSpec, SessionTrace, World};
-use super::switch::check_count;
+use super::switch::paired;
 
 /// The three modes compared, in report order.
 pub const MODES: [Assist; 3] = [Assist::Direct, Assist::MinimalIntervention, Assist::Shared];
@@ -50,10 +49,7 @@ pub fn script_from_centre(
     centre: [f64; 2],
     heading: f64,
 ) -> CoreResult<OperatorScript> {
-    let skill = builtin_skill(skill).ok_or_else(|| CoreError::Unknown {
-        kind: "skill",
-        name: skill.to_string(),
-    })?;
+    let skill = named_skill(skill)?;
     let theta = OperatorScript::standard_theta(skill.as_ref(), heading);
     let mut script = OperatorScript {
         segments: vec![Segment::given(0.0, skill, theta)],
@@ -143,14 +139,9 @@ impl BoundaryExperiment {
         traces: &[SessionTrace],
         cfg: &MeasureConfig,
     ) -> CoreResult<ConstraintMetrics> {
-        let runs_spec: Vec<_> = self.runs().collect();
-        check_count("boundary", traces.len(), runs_spec.len())?;
         let mut runs = Vec::new();
-        for (trace, (skill, seed, assist)) in traces.iter().zip(runs_spec) {
-            let pattern = builtin_skill(skill).ok_or_else(|| CoreError::Unknown {
-                kind: "skill",
-                name: skill.to_string(),
-            })?;
+        for (trace, (skill, seed, assist)) in paired("boundary", traces, self.runs())? {
+            let pattern = named_skill(skill)?;
             let fit = executed_fit(trace, pattern.as_ref(), self.measure_from_s, cfg)?;
             let reference = direct_path_fit(trace, pattern.as_ref(), self.measure_from_s, cfg)?;
             runs.push(ConstraintRun {
@@ -220,11 +211,8 @@ impl EdgeExperiment {
 
     /// The metrics of the sessions' traces (in the order of [`Self::sessions`]).
     pub fn evaluate(&self, traces: &[SessionTrace]) -> CoreResult<ConstraintMetrics> {
-        let runs_spec: Vec<_> = self.runs().collect();
-        check_count("edge", traces.len(), runs_spec.len())?;
-        let runs = traces
-            .iter()
-            .zip(runs_spec)
+        let runs = paired("edge", traces, self.runs())?
+            .into_iter()
             .map(|(trace, (seed, assist))| ConstraintRun {
                 skill: "wave then cycloid".into(),
                 seed,

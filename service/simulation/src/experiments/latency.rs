@@ -22,7 +22,7 @@ use control_core::mpc::Assist;
 use super::constrained::intruding_edge;
 use super::metrics::{cycles_from, mean, Safety};
 use super::session::{Delays, SessionSpec, SessionTrace, World};
-use super::switch::check_count;
+use super::switch::paired;
 
 /// Settings of the sweep.
 #[derive(Clone, Debug, PartialEq)]
@@ -84,10 +84,8 @@ impl LatencySweep {
 
     /// The metrics of the sessions' traces (in the order of [`Self::sessions`]).
     pub fn evaluate(&self, traces: &[SessionTrace]) -> CoreResult<LatencyMetrics> {
-        let points: Vec<_> = self.points().collect();
-        check_count("latency", traces.len(), points.len())?;
         let mut rows: Vec<LatencyRow> = Vec::new();
-        for (trace, (ms, compensated, _)) in traces.iter().zip(points) {
+        for (trace, (ms, compensated, _)) in paired("latency", traces, self.points())? {
             let measured = cycles_from(trace, self.measure_from_s);
             let held: Vec<f64> = measured
                 .iter()

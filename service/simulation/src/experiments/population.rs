@@ -41,11 +41,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::operator_model::{NoviceProfile, OperatorScript, PathStart, Segment, SteeringRegion};
+use crate::operator_model::{
+    named_skill, NoviceProfile, OperatorScript, PathStart, Segment, SteeringRegion,
+};
 use control_core::constraints::{Board, Environment};
 use control_core::error::{in_range, CoreError, CoreResult};
 use control_core::mpc::{Assist, MpcConfig};
-use control_core::skill::builtin_skill;
 
 use super::session::{SessionSpec, World};
 
@@ -160,10 +161,7 @@ impl OperatorGroup {
             )));
         }
         for s in &self.skills {
-            builtin_skill(s).ok_or_else(|| CoreError::Unknown {
-                kind: "skill",
-                name: s.clone(),
-            })?;
+            named_skill(s)?;
         }
         check_range("segment_s", self.segment_s, 1.0, 3600.0)?;
         check_range("turn_curvature", self.turn_curvature, 0.1, 100.0)?;

@@ -104,10 +104,9 @@ impl SwitchExperiment {
 
     /// The metrics of the sessions' traces (in the order of [`Self::sessions`]).
     pub fn evaluate(&self, traces: &[SessionTrace]) -> CoreResult<SwitchMetrics> {
-        check_count("switch", traces.len(), self.seeds.len())?;
         let mut runs = Vec::new();
         let (mut correct, mut counted) = (0, 0);
-        for (trace, &seed) in traces.iter().zip(&self.seeds) {
+        for (trace, &seed) in paired("switch", traces, self.seeds.iter())? {
             let cycloid = trace.skill_index("cycloid").ok_or(CoreError::Unknown {
                 kind: "skill",
                 name: "cycloid".into(),
@@ -181,8 +180,20 @@ pub(super) fn ratio(a: usize, b: usize) -> f64 {
     }
 }
 
+/// Each trace with its run (in the order of the sessions), once they are checked to match one
+/// to one.
+pub(super) fn paired<'t, R>(
+    what: &str,
+    traces: &'t [SessionTrace],
+    runs: impl Iterator<Item = R>,
+) -> CoreResult<Vec<(&'t SessionTrace, R)>> {
+    let runs: Vec<R> = runs.collect();
+    check_count(what, traces.len(), runs.len())?;
+    Ok(traces.iter().zip(runs).collect())
+}
+
 /// Traces must match the sessions one to one.
-pub(super) fn check_count(what: &str, got: usize, expected: usize) -> CoreResult<()> {
+fn check_count(what: &str, got: usize, expected: usize) -> CoreResult<()> {
     if got == expected {
         Ok(())
     } else {

@@ -17,17 +17,16 @@
 
 use std::f64::consts::PI;
 
-use crate::operator_model::NoviceProfile;
+use crate::operator_model::{named_skill, NoviceProfile};
 use control_core::constraints::Environment;
 use control_core::error::{CoreError, CoreResult};
 use control_core::measures::MeasureConfig;
 use control_core::mpc::Assist;
-use control_core::skill::builtin_skill;
 
 use super::constrained::{mode_name, script_from_centre};
 use super::metrics::{command_fit, executed_fit, intended_path_fit, mean, median};
 use super::session::{SessionSpec, SessionTrace, World};
-use super::switch::check_count;
+use super::switch::paired;
 
 /// The modes of the study.
 pub const STUDY_MODES: [Assist; 2] = [Assist::Direct, Assist::Shared];
@@ -118,14 +117,9 @@ impl UserStudy {
         traces: &[SessionTrace],
         cfg: &MeasureConfig,
     ) -> CoreResult<UserStudyMetrics> {
-        let spec: Vec<_> = self.trials().collect();
-        check_count("user study", traces.len(), spec.len())?;
         let mut trials: Vec<Trial> = Vec::new();
-        for (trace, (p, skill, assist)) in traces.iter().zip(spec) {
-            let pattern = builtin_skill(skill).ok_or_else(|| CoreError::Unknown {
-                kind: "skill",
-                name: skill.to_string(),
-            })?;
+        for (trace, (p, skill, assist)) in paired("user study", traces, self.trials())? {
+            let pattern = named_skill(skill)?;
             // The commands are the same in both modes: fit them (and the intended path) once per
             // participant and skill.
             let (fh, fx_intended) =
