@@ -30,6 +30,15 @@ fn run_unsteered(
     run(&mut operator(unsteered(skill, seed, profile)), seconds)
 }
 
+/// The clean profile with tremor of RMS `rms_mps` and correlation time `corr_s`.
+fn trembling(rms_mps: f64, corr_s: f64) -> NoviceProfile {
+    NoviceProfile {
+        tremor_rms_mps: rms_mps,
+        tremor_corr_s: corr_s,
+        ..NoviceProfile::clean()
+    }
+}
+
 /// The clean profile with pauses at `rate_hz` lasting `mean_s` on average.
 fn pausing(rate_hz: f64, mean_s: f64) -> NoviceProfile {
     NoviceProfile {
@@ -242,12 +251,7 @@ fn switches_continue_the_path() {
 /// The tremor is an OU process with the profile's RMS and correlation time.
 #[test]
 fn tremor_has_the_stated_rms_and_correlation_time() {
-    let profile = NoviceProfile {
-        tremor_rms_mps: 0.015,
-        tremor_corr_s: 0.15,
-        ..NoviceProfile::clean()
-    };
-    let samples = run_unsteered(Arc::new(Wave), 11, profile, 400.0);
+    let samples = run_unsteered(Arc::new(Wave), 11, trembling(0.015, 0.15), 400.0);
     let noise: Vec<[f64; 2]> = samples.iter().map(|s| diff(s.h, s.intended)).collect();
     let measured = rms(noise.iter().copied());
     assert!(
@@ -400,11 +404,7 @@ fn a_pause_stops_the_pattern_and_it_resumes_from_there() {
 /// tremor in both, adding a bias shifts every command by exactly the bias.
 #[test]
 fn behaviours_have_independent_streams() {
-    let tremor = NoviceProfile {
-        tremor_rms_mps: 0.02,
-        tremor_corr_s: 0.1,
-        ..NoviceProfile::clean()
-    };
+    let tremor = trembling(0.02, 0.1);
     let biased = NoviceProfile {
         bias_mps: 0.01,
         ..tremor
