@@ -1,7 +1,7 @@
 use super::synth::{Operator, Pattern};
 use super::*;
-use crate::model::{canonicalize, command, PathBounds};
-use crate::skill::{builtin_skills, wrap_angle, Cycloid, Line, Wave};
+use crate::model::{canonicalize, command, PathBounds, PHI0, PHI1, V0};
+use crate::skill::{builtin_skills, wrap_angle, Cycloid, Line, SkillPattern, Wave};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
