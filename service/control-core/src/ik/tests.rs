@@ -1,5 +1,7 @@
+use super::step::damped_normal_solve;
 use super::*;
-use nalgebra::{Matrix3, Matrix6};
+use crate::lwr::{Jacobian, DEFAULT_POSITION_MARGIN};
+use nalgebra::{Matrix3, Matrix6, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
