@@ -22,10 +22,8 @@
 
 use crate::constraints::{ConstraintValue, Environment};
 use crate::error::{all_finite, finite, CoreResult};
-use crate::optimize::sqp::{self, Nlp, Objective, Outcome, Rows, Workspace};
-use crate::optimize::{
-    ActiveCounts, HorizonPlan, OptimizerConfig, PlanStatus, PLAN_FEASIBILITY_TOL,
-};
+use crate::optimize::sqp::{self, Nlp, Objective, Rows, Workspace};
+use crate::optimize::{ActiveCounts, HorizonPlan, OptimizerConfig, PlanStatus};
 
 /// Typical command magnitude (m/s), the trust-region scale of every `u_j` component.
 const COMMAND_SCALE: f64 = 0.1;
@@ -137,17 +135,12 @@ pub fn minimal_intervention(
         positions.push(x);
     }
     velocities.push(velocities[steps - 1]);
-    let status = match res.outcome {
-        Outcome::Unconstrained => PlanStatus::Unconstrained,
-        _ if res.max_violation <= PLAN_FEASIBILITY_TOL => PlanStatus::Feasible,
-        _ => PlanStatus::Infeasible,
-    };
     Ok(HorizonPlan {
         t_c,
         times: (0..=steps).map(|j| j as f64 * dt).collect(),
         positions,
         velocities,
-        status,
+        status: PlanStatus::of(&res),
         sqp_iterations: res.iterations,
         qp_solves: res.qp_solves,
         max_violation: res.max_violation,

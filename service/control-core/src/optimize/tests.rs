@@ -1,6 +1,7 @@
 use super::*;
-use crate::constraints::{Board, MovingEdge, Obstacle, Side};
-use crate::model::propagate;
+use crate::constraints::{Board, ConstraintKind, MovingEdge, Obstacle, Side};
+use crate::error::CoreError;
+use crate::model::{propagate, RHO};
 use crate::skill::{Cycloid, Wave};
 
 fn wave_theta() -> Vec<f64> {

@@ -16,7 +16,7 @@ use std::time::Instant;
 use super::qp::{self, QpData};
 use super::*;
 use crate::constraints::{Board, MovingEdge, Obstacle, Side};
-use crate::model::propagate;
+use crate::model::{propagate, RHO};
 use crate::skill::{Cycloid, Wave};
 
 const DT: f64 = 0.02;
