@@ -156,8 +156,38 @@ impl DenseQp {
     pub fn solve(&mut self, qp: &QpData, sol: &mut QpSolution) -> DenseStatus {
         let (n, m) = (qp.n, qp.m());
         let total = m + 2 * n;
-        if !cholesky(&qp.h, n, &mut self.l) {
+        if !self.start(qp, sol) {
             return DenseStatus::Numerical;
+        }
+        let mut r_norm = 1.0f64;
+        let max_steps = 5 * (total + n) + 20;
+        let mut steps = 0;
+        // Step 1 picks the most violated constraint not in the active set, step 2 adds it.
+        while let Some(p) = self.most_violated(qp, &sol.x) {
+            let added = self.add_constraint(qp, p, &mut sol.x, &mut r_norm, &mut steps, max_steps);
+            if let Err(status) = added {
+                return status;
+            }
+        }
+        sol.duals.clear();
+        sol.duals.resize(m, 0.0);
+        for (&i, &u) in self.active.iter().zip(&self.u) {
+            if i < m {
+                sol.duals[i] = u.max(0.0);
+            }
+        }
+        if sol.x.iter().any(|v| !v.is_finite()) {
+            return DenseStatus::Numerical;
+        }
+        DenseStatus::Solved
+    }
+
+    /// Factorises `H`, forms `J = L⁻ᵀ` and the unconstrained minimum `x = −H⁻¹c` in `sol.x`, and
+    /// empties the active set. False when `H` is not (numerically) positive definite.
+    fn start(&mut self, qp: &QpData, sol: &mut QpSolution) -> bool {
+        let (n, m) = (qp.n, qp.m());
+        if !cholesky(&qp.h, n, &mut self.l) {
+            return false;
         }
         // J = L⁻ᵀ (upper triangular): solve Lᵀ J = I column by column.
         let (l, j) = (&self.l, &mut self.j);
@@ -207,119 +237,127 @@ impl DenseQp {
                 .map(|v| v.abs())
                 .sum::<f64>()
         }));
-        let mut r_norm = 1.0f64;
-        let max_steps = 5 * (total + n) + 20;
-        let mut steps = 0;
+        true
+    }
 
+    /// Step 1: the most violated constraint at `x` that is not in the active set, if any.
+    fn most_violated(&self, qp: &QpData, x: &[f64]) -> Option<usize> {
+        let (n, m) = (qp.n, qp.m());
+        let total = m + 2 * n;
+        let mut p = usize::MAX;
+        let mut worst = 0.0;
+        let x_max = x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        for i in 0..total {
+            if i < m && qp.b[i] > self.row_l1[i] * x_max {
+                continue;
+            }
+            if i >= m && self.inactive_box[i - m] {
+                continue;
+            }
+            let s = slack(qp, i, x);
+            let tol = 1e-12 * (1.0 + if i < m { qp.b[i].abs() } else { 1.0 });
+            if s < -tol && s < worst && !self.active.contains(&i) {
+                worst = s;
+                p = i;
+            }
+        }
+        (p != usize::MAX).then_some(p)
+    }
+
+    /// Step 2: moves `x` towards satisfying constraint `p`, dropping blocking constraints, until
+    /// `p` joins the active set. `Err` ends the solve: an infeasible QP, or a numerical failure
+    /// (more than `max_steps` steps in all, a linearly dependent normal).
+    fn add_constraint(
+        &mut self,
+        qp: &QpData,
+        p: usize,
+        x: &mut [f64],
+        r_norm: &mut f64,
+        steps: &mut usize,
+        max_steps: usize,
+    ) -> Result<(), DenseStatus> {
+        let n = qp.n;
+        normal(qp, p, &mut self.np);
+        let mut u_p = 0.0;
         loop {
-            // Step 1: the most violated constraint not in the active set.
-            let mut p = usize::MAX;
-            let mut worst = 0.0;
-            let x_max = sol.x.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-            for i in 0..total {
-                if i < m && qp.b[i] > self.row_l1[i] * x_max {
-                    continue;
-                }
-                if i >= m && self.inactive_box[i - m] {
-                    continue;
-                }
-                let s = slack(qp, i, &sol.x);
-                let tol = 1e-12 * (1.0 + if i < m { qp.b[i].abs() } else { 1.0 });
-                if s < -tol && s < worst && !self.active.contains(&i) {
-                    worst = s;
-                    p = i;
+            *steps += 1;
+            if *steps > max_steps {
+                return Err(DenseStatus::Numerical);
+            }
+            let iq = self.active.len();
+            self.directions(n, iq);
+            let (mut t1, mut drop) = (f64::INFINITY, usize::MAX);
+            for k in 0..iq {
+                if self.rd[k] > 0.0 && self.u[k] / self.rd[k] < t1 {
+                    t1 = self.u[k] / self.rd[k];
+                    drop = k;
                 }
             }
-            if p == usize::MAX {
-                break;
-            }
-            normal(qp, p, &mut self.np);
-            let mut u_p = 0.0;
-            // Step 2: move towards satisfying p, dropping blocking constraints.
-            loop {
-                steps += 1;
-                if steps > max_steps {
-                    return DenseStatus::Numerical;
-                }
-                let iq = self.active.len();
-                let j = &self.j;
-                for k in 0..n {
-                    self.d[k] = (0..n).map(|i| j[i * n + k] * self.np[i]).sum();
-                }
-                for i in 0..n {
-                    self.z[i] = (iq..n).map(|k| j[i * n + k] * self.d[k]).sum();
-                }
-                for i in (0..iq).rev() {
-                    let mut s = self.d[i];
-                    for k in i + 1..iq {
-                        s -= self.r[i * n + k] * self.rd[k];
-                    }
-                    self.rd[i] = s / self.r[i * n + i];
-                }
-                let (mut t1, mut drop) = (f64::INFINITY, usize::MAX);
-                for k in 0..iq {
-                    if self.rd[k] > 0.0 && self.u[k] / self.rd[k] < t1 {
-                        t1 = self.u[k] / self.rd[k];
-                        drop = k;
-                    }
-                }
-                // p's normal is in the span of the active normals when its component outside
-                // it, ‖J₂ᵀn‖, vanishes relative to ‖Jᵀn‖ (zᵀn = ‖J₂ᵀn‖²).
-                let d_all: f64 = self.d.iter().map(|v| v * v).sum();
-                let d_free: f64 = self.d[iq..].iter().map(|v| v * v).sum();
-                let t2 = if d_free > 1e-22 * d_all {
-                    let znp: f64 = self.z.iter().zip(&self.np).map(|(a, b)| a * b).sum();
-                    let s_p = slack(qp, p, &sol.x);
-                    if znp > 0.0 {
-                        (-s_p / znp).max(0.0)
-                    } else {
-                        f64::INFINITY
-                    }
+            // p's normal is in the span of the active normals when its component outside
+            // it, ‖J₂ᵀn‖, vanishes relative to ‖Jᵀn‖ (zᵀn = ‖J₂ᵀn‖²).
+            let d_all: f64 = self.d.iter().map(|v| v * v).sum();
+            let d_free: f64 = self.d[iq..].iter().map(|v| v * v).sum();
+            let t2 = if d_free > 1e-22 * d_all {
+                let znp: f64 = self.z.iter().zip(&self.np).map(|(a, b)| a * b).sum();
+                let s_p = slack(qp, p, x);
+                if znp > 0.0 {
+                    (-s_p / znp).max(0.0)
                 } else {
                     f64::INFINITY
-                };
-                if t1.is_infinite() && t2.is_infinite() {
-                    return DenseStatus::Infeasible;
                 }
-                if t2.is_infinite() {
-                    // Dual step only: p's normal lies in the span of the active normals.
-                    for k in 0..iq {
-                        self.u[k] -= t1 * self.rd[k];
-                    }
-                    u_p += t1;
-                    self.delete(drop, n);
-                    continue;
-                }
-                let t = t1.min(t2);
-                for i in 0..n {
-                    sol.x[i] += t * self.z[i];
-                }
+            } else {
+                f64::INFINITY
+            };
+            if t1.is_infinite() && t2.is_infinite() {
+                return Err(DenseStatus::Infeasible);
+            }
+            if t2.is_infinite() {
+                // Dual step only: p's normal lies in the span of the active normals.
                 for k in 0..iq {
-                    self.u[k] -= t * self.rd[k];
+                    self.u[k] -= t1 * self.rd[k];
                 }
-                u_p += t;
-                if t2 <= t1 {
-                    if !self.add(n, &mut r_norm) {
-                        return DenseStatus::Numerical;
-                    }
-                    self.active.push(p);
-                    self.u.push(u_p);
-                    break;
-                }
+                u_p += t1;
                 self.delete(drop, n);
+                continue;
             }
-        }
-        sol.duals.clear();
-        sol.duals.resize(m, 0.0);
-        for (&i, &u) in self.active.iter().zip(&self.u) {
-            if i < m {
-                sol.duals[i] = u.max(0.0);
+            let t = t1.min(t2);
+            for (xi, zi) in x[..n].iter_mut().zip(&self.z[..n]) {
+                *xi += t * zi;
             }
+            for k in 0..iq {
+                self.u[k] -= t * self.rd[k];
+            }
+            u_p += t;
+            if t2 <= t1 {
+                if !self.add(n, r_norm) {
+                    return Err(DenseStatus::Numerical);
+                }
+                self.active.push(p);
+                self.u.push(u_p);
+                return Ok(());
+            }
+            self.delete(drop, n);
         }
-        if sol.x.iter().any(|v| !v.is_finite()) {
-            return DenseStatus::Numerical;
+    }
+
+    /// For the normal `n_p` in `np` and `iq` active constraints: `d = Jᵀ n_p`, the primal
+    /// direction `z = J₂ d₂` (the columns of `J` past the active ones) and the dual direction
+    /// `R⁻¹ d₁` (in `rd`).
+    fn directions(&mut self, n: usize, iq: usize) {
+        let j = &self.j;
+        for k in 0..n {
+            self.d[k] = (0..n).map(|i| j[i * n + k] * self.np[i]).sum();
         }
-        DenseStatus::Solved
+        for i in 0..n {
+            self.z[i] = (iq..n).map(|k| j[i * n + k] * self.d[k]).sum();
+        }
+        for i in (0..iq).rev() {
+            let mut s = self.d[i];
+            for k in i + 1..iq {
+                s -= self.r[i * n + k] * self.rd[k];
+            }
+            self.rd[i] = s / self.r[i * n + i];
+        }
     }
 
     /// Adds the normal whose `Jᵀ n` is in `d`: rotates `J` so that `d[iq+1..]` vanishes and
