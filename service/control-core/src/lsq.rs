@@ -25,6 +25,10 @@
 
 use crate::error::{all_finite, CoreError, CoreResult};
 
+mod lm;
+
+use lm::Lm;
+
 /// Largest number of unknowns the solver accepts (the normal equations live on the stack).
 pub const MAX_PARAMS: usize = 16;
 
@@ -285,121 +289,24 @@ pub fn solve_bounded(
         theta[j] = theta[j].clamp(lo[j], hi[j]);
     }
     problem.evaluate(theta, &mut ws.r, Some(&mut ws.jac));
-    let mut cost = half_norm2(&ws.r);
+    let cost = half_norm2(&ws.r);
     if !cost.is_finite() || ws.jac.iter().any(|x| !x.is_finite()) {
         return Err(CoreError::NonFinite {
             what: "residuals at the start point",
         });
     }
-
-    let mut a = [0.0; MAX_PARAMS * MAX_PARAMS];
-    let mut g = [0.0; MAX_PARAMS];
-    let mut scale = [0.0f64; MAX_PARAMS];
-    let mut free = [0usize; MAX_PARAMS];
-    let mut mat = [0.0; MAX_PARAMS * MAX_PARAMS];
-    let mut step = [0.0; MAX_PARAMS];
-    let mut trial = [0.0; MAX_PARAMS];
-    let mut lambda = settings.initial_lambda;
-    let mut nu = 2.0;
-    let mut iterations = 0;
-
-    let status = 'outer: loop {
-        normal_equations(&ws.jac, &ws.r, n, &mut a, &mut g);
-        let rnorm = (2.0 * cost).sqrt();
-        let mut n_free = 0;
-        let mut grad_small = true;
-        for j in 0..n {
-            let ajj = a[j * n + j];
-            scale[j] = scale[j].max(ajj);
-            let pinned = lo[j] == hi[j]
-                || (theta[j] <= lo[j] && g[j] > 0.0)
-                || (theta[j] >= hi[j] && g[j] < 0.0);
-            if pinned {
-                continue;
-            }
-            free[n_free] = j;
-            n_free += 1;
-            if g[j].abs() > settings.gtol * ajj.sqrt() * rnorm {
-                grad_small = false;
-            }
+    let mut lm = Lm::new(n, cost, lo, hi, settings);
+    let status = loop {
+        if let Some(status) = lm.linearise(theta, ws) {
+            break status;
         }
-        if n_free == 0 {
-            break LsqStatus::AllActive;
-        }
-        if grad_small || cost == 0.0 {
-            break LsqStatus::Gradient;
-        }
-        loop {
-            if iterations >= settings.max_iterations {
-                break 'outer LsqStatus::MaxIterations;
-            }
-            if lambda > 1e16 {
-                break 'outer LsqStatus::Stalled;
-            }
-            for (p, &j) in free[..n_free].iter().enumerate() {
-                for (q, &k) in free[..n_free].iter().enumerate() {
-                    mat[p * n_free + q] = a[j * n + k];
-                }
-                // Guard against an all-zero column (a parameter the data cannot see).
-                mat[p * n_free + p] += lambda * scale[j].max(1e-12 * (1.0 + cost));
-                step[p] = -g[j];
-            }
-            if !cholesky_solve(&mut mat, &mut step, n_free) {
-                lambda *= nu;
-                nu *= 2.0;
-                continue;
-            }
-            trial[..n].copy_from_slice(theta);
-            for (p, &j) in free[..n_free].iter().enumerate() {
-                trial[j] = (theta[j] + step[p]).clamp(lo[j], hi[j]);
-            }
-            // The projected step p = trial − θ and its predicted decrease under the model.
-            let mut small = true;
-            let mut gp = 0.0;
-            let mut pap = 0.0;
-            for &j in &free[..n_free] {
-                let pj = trial[j] - theta[j];
-                if pj.abs() > settings.xtol * (theta[j].abs() + settings.xtol) {
-                    small = false;
-                }
-                gp += g[j] * pj;
-                for &k in &free[..n_free] {
-                    pap += pj * a[j * n + k] * (trial[k] - theta[k]);
-                }
-            }
-            if small {
-                break 'outer LsqStatus::Step;
-            }
-            let predicted = -gp - 0.5 * pap;
-            iterations += 1;
-            problem.evaluate(&trial[..n], &mut ws.r_trial, Some(&mut ws.jac_trial));
-            let new_cost = half_norm2(&ws.r_trial);
-            let ratio = if predicted > 0.0 {
-                (cost - new_cost) / predicted
-            } else {
-                -1.0
-            };
-            if new_cost.is_finite() && ratio > 1e-4 && ws.jac_trial.iter().all(|x| x.is_finite()) {
-                let decrease = cost - new_cost;
-                theta.copy_from_slice(&trial[..n]);
-                std::mem::swap(&mut ws.r, &mut ws.r_trial);
-                std::mem::swap(&mut ws.jac, &mut ws.jac_trial);
-                cost = new_cost;
-                lambda *= (1.0 - (2.0 * ratio - 1.0).powi(3)).max(1.0 / 3.0);
-                nu = 2.0;
-                // MINPACK's test: both the actual and the predicted relative decrease are small.
-                if decrease <= settings.ftol * cost && predicted <= settings.ftol * cost {
-                    break 'outer LsqStatus::Cost;
-                }
-                break;
-            }
-            lambda *= nu;
-            nu *= 2.0;
+        if let Some(status) = lm.damped_steps(problem, theta, ws) {
+            break status;
         }
     };
     Ok(LsqReport {
-        cost,
-        iterations,
+        cost: lm.cost,
+        iterations: lm.iterations,
         status,
     })
 }
