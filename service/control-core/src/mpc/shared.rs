@@ -16,34 +16,8 @@ impl MpcController {
         env: &Environment,
         laps: &mut dyn StageLaps,
     ) -> CoreResult<MpcOutput> {
-        // The previous θ*, propagated to this plan's start t_s (the warm start) and to the fits'
-        // anchor t_c (the heading tie, paper, method §2).
-        let previous = self.shared.as_ref().map(|p| {
-            let skill = self.skills[p.skill].as_ref();
-            (p.skill, model::propagate(skill, &p.theta_star, t_s - p.t_c))
-        });
-        let heading = self
-            .shared
-            .as_ref()
-            .filter(|_| self.cfg.tie_heading)
-            .map(|p| {
-                let skill = self.skills[p.skill].as_ref();
-                model::propagate(skill, &p.theta_star, t_c - p.t_c)[ALPHA]
-            });
-        // Estimation runs on the clock without the pauses (`pause`); the plan on real time.
-        let mut window = std::mem::take(&mut self.virtual_window);
-        self.pauses.map(samples, &mut window);
-        let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
-        let fits = estimate_all(
-            &mut self.estimators,
-            &mut self.searches,
-            &window,
-            t_v,
-            heading,
-            self.cold,
-        );
-        self.virtual_window = window;
-        laps.lap(Stage::Estimate);
+        let (previous, heading) = self.previous_propagated(t_c, t_s);
+        let (fits, t_v) = self.estimate_skills(samples, t_c, heading, laps);
         let deferred = |f: &CoreResult<SkillEstimate>| matches!(f, Err(CoreError::Deferred { .. }));
         if self.identifier.chosen().is_none() && fits.iter().any(deferred) {
             // Cold starts take their turns, one search per cycle: identification waits until
@@ -122,6 +96,50 @@ impl MpcController {
         out.theta_hat = Some(theta_hat);
         out.theta_star = Some(opt.theta);
         Ok(out)
+    }
+
+    /// The previous θ*, propagated to this plan's start t_s (the warm start, with its skill)
+    /// and, when the heading is tied, its heading at the fits' anchor t_c (the heading tie,
+    /// paper, method §2).
+    fn previous_propagated(&self, t_c: f64, t_s: f64) -> (Option<(usize, Vec<f64>)>, Option<f64>) {
+        let previous = self.shared.as_ref().map(|p| {
+            let skill = self.skills[p.skill].as_ref();
+            (p.skill, model::propagate(skill, &p.theta_star, t_s - p.t_c))
+        });
+        let heading = self
+            .shared
+            .as_ref()
+            .filter(|_| self.cfg.tie_heading)
+            .map(|p| {
+                let skill = self.skills[p.skill].as_ref();
+                model::propagate(skill, &p.theta_star, t_c - p.t_c)[ALPHA]
+            });
+        (previous, heading)
+    }
+
+    /// Every skill's fit at `t_c` and `t_c` in the estimation clock.
+    fn estimate_skills(
+        &mut self,
+        samples: &[Sample],
+        t_c: f64,
+        heading: Option<f64>,
+        laps: &mut dyn StageLaps,
+    ) -> (Vec<CoreResult<SkillEstimate>>, f64) {
+        // Estimation runs on the clock without the pauses (`pause`); the plan on real time.
+        let mut window = std::mem::take(&mut self.virtual_window);
+        self.pauses.map(samples, &mut window);
+        let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
+        let fits = estimate_all(
+            &mut self.estimators,
+            &mut self.searches,
+            &window,
+            t_v,
+            heading,
+            self.cold,
+        );
+        self.virtual_window = window;
+        laps.lap(Stage::Estimate);
+        (fits, t_v)
     }
 
     /// The minimal-intervention plan of a shared-control cycle, with what identification found.
