@@ -151,18 +151,9 @@ pub fn minimal_intervention(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::constraints::{Board, Circle, ConstraintKind, MovingEdge, Obstacle, Side};
+    use crate::constraints::{Circle, ConstraintKind, MovingEdge, Obstacle, Side};
     use crate::error::CoreError;
-
-    fn env_with_board(x_max: f64) -> Environment {
-        Environment {
-            board: Some(Board {
-                min: [-1.0, -1.0],
-                max: [x_max, 1.0],
-            }),
-            ..Environment::default()
-        }
-    }
+    use crate::optimize::tests::board;
 
     fn admissible(plan: &HorizonPlan, env: &Environment) {
         for j in 1..plan.times.len() {
@@ -181,7 +172,7 @@ mod tests {
     #[test]
     fn nothing_active_keeps_the_constant_command() {
         let cfg = OptimizerConfig::default();
-        let env = env_with_board(1.0);
+        let env = board(1.0);
         let h = [0.1, -0.05];
         let plan = minimal_intervention(h, [0.0, 0.0], 2.0, &env, &cfg).unwrap();
         assert_eq!(plan.status, PlanStatus::Unconstrained);
@@ -198,7 +189,7 @@ mod tests {
     #[test]
     fn boundary_edge_circle_and_speed_are_respected() {
         let cfg = OptimizerConfig::default();
-        let mut env = env_with_board(0.05);
+        let mut env = board(0.05);
         env.speed.v_max = Some(0.15);
         env.obstacles.push(Obstacle::Circle(Circle {
             centre: [0.0, 0.1],
@@ -229,7 +220,7 @@ mod tests {
     fn impossible_case_is_a_flagged_best_effort() {
         let cfg = OptimizerConfig::default();
         // Off the board, and too slow to get back onto it within the first step.
-        let mut env = env_with_board(-0.3);
+        let mut env = board(-0.3);
         env.speed.v_max = Some(0.2);
         let plan = minimal_intervention([0.1, 0.0], [0.0, 0.0], 0.0, &env, &cfg).unwrap();
         assert_eq!(plan.status, PlanStatus::Infeasible);
@@ -239,7 +230,7 @@ mod tests {
     #[test]
     fn bad_input_is_a_typed_error() {
         let cfg = OptimizerConfig::default();
-        let env = env_with_board(1.0);
+        let env = board(1.0);
         assert!(matches!(
             minimal_intervention([f64::NAN, 0.0], [0.0, 0.0], 0.0, &env, &cfg),
             Err(CoreError::NonFinite { .. })

@@ -29,6 +29,8 @@ pub mod model;
 pub mod mpc;
 pub mod optimize;
 pub mod skill;
+#[cfg(test)]
+mod testing;
 pub mod trajectory;
 
 pub use error::{CoreError, CoreResult};

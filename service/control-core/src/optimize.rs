@@ -274,6 +274,6 @@ fn solve_with_retry(
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;
 #[cfg(test)]
 mod timing;

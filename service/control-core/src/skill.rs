@@ -94,6 +94,22 @@ const PHASE_SEEDS: [f64; 4] = [0.0, FRAC_PI_2, PI, -FRAC_PI_2];
 /// Patterns with an amplitude below this (m) are the line skill in disguise.
 const DEGENERATE_AMPLITUDE: f64 = 1e-3;
 
+/// [`SkillPattern::shift`] of an oscillation `ρ = (amplitude, f, phase, …)` whose phase is
+/// `2π f s + phase`: the phase advances by `2π f Δs`.
+fn shift_phase(rho: &mut [f64], ds: f64) {
+    rho[2] += TAU * rho[1] * ds;
+}
+
+/// [`SkillPattern::canonicalize`] of an oscillation `ρ = (amplitude, f, phase, …)`: a negative
+/// amplitude is the positive one half a turn later, and the phase is wrapped.
+fn canonicalize_amplitude_phase(rho: &mut [f64]) {
+    if rho[0] < 0.0 {
+        rho[0] = -rho[0];
+        rho[2] += PI;
+    }
+    rho[2] = wrap_angle(rho[2]);
+}
+
 /// No pattern: the robot follows the underlying trajectory.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Line;
@@ -156,14 +172,10 @@ impl SkillPattern for Wave {
         jet
     }
     fn shift(&self, rho: &mut [f64], ds: f64) {
-        rho[2] += TAU * rho[1] * ds;
+        shift_phase(rho, ds);
     }
     fn canonicalize(&self, rho: &mut [f64]) {
-        if rho[0] < 0.0 {
-            rho[0] = -rho[0];
-            rho[2] += PI;
-        }
-        rho[2] = wrap_angle(rho[2]);
+        canonicalize_amplitude_phase(rho);
     }
     fn seeds(&self, hint: &SeedHint) -> Vec<[f64; MAX_RHO]> {
         let mut out = Vec::new();
@@ -211,14 +223,10 @@ impl SkillPattern for Cycloid {
         jet
     }
     fn shift(&self, rho: &mut [f64], ds: f64) {
-        rho[2] += TAU * rho[1] * ds;
+        shift_phase(rho, ds);
     }
     fn canonicalize(&self, rho: &mut [f64]) {
-        if rho[0] < 0.0 {
-            rho[0] = -rho[0];
-            rho[2] += PI;
-        }
-        rho[2] = wrap_angle(rho[2]);
+        canonicalize_amplitude_phase(rho);
     }
     fn seeds(&self, hint: &SeedHint) -> Vec<[f64; MAX_RHO]> {
         let mut out = Vec::new();

@@ -212,6 +212,14 @@ fn moving_circle_and_edge_are_evaluated_at_the_given_time() {
     assert!(e.constraint([0.3, 0.0], 1.0).1 < 0.0);
 }
 
+/// The `what` of the error `env.validate()` returns, if it is `OutOfRange`.
+fn out_of_range(env: &Environment) -> Option<&'static str> {
+    match env.validate() {
+        Err(CoreError::OutOfRange { what, .. }) => Some(what),
+        _ => None,
+    }
+}
+
 #[test]
 fn validation_rejects_bad_input_with_typed_errors() {
     assert_eq!(full_env().validate(), Ok(()));
@@ -228,33 +236,15 @@ fn validation_rejects_bad_input_with_typed_errors() {
 
     let mut env = full_env();
     half_plane(&mut env).normal = [1.0, 1.0];
-    assert!(matches!(
-        env.validate(),
-        Err(CoreError::OutOfRange {
-            what: "half-plane normal norm",
-            ..
-        })
-    ));
+    assert_eq!(out_of_range(&env), Some("half-plane normal norm"));
 
     let mut env = full_env();
     circle(&mut env).radius = -0.1;
-    assert!(matches!(
-        env.validate(),
-        Err(CoreError::OutOfRange {
-            what: "circle radius",
-            ..
-        })
-    ));
+    assert_eq!(out_of_range(&env), Some("circle radius"));
 
     let mut env = full_env();
     moving_edge(&mut env).margin = -0.01;
-    assert!(matches!(
-        env.validate(),
-        Err(CoreError::OutOfRange {
-            what: "edge margin",
-            ..
-        })
-    ));
+    assert_eq!(out_of_range(&env), Some("edge margin"));
 
     let mut env = full_env();
     env.board = Some(Board {

@@ -2,6 +2,7 @@ use super::synth::{Operator, Pattern};
 use super::*;
 use crate::model::{canonicalize, command, PathBounds, PHI0, PHI1, V0};
 use crate::skill::{builtin_skills, wrap_angle, Cycloid, Line, SkillPattern, Wave};
+use crate::testing::with;
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -247,55 +248,31 @@ fn bad_windows_are_typed_errors() {
 #[test]
 fn invalid_configs_are_rejected() {
     let bad = [
-        EstimatorConfig {
-            window: 0.0,
-            ..Default::default()
-        },
-        EstimatorConfig {
-            window: f64::NAN,
-            ..Default::default()
-        },
-        EstimatorConfig {
-            min_samples: 1,
-            ..Default::default()
-        },
-        EstimatorConfig {
-            min_span: 2.0,
-            ..Default::default()
-        },
-        EstimatorConfig {
-            recency: Some(-1.0),
-            ..Default::default()
-        },
-        EstimatorConfig {
-            frequency_range: (2.0, 1.0),
-            ..Default::default()
-        },
-        EstimatorConfig {
-            max_starts: 0,
-            ..Default::default()
-        },
-        EstimatorConfig {
-            regularization: RegularizationWeights {
+        with(|c: &mut EstimatorConfig| c.window = 0.0),
+        with(|c: &mut EstimatorConfig| c.window = f64::NAN),
+        with(|c: &mut EstimatorConfig| c.min_samples = 1),
+        with(|c: &mut EstimatorConfig| c.min_span = 2.0),
+        with(|c: &mut EstimatorConfig| c.recency = Some(-1.0)),
+        with(|c: &mut EstimatorConfig| c.frequency_range = (2.0, 1.0)),
+        with(|c: &mut EstimatorConfig| c.max_starts = 0),
+        with(|c: &mut EstimatorConfig| {
+            c.regularization = RegularizationWeights {
                 phi1: -1.0,
                 ..Default::default()
-            },
-            ..Default::default()
-        },
-        EstimatorConfig {
-            path_bounds: PathBounds {
+            }
+        }),
+        with(|c: &mut EstimatorConfig| {
+            c.path_bounds = PathBounds {
                 v0: (0.0, 1.0),
                 ..Default::default()
-            },
-            ..Default::default()
-        },
-        EstimatorConfig {
-            restart: RestartPolicy {
+            }
+        }),
+        with(|c: &mut EstimatorConfig| {
+            c.restart = RestartPolicy {
                 improvement: 1.0,
                 ..Default::default()
-            },
-            ..Default::default()
-        },
+            }
+        }),
     ];
     for cfg in bad {
         assert!(

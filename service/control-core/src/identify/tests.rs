@@ -2,6 +2,7 @@ use super::*;
 use crate::estimate::synth::{Operator, Pattern, Segment};
 use crate::estimate::{estimate_all, EstimatorConfig, Sample, Searches, SkillEstimator};
 use crate::skill::builtin_skills;
+use crate::testing::with;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -225,30 +226,12 @@ fn bad_identifier_input_is_a_typed_error() {
     ));
     assert!(Identifier::new(0, IdentifierConfig::default()).is_err());
     for bad in [
-        IdentifierConfig {
-            switch_probability: 0.0,
-            ..Default::default()
-        },
-        IdentifierConfig {
-            switch_threshold: 1.0,
-            ..Default::default()
-        },
-        IdentifierConfig {
-            noise_floor: f64::NAN,
-            ..Default::default()
-        },
-        IdentifierConfig {
-            correlation_time: 0.0,
-            ..Default::default()
-        },
-        IdentifierConfig {
-            complexity_weight: -1.0,
-            ..Default::default()
-        },
-        IdentifierConfig {
-            evidence_gain: f64::INFINITY,
-            ..Default::default()
-        },
+        with(|c: &mut IdentifierConfig| c.switch_probability = 0.0),
+        with(|c: &mut IdentifierConfig| c.switch_threshold = 1.0),
+        with(|c: &mut IdentifierConfig| c.noise_floor = f64::NAN),
+        with(|c: &mut IdentifierConfig| c.correlation_time = 0.0),
+        with(|c: &mut IdentifierConfig| c.complexity_weight = -1.0),
+        with(|c: &mut IdentifierConfig| c.evidence_gain = f64::INFINITY),
     ] {
         assert!(
             matches!(bad.validate(), Err(CoreError::InvalidConfig(_))),

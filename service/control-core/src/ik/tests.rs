@@ -1,6 +1,7 @@
 use super::step::damped_normal_solve;
 use super::*;
 use crate::lwr::{Jacobian, DEFAULT_POSITION_MARGIN};
+use crate::testing::with;
 use nalgebra::{Matrix3, Matrix6, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -119,46 +120,16 @@ fn board_frame_checks_the_quaternion() {
 fn config_is_validated() {
     IkConfig::default().validate().unwrap();
     let bad = [
-        IkConfig {
-            damping: 0.0,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            damping: f64::NAN,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            max_iterations: 0,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            position_tolerance: 1e-2,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            orientation_tolerance: -1.0,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            nullspace_gain: 2.0,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            limit_margin: -0.1,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            limit_zone: 0.0,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            max_step: f64::INFINITY,
-            ..IkConfig::default()
-        },
-        IkConfig {
-            max_nullspace_step: 0.5,
-            ..IkConfig::default()
-        },
+        with(|c: &mut IkConfig| c.damping = 0.0),
+        with(|c: &mut IkConfig| c.damping = f64::NAN),
+        with(|c: &mut IkConfig| c.max_iterations = 0),
+        with(|c: &mut IkConfig| c.position_tolerance = 1e-2),
+        with(|c: &mut IkConfig| c.orientation_tolerance = -1.0),
+        with(|c: &mut IkConfig| c.nullspace_gain = 2.0),
+        with(|c: &mut IkConfig| c.limit_margin = -0.1),
+        with(|c: &mut IkConfig| c.limit_zone = 0.0),
+        with(|c: &mut IkConfig| c.max_step = f64::INFINITY),
+        with(|c: &mut IkConfig| c.max_nullspace_step = 0.5),
     ];
     for cfg in bad {
         assert!(cfg.validate().is_err(), "{cfg:?}");
@@ -277,10 +248,7 @@ fn wave_horizon(t0: f64) -> Vec<[f64; 2]> {
 fn random_reachable_targets() {
     let s = IkSolver::new(
         LwrModel::default(),
-        IkConfig {
-            max_iterations: 300,
-            ..IkConfig::default()
-        },
+        with(|c: &mut IkConfig| c.max_iterations = 300),
     )
     .unwrap();
     let limits = JointLimits::conservative();
@@ -380,10 +348,7 @@ fn null_space_moves_the_elbow_towards_the_preferred_posture() {
     let run = |gain: f64, mut q: [f64; N_JOINTS]| {
         let s = IkSolver::new(
             LwrModel::default(),
-            IkConfig {
-                nullspace_gain: gain,
-                ..IkConfig::default()
-            },
+            with(|c: &mut IkConfig| c.nullspace_gain = gain),
         )
         .unwrap();
         for k in 0..200 {

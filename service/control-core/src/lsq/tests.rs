@@ -38,22 +38,29 @@ impl LeastSquares for Decay {
     }
 }
 
-#[test]
-fn solves_rosenbrock_unbounded() {
+/// Rosenbrock from the classic start `(−1.2, 1)` in the box `[lo, hi]`, 200 trial points at most.
+fn rosenbrock_in(lo: [f64; 2], hi: [f64; 2]) -> ([f64; 2], LsqReport) {
     let mut th = [-1.2, 1.0];
-    let inf = f64::INFINITY;
+    let settings = LsqSettings {
+        max_iterations: 200,
+        ..Default::default()
+    };
     let rep = solve_bounded(
         &Rosenbrock,
         &mut th,
-        &[-inf; 2],
-        &[inf; 2],
-        &LsqSettings {
-            max_iterations: 200,
-            ..Default::default()
-        },
+        &lo,
+        &hi,
+        &settings,
         &mut LsqWorkspace::default(),
     )
     .unwrap();
+    (th, rep)
+}
+
+#[test]
+fn solves_rosenbrock_unbounded() {
+    let inf = f64::INFINITY;
+    let (th, rep) = rosenbrock_in([-inf; 2], [inf; 2]);
     assert!(rep.converged(), "{rep:?}");
     assert!(
         (th[0] - 1.0).abs() < 1e-6 && (th[1] - 1.0).abs() < 1e-6,
@@ -64,20 +71,8 @@ fn solves_rosenbrock_unbounded() {
 /// With x ≤ 0.5 the constrained minimum of Rosenbrock is at (0.5, 0.25), on the bound.
 #[test]
 fn respects_an_active_bound() {
-    let mut th = [-1.2, 1.0];
     let inf = f64::INFINITY;
-    let rep = solve_bounded(
-        &Rosenbrock,
-        &mut th,
-        &[-inf, -inf],
-        &[0.5, inf],
-        &LsqSettings {
-            max_iterations: 200,
-            ..Default::default()
-        },
-        &mut LsqWorkspace::default(),
-    )
-    .unwrap();
+    let (th, rep) = rosenbrock_in([-inf, -inf], [0.5, inf]);
     assert!(rep.converged(), "{rep:?}");
     assert_eq!(th[0], 0.5);
     assert!((th[1] - 0.25).abs() < 1e-6, "{th:?}");

@@ -241,11 +241,8 @@ fn direct_control_integrates_the_stick() {
     assert!((out.positions[0][1] - h[1] * t).abs() < 1e-9);
 }
 
-#[test]
-fn shared_control_keeps_the_board_and_the_pattern() {
-    // The operator's wave runs around a circle of radius 0.25 m (centre (0, 0.25)) whose top
-    // peaks reach y = 0.54; the board ends at y = 0.52, so the top of every lap needs the plan
-    // to bend down while keeping the wave.
+/// The board of the board tests: it ends at y = 0.52, below the top peaks of their wave.
+fn board_below_the_wave() -> (Board, Environment) {
     let board = Board {
         min: [-0.5, -0.2],
         max: [0.5, 0.52],
@@ -254,6 +251,15 @@ fn shared_control_keeps_the_board_and_the_pattern() {
         board: Some(board),
         ..Environment::unconstrained()
     };
+    (board, env)
+}
+
+#[test]
+fn shared_control_keeps_the_board_and_the_pattern() {
+    // The operator's wave runs around a circle of radius 0.25 m (centre (0, 0.25)) whose top
+    // peaks reach y = 0.54; the board ends at y = 0.52, so the top of every lap needs the plan
+    // to bend down while keeping the wave.
+    let (board, env) = board_below_the_wave();
     let mut mpc = controller(MpcConfig::default());
     let th = vec![0.1, 0.0, 4.0, 0.0, 0.04, 6.0, 0.0];
     let (mut shared, mut wave, mut kept, mut constrained) = (0, 0, 0, 0);
@@ -353,14 +359,7 @@ fn the_step_is_deterministic() {
 fn a_hold_at_the_board_edge_brakes_along_the_plan_and_stays_on_the_board() {
     // The wave of `shared_control_keeps_the_board_and_the_pattern`, bent down at the top of
     // every lap by the board's edge; the operator stops at different points of the lap.
-    let board = Board {
-        min: [-0.5, -0.2],
-        max: [0.5, 0.52],
-    };
-    let env = Environment {
-        board: Some(board),
-        ..Environment::unconstrained()
-    };
+    let (board, env) = board_below_the_wave();
     let th = vec![0.3, 0.0, 4.0, 0.0, 0.04, 6.0, 0.0];
     let mut holds = 0;
     for stop_at in (300..420).step_by(6) {

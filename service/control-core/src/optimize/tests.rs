@@ -12,7 +12,8 @@ fn cycloid_theta() -> Vec<f64> {
     vec![0.15, 0.0, 0.0, 0.0, 0.03, 10.0, 0.3]
 }
 
-fn board(x_max: f64) -> Environment {
+/// The board `[−1, x_max] × [−1, 1]` and nothing else (also the minimal-intervention tests').
+pub(crate) fn board(x_max: f64) -> Environment {
     Environment {
         board: Some(Board {
             min: [-1.0, -1.0],
@@ -61,6 +62,24 @@ fn assert_pattern_kept(theta: &[f64], hat: &[f64]) {
     );
 }
 
+/// A feasible plan, admissible on the grid, that keeps the pattern of `hat`.
+fn assert_bent_keeping_the_pattern(
+    skill: &dyn SkillPattern,
+    out: &OptimizedPlan,
+    env: &Environment,
+    hat: &[f64],
+) {
+    assert_eq!(
+        out.plan.status,
+        PlanStatus::Feasible,
+        "{}: {:?}",
+        skill.name(),
+        out.plan
+    );
+    assert_plan_admissible(&out.plan, env);
+    assert_pattern_kept(&out.theta, hat);
+}
+
 fn optimizer() -> TrajectoryOptimizer {
     TrajectoryOptimizer::new(OptimizerConfig::default()).unwrap()
 }
@@ -94,15 +113,7 @@ fn board_boundary_bends_a_wave_and_a_cycloid() {
         let x_max = if skill.name() == "wave" { 0.12 } else { 0.08 };
         let env = board(x_max);
         let out = opt.optimize(skill, &hat, [0.0, 0.0], 0.0, &env).unwrap();
-        assert_eq!(
-            out.plan.status,
-            PlanStatus::Feasible,
-            "{}: {:?}",
-            skill.name(),
-            out.plan
-        );
-        assert_plan_admissible(&out.plan, &env);
-        assert_pattern_kept(&out.theta, &hat);
+        assert_bent_keeping_the_pattern(skill, &out, &env, &hat);
         assert_eq!(out.theta[ALPHA].to_bits(), hat[ALPHA].to_bits());
         assert!(out.plan.active.of(ConstraintKind::Board) > 0);
         // The path bent: the curvature changed, and the plan starts at x_c.
@@ -132,15 +143,7 @@ fn moving_edge_sweeping_towards_the_path_is_avoided() {
             (1..grid.len()).any(|j| env.position_violation(naive.x[j], t_c + grid[j]) > 0.0);
         assert!(crossed, "scenario must be constrained");
         let out = opt.optimize(skill, &hat, [0.0, 0.0], t_c, &env).unwrap();
-        assert_eq!(
-            out.plan.status,
-            PlanStatus::Feasible,
-            "{}: {:?}",
-            skill.name(),
-            out.plan
-        );
-        assert_plan_admissible(&out.plan, &env);
-        assert_pattern_kept(&out.theta, &hat);
+        assert_bent_keeping_the_pattern(skill, &out, &env, &hat);
         assert!(out.plan.active.of(ConstraintKind::Edge) > 0);
     }
 }
