@@ -12,6 +12,11 @@ fn cycloid_theta() -> Vec<f64> {
     vec![0.15, 0.0, 0.0, 0.0, 0.03, 10.0, 0.3]
 }
 
+/// The two patterns with their `θ̂`.
+fn wave_and_cycloid() -> [(&'static dyn SkillPattern, Vec<f64>); 2] {
+    [(&Wave, wave_theta()), (&Cycloid, cycloid_theta())]
+}
+
 /// The board `[−1, x_max] × [−1, 1]` and nothing else (also the minimal-intervention tests').
 pub(crate) fn board(x_max: f64) -> Environment {
     Environment {
@@ -106,9 +111,7 @@ fn nothing_active_returns_theta_hat_bitwise_without_qp() {
 
 #[test]
 fn board_boundary_bends_a_wave_and_a_cycloid() {
-    let skills: [(&dyn SkillPattern, Vec<f64>); 2] =
-        [(&Wave, wave_theta()), (&Cycloid, cycloid_theta())];
-    for (skill, hat) in skills {
+    for (skill, hat) in wave_and_cycloid() {
         let mut opt = optimizer();
         let x_max = if skill.name() == "wave" { 0.12 } else { 0.08 };
         let env = board(x_max);
@@ -128,9 +131,7 @@ fn board_boundary_bends_a_wave_and_a_cycloid() {
 
 #[test]
 fn moving_edge_sweeping_towards_the_path_is_avoided() {
-    let skills: [(&dyn SkillPattern, Vec<f64>); 2] =
-        [(&Wave, wave_theta()), (&Cycloid, cycloid_theta())];
-    for (skill, hat) in skills {
+    for (skill, hat) in wave_and_cycloid() {
         let mut opt = optimizer();
         let t_c = 3.0;
         let mut env = board(1.0);
