@@ -28,7 +28,6 @@ use std::path::Path;
 
 use proto::keys::{RobotKeys, Stream};
 use proto::v1::JoystickSample;
-use proto::Message;
 
 use crate::source::{Command, CommandSource, SourceError};
 
@@ -179,22 +178,18 @@ pub fn load_mcap(
     let joystick_chunk = format!("/{}", Stream::Joystick.chunk());
     let mut topics = BTreeSet::new();
     let mut found: Vec<(String, JoystickSample)> = Vec::new();
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| err(format!("MCAP: {e}")))?;
-    for (i, message) in stream.enumerate() {
-        let message = message.map_err(|e| err(format!("MCAP message {i}: {e}")))?;
-        let channel = &message.channel;
-        let is_joystick = channel
-            .schema
-            .as_ref()
-            .is_some_and(|s| s.name == Stream::Joystick.message_name())
-            && channel.topic.ends_with(&joystick_chunk);
-        if !is_joystick || wanted_topic.as_ref().is_some_and(|t| *t != channel.topic) {
+    let stream = proto::recording::read(bytes).map_err(|e| err(format!("MCAP: {e}")))?;
+    for message in stream {
+        let message = message.map_err(|e| err(format!("MCAP: {e}")))?;
+        let topic = message.topic();
+        let is_joystick = message.schema_name() == Some(Stream::Joystick.message_name())
+            && topic.ends_with(&joystick_chunk);
+        if !is_joystick || wanted_topic.as_ref().is_some_and(|t| t != topic) {
             continue;
         }
-        topics.insert(channel.topic.clone());
-        let sample = JoystickSample::decode(message.data.as_ref())
-            .map_err(|e| err(format!("MCAP message {i} on {}: {e}", channel.topic)))?;
-        found.push((channel.topic.clone(), sample));
+        topics.insert(topic.to_owned());
+        let sample: JoystickSample = message.decode().map_err(|e| err(format!("MCAP: {e}")))?;
+        found.push((topic.to_owned(), sample));
     }
     if topics.len() > 1 {
         return Err(err(format!(

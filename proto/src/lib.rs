@@ -4,10 +4,13 @@
 //! also used by Python clients); [`keys`] is the one place that spells key expressions;
 //! [`net`] is how every node joins zenoh (session settings and their precedence, control QoS,
 //! the message clock); [`signing`] makes plans authentic end to end (Ed25519);
+//! [`recording`] is the one MCAP writer and reader (feature `mcap`);
 //! [`FILE_DESCRIPTOR_SET`] is the compiled schema, for recorders and reflection.
 
 pub mod keys;
 pub mod net;
+#[cfg(feature = "mcap")]
+pub mod recording;
 pub mod signing;
 
 /// Generated protobuf types, package `skillctl.v1`.

@@ -31,38 +31,34 @@ use std::collections::VecDeque;
 
 use proto::keys::{RobotKeys, Stream};
 use proto::v1::{self, controller_journal::Entry};
-use proto::Message;
 
 use crate::config::ServiceConfig;
 use crate::controller::{Controller, Verdict, INPUTS, QUEUE_FULL};
-use crate::recorder::ns_to_secs;
 pub use diff::{Deviation, RunFigures};
+use proto::recording::{ns_to_secs, RecordingError};
 
 /// What cannot be replayed, and why.
 #[derive(Clone, Debug, PartialEq)]
 pub enum ReplayError {
-    /// The bytes are not a readable MCAP file.
-    Mcap(String),
+    /// The bytes are not a readable MCAP file, or a message in it does not decode.
+    Recording(RecordingError),
     /// No controller journal: the recording was not made by `service run`/`demo` of a version
     /// that journals, or it is of another program.
     NoJournal,
     /// The recorded configuration (or the override) does not make a controller.
     Config(String),
-    /// A journal or output message does not decode.
-    Damaged { topic: String, message: String },
 }
 
 impl std::fmt::Display for ReplayError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Self::Mcap(e) => write!(f, "not a readable MCAP recording: {e}"),
+            Self::Recording(e) => write!(f, "not a readable MCAP recording: {e}"),
             Self::NoJournal => write!(
                 f,
                 "the recording has no controller journal (`skillctl/<robot>/journal`): it was \
                  not made by a service that journals its cycles, so it cannot be replayed"
             ),
             Self::Config(e) => write!(f, "configuration: {e}"),
-            Self::Damaged { topic, message } => write!(f, "damaged record on {topic}: {message}"),
         }
     }
 }
@@ -169,19 +165,16 @@ fn replayable_config(recorded: &str, over: Option<&str>) -> Result<ServiceConfig
 /// Splits the recording into the journal's start and the events after it (on the keys of the
 /// robot the recorded configuration names).
 fn read(bytes: &[u8]) -> Result<(v1::JournalStart, Vec<Event>), ReplayError> {
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| ReplayError::Mcap(e.to_string()))?;
+    let stream = proto::recording::read(bytes).map_err(ReplayError::Recording)?;
     let mut start: Option<(v1::JournalStart, RobotKeys)> = None;
     let mut events = Vec::new();
     for message in stream {
-        let message = message.map_err(|e| ReplayError::Mcap(e.to_string()))?;
-        let topic = message.channel.topic.as_str();
-        let damaged = |e: proto::DecodeError| ReplayError::Damaged {
-            topic: topic.to_owned(),
-            message: e.to_string(),
-        };
+        let message = message.map_err(ReplayError::Recording)?;
+        let topic = message.topic();
         let Some((_, keys)) = &start else {
             if topic.ends_with("/journal") {
-                let journal = v1::ControllerJournal::decode(&message.data[..]).map_err(damaged)?;
+                let journal: v1::ControllerJournal =
+                    message.decode().map_err(ReplayError::Recording)?;
                 if let Some(Entry::Start(s)) = journal.entry {
                     let robot_id = robot_id_of(&s.config_toml);
                     let keys = RobotKeys::new(&robot_id)
@@ -193,22 +186,22 @@ fn read(bytes: &[u8]) -> Result<(v1::JournalStart, Vec<Event>), ReplayError> {
             }
             continue;
         };
-        let data = &message.data[..];
-        let received = ns_to_secs(message.log_time);
+        let decode_failed = ReplayError::Recording;
         if topic == keys.journal() {
-            if let Some(entry) = v1::ControllerJournal::decode(data).map_err(damaged)?.entry {
+            let journal: v1::ControllerJournal = message.decode().map_err(decode_failed)?;
+            if let Some(entry) = journal.entry {
                 events.push(Event::Journal(entry));
             }
         } else if topic == keys.stream(Stream::JointPlan) {
             events.push(Event::Plan(Box::new(
-                v1::JointPlan::decode(data).map_err(damaged)?,
+                message.decode().map_err(decode_failed)?,
             )));
         } else if topic == keys.stream(Stream::Status) {
             events.push(Event::Status(Box::new(
-                v1::ControllerStatus::decode(data).map_err(damaged)?,
+                message.decode().map_err(decode_failed)?,
             )));
         } else if topic == keys.stream(Stream::Rejected) {
-            let r = v1::RejectedInput::decode(data).map_err(damaged)?;
+            let r: v1::RejectedInput = message.decode().map_err(decode_failed)?;
             let stream = INPUTS.into_iter().find(|&s| keys.stream(s) == r.key);
             let shell_refusal = r.reason.rsplit('/').next() == Some(QUEUE_FULL);
             if let (Some(stream), false) = (stream, shell_refusal) {
@@ -222,10 +215,10 @@ fn read(bytes: &[u8]) -> Result<(v1::JournalStart, Vec<Event>), ReplayError> {
         } else if let Some(stream) = INPUTS.into_iter().find(|&s| keys.stream(s) == topic) {
             events.push(Event::Input {
                 stream,
-                payload: data.to_vec(),
-                received,
+                payload: message.data().to_vec(),
+                received: ns_to_secs(message.log_time_ns()),
                 recorded: Verdict::Accepted {
-                    stamp_s: ns_to_secs(message.publish_time),
+                    stamp_s: ns_to_secs(message.publish_time_ns()),
                 },
             });
         }

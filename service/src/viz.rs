@@ -38,7 +38,7 @@ use proto::Message;
 use std::collections::VecDeque;
 
 use crate::config::BoardConfig;
-use crate::recorder::Record;
+use crate::recorder::{Encoding, Record};
 
 /// The board's frame: board coordinates in its plane, `z` its normal.
 pub const BOARD_FRAME: &str = "board";
@@ -108,17 +108,6 @@ impl View {
             View::RobotDescription => DESCRIPTION_SCHEMA,
         }
     }
-}
-
-/// How a view's messages are encoded, for MCAP and the live view.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Encoding {
-    /// The schema's encoding (`protobuf`, `jsonschema`).
-    pub schema_encoding: &'static str,
-    /// The schema data: a protobuf descriptor set, or a JSON schema.
-    pub schema: &'static [u8],
-    /// The messages' encoding (`protobuf`, `json`).
-    pub message_encoding: &'static str,
 }
 
 /// Schema name of the robot description: the one a viewer's URDF layer takes from a topic

@@ -93,15 +93,23 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     // protobuf for all but the URDF, which viewers take as JSON `std_msgs/msg/String`.
     let bytes = std::fs::read(out.join(RECORDING_FILE)).unwrap();
     let mut topics = BTreeSet::new();
-    for message in mcap::MessageStream::new(&bytes).unwrap() {
+    for message in proto::recording::read(&bytes).unwrap() {
         let message = message.expect("a readable MCAP");
-        let schema = message.channel.schema.as_ref().expect("a schema");
-        let want = service::recorder::encoding(&schema.name);
-        assert_eq!(schema.encoding, want.schema_encoding, "{}", schema.name);
-        assert_eq!(message.channel.message_encoding, want.message_encoding);
-        let protobuf = schema.name != service::viz::DESCRIPTION_SCHEMA;
-        assert_eq!(schema.encoding == "protobuf", protobuf, "{}", schema.name);
-        topics.insert(message.channel.topic.clone());
+        let schema = message.schema_name().expect("a schema");
+        let want = service::recorder::encoding(schema);
+        assert_eq!(
+            message.schema_encoding(),
+            Some(want.schema_encoding),
+            "{schema}"
+        );
+        assert_eq!(message.message_encoding(), want.message_encoding);
+        let protobuf = schema != service::viz::DESCRIPTION_SCHEMA;
+        assert_eq!(
+            message.schema_encoding() == Some("protobuf"),
+            protobuf,
+            "{schema}"
+        );
+        topics.insert(message.topic().to_owned());
     }
     for view in service::viz::View::ALL {
         assert!(

@@ -57,7 +57,7 @@ fn another_configuration_diverges_and_says_what_changed() {
 fn damaged_and_foreign_recordings_are_errors_not_panics() {
     assert!(matches!(
         replay(b"not an mcap", None),
-        Err(ReplayError::Mcap(_))
+        Err(ReplayError::Recording(_))
     ));
     // Cut anywhere, the file either replays a prefix or is refused; it never panics.
     for cut in [100, 4096, GOLDEN.len() / 3, GOLDEN.len() - 10] {

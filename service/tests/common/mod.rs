@@ -84,19 +84,23 @@ pub fn plan_is_stopped(p: &v1::JointPlan) -> bool {
 /// Every message of an MCAP file by topic.
 pub fn read_mcap(bytes: &[u8]) -> BTreeMap<String, Vec<Vec<u8>>> {
     assert!(
-        mcap::Summary::read(bytes).unwrap().is_some(),
+        proto::recording::is_finished(bytes),
         "the file has its summary: it was closed cleanly"
     );
     let mut by_topic: BTreeMap<String, Vec<Vec<u8>>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(bytes).unwrap() {
+    for m in proto::recording::read(bytes).unwrap() {
         let m = m.unwrap();
-        let schema = m.channel.schema.as_ref().unwrap();
-        let want = service::recorder::encoding(&schema.name);
-        assert_eq!(schema.encoding, want.schema_encoding, "{}", schema.name);
+        let want = service::recorder::encoding(m.schema_name().unwrap());
+        assert_eq!(
+            m.schema_encoding(),
+            Some(want.schema_encoding),
+            "{:?}",
+            m.schema_name()
+        );
         by_topic
-            .entry(m.channel.topic.clone())
+            .entry(m.topic().to_owned())
             .or_default()
-            .push(m.data.to_vec());
+            .push(m.data().to_vec());
     }
     by_topic
 }
