@@ -24,32 +24,25 @@
 //! node it started is stopped before it returns, error or not.
 
 mod analysis;
+mod live;
 mod progress;
 mod report;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use control_core::constraints::{ObstacleKind, Polygon};
 use control_core::ik::IkSolver;
 use control_core::lwr::LwrModel;
 use operator_client::script::{ScriptConfig, ScriptSource};
-use operator_client::stream::{
-    open_session, stream_commands, stream_tracker, StreamOptions, StreamReport, TrackerOptions,
-};
+use operator_client::stream::StreamReport;
 use operator_client::tracker::TrackerScene;
 use proto::keys::RobotKeys;
-use proto::keys::Stream;
 use proto::net::{free_tcp_endpoint, NetConfig};
-use proto::v1;
-use proto::Message;
 use robot_bridge::config::BridgeSettings;
-use robot_bridge::fri;
 use robot_bridge::node::{FriTarget, NodeOptions, NodeReport};
-use tokio::sync::{oneshot, watch};
+use tokio::sync::oneshot;
 
 use crate::config::{ServiceConfig, DEFAULT_TOML};
 use crate::node::{RunSummary, ServiceNode};
@@ -58,8 +51,6 @@ pub use progress::ProgressMode;
 
 /// How long to wait for a node to appear (generous: a loaded 2-core machine).
 const COME_UP: Duration = Duration::from_secs(20);
-/// The newest `JointState`'s FRI state and measured joints.
-type ArmState = (u32, Vec<f64>);
 /// Longest wait for the robot to come to rest after the operator stops.
 const SETTLE: Duration = Duration::from_secs(6);
 /// File names in the output directory.
@@ -349,7 +340,7 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
         let _ = bridge_stop_rx.await;
     }));
 
-    let session = drive(&node, &bridge, &plant, settings).await;
+    let session = live::drive(&node, &bridge, &plant, settings).await;
 
     // Shut down in order whatever happened: the bridge brakes and leaves command mode while
     // the service still records, then the service closes the recording.
@@ -432,202 +423,5 @@ fn finish(
         report,
         files,
         summary,
-    })
-}
-
-/// Polls the service's status until `ready` holds, failing after `wait` or when the bridge
-/// stops.
-async fn wait_for(
-    node: &ServiceNode,
-    bridge: &tokio::task::JoinHandle<Result<NodeReport, robot_bridge::node::NodeError>>,
-    wait: Duration,
-    what: &str,
-    mut ready: impl FnMut(&v1::ControllerStatus) -> bool,
-) -> Result<(), String> {
-    let deadline = Instant::now() + wait;
-    loop {
-        if bridge.is_finished() {
-            return Err("the robot bridge stopped early".into());
-        }
-        if node.latest_status().as_ref().is_some_and(&mut ready) {
-            return Ok(());
-        }
-        if Instant::now() >= deadline {
-            return Err(format!("{what} after {:.0} s", wait.as_secs_f64()));
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-}
-
-/// The live part: bridge up, tracker, operator, progress, hold and rest.
-async fn drive(
-    node: &ServiceNode,
-    bridge: &tokio::task::JoinHandle<Result<NodeReport, robot_bridge::node::NodeError>>,
-    plant: &Plant,
-    settings: &DemoSettings,
-) -> Result<Session, String> {
-    wait_for(
-        node,
-        bridge,
-        COME_UP,
-        "the service hears no plan echo from the robot bridge",
-        |s| s.robot.as_ref().is_some_and(|r| r.samples > 0),
-    )
-    .await?;
-
-    let net = NetConfig::connecting(&[&plant.endpoint]);
-    let tracker_session = open_session(&net).await.map_err(|e| e.to_string())?;
-    let (tracker_stop, tracker_stop_rx) = watch::channel(false);
-    let ticks = Arc::new(AtomicU64::new(0));
-    let tracker = {
-        let (keys, scene, ticks) = (plant.keys.clone(), plant.scene.clone(), ticks.clone());
-        tokio::spawn(async move {
-            let options = TrackerOptions {
-                wait_for_subscriber: Some(COME_UP),
-                ..TrackerOptions::default()
-            };
-            let mut on_tick = move |_: &v1::ObstacleUpdate| {
-                ticks.fetch_add(1, Ordering::Relaxed);
-            };
-            let r = stream_tracker(
-                &tracker_session,
-                &keys,
-                &scene,
-                &options,
-                tracker_stop_rx,
-                &mut on_tick,
-            )
-            .await;
-            let _ = tracker_session.close().await;
-            r
-        })
-    };
-    let deadline = Instant::now() + COME_UP;
-    while ticks.load(Ordering::Relaxed) < 5 {
-        if tracker.is_finished() || Instant::now() >= deadline {
-            return Err(match tracker.await {
-                Ok(Err(e)) => format!("tracker: {e}"),
-                _ => "the tracker did not start".into(),
-            });
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-
-    let op_session = open_session(&net).await.map_err(|e| e.to_string())?;
-    let (op_stop, op_stop_rx) = watch::channel(false);
-    let mut source =
-        ScriptSource::new(&settings.script()).map_err(|e| format!("operator script: {e}"))?;
-    let operator = {
-        let keys = plant.keys.clone();
-        tokio::spawn(async move {
-            let options = StreamOptions {
-                operator_id: "op1".into(),
-                wait_for_subscriber: Some(COME_UP),
-            };
-            let mut on_sample = |_: &v1::JoystickSample, _: String| {};
-            let r = stream_commands(
-                &op_session,
-                &keys,
-                &options,
-                &mut source,
-                op_stop_rx,
-                &mut on_sample,
-            )
-            .await;
-            let _ = op_session.close().await;
-            r
-        })
-    };
-
-    let mut line = progress::Progress::new(settings.progress, settings.duration_s);
-    let began = Instant::now();
-    let ctrl_c = tokio::signal::ctrl_c();
-    tokio::pin!(ctrl_c);
-    let mut interrupted = false;
-    while !operator.is_finished() {
-        tokio::select! {
-            _ = tokio::time::sleep(line.period()) => {}
-            _ = &mut ctrl_c, if !interrupted => {
-                interrupted = true;
-                let _ = op_stop.send(true);
-            }
-        }
-        if let Some(status) = node.latest_status() {
-            line.update(began.elapsed().as_secs_f64(), &status);
-        }
-        if bridge.is_finished() {
-            let _ = op_stop.send(true);
-        }
-    }
-    line.finish();
-    let stream = match operator.await {
-        Ok(Ok(r)) => r,
-        Ok(Err(e)) => return Err(format!("operator: {e}")),
-        Err(e) => return Err(format!("operator task: {e}")),
-    };
-    if interrupted {
-        eprintln!("interrupted: stopping cleanly");
-    }
-
-    // The operator is gone: the service holds; wait for the plan's start to come to rest, and
-    // the arm with it, under command (after an FRI fallback the re-armed bridge first brings the
-    // arm back onto the held plan).
-    let arm: Arc<std::sync::Mutex<Option<ArmState>>> = Arc::default();
-    let arm_cb = arm.clone();
-    let _arm_watch = node
-        .session()
-        .declare_subscriber(plant.keys.stream(Stream::JointState))
-        .callback(move |sample| {
-            if let Ok(js) = v1::JointState::decode(&*sample.payload().to_bytes()) {
-                if let Ok(mut a) = arm_cb.lock() {
-                    *a = Some((js.fri_state, js.q_measured));
-                }
-            }
-        })
-        .await
-        .map_err(|e| format!("joint state subscriber: {e}"))?;
-    let mut last: Option<[f64; 2]> = None;
-    let mut last_q: Option<Vec<f64>> = None;
-    let mut still = 0;
-    let settle = wait_for(
-        node,
-        bridge,
-        SETTLE,
-        "the robot did not come to rest",
-        |s| {
-            let held = s.mode == v1::Mode::Hold as i32;
-            let p = s.board_position.map(|p| [p.x, p.y]);
-            let rest =
-                matches!((last, p), (Some(a), Some(b)) if (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6);
-            last = p;
-            let (fri_state, q) = arm.lock().ok().and_then(|a| a.clone()).unwrap_or_default();
-            let arm_still = fri_state == u32::from(fri::State::Command.to_wire())
-                && last_q.as_ref().is_some_and(|l| {
-                    l.len() == q.len() && l.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-5)
-                });
-            last_q = Some(q);
-            still = if held && rest && arm_still {
-                still + 1
-            } else {
-                0
-            };
-            still >= 25
-        },
-    )
-    .await;
-    if let Err(e) = settle {
-        tracing::warn!("{e}");
-    }
-    // A little longer, so that the recording holds the arm at rest.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let _ = tracker_stop.send(true);
-    let tracker_ticks = match tracker.await {
-        Ok(Ok(r)) => r.ticks,
-        Ok(Err(e)) => return Err(format!("tracker: {e}")),
-        Err(e) => return Err(format!("tracker task: {e}")),
-    };
-    Ok(Session {
-        stream,
-        tracker_ticks,
     })
 }

@@ -8,6 +8,10 @@
 
 mod plots;
 pub mod population;
+mod summary;
+
+use summary::summarise;
+pub use summary::{describe, EvalSummary};
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -17,7 +21,6 @@ use std::time::Instant;
 
 use control_core::mpc::Assist;
 use serde::Serialize;
-use simulation::experiments::population::PopulationMetrics;
 use simulation::experiments::{
     run_session, Part, SessionSpec, SessionTrace, StepClock, Suite, SuiteMetrics,
 };
@@ -46,59 +49,6 @@ impl Default for EvalSettings {
             population: None,
         }
     }
-}
-
-/// The one-line summary. Field names are the JSON keys: the operator population's
-/// (`ident_accuracy`, `switch_delay_p50_s`, `fx_sc_wave`, ..., `violations_sc`, and the
-/// per-operator table `operators`), then the paper's experiments, prefixed `iv_*`.
-#[derive(Clone, Debug, Serialize)]
-pub struct EvalSummary {
-    /// The operator population (see `simulation::experiments::population`).
-    #[serde(flatten)]
-    pub population: PopulationMetrics,
-    /// IV-B: mean recognition delay of the switch over the recognised seeds (s).
-    pub iv_b_switch_delay_s: Option<f64>,
-    pub iv_b_switch_delay_max_s: Option<f64>,
-    /// Seeds whose switch was recognised, of all.
-    pub iv_b_switch_recognised: usize,
-    pub iv_b_switch_sessions: usize,
-    /// IV-B: identification accuracy of the settled shared-control cycles.
-    pub iv_b_ident_accuracy: f64,
-    /// The same with the standard scenario's tight turns (see the core's `GENTLE_TURNS`).
-    pub iv_b_ident_accuracy_tight_turns: f64,
-    /// IV-E: mean `F_x` per mode and skill (m²/s).
-    pub iv_e_fx_dc_wave: f64,
-    pub iv_e_fx_sc_wave: f64,
-    pub iv_e_fx_dc_cycloid: f64,
-    pub iv_e_fx_sc_cycloid: f64,
-    /// IV-E: mean `F_h` per skill (m²/s³), the same commands in both modes.
-    pub fh_wave: f64,
-    pub fh_cycloid: f64,
-    /// IV-C + IV-D: cycles whose robot samples left a true constraint, per mode.
-    pub iv_cd_violations_dc: usize,
-    pub iv_cd_violations_mi: usize,
-    pub iv_cd_violations_sc: usize,
-    /// IV-C + IV-D: deepest violation per mode (m).
-    pub max_depth_dc_m: f64,
-    pub max_depth_mi_m: f64,
-    pub max_depth_sc_m: f64,
-    /// IV-C: pattern amplitude kept (robot path over direct-control path), MI and SC.
-    pub amplitude_kept_mi: Option<f64>,
-    pub amplitude_kept_sc: Option<f64>,
-    /// IV-D: minimum signed clearance to the moving edge per mode (m).
-    pub edge_clearance_dc_m: Option<f64>,
-    pub edge_clearance_mi_m: Option<f64>,
-    pub edge_clearance_sc_m: Option<f64>,
-    /// Latency sweep at 200 ms each way: RMS velocity error (m/s), compensated or not.
-    pub latency_200ms_velocity_error_comp: Option<f64>,
-    pub latency_200ms_velocity_error_nocomp: Option<f64>,
-    /// MPC step wall time over the shared-control sessions (µs).
-    pub cycle_us_p50: f64,
-    pub cycle_us_p99: f64,
-    pub cycle_us_max: f64,
-    pub sessions: usize,
-    pub simulated_s: f64,
-    pub wall_s: f64,
 }
 
 /// Everything written to `metrics.json`.
@@ -256,6 +206,91 @@ fn find<'a>(
         .ok_or_else(|| format!("no session `{label}`"))
 }
 
+/// The figures: trajectories, the posterior at a switch, the user study, violations, latency
+/// and cycle times.
+fn write_figures(
+    suite: &Suite,
+    (sessions, traces): (&[(Part, SessionSpec)], &[SessionTrace]),
+    metrics: &SuiteMetrics,
+    all_shared_us: &[f64],
+    timing: &Percentiles,
+    out: &Path,
+    files: &mut Vec<PathBuf>,
+) -> Result<(), String> {
+    let first_seed = |seeds: &[u64]| seeds.first().copied().unwrap_or(1);
+    let e = first_seed(&suite.edge.seeds);
+    let b = first_seed(&suite.boundary.seeds);
+    let bskill = suite.boundary.skills.first().cloned().unwrap_or_default();
+    let boundary = ["dc", "mi", "sc"].map(|m| {
+        find(
+            sessions,
+            traces,
+            Part::Boundary,
+            &format!("boundary {bskill} seed {b} {m}"),
+        )
+    });
+    let [bdc, bmi, bsc] = boundary;
+    write(
+        out,
+        "trajectories.svg",
+        &plots::trajectories(
+            find(sessions, traces, Part::Edge, &format!("edge seed {e} dc"))?,
+            find(sessions, traces, Part::Edge, &format!("edge seed {e} sc"))?,
+            &suite.edge.scenario,
+            suite.edge.duration_s.min(20.0),
+            [bdc?, bmi?, bsc?],
+            &suite.boundary.board,
+        ),
+        files,
+    )?;
+    let s = first_seed(&suite.switch.seeds);
+    let st = first_seed(&suite.switch_tight_turns.seeds);
+    let recognised =
+        |m: &simulation::experiments::SwitchMetrics| m.runs.first().and_then(|r| r.recognised_s);
+    write(
+        out,
+        "posterior.svg",
+        &plots::posterior(&[
+            (
+                "IV-B skill posterior, wave → cycloid (gentle turns at the board's edges)",
+                find(sessions, traces, Part::Switch, &format!("switch seed {s}"))?,
+                recognised(&metrics.switch),
+            ),
+            (
+                "the same with the standard scenario's tight turns (15 1/m)",
+                find(
+                    sessions,
+                    traces,
+                    Part::SwitchTightTurns,
+                    &format!("switch tight turns seed {st}"),
+                )?,
+                recognised(&metrics.switch_tight_turns),
+            ),
+        ]),
+        files,
+    )?;
+    write(
+        out,
+        "user_study.svg",
+        &plots::user_study(&metrics.user_study),
+        files,
+    )?;
+    write(
+        out,
+        "violations.svg",
+        &plots::violations(&metrics.boundary, &metrics.edge),
+        files,
+    )?;
+    write(out, "latency.svg", &plots::latency(&metrics.latency), files)?;
+    write(
+        out,
+        "cycle_times.svg",
+        &plots::cycle_times(all_shared_us, timing.p50, timing.p99),
+        files,
+    )?;
+    Ok(())
+}
+
 /// Runs the experiments, writes the figures and `metrics.json` into `settings.out`.
 pub fn run(
     settings: &EvalSettings,
@@ -312,83 +347,14 @@ pub fn run(
     let all_shared_us = shared_us.clone();
     let timing = Percentiles::of(&mut shared_us);
     let simulated_s: f64 = all.iter().map(|(_, s)| s.duration_s).sum();
-    let out = settings.out.as_path();
 
-    // Figures.
-    let first_seed = |seeds: &[u64]| seeds.first().copied().unwrap_or(1);
-    let e = first_seed(&suite.edge.seeds);
-    let b = first_seed(&suite.boundary.seeds);
-    let bskill = suite.boundary.skills.first().cloned().unwrap_or_default();
-    let boundary = ["dc", "mi", "sc"].map(|m| {
-        find(
-            sessions,
-            traces,
-            Part::Boundary,
-            &format!("boundary {bskill} seed {b} {m}"),
-        )
-    });
-    let [bdc, bmi, bsc] = boundary;
-    write(
-        out,
-        "trajectories.svg",
-        &plots::trajectories(
-            find(sessions, traces, Part::Edge, &format!("edge seed {e} dc"))?,
-            find(sessions, traces, Part::Edge, &format!("edge seed {e} sc"))?,
-            &suite.edge.scenario,
-            suite.edge.duration_s.min(20.0),
-            [bdc?, bmi?, bsc?],
-            &suite.boundary.board,
-        ),
-        &mut files,
-    )?;
-    let s = first_seed(&suite.switch.seeds);
-    let st = first_seed(&suite.switch_tight_turns.seeds);
-    let recognised =
-        |m: &simulation::experiments::SwitchMetrics| m.runs.first().and_then(|r| r.recognised_s);
-    write(
-        out,
-        "posterior.svg",
-        &plots::posterior(&[
-            (
-                "IV-B skill posterior, wave → cycloid (gentle turns at the board's edges)",
-                find(sessions, traces, Part::Switch, &format!("switch seed {s}"))?,
-                recognised(&metrics.switch),
-            ),
-            (
-                "the same with the standard scenario's tight turns (15 1/m)",
-                find(
-                    sessions,
-                    traces,
-                    Part::SwitchTightTurns,
-                    &format!("switch tight turns seed {st}"),
-                )?,
-                recognised(&metrics.switch_tight_turns),
-            ),
-        ]),
-        &mut files,
-    )?;
-    write(
-        out,
-        "user_study.svg",
-        &plots::user_study(&metrics.user_study),
-        &mut files,
-    )?;
-    write(
-        out,
-        "violations.svg",
-        &plots::violations(&metrics.boundary, &metrics.edge),
-        &mut files,
-    )?;
-    write(
-        out,
-        "latency.svg",
-        &plots::latency(&metrics.latency),
-        &mut files,
-    )?;
-    write(
-        out,
-        "cycle_times.svg",
-        &plots::cycle_times(&all_shared_us, timing.p50, timing.p99),
+    write_figures(
+        &suite,
+        (sessions, traces),
+        &metrics,
+        &all_shared_us,
+        &timing,
+        &settings.out,
         &mut files,
     )?;
 
@@ -405,108 +371,8 @@ pub fn run(
         experiments: &metrics,
     })
     .map_err(|e| e.to_string())?;
-    write(out, "metrics.json", &json, &mut files)?;
+    write(&settings.out, "metrics.json", &json, &mut files)?;
     Ok(EvalReport { summary, files })
-}
-
-fn summarise(
-    population: PopulationMetrics,
-    m: &SuiteMetrics,
-    timing: Percentiles,
-    sessions: usize,
-    simulated_s: f64,
-    wall_s: f64,
-) -> EvalSummary {
-    let group = |skill: &str, mode: &str| m.user_study.group(skill, mode);
-    let fx = |skill: &str, mode: &str| group(skill, mode).map_or(f64::NAN, |g| g.fx_mean);
-    let fh = |skill: &str| group(skill, "dc").map_or(f64::NAN, |g| g.fh_mean);
-    let safety = |mode: &str| {
-        let b = m.boundary.mode(mode).map(|s| s.safety);
-        let e = m.edge.mode(mode).map(|s| s.safety);
-        match (b, e) {
-            (Some(b), Some(e)) => Some(b.merge(e)),
-            (b, e) => b.or(e),
-        }
-    };
-    let violations = |mode: &str| safety(mode).map_or(0, |s| s.violating_cycles);
-    let depth = |mode: &str| safety(mode).map_or(0.0, |s| s.max_depth_m);
-    let clearance = |mode: &str| {
-        m.edge
-            .mode(mode)
-            .and_then(|s| s.safety.min_edge_clearance_m)
-    };
-    let kept = |mode: &str| m.boundary.mode(mode).and_then(|s| s.amplitude_kept_mean);
-    let latency = |compensated: bool| {
-        m.latency
-            .rows
-            .iter()
-            .find(|r| r.one_way_ms == 200.0 && r.compensated == compensated)
-            .map(|r| r.velocity_error_rms)
-    };
-    EvalSummary {
-        population,
-        iv_b_switch_delay_s: m.switch.delay_mean_s,
-        iv_b_switch_delay_max_s: m.switch.delay_max_s,
-        iv_b_switch_recognised: m.switch.recognised,
-        iv_b_switch_sessions: m.switch.sessions,
-        iv_b_ident_accuracy: m.switch.accuracy,
-        iv_b_ident_accuracy_tight_turns: m.switch_tight_turns.accuracy,
-        iv_e_fx_dc_wave: fx("wave", "dc"),
-        iv_e_fx_sc_wave: fx("wave", "sc"),
-        iv_e_fx_dc_cycloid: fx("cycloid", "dc"),
-        iv_e_fx_sc_cycloid: fx("cycloid", "sc"),
-        fh_wave: fh("wave"),
-        fh_cycloid: fh("cycloid"),
-        iv_cd_violations_dc: violations("dc"),
-        iv_cd_violations_mi: violations("mi"),
-        iv_cd_violations_sc: violations("sc"),
-        max_depth_dc_m: depth("dc"),
-        max_depth_mi_m: depth("mi"),
-        max_depth_sc_m: depth("sc"),
-        amplitude_kept_mi: kept("mi"),
-        amplitude_kept_sc: kept("sc"),
-        edge_clearance_dc_m: clearance("dc"),
-        edge_clearance_mi_m: clearance("mi"),
-        edge_clearance_sc_m: clearance("sc"),
-        latency_200ms_velocity_error_comp: latency(true),
-        latency_200ms_velocity_error_nocomp: latency(false),
-        cycle_us_p50: timing.p50,
-        cycle_us_p99: timing.p99,
-        cycle_us_max: timing.max,
-        sessions,
-        simulated_s,
-        wall_s,
-    }
-}
-
-/// A human-readable summary (several lines).
-pub fn describe(s: &EvalSummary) -> String {
-    let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
-    let p = &s.population;
-    format!(
-        "population ({} operators): identification {:.1} % (turns {:.1} %, straights {:.1} %); switch delay p50 {:.2} s p95 {:.2} s ({} of {} switches never recognised); false switches {:.2}/min\n\
-         population fidelity SC/DC wave p50 {:.2} p90 {:.2}, cycloid p50 {:.2} p90 {:.2}; SC better for {:.0} % (wave), {:.0} % (cycloid) of operators; F_x straight routes wave DC {:.4} SC {:.4}, cycloid DC {:.4} SC {:.4}; plan speed max {:.2} of the limit; SC violations {}\n\
-         IV-B switch: recognised in {}/{} sessions, delay mean {} s (max {} s); settled identification {:.1} % (tight turns {:.1} %)\n\
-         IV-C/D violations (cycles): DC {}  MI {}  SC {}; deepest DC {:.1} mm  MI {:.1} mm  SC {:.1} mm; amplitude kept MI {}  SC {}\n\
-         IV-E F_x wave DC {:.4}  SC {:.4}; cycloid DC {:.4}  SC {:.4} (m²/s); F_h wave {:.3}, cycloid {:.3} (m²/s³)\n\
-         latency 200 ms each way: velocity error {} (compensated) vs {} m/s (not)\n\
-         MPC step p50 {:.0} µs  p99 {:.0} µs  max {:.0} µs; {} sessions, {:.0} s simulated in {:.1} s",
-        p.operators_n, 100.0 * p.ident_accuracy, 100.0 * p.ident_accuracy_turns,
-        100.0 * p.ident_accuracy_straights, p.switch_delay_p50_s, p.switch_delay_p95_s,
-        p.switches_unrecognised, p.switches, p.false_switches_per_min,
-        p.fidelity_ratio_p50_wave, p.fidelity_ratio_p90_wave, p.fidelity_ratio_p50_cycloid,
-        p.fidelity_ratio_p90_cycloid, 100.0 * p.sc_better_share_wave,
-        100.0 * p.sc_better_share_cycloid, p.fx_dc_wave, p.fx_sc_wave, p.fx_dc_cycloid,
-        p.fx_sc_cycloid, p.plan_speed_max_ratio, p.violations_sc,
-        s.iv_b_switch_recognised, s.iv_b_switch_sessions, opt(s.iv_b_switch_delay_s), opt(s.iv_b_switch_delay_max_s),
-        100.0 * s.iv_b_ident_accuracy, 100.0 * s.iv_b_ident_accuracy_tight_turns,
-        s.iv_cd_violations_dc, s.iv_cd_violations_mi, s.iv_cd_violations_sc,
-        1e3 * s.max_depth_dc_m, 1e3 * s.max_depth_mi_m, 1e3 * s.max_depth_sc_m,
-        opt(s.amplitude_kept_mi), opt(s.amplitude_kept_sc),
-        s.iv_e_fx_dc_wave, s.iv_e_fx_sc_wave, s.iv_e_fx_dc_cycloid, s.iv_e_fx_sc_cycloid, s.fh_wave, s.fh_cycloid,
-        opt(s.latency_200ms_velocity_error_comp), opt(s.latency_200ms_velocity_error_nocomp),
-        s.cycle_us_p50, s.cycle_us_p99, s.cycle_us_max, s.sessions, s.simulated_s, s.wall_s,
-    )
 }
 
 #[cfg(test)]

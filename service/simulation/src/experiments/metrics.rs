@@ -7,7 +7,35 @@ use control_core::model::RHO;
 use control_core::mpc::Mode;
 use control_core::skill::SkillPattern;
 
-use super::session::{min_opt, CycleRecord, SessionTrace};
+use control_core::constraints::Environment;
+
+use super::session::{CycleRecord, SessionTrace};
+
+/// Signed distance of `x` inside the board (negative outside), if there is one.
+pub fn board_clearance(env: &Environment, x: [f64; 2]) -> Option<f64> {
+    env.board.map(|b| {
+        (x[0] - b.min[0])
+            .min(b.max[0] - x[0])
+            .min(x[1] - b.min[1])
+            .min(b.max[1] - x[1])
+    })
+}
+
+/// Signed distance of `x` to the nearest moving edge at time `t` (negative behind it), if any.
+pub fn edge_clearance(env: &Environment, x: [f64; 2], t: f64) -> Option<f64> {
+    env.edges()
+        .map(|e| e.signed_distance(x, t).0)
+        .reduce(f64::min)
+}
+
+/// The smaller of two optional values; a missing one is ignored.
+pub fn min_opt(a: Option<f64>, b: Option<f64>) -> Option<f64> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, None) => a,
+        (None, b) => b,
+    }
+}
 
 /// A position counts as a violation when it is outside a true constraint by more than this (m).
 pub const VIOLATION_TOL: f64 = 1e-6;

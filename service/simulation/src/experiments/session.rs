@@ -33,7 +33,6 @@ use control_core::mpc::{Assist, Mode, MpcConfig, MpcController, MpcInput, MpcOut
 use control_core::optimize::PlanStatus;
 use control_core::skill::builtin_skills;
 
-pub(crate) use robot::min_opt;
 use robot::{distance, Robot, RobotCycle};
 
 /// Slack on delivery times, so that a delay that is a whole number of cycles arrives on time

@@ -4,9 +4,9 @@
 
 use std::collections::VecDeque;
 
-use control_core::constraints::Environment;
 use control_core::mpc::MpcOutput;
 
+use super::super::metrics::{board_clearance, edge_clearance, min_opt};
 use super::{World, TIME_EPS};
 
 /// A plan on its way to the robot, or being executed.
@@ -28,31 +28,6 @@ impl Delivery {
 
 pub(super) fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - b[0]).hypot(a[1] - b[1])
-}
-
-/// Signed distance of `x` inside the board (negative outside), if there is one.
-fn board_clearance(env: &Environment, x: [f64; 2]) -> Option<f64> {
-    env.board.map(|b| {
-        (x[0] - b.min[0])
-            .min(b.max[0] - x[0])
-            .min(x[1] - b.min[1])
-            .min(b.max[1] - x[1])
-    })
-}
-
-fn edge_clearance(env: &Environment, x: [f64; 2], t: f64) -> Option<f64> {
-    env.edges()
-        .map(|e| e.signed_distance(x, t).0)
-        .reduce(f64::min)
-}
-
-/// The smaller of two optional values; a missing one is ignored.
-pub(crate) fn min_opt(a: Option<f64>, b: Option<f64>) -> Option<f64> {
-    match (a, b) {
-        (Some(a), Some(b)) => Some(a.min(b)),
-        (a, None) => a,
-        (None, b) => b,
-    }
 }
 
 /// What the robot did over one cycle.
