@@ -44,15 +44,16 @@
 mod inputs;
 pub(crate) mod laps;
 pub mod lease;
+mod operator;
 mod robot;
 mod status;
 #[cfg(all(test, feature = "tools"))]
 mod tests;
+mod tracker;
 
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::BTreeMap;
 use std::time::Instant;
 
-use control_core::constraints::{Board, Environment};
 use control_core::estimate::Sample;
 use control_core::ik::{BoardFrame, IkSolver};
 use control_core::joint_plan::JointPlanner;
@@ -60,20 +61,18 @@ use control_core::lwr::LwrModel;
 use control_core::mpc::{HoldReason, Mode, MpcController, MpcInput, MpcOutput};
 use proto::keys::Stream;
 use proto::v1;
-use proto::Message;
 
 use crate::config::{ConfigError, ServiceConfig};
-use crate::latency::{Echo, EchoRejection, PeerClock, PeerEstimate};
-use inputs::{
-    check_board_pose, check_fresh, check_header, check_stick, echo_stamps, obstacle_set,
-    ReceiptClock, SentStamps, SequenceTracker,
-};
+use crate::latency::{EchoRejection, PeerClock, PeerEstimate};
 pub use inputs::{intersect, ObstacleSet};
+use inputs::{SentStamps, SequenceTracker};
 use laps::Laps;
 pub use lease::RefusalNotice;
 use lease::{sender_of, Departures, Notices};
+use operator::Operator;
 use robot::Robot;
 pub use status::{mode_name, status_json};
+use tracker::Tracker;
 
 /// Sender id of the service in every header.
 pub const SENDER: &str = "service";
@@ -131,54 +130,6 @@ pub struct Cycle {
     pub status: v1::ControllerStatus,
     /// How long the computation took (s, monotonic clock; a report, for [`ComputeEstimate`]).
     pub compute_s: f64,
-}
-
-/// The operator in control and what is known about its clock.
-struct Operator {
-    id: String,
-    /// `(operator stamp, velocity)`, stamps strictly increasing.
-    samples: VecDeque<(f64, [f64; 2])>,
-    deadman: bool,
-    clock: PeerClock,
-    receipt: ReceiptClock,
-    last_echo_seq: Option<u64>,
-    last_received: f64,
-    /// The newest accepted sample, echoed in every plan.
-    newest: Option<v1::ClockEcho>,
-}
-
-impl Operator {
-    fn new(id: &str, cfg: &ServiceConfig) -> Self {
-        Self {
-            id: id.to_owned(),
-            samples: VecDeque::new(),
-            deadman: false,
-            clock: PeerClock::new(cfg.limits.echo_window, cfg.limits.max_echo_rtt_s),
-            receipt: ReceiptClock::new(RECEIPT_WINDOW),
-            last_echo_seq: None,
-            last_received: f64::NEG_INFINITY,
-            newest: None,
-        }
-    }
-
-    /// Operator clock minus ours: from echoes, else from receipt times.
-    fn offset(&self) -> Option<f64> {
-        self.clock
-            .estimate()
-            .map(|e| e.clock_offset_s)
-            .or_else(|| self.receipt.offset())
-    }
-}
-
-/// What the tracking system reported.
-struct Tracker {
-    pose_seq: SequenceTracker,
-    obstacle_seq: SequenceTracker,
-    clocks: HashMap<String, ReceiptClock>,
-    /// Time of the newest board pose (service clock) and its bounds.
-    pose: Option<(f64, Option<Board>)>,
-    /// The newest obstacle set and its time (service clock).
-    obstacles: Option<(ObstacleSet, f64)>,
 }
 
 /// The control logic of `service run`.
@@ -242,13 +193,7 @@ impl Controller {
             departures: Departures::default(),
             notices: Notices::default(),
             joystick_seq: SequenceTracker::new(restart),
-            tracker: Tracker {
-                pose_seq: SequenceTracker::new(restart),
-                obstacle_seq: SequenceTracker::new(restart),
-                clocks: HashMap::new(),
-                pose: None,
-                obstacles: None,
-            },
+            tracker: Tracker::new(restart),
             robot: Robot::new(SequenceTracker::new(restart), clock()),
             rejections: BTreeMap::new(),
             sent_status: SentStamps::new(SENT_HISTORY),
@@ -318,176 +263,35 @@ impl Controller {
         }
     }
 
-    fn joystick(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
-        let msg = v1::JoystickSample::decode(payload).map_err(|_| "decode")?;
-        let h = check_header(&msg.header)?;
-        let stick = check_stick(&msg, self.cfg.limits.max_speed)?;
-        self.joystick_seq.check(h.sender, h.seq, received)?;
-        let stale_after = self.cfg.mpc.stale_after;
-        let lease_timeout = self.cfg.limits.lease_timeout_s;
-        if self.departures.refuses(h.sender, received, lease_timeout) {
-            return Err("operator_left");
+    /// Fills the estimation window with the operator's samples in our clock; the operator's
+    /// clock offset and whether its deadman enables motion.
+    fn fill_window(&mut self) -> (Option<f64>, bool) {
+        let offset = self.operator.as_ref().and_then(Operator::offset);
+        self.window.clear();
+        let mut enabled = false;
+        if let (Some(op), Some(offset)) = (&self.operator, offset) {
+            self.window
+                .extend(op.samples.iter().map(|&(stamp, h)| Sample {
+                    t: stamp - offset,
+                    h,
+                }));
+            enabled = op.deadman;
         }
-        let takes_over = match &self.operator {
-            None => true,
-            Some(op) if op.id == h.sender => false,
-            Some(op) if received - op.last_received > lease_timeout => true,
-            Some(_) => return Err("not_in_control"),
-        };
-        if takes_over {
-            self.operator = Some(Operator::new(h.sender, &self.cfg));
-        }
-        let limits = &self.cfg.limits;
-        let op = self.operator.as_mut().expect("set above");
-        if let Some(offset) = op.offset() {
-            if let Err(why) = check_fresh(
-                h.stamp_s - offset,
-                received,
-                limits.max_past_s,
-                limits.max_future_s,
-            ) {
-                op.receipt.refused();
-                return Err(why);
-            }
-        }
-        self.joystick_seq
-            .check_stamp(h.sender, h.stamp_s, received)?;
-        self.joystick_seq
-            .accept(h.sender, h.seq, h.stamp_s, received);
-        op.receipt.observe(h.stamp_s - received);
-        op.samples.push_back((h.stamp_s, stick.velocity));
-        op.deadman = stick.deadman;
-        op.last_received = received;
-        op.newest = Some(v1::ClockEcho {
-            origin_stamp_s: h.stamp_s,
-            received_s: received,
-            origin_seq: h.seq,
-        });
-        let keep = self.cfg.mpc.estimation.window + stale_after + 0.5;
-        while op.samples.front().is_some_and(|s| h.stamp_s - s.0 > keep) {
-            op.samples.pop_front();
-        }
-        // The echo of our status: t1 ours, t2 and t3 the operator's, t4 = receipt.
-        if let Some((t1, t2, seq)) = msg.status_echo.as_ref().and_then(echo_stamps) {
-            if op.last_echo_seq != Some(seq) {
-                op.last_echo_seq = Some(seq);
-                let echo = Echo {
-                    t1,
-                    t2,
-                    t3: h.stamp_s,
-                    t4: received,
-                };
-                let verdict = if self.sent_status.contains(seq, t1) {
-                    op.clock.add(echo).map_err(echo_reason)
-                } else {
-                    Err("echo_unknown")
-                };
-                if let Err(why) = verdict {
-                    self.count_rejection(&format!("joystick/{why}"), 1);
-                }
-            }
-        }
-        Ok(h.stamp_s)
+        (offset, enabled)
     }
 
-    /// Aligns a tracker stamp through that tracker's receipt clock and checks its freshness.
-    fn tracker_time(
-        &mut self,
-        sender: &str,
-        stamp: f64,
-        received: f64,
-    ) -> Result<f64, &'static str> {
-        let limits = &self.cfg.limits;
-        if !self.tracker.clocks.contains_key(sender) && self.tracker.clocks.len() >= 32 {
-            self.tracker.clocks.clear();
+    /// The operator's link as the status reports it: from echoes, else the receipt clock's
+    /// offset with no delay and no samples.
+    fn operator_latency(&self, offset: Option<f64>) -> Option<PeerEstimate> {
+        match (&self.operator, self.operator_estimate()) {
+            (_, Some(e)) => Some(e),
+            (Some(_), None) => offset.map(|o| PeerEstimate {
+                clock_offset_s: o,
+                delay_s: 0.0,
+                samples: 0,
+            }),
+            _ => None,
         }
-        let clock = self
-            .tracker
-            .clocks
-            .entry(sender.to_owned())
-            .or_insert_with(|| ReceiptClock::new(RECEIPT_WINDOW));
-        let offset = clock.offset().unwrap_or(stamp - received);
-        let t = stamp - offset;
-        if let Err(why) = check_fresh(t, received, limits.max_past_s, limits.max_future_s) {
-            clock.refused();
-            return Err(why);
-        }
-        clock.observe(stamp - received);
-        Ok(t.min(received))
-    }
-
-    fn board_pose(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
-        let msg = v1::BoardPose::decode(payload).map_err(|_| "decode")?;
-        let h = check_header(&msg.header)?;
-        let pose = check_board_pose(&msg)?;
-        self.tracker.pose_seq.check(h.sender, h.seq, received)?;
-        let t = self.tracker_time(h.sender, h.stamp_s, received)?;
-        self.tracker
-            .pose_seq
-            .check_stamp(h.sender, h.stamp_s, received)?;
-        self.tracker
-            .pose_seq
-            .accept(h.sender, h.seq, h.stamp_s, received);
-        self.planner.set_frame(pose.frame);
-        self.tracker.pose = Some((t, pose.bounds));
-        Ok(h.stamp_s)
-    }
-
-    fn obstacles(&mut self, payload: &[u8], received: f64) -> Result<f64, inputs::Reason> {
-        let msg = v1::ObstacleUpdate::decode(payload).map_err(|_| "decode")?;
-        let h = check_header(&msg.header)?;
-        self.tracker.obstacle_seq.check(h.sender, h.seq, received)?;
-        // Shapes are checked before the stamp is taken into the tracker's clock.
-        let frame = *self.planner.frame();
-        let mut set = obstacle_set(&msg, received, &frame, self.cfg.limits.max_obstacles)?;
-        let t = self.tracker_time(h.sender, h.stamp_s, received)?;
-        self.tracker
-            .obstacle_seq
-            .check_stamp(h.sender, h.stamp_s, received)?;
-        for o in &mut set.obstacles {
-            o.as_kind_mut().restamp(t);
-        }
-        self.tracker
-            .obstacle_seq
-            .accept(h.sender, h.seq, h.stamp_s, received);
-        self.tracker.obstacles = Some((set, t));
-        Ok(h.stamp_s)
-    }
-
-    /// Why the shell holds (stale tracker data), if it does.
-    fn tracker_hold(&self, now: f64) -> Option<&'static str> {
-        let timeout = self.cfg.limits.tracker_timeout_s;
-        if self.tracker.pose.is_some_and(|(t, _)| now - t > timeout) {
-            return Some("board pose stale");
-        }
-        if self
-            .tracker
-            .obstacles
-            .as_ref()
-            .is_some_and(|(_, t)| now - t > timeout)
-        {
-            return Some("obstacles stale");
-        }
-        None
-    }
-
-    /// The environment: the board (config, tracked pose's bounds, obstacle bounds intersected)
-    /// and the newest obstacle set. `None` when the bounds do not overlap.
-    fn environment(&self) -> Option<Environment> {
-        let mut board = self
-            .tracker
-            .pose
-            .and_then(|(_, b)| b)
-            .unwrap_or_else(|| self.cfg.board.bounds());
-        let mut env = Environment::unconstrained();
-        if let Some((set, _)) = &self.tracker.obstacles {
-            if let Some(b) = set.bounds {
-                board = intersect(board, b)?;
-            }
-            env.obstacles.clone_from(&set.obstacles);
-        }
-        env.board = Some(board);
-        Some(env)
     }
 
     /// One control cycle at `now` (service clock), planning with the compute-time estimate
@@ -501,17 +305,7 @@ impl Controller {
         };
         let begin = Instant::now();
         let mut laps = Laps::start();
-        let offset = self.operator.as_ref().and_then(Operator::offset);
-        self.window.clear();
-        let mut enabled = false;
-        if let (Some(op), Some(offset)) = (&self.operator, offset) {
-            self.window
-                .extend(op.samples.iter().map(|&(stamp, h)| Sample {
-                    t: stamp - offset,
-                    h,
-                }));
-            enabled = op.deadman;
-        }
+        let (offset, enabled) = self.fill_window();
         if let Some(q) = self.robot.take_restart() {
             self.restart_from(q, now);
         }
@@ -550,16 +344,7 @@ impl Controller {
             (true, Some(r)) if out.mode == Mode::Hold => r.as_str().to_owned(),
             _ => String::new(),
         };
-        let op_est = self.operator_estimate();
-        let op_latency = match (&self.operator, op_est) {
-            (_, Some(e)) => Some(e),
-            (Some(_), None) => offset.map(|o| PeerEstimate {
-                clock_offset_s: o,
-                delay_s: 0.0,
-                samples: 0,
-            }),
-            _ => None,
-        };
+        let op_latency = self.operator_latency(offset);
         let lead = op_latency.map_or(0.0, |e| e.delay_s) + compute_s + robot_delay + self.period;
         let lead_exceeds = lead > self.cfg.mpc.optimization.horizon;
         let in_control = self

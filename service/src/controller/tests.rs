@@ -3,6 +3,7 @@
 use super::*;
 use control_core::constraints::{MovingEdge, Obstacle};
 use control_core::skill::builtin_skill;
+use proto::Message;
 use simulation::operator_model::{NoviceProfile, OperatorScript, SimOperator};
 
 const DT: f64 = 0.02;

@@ -1,0 +1,131 @@
+//! The operator's link: who holds control, its samples in its own clock, and its clock
+//! estimated from the echoes of our status (see the parent module's timeline).
+//!
+//! Contract: [`Controller::joystick`] takes in one joystick payload or refuses it with a reason
+//! (decode, header, stick, order, lease, freshness), changing nothing on refusal but the
+//! receipt clock's refusal count; an echo that does not verify is counted, not fatal.
+
+use std::collections::VecDeque;
+
+use proto::v1;
+use proto::Message;
+
+use super::inputs::{self, check_fresh, check_header, check_stick, echo_stamps, ReceiptClock};
+use super::{echo_reason, Controller, RECEIPT_WINDOW};
+use crate::config::ServiceConfig;
+use crate::latency::{Echo, PeerClock};
+
+/// The operator in control and what is known about its clock.
+pub(super) struct Operator {
+    pub(super) id: String,
+    /// `(operator stamp, velocity)`, stamps strictly increasing.
+    pub(super) samples: VecDeque<(f64, [f64; 2])>,
+    pub(super) deadman: bool,
+    pub(super) clock: PeerClock,
+    pub(super) receipt: ReceiptClock,
+    pub(super) last_echo_seq: Option<u64>,
+    pub(super) last_received: f64,
+    /// The newest accepted sample, echoed in every plan.
+    pub(super) newest: Option<v1::ClockEcho>,
+}
+
+impl Operator {
+    pub(super) fn new(id: &str, cfg: &ServiceConfig) -> Self {
+        Self {
+            id: id.to_owned(),
+            samples: VecDeque::new(),
+            deadman: false,
+            clock: PeerClock::new(cfg.limits.echo_window, cfg.limits.max_echo_rtt_s),
+            receipt: ReceiptClock::new(RECEIPT_WINDOW),
+            last_echo_seq: None,
+            last_received: f64::NEG_INFINITY,
+            newest: None,
+        }
+    }
+
+    /// Operator clock minus ours: from echoes, else from receipt times.
+    pub(super) fn offset(&self) -> Option<f64> {
+        self.clock
+            .estimate()
+            .map(|e| e.clock_offset_s)
+            .or_else(|| self.receipt.offset())
+    }
+}
+
+impl Controller {
+    pub(super) fn joystick(
+        &mut self,
+        payload: &[u8],
+        received: f64,
+    ) -> Result<f64, inputs::Reason> {
+        let msg = v1::JoystickSample::decode(payload).map_err(|_| "decode")?;
+        let h = check_header(&msg.header)?;
+        let stick = check_stick(&msg, self.cfg.limits.max_speed)?;
+        self.joystick_seq.check(h.sender, h.seq, received)?;
+        let stale_after = self.cfg.mpc.stale_after;
+        let lease_timeout = self.cfg.limits.lease_timeout_s;
+        if self.departures.refuses(h.sender, received, lease_timeout) {
+            return Err("operator_left");
+        }
+        let takes_over = match &self.operator {
+            None => true,
+            Some(op) if op.id == h.sender => false,
+            Some(op) if received - op.last_received > lease_timeout => true,
+            Some(_) => return Err("not_in_control"),
+        };
+        if takes_over {
+            self.operator = Some(Operator::new(h.sender, &self.cfg));
+        }
+        let limits = &self.cfg.limits;
+        let op = self.operator.as_mut().expect("set above");
+        if let Some(offset) = op.offset() {
+            if let Err(why) = check_fresh(
+                h.stamp_s - offset,
+                received,
+                limits.max_past_s,
+                limits.max_future_s,
+            ) {
+                op.receipt.refused();
+                return Err(why);
+            }
+        }
+        self.joystick_seq
+            .check_stamp(h.sender, h.stamp_s, received)?;
+        self.joystick_seq
+            .accept(h.sender, h.seq, h.stamp_s, received);
+        op.receipt.observe(h.stamp_s - received);
+        op.samples.push_back((h.stamp_s, stick.velocity));
+        op.deadman = stick.deadman;
+        op.last_received = received;
+        op.newest = Some(v1::ClockEcho {
+            origin_stamp_s: h.stamp_s,
+            received_s: received,
+            origin_seq: h.seq,
+        });
+        let keep = self.cfg.mpc.estimation.window + stale_after + 0.5;
+        while op.samples.front().is_some_and(|s| h.stamp_s - s.0 > keep) {
+            op.samples.pop_front();
+        }
+        // The echo of our status: t1 ours, t2 and t3 the operator's, t4 = receipt.
+        if let Some((t1, t2, seq)) = msg.status_echo.as_ref().and_then(echo_stamps) {
+            if op.last_echo_seq != Some(seq) {
+                op.last_echo_seq = Some(seq);
+                let echo = Echo {
+                    t1,
+                    t2,
+                    t3: h.stamp_s,
+                    t4: received,
+                };
+                let verdict = if self.sent_status.contains(seq, t1) {
+                    op.clock.add(echo).map_err(echo_reason)
+                } else {
+                    Err("echo_unknown")
+                };
+                if let Err(why) = verdict {
+                    self.count_rejection(&format!("joystick/{why}"), 1);
+                }
+            }
+        }
+        Ok(h.stamp_s)
+    }
+}
