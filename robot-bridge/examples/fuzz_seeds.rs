@@ -62,8 +62,9 @@ fn plan(seq: u64, t0: f64, amplitude: f64, echo: bool) -> JointPlan {
     }
 }
 
-fn main() -> std::io::Result<()> {
-    // FRI datagrams of both directions, in monitor and in command mode.
+/// FRI datagrams of both directions, in monitor and in command mode, from the simulated
+/// controller talking to the bridge core.
+fn write_fri_seeds() -> std::io::Result<()> {
     let mut sim = SimController::new(SimConfig::default()).expect("sim");
     let mut core = BridgeCore::new(BridgeConfig::default()).expect("core");
     let (mut pending, mut k) = (None, 0u32);
@@ -94,7 +95,11 @@ fn main() -> std::io::Result<()> {
         pending = Some(reply.datagram);
         k += 1;
     }
+    Ok(())
+}
 
+/// Three plans: a wave, one with a joint-state echo, and a hold.
+fn write_plan_seeds() -> std::io::Result<()> {
     // Plans: near the joint_plan target's robot time (it starts commanding within ~0.3 s).
     write(
         "joint_plan",
@@ -111,24 +116,11 @@ fn main() -> std::io::Result<()> {
         "hold.bin",
         &plan(3, 0.1, 0.0, false).encode_to_vec(),
     )?;
+    Ok(())
+}
 
-    let [x, y, z] = DEMO_BOARD_POSITION;
-    let pose = BoardPose {
-        header: header(100.0, 1, "tracker"),
-        pose: Some(Pose {
-            position: Some(Vec3 { x, y, z }),
-            orientation: Some(Quaternion {
-                w: 1.0,
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-            }),
-        }),
-        bounds: None,
-    }
-    .encode_to_vec();
-    write("board_pose", "demo.bin", &pose)?;
-
+/// One chunk per service input stream, and all of them in one file; `pose` is the board pose.
+fn write_service_input_seeds(pose: &[u8]) -> std::io::Result<()> {
     // Service inputs (selectors as in service_inputs.rs: 0 joystick, 1 obstacles, 2 board
     // pose, 3 joint state).
     let stick = JoystickSample {
@@ -161,7 +153,12 @@ fn main() -> std::io::Result<()> {
     }
     .encode_to_vec();
     let mut all = Vec::new();
-    for (sel, payload) in [(0, &stick), (1, &obstacles), (2, &pose), (3, &state)] {
+    for (sel, payload) in [
+        (0, &stick[..]),
+        (1, &obstacles[..]),
+        (2, pose),
+        (3, &state[..]),
+    ] {
         let name = ["joystick", "obstacles", "board_pose", "joint_state"][usize::from(sel)];
         write(
             "service_inputs",
@@ -171,6 +168,31 @@ fn main() -> std::io::Result<()> {
         all.extend(chunk(sel, payload));
     }
     write("service_inputs", "all.bin", &all)?;
+    Ok(())
+}
+
+fn main() -> std::io::Result<()> {
+    write_fri_seeds()?;
+    write_plan_seeds()?;
+
+    let [x, y, z] = DEMO_BOARD_POSITION;
+    let pose = BoardPose {
+        header: header(100.0, 1, "tracker"),
+        pose: Some(Pose {
+            position: Some(Vec3 { x, y, z }),
+            orientation: Some(Quaternion {
+                w: 1.0,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+        }),
+        bounds: None,
+    }
+    .encode_to_vec();
+    write("board_pose", "demo.bin", &pose)?;
+
+    write_service_input_seeds(&pose)?;
 
     let config = fs::read("service/config/default.toml")?;
     write("service_config", "default.toml", &config)?;

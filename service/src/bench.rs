@@ -18,7 +18,7 @@ use control_core::estimate::Sample;
 use control_core::ik::{BoardFrame, IkConfig, IkSolver, DEMO_PREFERRED_POSTURE, DEMO_STANDOFF};
 use control_core::joint_plan::JointPlanner;
 use control_core::lwr::LwrModel;
-use control_core::mpc::{Mode, MpcConfig, MpcController, MpcInput};
+use control_core::mpc::{Mode, MpcConfig, MpcController, MpcInput, MpcOutput};
 use control_core::optimize::PlanStatus;
 use control_core::skill::{builtin_skills, PatternJet, SeedHint, Skill, SkillPattern, MAX_RHO};
 use serde::Serialize;
@@ -209,6 +209,138 @@ fn count_violations(env: &Environment, times: &[f64], positions: &[[f64; 2]]) ->
         .count()
 }
 
+/// What the cycles of a run measured so far: stage times (µs) and outcome counts.
+#[derive(Default)]
+struct Tally {
+    cycle: Vec<f64>,
+    est: Vec<f64>,
+    ident: Vec<f64>,
+    opt: Vec<f64>,
+    ik: Vec<f64>,
+    shared: usize,
+    constrained: usize,
+    infeasible: usize,
+    ik_failures: usize,
+    violations: usize,
+    correct: usize,
+    qp_solves: usize,
+    planned: usize,
+}
+
+impl Tally {
+    /// Adds one cycle's stage times: the whole cycle, IK, then the MPC laps that ran.
+    fn record_times(&mut self, begin: Instant, ik_start: Instant, end: Instant, laps: &Laps) {
+        self.cycle.push(us(end - begin));
+        self.ik.push(us(end - ik_start));
+        if let Some(d) = laps.estimate {
+            self.est.push(us(d));
+        }
+        if let Some(d) = laps.identify {
+            self.ident.push(us(d));
+        }
+        if let Some(d) = laps.optimize {
+            self.opt.push(us(d));
+        }
+    }
+
+    /// Adds one cycle's outcome: IK, plan status and violations, and whether the shared
+    /// skill is the one the operator meant.
+    fn record_outcome(
+        &mut self,
+        out: &MpcOutput,
+        ik_ok: bool,
+        env: &Environment,
+        skills: &[Skill],
+        meant: &Skill,
+    ) {
+        self.ik_failures += usize::from(!ik_ok);
+        if matches!(out.mode, Mode::Shared | Mode::MinimalIntervention) {
+            self.planned += 1;
+            self.qp_solves += out.qp_solves;
+            self.violations += count_violations(env, &out.times, &out.positions);
+            match out.status {
+                PlanStatus::Feasible => self.constrained += 1,
+                PlanStatus::Infeasible => self.infeasible += 1,
+                PlanStatus::Unconstrained => {}
+            }
+        }
+        if out.mode == Mode::Shared {
+            self.shared += 1;
+            if out.skill.map(|i| skills[i].name()) == Some(meant.name()) {
+                self.correct += 1;
+            }
+        }
+    }
+
+    /// The report of a run of `settings` with period `dt`.
+    fn report(mut self, settings: &BenchSettings, dt: f64) -> BenchReport {
+        let compute = self.cycle.iter().sum::<f64>() * 1e-6;
+        let deadline_misses = self.cycle.iter().filter(|&&c| c > 1e6 * dt).count();
+        let (c, e, i, o, j) = (
+            Percentiles::of(&mut self.cycle),
+            Percentiles::of(&mut self.est),
+            Percentiles::of(&mut self.ident),
+            Percentiles::of(&mut self.opt),
+            Percentiles::of(&mut self.ik),
+        );
+        let (shared, correct, planned) = (self.shared, self.correct, self.planned);
+        BenchReport {
+            cycles: settings.cycles,
+            rate_hz: settings.rate_hz,
+            skills: settings.skills,
+            deadline_misses,
+            shared_cycles: shared,
+            constrained_cycles: self.constrained,
+            infeasible_cycles: self.infeasible,
+            ik_failures: self.ik_failures,
+            violations: self.violations,
+            ident_accuracy: if shared > 0 {
+                correct as f64 / shared as f64
+            } else {
+                0.0
+            },
+            qp_solves_mean: if planned > 0 {
+                self.qp_solves as f64 / planned as f64
+            } else {
+                0.0
+            },
+            cycle_us_p50: c.p50,
+            cycle_us_p99: c.p99,
+            cycle_us_max: c.max,
+            estimate_us_p50: e.p50,
+            estimate_us_p99: e.p99,
+            identify_us_p50: i.p50,
+            optimize_us_p50: o.p50,
+            optimize_us_p99: o.p99,
+            ik_us_p50: j.p50,
+            ik_us_p99: j.p99,
+            realtime_factor: compute / (settings.cycles as f64 * dt),
+        }
+    }
+}
+
+/// The joint planner of the demo board with the default LWR and IK settings.
+fn demo_joint_planner() -> Result<JointPlanner, String> {
+    let solver =
+        IkSolver::new(LwrModel::default(), IkConfig::default()).map_err(|e| e.to_string())?;
+    Ok(JointPlanner::new(
+        solver,
+        BoardFrame::demo(),
+        DEMO_STANDOFF,
+        DEMO_PREFERRED_POSTURE,
+    ))
+}
+
+/// Sleeps until `t` seconds after `wall`, if that is still ahead.
+fn pace(wall: Instant, t: f64) {
+    // Slept, as the service's loop waits for its next input: the figures include what
+    // an idle core costs on waking (cold caches, a lower clock), `--unpaced` leaves it out.
+    let due = wall + Duration::from_secs_f64(t);
+    if let Some(wait) = due.checked_duration_since(Instant::now()) {
+        std::thread::sleep(wait);
+    }
+}
+
 /// Runs the benchmark.
 pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     let scenario = Scenario::default();
@@ -218,22 +350,11 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     let skills = skill_set(settings.skills)?;
     let mut mpc = MpcController::new(skills.clone(), MpcConfig::default(), start, 0.0)
         .map_err(|e| e.to_string())?;
-    let solver =
-        IkSolver::new(LwrModel::default(), IkConfig::default()).map_err(|e| e.to_string())?;
-    let mut joints = JointPlanner::new(
-        solver,
-        BoardFrame::demo(),
-        DEMO_STANDOFF,
-        DEMO_PREFERRED_POSTURE,
-    );
+    let mut joints = demo_joint_planner()?;
     let dt = 1.0 / settings.rate_hz;
     let keep = mpc.config().estimation.window + 0.5;
     let mut window: Vec<Sample> = Vec::new();
-    let (mut cycle, mut est, mut ident, mut opt, mut ik) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut shared, mut constrained, mut infeasible, mut ik_failures, mut violations) =
-        (0, 0, 0, 0, 0);
-    let (mut correct, mut qp_solves, mut planned) = (0usize, 0usize, 0usize);
+    let mut tally = Tally::default();
     let wall = Instant::now();
     for k in 0..settings.cycles {
         let t = k as f64 * dt;
@@ -243,12 +364,7 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
         window.drain(..first);
         let env = scenario.environment(t);
         if settings.paced {
-            // Slept, as the service's loop waits for its next input: the figures include what
-            // an idle core costs on waking (cold caches, a lower clock), `--unpaced` leaves it out.
-            let due = wall + Duration::from_secs_f64(t);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
-            }
+            pace(wall, t);
         }
 
         let begin = Instant::now();
@@ -266,76 +382,10 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
         let ik_ok = joints.plan(&out.times, &out.positions).is_ok();
         let end = Instant::now();
 
-        cycle.push(us(end - begin));
-        ik.push(us(end - ik_start));
-        if let Some(d) = laps.estimate {
-            est.push(us(d));
-        }
-        if let Some(d) = laps.identify {
-            ident.push(us(d));
-        }
-        if let Some(d) = laps.optimize {
-            opt.push(us(d));
-        }
-        ik_failures += usize::from(!ik_ok);
-        if matches!(out.mode, Mode::Shared | Mode::MinimalIntervention) {
-            planned += 1;
-            qp_solves += out.qp_solves;
-            violations += count_violations(&env, &out.times, &out.positions);
-            match out.status {
-                PlanStatus::Feasible => constrained += 1,
-                PlanStatus::Infeasible => infeasible += 1,
-                PlanStatus::Unconstrained => {}
-            }
-        }
-        if out.mode == Mode::Shared {
-            shared += 1;
-            if out.skill.map(|i| skills[i].name()) == Some(s.skill.name()) {
-                correct += 1;
-            }
-        }
+        tally.record_times(begin, ik_start, end, &laps);
+        tally.record_outcome(out, ik_ok, &env, &skills, &s.skill);
     }
-    let compute = cycle.iter().sum::<f64>() * 1e-6;
-    let deadline_misses = cycle.iter().filter(|&&c| c > 1e6 * dt).count();
-    let (c, e, i, o, j) = (
-        Percentiles::of(&mut cycle),
-        Percentiles::of(&mut est),
-        Percentiles::of(&mut ident),
-        Percentiles::of(&mut opt),
-        Percentiles::of(&mut ik),
-    );
-    Ok(BenchReport {
-        cycles: settings.cycles,
-        rate_hz: settings.rate_hz,
-        skills: settings.skills,
-        deadline_misses,
-        shared_cycles: shared,
-        constrained_cycles: constrained,
-        infeasible_cycles: infeasible,
-        ik_failures,
-        violations,
-        ident_accuracy: if shared > 0 {
-            correct as f64 / shared as f64
-        } else {
-            0.0
-        },
-        qp_solves_mean: if planned > 0 {
-            qp_solves as f64 / planned as f64
-        } else {
-            0.0
-        },
-        cycle_us_p50: c.p50,
-        cycle_us_p99: c.p99,
-        cycle_us_max: c.max,
-        estimate_us_p50: e.p50,
-        estimate_us_p99: e.p99,
-        identify_us_p50: i.p50,
-        optimize_us_p50: o.p50,
-        optimize_us_p99: o.p99,
-        ik_us_p50: j.p50,
-        ik_us_p99: j.p99,
-        realtime_factor: compute / (settings.cycles as f64 * dt),
-    })
+    Ok(tally.report(settings, dt))
 }
 
 /// A human-readable summary.

@@ -85,6 +85,56 @@ pub fn match_latencies(sent: &[Sent], plans: &[PlanReceipt]) -> Vec<f64> {
     latencies
 }
 
+/// What a run recorded: the samples sent, the plans and statuses received, the overruns.
+struct RunRecords {
+    sent: Vec<Sent>,
+    plans: Vec<PlanReceipt>,
+    all_status: Vec<(f64, v1::ControllerStatus)>,
+    overruns: u64,
+}
+
+impl RunRecords {
+    /// The figures of these records, for a run at `rate_hz` with `trigger` for `seconds`.
+    fn figures(self, rate_hz: f64, trigger: Trigger, seconds: f64) -> RateFigures {
+        let mut latencies = match_latencies(&self.sent, &self.plans);
+        let e2e_min = latencies.iter().copied().fold(f64::INFINITY, f64::min);
+        let transport_min = self
+            .plans
+            .iter()
+            .filter_map(|r| r.plan.header.as_ref().map(|h| 1e3 * (r.wall_s - h.stamp_s)))
+            .fold(f64::INFINITY, f64::min);
+        let lat = Percentiles::of(&mut latencies);
+        let mut cycles: Vec<f64> = self
+            .all_status
+            .iter()
+            .filter_map(|(_, s)| s.times.map(|t| t.cycle_us / 1e3))
+            .collect();
+        let cyc = Percentiles::of(&mut cycles);
+        let shared = self
+            .all_status
+            .iter()
+            .filter(|(_, s)| s.mode == v1::Mode::Shared as i32)
+            .count();
+        RateFigures {
+            rate_hz,
+            trigger,
+            seconds,
+            samples_sent: self.sent.len(),
+            samples_matched: lat.n,
+            plans_received: self.plans.len(),
+            e2e_ms_p50: lat.p50,
+            e2e_ms_p99: lat.p99,
+            e2e_ms_max: lat.max,
+            e2e_ms_min: e2e_min,
+            transport_ms_min: transport_min,
+            cycle_p50_ms: cyc.p50,
+            cycle_p99_ms: cyc.p99,
+            overruns: self.overruns,
+            shared_fraction: shared as f64 / self.all_status.len().max(1) as f64,
+        }
+    }
+}
+
 /// Runs the service at `rate_hz` with `trigger` for `seconds` and measures.
 pub async fn measure(rate_hz: f64, trigger: Trigger, seconds: f64) -> Result<RateFigures, String> {
     let endpoint = free_tcp_endpoint().map_err(|e| e.to_string())?;
@@ -153,37 +203,11 @@ pub async fn measure(rate_hz: f64, trigger: Trigger, seconds: f64) -> Result<Rat
     let _ = op_session.close().await;
     let _ = bridge_session.close().await;
 
-    let mut latencies = match_latencies(&sent, &plans);
-    let e2e_min = latencies.iter().copied().fold(f64::INFINITY, f64::min);
-    let transport_min = plans
-        .iter()
-        .filter_map(|r| r.plan.header.as_ref().map(|h| 1e3 * (r.wall_s - h.stamp_s)))
-        .fold(f64::INFINITY, f64::min);
-    let lat = Percentiles::of(&mut latencies);
-    let mut cycles: Vec<f64> = all_status
-        .iter()
-        .filter_map(|(_, s)| s.times.map(|t| t.cycle_us / 1e3))
-        .collect();
-    let cyc = Percentiles::of(&mut cycles);
-    let shared = all_status
-        .iter()
-        .filter(|(_, s)| s.mode == v1::Mode::Shared as i32)
-        .count();
-    Ok(RateFigures {
-        rate_hz,
-        trigger,
-        seconds,
-        samples_sent: sent.len(),
-        samples_matched: lat.n,
-        plans_received: plans.len(),
-        e2e_ms_p50: lat.p50,
-        e2e_ms_p99: lat.p99,
-        e2e_ms_max: lat.max,
-        e2e_ms_min: e2e_min,
-        transport_ms_min: transport_min,
-        cycle_p50_ms: cyc.p50,
-        cycle_p99_ms: cyc.p99,
+    let records = RunRecords {
+        sent,
+        plans,
+        all_status,
         overruns: summary.overruns,
-        shared_fraction: shared as f64 / all_status.len().max(1) as f64,
-    })
+    };
+    Ok(records.figures(rate_hz, trigger, seconds))
 }

@@ -4,6 +4,9 @@
 
 use std::fmt::Write;
 
+mod frame;
+use frame::Frame;
+
 /// Colours used throughout, by role.
 pub const GREY: &str = "#7f7f7f";
 pub const BLUE: &str = "#1f77b4";
@@ -202,243 +205,18 @@ impl Panel {
 
     /// Renders the panel into a `w × h` box at `(ox, oy)`.
     fn render(&self, out: &mut String, ox: f64, oy: f64, w: f64, h: f64) {
-        let (ml, mr, mt, mb) = (62.0, 14.0, 28.0, 46.0);
-        let (pw, ph) = (w - ml - mr, h - mt - mb);
-        let ((mut x0, mut x1), (mut y0, mut y1)) = self.extent();
-        if self.equal_aspect {
-            let sx = (x1 - x0) / pw;
-            let sy = (y1 - y0) / ph;
-            let s = sx.max(sy);
-            let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-            (x0, x1) = (cx - 0.5 * s * pw, cx + 0.5 * s * pw);
-            (y0, y1) = (cy - 0.5 * s * ph, cy + 0.5 * s * ph);
-        }
-        let log = self.log_y;
-        let fy = |y: f64| {
-            let t = if log {
-                (y.max(1e-300).log10() - y0.log10()) / (y1.log10() - y0.log10())
-            } else {
-                (y - y0) / (y1 - y0)
-            };
-            oy + mt + ph * (1.0 - t)
-        };
-        let fx = |x: f64| ox + ml + pw * (x - x0) / (x1 - x0);
-        let clip = format!("clip{}_{}", ox as i64, oy as i64);
-        let _ = writeln!(
-            out,
-            r#"<defs><clipPath id="{clip}"><rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}"/></clipPath></defs>"#,
-            ox + ml,
-            oy + mt
-        );
-        let _ = writeln!(
-            out,
-            r##"<rect x="{:.1}" y="{:.1}" width="{pw:.1}" height="{ph:.1}" fill="white" stroke="#333"/>"##,
-            ox + ml,
-            oy + mt
-        );
+        let frame = Frame::new(self, ox, oy, w, h);
+        let clip = frame.clip_id();
+        frame.write_background(out, &clip);
         // Ticks and grid.
-        let xt: Vec<(f64, String)> = if self.categories.is_empty() {
-            linear_ticks(x0, x1)
-                .into_iter()
-                .map(|v| (v, fmt_tick(v)))
-                .collect()
-        } else {
-            self.categories
-                .iter()
-                .enumerate()
-                .map(|(i, c)| (i as f64, c.clone()))
-                .collect()
-        };
-        for (v, label) in xt {
-            let x = fx(v);
-            let _ = writeln!(
-                out,
-                r##"<line x1="{x:.1}" y1="{:.1}" x2="{x:.1}" y2="{:.1}" stroke="#ddd"/><text x="{x:.1}" y="{:.1}" font-size="11" text-anchor="middle">{}</text>"##,
-                oy + mt,
-                oy + mt + ph,
-                oy + mt + ph + 15.0,
-                esc(&label)
-            );
-        }
-        let yt: Vec<f64> = if log {
-            let (a, b) = (y0.log10().ceil() as i32, y1.log10().floor() as i32);
-            (a..=b).map(|e| 10f64.powi(e)).collect()
-        } else {
-            linear_ticks(y0, y1)
-        };
-        for v in yt {
-            let y = fy(v);
-            let _ = writeln!(
-                out,
-                r##"<line x1="{:.1}" y1="{y:.1}" x2="{:.1}" y2="{y:.1}" stroke="#ddd"/><text x="{:.1}" y="{:.1}" font-size="11" text-anchor="end">{}</text>"##,
-                ox + ml,
-                ox + ml + pw,
-                ox + ml - 5.0,
-                y + 4.0,
-                fmt_tick(v)
-            );
-        }
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{:.1}" font-size="13" font-weight="bold" text-anchor="middle">{}</text>"#,
-            ox + ml + 0.5 * pw,
-            oy + 18.0,
-            esc(&self.title)
-        );
-        let _ = writeln!(
-            out,
-            r#"<text x="{:.1}" y="{:.1}" font-size="12" text-anchor="middle">{}</text>"#,
-            ox + ml + 0.5 * pw,
-            oy + h - 8.0,
-            esc(&self.x_label)
-        );
-        let _ = writeln!(
-            out,
-            r#"<text transform="translate({:.1},{:.1}) rotate(-90)" font-size="12" text-anchor="middle">{}</text>"#,
-            ox + 14.0,
-            oy + mt + 0.5 * ph,
-            esc(&self.y_label)
-        );
+        frame.write_ticks(out, &self.categories);
+        frame.write_labels(out, self);
         let _ = writeln!(out, r#"<g clip-path="url(#{clip})">"#);
         for m in &self.marks {
-            match m {
-                Mark::Line {
-                    points,
-                    color,
-                    width,
-                    dashed,
-                } => {
-                    let mut d = String::new();
-                    let mut pen_up = true;
-                    for p in points {
-                        if !(p[0].is_finite() && p[1].is_finite()) || (log && p[1] <= 0.0) {
-                            pen_up = true;
-                            continue;
-                        }
-                        let _ = write!(
-                            d,
-                            "{}{:.1},{:.1} ",
-                            if pen_up { "M" } else { "L" },
-                            fx(p[0]),
-                            fy(p[1])
-                        );
-                        pen_up = false;
-                    }
-                    let dash = if *dashed {
-                        r#" stroke-dasharray="5,4""#
-                    } else {
-                        ""
-                    };
-                    let _ = writeln!(
-                        out,
-                        r#"<path d="{d}" fill="none" stroke="{color}" stroke-width="{width}" stroke-linejoin="round"{dash}/>"#
-                    );
-                }
-                Mark::Points {
-                    points,
-                    color,
-                    radius,
-                } => {
-                    for p in points.iter().filter(|p| !log || p[1] > 0.0) {
-                        let _ = writeln!(
-                            out,
-                            r#"<circle cx="{:.1}" cy="{:.1}" r="{radius}" fill="{color}" fill-opacity="0.7"/>"#,
-                            fx(p[0]),
-                            fy(p[1])
-                        );
-                    }
-                }
-                Mark::Rect {
-                    min,
-                    max,
-                    fill,
-                    opacity,
-                    stroke,
-                } => {
-                    let (xa, xb) = (fx(min[0]), fx(max[0]));
-                    let (ya, yb) = (fy(max[1]), fy(min[1]));
-                    let stroke = stroke.map_or(String::new(), |s| {
-                        format!(r#" stroke="{s}" stroke-width="1.5""#)
-                    });
-                    let _ = writeln!(
-                        out,
-                        r#"<rect x="{xa:.1}" y="{ya:.1}" width="{:.1}" height="{:.1}" fill="{fill}" fill-opacity="{opacity}"{stroke}/>"#,
-                        (xb - xa).max(0.0),
-                        (yb - ya).max(0.0)
-                    );
-                }
-                Mark::VLine { x, color, dashed } => {
-                    let dash = if *dashed {
-                        r#" stroke-dasharray="6,4""#
-                    } else {
-                        ""
-                    };
-                    let _ = writeln!(
-                        out,
-                        r#"<line x1="{0:.1}" y1="{1:.1}" x2="{0:.1}" y2="{2:.1}" stroke="{color}" stroke-width="1.5"{dash}/>"#,
-                        fx(*x),
-                        oy + mt,
-                        oy + mt + ph
-                    );
-                }
-                Mark::BoxPlot {
-                    x,
-                    half_width,
-                    values,
-                    color,
-                } => {
-                    let mut v: Vec<f64> = values
-                        .iter()
-                        .copied()
-                        .filter(|v| v.is_finite() && (!log || *v > 0.0))
-                        .collect();
-                    if v.is_empty() {
-                        continue;
-                    }
-                    v.sort_by(f64::total_cmp);
-                    let q = [0.0, 0.25, 0.5, 0.75, 1.0].map(|q| fy(quantile(&v, q)));
-                    let (xa, xb, xc) = (fx(x - half_width), fx(x + half_width), fx(*x));
-                    let _ = writeln!(
-                        out,
-                        r#"<line x1="{xc:.1}" y1="{:.1}" x2="{xc:.1}" y2="{:.1}" stroke="{color}"/><rect x="{xa:.1}" y="{:.1}" width="{:.1}" height="{:.1}" fill="{color}" fill-opacity="0.25" stroke="{color}" stroke-width="1.5"/><line x1="{xa:.1}" y1="{:.1}" x2="{xb:.1}" y2="{:.1}" stroke="{color}" stroke-width="2.5"/>"#,
-                        q[0],
-                        q[4],
-                        q[3],
-                        xb - xa,
-                        (q[1] - q[3]).max(0.5),
-                        q[2],
-                        q[2]
-                    );
-                }
-                Mark::Text { at, text, color } => {
-                    let _ = writeln!(
-                        out,
-                        r#"<text x="{:.1}" y="{:.1}" font-size="11" fill="{color}" text-anchor="middle">{}</text>"#,
-                        fx(at[0]),
-                        fy(at[1]),
-                        esc(text)
-                    );
-                }
-            }
+            frame.write_mark(out, m);
         }
         let _ = writeln!(out, "</g>");
-        for (i, (name, color)) in self.legend.iter().enumerate() {
-            let lx = if self.legend_right {
-                ox + ml + pw - 190.0
-            } else {
-                ox + ml + 10.0
-            };
-            let ly = oy + mt + 16.0 + 16.0 * i as f64;
-            let _ = writeln!(
-                out,
-                r#"<rect x="{:.1}" y="{:.1}" width="14" height="4" fill="{color}"/><text x="{:.1}" y="{:.1}" font-size="11">{}</text>"#,
-                lx,
-                ly - 4.0,
-                lx + 20.0,
-                ly + 1.0,
-                esc(name)
-            );
-        }
+        frame.write_legend(out, self);
     }
 }
 

@@ -96,6 +96,39 @@ fn file_flag(file: Option<&ZenohFile>, pointer: &str) -> bool {
         .unwrap_or(false)
 }
 
+/// The reconnect retry and the control queue settings, each unless the file sets it.
+fn set_unless_in_file(
+    config: &mut zenoh::Config,
+    file: Option<&ZenohFile>,
+) -> Result<(), NetConfigError> {
+    if file.and_then(|f| f.raw.pointer("/connect/retry")).is_none() {
+        set(config, "connect/retry", RECONNECT_RETRY.into())?;
+    }
+    for (key, value) in CONTROL_QUEUE {
+        if file
+            .and_then(|f| f.raw.pointer(&format!("/{key}")))
+            .is_none()
+        {
+            set(config, key, (*value).into())?;
+        }
+    }
+    Ok(())
+}
+
+/// Whether the file's `transport/link/tls` names a certificate.
+fn file_tls_configured(file: Option<&ZenohFile>) -> bool {
+    let tls = file.and_then(|f| f.raw.pointer("/transport/link/tls"));
+    tls.is_some_and(|t| {
+        [
+            "root_ca_certificate",
+            "listen_certificate",
+            "connect_certificate",
+        ]
+        .iter()
+        .any(|k| t.get(k).is_some())
+    })
+}
+
 impl NetConfig {
     /// The zenoh configuration of exactly these settings ([`NO_DEFAULTS`] under them).
     pub fn zenoh_config(&self) -> Result<zenoh::Config, NetConfigError> {
@@ -155,38 +188,11 @@ impl NetConfig {
         }
         .apply(&mut config, file, &mode, &mut overrides)?;
 
-        let file_scouting = file
-            .and_then(|f| f.raw.pointer("/scouting/multicast/enabled"))
-            .and_then(serde_json::Value::as_bool);
-        let multicast_scouting = self.multicast_scouting.or(file_scouting).unwrap_or(false);
-        set(
-            &mut config,
-            "scouting/multicast/enabled",
-            multicast_scouting.to_string(),
-        )?;
-        if file.and_then(|f| f.raw.pointer("/connect/retry")).is_none() {
-            set(&mut config, "connect/retry", RECONNECT_RETRY.into())?;
-        }
-        for (key, value) in CONTROL_QUEUE {
-            if file
-                .and_then(|f| f.raw.pointer(&format!("/{key}")))
-                .is_none()
-            {
-                set(&mut config, key, (*value).into())?;
-            }
-        }
+        let multicast_scouting = self.set_scouting(&mut config, file)?;
+        set_unless_in_file(&mut config, file)?;
 
         let secure = |e: &String| e.starts_with("tls/") || e.starts_with("quic/");
-        let tls = file.and_then(|f| f.raw.pointer("/transport/link/tls"));
-        let tls_configured = tls.is_some_and(|t| {
-            [
-                "root_ca_certificate",
-                "listen_certificate",
-                "connect_certificate",
-            ]
-            .iter()
-            .any(|k| t.get(k).is_some())
-        });
+        let tls_configured = file_tls_configured(file);
         let resolved = ResolvedNet {
             tls_endpoints: listen.iter().chain(&connect).any(secure),
             tls_configured,
@@ -208,6 +214,24 @@ impl NetConfig {
             overrides,
         };
         Ok((config, resolved))
+    }
+
+    /// Multicast scouting (explicit, else the file's, else off), written into `config`.
+    fn set_scouting(
+        &self,
+        config: &mut zenoh::Config,
+        file: Option<&ZenohFile>,
+    ) -> Result<bool, NetConfigError> {
+        let file_scouting = file
+            .and_then(|f| f.raw.pointer("/scouting/multicast/enabled"))
+            .and_then(serde_json::Value::as_bool);
+        let multicast_scouting = self.multicast_scouting.or(file_scouting).unwrap_or(false);
+        set(
+            config,
+            "scouting/multicast/enabled",
+            multicast_scouting.to_string(),
+        )?;
+        Ok(multicast_scouting)
     }
 }
 
