@@ -4,7 +4,8 @@
 //!
 //! The FRI thread answers each measurement before anything else: receive → [`BridgeCore`] →
 //! send, with no allocation, lock or logging on that path; only then does it take the plans
-//! that arrived (a channel filled by the network side, never waited on), hand refused plans and
+//! that arrived (a channel filled by the network side, never waited on; at most
+//! [`MAX_PLANS_PER_CYCLE`] per answer, so a backlog never delays the next), hand refused plans and
 //! the status to the network side (callbacks that must not block). So the answer never waits
 //! on zenoh. Robot time is [`proto::net::now_s`] at receipt.
 //!
@@ -247,8 +248,19 @@ fn fri_loop(
     }
 }
 
+/// Plans taken from the channel after one answer, at the most.
+///
+/// Each costs a signature check, a decode and a validation before the next measurement is
+/// read: 0.11 ms a signed plan (0.15 ms at worst) on the 2-core development machine
+/// (`tests/figures.rs`, `plan_offer_figures`). The inbox holds up to 64 plans, and a stalled
+/// network link delivers its backlog at once: taken whole, a full inbox would cost about 7 ms,
+/// three FRI cycles without an answer. Two per cycle bound the work to 0.3 ms, still drain
+/// plans sent at 500 Hz, and clear a backlog within a few cycles while the plan in force
+/// plays on: every plan is still offered, in order, stamped with its arrival time.
+pub const MAX_PLANS_PER_CYCLE: usize = 2;
+
 fn take_plans(core: &mut BridgeCore, plans: &Receiver<PlanBytes>, on_rejected: &mut RejectSink) {
-    while let Ok((bytes, received_s)) = plans.try_recv() {
+    for (bytes, received_s) in plans.try_iter().take(MAX_PLANS_PER_CYCLE) {
         // Refusals are counted by the core, and handed on for publication.
         if let Err(why) = core.offer_plan_bytes(&bytes, received_s) {
             on_rejected(why, bytes, received_s);

@@ -8,6 +8,19 @@ use std::time::Instant;
 use robot_bridge::fri::*;
 use robot_bridge::sim::*;
 
+/// Mean and worst time (µs) of `f(k)` for `k` in `0..n`, each call timed alone.
+fn mean_and_worst_us(n: usize, mut f: impl FnMut(usize)) -> (f64, f64) {
+    let (mut total, mut worst) = (0.0f64, 0.0f64);
+    for k in 0..n {
+        let start = Instant::now();
+        f(k);
+        let dt = start.elapsed().as_secs_f64();
+        total += dt;
+        worst = worst.max(dt);
+    }
+    (total / n as f64 * 1e6, worst * 1e6)
+}
+
 fn per_call(n: u32, mut f: impl FnMut()) -> f64 {
     let start = Instant::now();
     for _ in 0..n {
@@ -108,20 +121,69 @@ fn safety_filter_figures() {
     ];
     for (what, demand) in cases {
         let mut f = SafetyFilter::new(SafetyConfig::default(), [0.0; 7]).unwrap();
-        let (mut total, mut worst) = (0.0f64, 0.0f64);
-        let n = 3000;
-        for k in 0..n {
-            let d = demand(k);
-            let start = Instant::now();
-            black_box(f.step(black_box(&d)));
-            let dt = start.elapsed().as_secs_f64();
-            total += dt;
-            worst = worst.max(dt);
+        let demands: Vec<Demand> = (0..3000).map(demand).collect();
+        let (mean, worst) = mean_and_worst_us(demands.len(), |k| {
+            black_box(f.step(black_box(&demands[k])));
+        });
+        println!("safety step, {what}: mean {mean:.2} µs, max {worst:.1} µs");
+    }
+}
+
+/// Taking one plan at the player, the FRI thread's work per plan between two answers: a signed
+/// 1 s plan of 26 knots (the service's default horizon and knot spacing), checked, decoded,
+/// validated and installed; mean and worst per plan (`link::MAX_PLANS_PER_CYCLE` bounds how
+/// many one cycle takes).
+#[test]
+#[ignore = "timing figures, run by hand in release"]
+fn plan_offer_figures() {
+    use proto::signing::{PlanSigner, PlanVerifier};
+    use proto::v1::{Header, JointPlan, JointPoint, Vec2};
+    use proto::Message;
+    use robot_bridge::plan::{PlanConfig, PlanPlayer};
+    let (signer, _) = PlanSigner::generate().unwrap();
+    let plan = |seq: u64, stamp: f64| {
+        JointPlan {
+            header: Some(Header {
+                stamp_s: stamp,
+                seq,
+                sender: "service".into(),
+            }),
+            points: (0..26)
+                .map(|k| JointPoint {
+                    t_s: stamp + 0.04 * k as f64,
+                    q: vec![0.1 + 1e-3 * k as f64; 7],
+                    qd: vec![0.025; 7],
+                    board: Some(Vec2 { x: 0.1, y: 0.2 }),
+                })
+                .collect(),
+            ..JointPlan::default()
         }
-        println!(
-            "safety step, {what}: mean {:.2} µs, max {:.1} µs",
-            total / n as f64 * 1e6,
-            worst * 1e6
-        );
+        .encode_to_vec()
+    };
+    for (what, signed) in [("signed", true), ("unsigned", false)] {
+        let mut p = if signed {
+            PlanPlayer::with_verifier(
+                PlanConfig::default(),
+                PlanVerifier::new(vec![signer.public_key()], "lwr"),
+            )
+        } else {
+            PlanPlayer::new(PlanConfig::default())
+        };
+        let n = 2000u64;
+        let plans: Vec<Vec<u8>> = (1..=n)
+            .map(|k| {
+                let bytes = plan(k, 1000.0 + 0.02 * k as f64);
+                if signed {
+                    signer.sign("lwr", bytes)
+                } else {
+                    bytes
+                }
+            })
+            .collect();
+        let (mean, worst) = mean_and_worst_us(plans.len(), |k| {
+            let t = 1000.0 + 0.02 * (k + 1) as f64;
+            black_box(p.offer_bytes(black_box(&plans[k]), t)).unwrap();
+        });
+        println!("plan offer, {what}: mean {mean:.1} µs, max {worst:.1} µs");
     }
 }

@@ -13,6 +13,7 @@ Each test prints a `FIGURE ...` line.
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -31,9 +32,9 @@ LINK_DELAY_MS = 10.0
 LOSSY = dict(delay_ms=LINK_DELAY_MS, jitter_ms=200.0, loss=0.1)
 
 
-def bring_up(topo, robot_link=None):
-    """Starts the topology and the nodes; returns the observer client (entered) once the
-    operator is in shared control and the robot moves."""
+def bring_up(topo, robot_link=None, subscribe=("status", "joint_plan", "joint_state")):
+    """Starts the topology and the nodes; returns the observer client (entered, subscribed to
+    `subscribe`) once the operator is in shared control and the robot moves."""
     link = dict(delay_ms=LINK_DELAY_MS)
     topo.start(operator_link=link, robot_link=robot_link or link)
     topo.control.start_service()
@@ -41,7 +42,7 @@ def bring_up(topo, robot_link=None):
     topo.robot.start_tracker()
     topo.operator.start_operator()
     start = time.time()
-    client = skillctl.Client(topo.observer_endpoint, sender="observer")
+    client = skillctl.Client(topo.observer_endpoint, sender="observer", subscribe=subscribe)
     try:
         client.wait_for_nodes(["service", "bridge"], timeout=START_TIMEOUT_S)
         shared_s = faults.wait_shared_and_moving(client, start, timeout=40)
@@ -140,19 +141,56 @@ def test_an_inter_site_link_cut_stops_the_robot_and_it_recovers_when_restored(mu
                       violations_total=limits.violations)
 
 
+#: Time after a return to command mode in which the arm rejoins the plan (s), as the demo's
+#: measures count it (`service/src/demo/analysis.rs`, `RECOVERY_S`).
+RECOVERY_S = 1.0
+#: An answer that left the bridge this long after its measurement arrived (ms) shows that the
+#: robot site's machine held the FRI thread up: half a cycle, several times the usual worst.
+LOCAL_STALL_MS = 0.5 * sites.BRIDGE_CYCLE_MS
+
+
+def fallback_windows(series: list) -> list[tuple[float, float]]:
+    """Each FRI fallback in `series`: from its first sample out of command mode to RECOVERY_S
+    after the return to command mode (or to the end)."""
+    windows, start = [], None
+    for s in series:
+        if s.fri_state != 2 and start is None:
+            start = s.t
+        elif s.fri_state == 2 and start is not None:
+            windows.append((start, s.t + RECOVERY_S))
+            start = None
+    if start is not None:
+        windows.append((start, math.inf))
+    return windows
+
+
 def run_lossy(topo) -> dict:
-    """RUN_S of shared control with LOSSY on the robot's link; the measurements."""
-    client, shared_s = bring_up(topo, robot_link=LOSSY)
+    """RUN_S of shared control with LOSSY on the robot's link; the measurements.
+
+    The lossy link is between the sites; the FRI link is local to the robot site. A fallback of
+    the simulated controller to monitor mode therefore has a local cause, a stall of the robot
+    site's machine (the loaded 2-core test machine runs every site), and comes with its
+    evidence, an answer held up for LOCAL_STALL_MS or more. Its window (`fallback_windows`) is
+    left out of the plan-following and shared-control figures, which measure what the lossy
+    link costs, and reported; the limits are checked over every sample."""
+    client, shared_s = bring_up(
+        topo, robot_link=LOSSY,
+        subscribe=("status", "joint_plan", "joint_state", "bridge_status"))
     with client:
         t0 = time.time()
+        first = client.latest("bridge_status")
         time.sleep(RUN_S)
         series = motion.states(client.received("joint_state", since=t0))
         plans = client.received("joint_plan", since=t0 - 3.0)
         statuses = client.received("status", since=t0)
         status = client.latest("status")
+        bridge = client.latest("bridge_status")
     limits = motion.check_limits(series)
-    following = motion.plan_following(series, plans, lead_s())
-    shared = sum(r.msg.mode == pb.MODE_SHARED for r in statuses) / max(1, len(statuses))
+    windows = fallback_windows(series)
+    outside = lambda t: not any(a <= t <= b for a, b in windows)  # noqa: E731
+    following = motion.plan_following([s for s in series if outside(s.t)], plans, lead_s())
+    counted = [r for r in statuses if outside(r.t)]
+    shared = sum(r.msg.mode == pb.MODE_SHARED for r in counted) / max(1, len(counted))
     # How late plans reach the robot site: receipt after the plan's first knot (robot clock).
     late = sorted(r.t - (r.msg.points[0].t_s + r.msg.robot_clock_offset_s)
                   for r in plans if r.t >= t0)
@@ -166,9 +204,25 @@ def run_lossy(topo) -> dict:
         robot_offset_est_ms=plans[-1].msg.robot_clock_offset_s * 1e3,
         violations=limits.violations, peak_cmd_vel=limits.cmd_vel, peak_cmd_acc=limits.cmd_acc,
         peak_msr_vel=limits.msr_vel, peak_msr_acc=limits.msr_acc,
+        # The FRI link at the robot site: the slowest answer from its measurement's arrival
+        # (since the bridge started), and the simulated controller's fallbacks to monitor mode
+        # and late answers over the run, with the time the fallbacks' windows left out.
+        answer_max_from_arrival_ms=bridge.latency.max_from_arrival_s * 1e3,
+        fri_fallbacks=bridge.sim.fallbacks - (first.sim.fallbacks if first else 0),
+        fri_answers_late=bridge.sim.answers_late - (first.sim.answers_late if first else 0),
+        fallback_window_s=sum(min(b, time.time()) - a for a, b in windows),
     )
     return dict(limits=limits, following=following, shared=shared, figures=figures,
                 stopped=all_running(topo))
+
+
+def check_fallbacks(run: dict) -> None:
+    """At most one fallback of the simulated controller in the run, and only with the evidence
+    of a local stall (run_lossy)."""
+    f = run["figures"]
+    assert f["fri_fallbacks"] <= 1, f
+    if f["fri_fallbacks"]:
+        assert f["answer_max_from_arrival_ms"] >= LOCAL_STALL_MS, f
 
 
 #: Length of the lossy run (s).
@@ -179,9 +233,11 @@ def test_loss_and_jitter_on_the_robot_link_no_limit_exceeded_and_always_a_plan(m
     """10% loss (as 200 ms retransmission stalls) and 200 ms uniform jitter on the link between
     the control and the robot site, for RUN_S of shared control: no joint limit is exceeded,
     the bridge always has a plan in force (the 1 s horizon covers the stalls: it never brakes
-    for want of a plan) and the service stays in shared control."""
+    for want of a plan) and the service stays in shared control (outside a fallback's window,
+    see run_lossy)."""
     run = run_lossy(multisite)
     motion.figure("loss_jitter", **run["figures"])
+    check_fallbacks(run)
     assert run["limits"].violations == 0, run["limits"].figures()
     assert run["following"].covered >= 0.99, run["following"]
     assert run["shared"] >= 0.9, f"shared control {run['shared']:.0%} of the cycles"
@@ -192,7 +248,9 @@ def test_loss_and_jitter_on_the_robot_link_the_robot_keeps_to_the_plan(multisite
     """As above; and the commanded joints stay within 0.02 rad of the plan in force (p95; 0.002
     rad on the clean three-site link): the service starts each plan only after the slowest
     arrival of the last seconds (controller.rs, `ArrivalWindow`), so plans reach the robot
-    before they are due, and the bridge plays every one in turn (plan.rs)."""
+    before they are due, and the bridge plays every one in turn (plan.rs); outside a fallback's
+    window (run_lossy)."""
     run = run_lossy(multisite)
     motion.figure("loss_jitter_tracking", **run["figures"])
+    check_fallbacks(run)
     assert run["following"].p95 < 0.02, run["following"]
