@@ -28,25 +28,24 @@
 
 mod control_loop;
 pub mod schedule;
+mod wiring;
 
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{now_s, SERVICE_DEFAULTS};
-use proto::signing::{choose_key, load_signer};
 use proto::v1;
-use proto::Message;
 
 use crate::config::ServiceConfig;
-use crate::controller::{status_json, ComputeEstimate, Controller, QUEUE_FULL};
+use crate::controller::{status_json, ComputeEstimate, Controller};
 use crate::outlet::{parse_foxglove_addr, Outlet};
-use crate::recorder::{ns_to_secs, secs_to_ns, Record};
+use crate::recorder::Record;
 use control_loop::{control_loop, Journal, LoopContext};
 use schedule::Schedule;
 
@@ -111,24 +110,6 @@ pub struct ServiceNode {
     outlet: Option<Outlet>,
 }
 
-fn rejected_record(topic: &str, key: &str, reason: &str, payload: &[u8], received: f64) -> Record {
-    let msg = v1::RejectedInput {
-        key: key.to_owned(),
-        reason: reason.to_owned(),
-        payload: payload.to_vec(),
-        received_s: received,
-        payload_size: payload.len() as u64,
-        ..v1::RejectedInput::default()
-    };
-    Record {
-        topic: topic.to_owned(),
-        message_name: Stream::Rejected.message_name(),
-        log_time_ns: secs_to_ns(received),
-        publish_time_ns: secs_to_ns(received),
-        data: msg.encode_to_vec(),
-    }
-}
-
 impl ServiceNode {
     /// Opens the session and starts the loop. `record` overrides the configured recording.
     pub async fn start(cfg: ServiceConfig, record: Option<PathBuf>) -> Result<Self, String> {
@@ -151,14 +132,7 @@ impl ServiceNode {
         for o in &resolved.overrides {
             tracing::warn!("zenoh file overridden: {o}");
         }
-        let key_path = cfg.security.plan_signing_key.as_deref().map(Path::new);
-        let key = choose_key(key_path, &resolved, "security.plan_signing_key")
-            .map_err(|e| e.to_string())?;
-        let signer = load_signer(&key).map_err(|e| e.to_string())?;
-        tracing::info!(
-            key = %signer.public_key().fingerprint(),
-            "signing plans with {key}"
-        );
+        let signer = wiring::plan_signer(&cfg, &resolved)?;
         let session = zenoh::open(zcfg)
             .await
             .map_err(|e| format!("cannot open the zenoh session: {e}"))?;
@@ -172,75 +146,10 @@ impl ServiceNode {
 
         let schedule = Schedule::new(cfg.rate_hz, &cfg.cycle);
         let (wake_tx, wake) = mpsc::sync_channel::<()>(1);
-        let mut subscribers = Vec::new();
-        let mut queues = Vec::new();
-        for (i, stream) in INPUTS.into_iter().enumerate() {
-            // Only the operator's samples start cycles: trackers stream at their camera's
-            // rate (100 Hz and more) whether or not anything moved, and a cycle on each update
-            // would triple the cycle rate for nothing. An update is taken in by the next cycle,
-            // at most one operator sample or one timer period later.
-            let wakes =
-                (schedule.input_driven() && stream == Stream::Joystick).then(|| wake_tx.clone());
-            let (tx, rx): (SyncSender<(u64, Vec<u8>)>, Receiver<_>) =
-                mpsc::sync_channel(cfg.limits.queue_capacity);
-            let key = keys.stream(stream);
-            let rejected = rejected_topic(&keys);
-            let reason = format!("{}/{QUEUE_FULL}", stream.chunk());
-            let shared_cb = shared.clone();
-            let sub = session
-                .declare_subscriber(key.clone())
-                .callback(move |sample| {
-                    // Whole nanoseconds, as recorded: a replay takes in the same receive time.
-                    let received_ns = secs_to_ns(now_s());
-                    let payload = sample.payload().to_bytes().into_owned();
-                    match tx.try_send((received_ns, payload)) {
-                        Ok(()) => {
-                            if let Some(w) = &wakes {
-                                // One slot: a token already there wakes the loop all the same.
-                                let _ = w.try_send(());
-                            }
-                        }
-                        Err(TrySendError::Full((t_ns, payload))) => {
-                            let t = ns_to_secs(t_ns);
-                            shared_cb.dropped[i].fetch_add(1, Ordering::Relaxed);
-                            if let Ok(guard) = shared_cb.recorder.lock() {
-                                if let Some(rec) = guard.as_ref() {
-                                    let _ = rec.send(rejected_record(
-                                        &rejected, &key, &reason, &payload, t,
-                                    ));
-                                }
-                            }
-                        }
-                        Err(TrySendError::Disconnected(_)) => {}
-                    }
-                })
-                .await
-                .map_err(|e| format!("cannot subscribe to {}: {e}", keys.stream(stream)))?;
-            subscribers.push(sub);
-            queues.push((stream, rx));
-        }
-
-        let (presence_tx, presence) = mpsc::sync_channel::<Presence>(cfg.limits.queue_capacity);
-        let (keys_cb, shared_cb) = (keys.clone(), shared.clone());
-        let presence_sub = session
-            .liveliness()
-            .declare_subscriber(keys.alive_any())
-            .history(true)
-            .callback(move |sample| {
-                let Some(operator_id) = operator_of(&keys_cb, sample.key_expr().as_str()) else {
-                    return;
-                };
-                let event = Presence {
-                    received: now_s(),
-                    operator_id,
-                    joined: sample.kind() == zenoh::sample::SampleKind::Put,
-                };
-                if presence_tx.try_send(event).is_err() {
-                    shared_cb.liveliness_dropped.fetch_add(1, Ordering::Relaxed);
-                }
-            })
-            .await
-            .map_err(|e| format!("cannot subscribe to liveliness {}: {e}", keys.alive_any()))?;
+        let (mut subscribers, queues) =
+            wiring::subscribe_inputs(&session, &keys, &cfg, &shared, &schedule, &wake_tx).await?;
+        let (presence_sub, presence) =
+            wiring::subscribe_presence(&session, &keys, &cfg, &shared).await?;
         subscribers.push(presence_sub);
 
         let token = session
@@ -248,27 +157,7 @@ impl ServiceNode {
             .declare_token(keys.alive("service"))
             .await
             .map_err(|e| format!("cannot declare the liveliness token: {e}"))?;
-
-        let queryable = session
-            .declare_queryable(keys.query())
-            .await
-            .map_err(|e| format!("cannot declare the queryable: {e}"))?;
-        let config_json = cfg.to_json();
-        let query_key = keys.query();
-        let shared_q = shared.clone();
-        let query_task = tokio::spawn(async move {
-            while let Ok(query) = queryable.recv_async().await {
-                let status = shared_q
-                    .status
-                    .lock()
-                    .ok()
-                    .and_then(|s| s.as_ref().map(status_json));
-                let body = serde_json::json!({"config": config_json, "status": status});
-                if let Err(e) = query.reply(query_key.clone(), body.to_string()).await {
-                    tracing::debug!("query reply failed: {e}");
-                }
-            }
-        });
+        let query_task = wiring::serve_queries(&session, &keys, &cfg, &shared).await?;
 
         let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
         let keys_journal = keys.journal();

@@ -23,10 +23,9 @@ use proto::Message;
 use zenoh::Wait;
 
 use super::schedule::{Cause, Schedule};
-use super::{
-    rejected_record, rejected_topic, status_line, Presence, RunSummary, Shared, DEPARTURE_GRACE_S,
-};
-use crate::controller::{ComputeEstimate, Controller, Verdict, QUEUE_FULL};
+use super::wiring::rejected_record;
+use super::{rejected_topic, status_line, Presence, RunSummary, Shared, DEPARTURE_GRACE_S};
+use crate::controller::{ComputeEstimate, Controller, Cycle, Verdict, QUEUE_FULL};
 use crate::recorder::{ns_to_secs, secs_to_ns, Record};
 
 /// An input stream's queue end: `(receive time in ns since the UNIX epoch, payload)`.
@@ -244,28 +243,102 @@ impl LoopContext {
     }
 }
 
+/// The loop's publishers (control QoS for plans and status) and their keys.
+struct Outputs<'a> {
+    plan: zenoh::pubsub::Publisher<'a>,
+    status: zenoh::pubsub::Publisher<'a>,
+    rejected: zenoh::pubsub::Publisher<'a>,
+    plan_key: String,
+    status_key: String,
+}
+
+/// Declares the loop's publishers and tells `ready` whether that worked.
+fn declare_outputs<'a>(
+    session: &'a zenoh::Session,
+    keys: &RobotKeys,
+    runtime: &tokio::runtime::Handle,
+    ready: &mpsc::Sender<Result<(), String>>,
+) -> Option<Outputs<'a>> {
+    let plan_key = keys.stream(Stream::JointPlan);
+    let status_key = keys.stream(Stream::Status);
+    // This is the loop's own thread: the node's runtime, not a current one.
+    let publishers = runtime.block_on(async {
+        let plan = control_publisher(session, plan_key.clone()).await?;
+        let status = control_publisher(session, status_key.clone()).await?;
+        let rejected = session.declare_publisher(rejected_topic(keys)).await?;
+        zenoh::Result::Ok((plan, status, rejected))
+    });
+    match publishers {
+        Ok((plan, status, rejected)) => {
+            let _ = ready.send(Ok(()));
+            Some(Outputs {
+                plan,
+                status,
+                rejected,
+                plan_key,
+                status_key,
+            })
+        }
+        Err(e) => {
+            let _ = ready.send(Err(format!("cannot declare the publishers: {e}")));
+            None
+        }
+    }
+}
+
+impl LoopContext {
+    /// Signs and publishes one cycle's plan and status, journals the cycle and records both.
+    fn publish_cycle(
+        &mut self,
+        cycle: &Cycle,
+        (cycle_now, compute_estimate): (f64, f64),
+        outputs: &Outputs<'_>,
+    ) {
+        let plan_bytes = self
+            .signer
+            .sign(self.keys.robot_id(), cycle.plan.encode_to_vec());
+        let status_bytes = cycle.status.encode_to_vec();
+        if let Err(e) = outputs.plan.put(plan_bytes.clone()).wait() {
+            tracing::warn!("publishing the plan: {e}");
+        }
+        if let Err(e) = outputs.status.put(status_bytes.clone()).wait() {
+            tracing::warn!("publishing the status: {e}");
+        }
+        let stamp = cycle.plan.header.as_ref().map_or(0.0, |h| h.stamp_s);
+        let external = std::mem::take(&mut self.journal.external);
+        self.record_journal(
+            v1::controller_journal::Entry::Cycle(v1::JournalCycle {
+                now_s: cycle_now,
+                compute_estimate_s: compute_estimate,
+                stamp_s: stamp,
+                external_rejections: external,
+            }),
+            cycle_now,
+        );
+        self.record(
+            outputs.plan_key.clone(),
+            Stream::JointPlan.message_name(),
+            secs_to_ns(stamp),
+            stamp,
+            plan_bytes,
+        );
+        self.record(
+            outputs.status_key.clone(),
+            Stream::Status.message_name(),
+            secs_to_ns(stamp),
+            stamp,
+            status_bytes,
+        );
+    }
+}
+
 pub(super) fn control_loop(
     mut ctx: LoopContext,
     ready: mpsc::Sender<Result<(), String>>,
 ) -> RunSummary {
     let session = ctx.session.clone();
-    let plan_key = ctx.keys.stream(Stream::JointPlan);
-    let status_key = ctx.keys.stream(Stream::Status);
-    let publishers = ctx.runtime.block_on(async {
-        let plan = control_publisher(&session, plan_key.clone()).await?;
-        let status = control_publisher(&session, status_key.clone()).await?;
-        let rejected = session.declare_publisher(rejected_topic(&ctx.keys)).await?;
-        zenoh::Result::Ok((plan, status, rejected))
-    });
-    let (plan_pub, status_pub, rejected_pub) = match publishers {
-        Ok(p) => {
-            let _ = ready.send(Ok(()));
-            p
-        }
-        Err(e) => {
-            let _ = ready.send(Err(format!("cannot declare the publishers: {e}")));
-            return RunSummary::default();
-        }
+    let Some(outputs) = declare_outputs(&session, &ctx.keys, &ctx.runtime, &ready) else {
+        return RunSummary::default();
     };
     drop(ready);
     ctx.record_journal(
@@ -290,7 +363,7 @@ pub(super) fn control_loop(
             break;
         }
         let fresh = ctx.drain(&mut summary);
-        ctx.publish_notices(&rejected_pub);
+        ctx.publish_notices(&outputs.rejected);
         if cause == Cause::Input && !fresh {
             // Only an accepted sample starts a cycle: a flood of refused input (garbage,
             // replays, another operator's samples) must not drive the loop to max_rate_hz.
@@ -300,41 +373,7 @@ pub(super) fn control_loop(
         let (cycle_now, compute_estimate) = (now_s(), ctx.journal.compute.seconds());
         let cycle = ctx.controller.step(cycle_now, compute_estimate, &now_s);
         ctx.journal.compute.observe(cycle.compute_s);
-        let plan_bytes = ctx
-            .signer
-            .sign(ctx.keys.robot_id(), cycle.plan.encode_to_vec());
-        let status_bytes = cycle.status.encode_to_vec();
-        if let Err(e) = plan_pub.put(plan_bytes.clone()).wait() {
-            tracing::warn!("publishing the plan: {e}");
-        }
-        if let Err(e) = status_pub.put(status_bytes.clone()).wait() {
-            tracing::warn!("publishing the status: {e}");
-        }
-        let stamp = cycle.plan.header.as_ref().map_or(0.0, |h| h.stamp_s);
-        let external = std::mem::take(&mut ctx.journal.external);
-        ctx.record_journal(
-            v1::controller_journal::Entry::Cycle(v1::JournalCycle {
-                now_s: cycle_now,
-                compute_estimate_s: compute_estimate,
-                stamp_s: stamp,
-                external_rejections: external,
-            }),
-            cycle_now,
-        );
-        ctx.record(
-            plan_key.clone(),
-            Stream::JointPlan.message_name(),
-            secs_to_ns(stamp),
-            stamp,
-            plan_bytes,
-        );
-        ctx.record(
-            status_key.clone(),
-            Stream::Status.message_name(),
-            secs_to_ns(stamp),
-            stamp,
-            status_bytes,
-        );
+        ctx.publish_cycle(&cycle, (cycle_now, compute_estimate), &outputs);
         if let Ok(mut s) = ctx.shared.status.lock() {
             *s = Some(cycle.status.clone());
         }
