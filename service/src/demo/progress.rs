@@ -23,16 +23,8 @@ const TTY_PERIOD: Duration = Duration::from_millis(200);
 /// Period of plain lines.
 const PLAIN_PERIOD_S: f64 = 5.0;
 
-/// The mode's name as `status_json` spells it.
-pub fn mode_name(mode: i32) -> &'static str {
-    match v1::Mode::try_from(mode) {
-        Ok(v1::Mode::Direct) => "direct",
-        Ok(v1::Mode::Shared) => "shared",
-        Ok(v1::Mode::MinimalIntervention) => "minimal_intervention",
-        Ok(v1::Mode::Hold) => "hold",
-        _ => "unspecified",
-    }
-}
+/// The mode's name as `status_json` spells it (the one definition is the controller's).
+pub use crate::controller::mode_name;
 
 /// One progress line: elapsed/total, mode, chosen skill and its probability, plans, rejected.
 pub fn line(elapsed_s: f64, total_s: f64, s: &v1::ControllerStatus) -> String {
