@@ -178,9 +178,9 @@ pub fn load_mcap(
     let joystick_chunk = format!("/{}", Stream::Joystick.chunk());
     let mut topics = BTreeSet::new();
     let mut found: Vec<(String, JoystickSample)> = Vec::new();
-    let stream = proto::recording::read(bytes).map_err(|e| err(format!("MCAP: {e}")))?;
+    let stream = proto::recording::read(bytes).map_err(|e| err(e.to_string()))?;
     for message in stream {
-        let message = message.map_err(|e| err(format!("MCAP: {e}")))?;
+        let message = message.map_err(|e| err(e.to_string()))?;
         let topic = message.topic();
         let is_joystick = message.schema_name() == Some(Stream::Joystick.message_name())
             && topic.ends_with(&joystick_chunk);
@@ -188,7 +188,7 @@ pub fn load_mcap(
             continue;
         }
         topics.insert(topic.to_owned());
-        let sample: JoystickSample = message.decode().map_err(|e| err(format!("MCAP: {e}")))?;
+        let sample: JoystickSample = message.decode().map_err(|e| err(e.to_string()))?;
         found.push((topic.to_owned(), sample));
     }
     if topics.len() > 1 {

@@ -14,11 +14,9 @@ use std::path::Path;
 pub use proto::recording::{ns_to_secs, secs_to_ns, Encoding, FileWriter as FileRecorder, Record};
 use proto::recording::{RecordingError, Writer};
 
-/// A recorder of the service's streams and views.
-pub type Recorder<W> = Writer<W>;
-
-/// Starts a recorder on `w` with the service's encodings ([`encoding`]).
-pub fn recorder<W: Write + Seek>(w: W) -> Result<Recorder<W>, RecordingError> {
+/// Starts a recorder of the service's streams and views on `w`: the one writer with the
+/// service's encodings ([`encoding`]).
+pub fn recorder<W: Write + Seek>(w: W) -> Result<Writer<W>, RecordingError> {
     Writer::with_encodings(w, encoding)
 }
 

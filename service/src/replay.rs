@@ -52,7 +52,7 @@ pub enum ReplayError {
 impl std::fmt::Display for ReplayError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Self::Recording(e) => write!(f, "not a readable MCAP recording: {e}"),
+            Self::Recording(e) => write!(f, "{e}"),
             Self::NoJournal => write!(
                 f,
                 "the recording has no controller journal (`skillctl/<robot>/journal`): it was \

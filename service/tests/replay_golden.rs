@@ -65,7 +65,7 @@ fn damaged_and_foreign_recordings_are_errors_not_panics() {
     }
     // A readable MCAP without a journal.
     let mut buf = std::io::Cursor::new(Vec::new());
-    let mut rec = service::recorder::Recorder::new(&mut buf).unwrap();
+    let mut rec = service::recorder::recorder(&mut buf).unwrap();
     rec.record(&service::recorder::Record {
         topic: "skillctl/lwr/joystick".into(),
         message_name: "skillctl.v1.JoystickSample",

@@ -4,9 +4,10 @@
 
 use operator_client::replay::{load_file, load_mcap, McapSelection};
 use proto::keys::{RobotKeys, Stream};
+use proto::recording::Writer;
 use proto::v1::{ControllerStatus, Header, JoystickSample, Vec2};
 use proto::Message;
-use service::recorder::{secs_to_ns, Record, Recorder};
+use service::recorder::{recorder, secs_to_ns, Record};
 
 fn joystick(sender: &str, seq: u64, stamp_s: f64, vx: f64) -> JoystickSample {
     JoystickSample {
@@ -24,7 +25,7 @@ fn joystick(sender: &str, seq: u64, stamp_s: f64, vx: f64) -> JoystickSample {
 }
 
 fn record(
-    rec: &mut Recorder<&mut std::io::Cursor<Vec<u8>>>,
+    rec: &mut Writer<&mut std::io::Cursor<Vec<u8>>>,
     robot: &str,
     m: &JoystickSample,
     log_s: f64,
@@ -42,10 +43,10 @@ fn record(
 
 /// A session of `lwr`: op1 at 50 Hz with network jitter in the log times, one duplicate and
 /// one sample logged out of order, plus the service's status channel.
-fn recording(extra: impl FnOnce(&mut Recorder<&mut std::io::Cursor<Vec<u8>>>)) -> Vec<u8> {
+fn recording(extra: impl FnOnce(&mut Writer<&mut std::io::Cursor<Vec<u8>>>)) -> Vec<u8> {
     let mut buf = std::io::Cursor::new(Vec::new());
     {
-        let mut rec = Recorder::new(&mut buf).unwrap();
+        let mut rec = recorder(&mut buf).unwrap();
         let t0 = 1_700_000_000.0;
         let mut order: Vec<u64> = (1..=20).collect();
         order.swap(5, 6);

@@ -52,8 +52,6 @@ pub use figures::{
 };
 pub use recording::Recording;
 use trace::{cycle_record, direct_control, judge_robot, robot_samples, stamp, Clock, RobotSample};
-#[cfg(test)]
-use trace::{judge, stream_start};
 
 /// Joints still moving less than this (rad) over [`REST_WINDOW_S`] count as at rest.
 const REST_TOLERANCE_RAD: f64 = 1e-4;

@@ -46,12 +46,12 @@ impl Recording {
             rejected_topic(keys),
         );
         let mut rec = Recording::default();
+        let decoded = |e: proto::recording::RecordingError| format!("recording: {e}");
         let stream = proto::recording::read(bytes).map_err(|e| e.to_string())?;
         for message in stream {
             let m = message.map_err(|e| e.to_string())?;
             let topic = m.topic();
             *rec.channels.entry(topic.to_owned()).or_default() += 1;
-            let decoded = |e: proto::recording::RecordingError| format!("recording: {e}");
             if topic == status {
                 rec.statuses.push(m.decode().map_err(decoded)?);
             } else if topic == plan {

@@ -1,4 +1,4 @@
-use super::*;
+use super::trace::{judge, stream_start};
 use operator_client::tracker::TrackerScene;
 
 #[test]
