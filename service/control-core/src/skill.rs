@@ -19,6 +19,10 @@
 //! (`(f, β) ≡ (−f, π − β)`). The cycloid's `f` is signed on purpose: its sign is the looping
 //! direction (counter-clockwise for `f > 0`), which is a real property of the motion.
 
+pub mod file;
+pub mod learn;
+pub mod periodic;
+
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use std::fmt::Debug;
 use std::sync::Arc;
