@@ -6,6 +6,8 @@
 //!
 //! - [`operator_model`]: simulated novices, `h(t) = sat_V(g(t) · [u(S_k, θ(t)) + b + n(t)])`,
 //!   an intended skill schedule plus tremor, drift, lag, bias and pauses;
+//! - [`demonstrations`]: patterns that are not built in (a figure-eight, a zig-zag), for
+//!   simulated experts to demonstrate and simulated novices to perform;
 //! - [`scenario`]: the standard session (wave → cycloid on the demo board, a moving edge) shared
 //!   by the benchmark, the experiments and the demo;
 //! - [`experiments`]: closed-loop sessions `h_k → MPC → robot` with delays, the paper's
@@ -15,6 +17,7 @@
 //! times MPC steps through [`experiments::StepClock`]); the same settings and seeds give the
 //! same traces bit for bit; bad settings are [`control_core::CoreError`]s.
 
+pub mod demonstrations;
 pub mod experiments;
 pub mod operator_model;
 pub mod scenario;

@@ -317,7 +317,8 @@ impl Segment {
         }
     }
 
-    /// A segment of a built-in skill named `name` (`Unknown` if there is none).
+    /// A segment of the built-in or demonstration skill named `name` (`Unknown` if there is
+    /// none).
     pub fn named(start_s: f64, name: &str, theta: Vec<f64>, path: PathStart) -> CoreResult<Self> {
         Ok(Self {
             start_s,
@@ -328,12 +329,14 @@ impl Segment {
     }
 }
 
-/// The built-in skill named `name` (`Unknown` if there is none).
-pub(crate) fn named_skill(name: &str) -> CoreResult<Skill> {
-    builtin_skill(name).ok_or_else(|| CoreError::Unknown {
-        kind: "skill",
-        name: name.to_string(),
-    })
+/// The built-in or demonstration skill named `name` (`Unknown` if there is none).
+pub fn named_skill(name: &str) -> CoreResult<Skill> {
+    builtin_skill(name)
+        .or_else(|| crate::demonstrations::demonstration_skill(name))
+        .ok_or_else(|| CoreError::Unknown {
+            kind: "skill",
+            name: name.to_string(),
+        })
 }
 
 /// Everything that determines a simulated operator.

@@ -41,8 +41,11 @@ pub struct SkillBounds {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FitSummary {
-    /// RMS distance between the demonstrated path and the model's (m).
+    /// RMS distance between the demonstrated path and the model's, with the amplitude and
+    /// phase re-fitted once per period (m).
     pub path_rms_m: f64,
+    /// The same with one amplitude and phase for the whole demonstration (m).
+    pub path_rms_fixed_m: f64,
     /// Share of the pattern's variance the shape explains (1 = all).
     pub explained: f64,
     /// Pattern periods in the demonstration.

@@ -17,13 +17,18 @@
 //!    near `1/(v̄ T)`, the order by the Bayesian information criterion;
 //! 5. the polar form `Σ, Ω` of those series (`polar`), normalised to a peak `|Σ| = 1`.
 //!
-//! The result is scored on the demonstration itself: the RMS distance between `x` and the
-//! model's path, and the share of the pattern's variance it explains. Recordings that are too
+//! An operator's amplitude and rate drift; that is not part of the pattern. So each period's
+//! amplitude and phase are fitted to the first shape, the shape is fitted again to the aligned
+//! periods, and the result is scored on the demonstration itself with the amplitude and phase
+//! re-fitted once per period (as the estimator re-fits `A, f, β` every cycle): the RMS distance
+//! between `x` and the model's path, and the share of the pattern's variance it explains. The
+//! distance with one amplitude and phase for the whole demonstration is reported too. Recordings that are too
 //! short, hold no periodic pattern, or that the shape cannot explain are refused with a
 //! [`LearnError`] that says which.
 //!
 //! Contract: pure and deterministic; samples are untrusted (finite, strictly increasing times).
 
+mod adapt;
 mod cartesian;
 mod polar;
 mod signal;
@@ -35,7 +40,7 @@ use std::f64::consts::TAU;
 use thiserror::Error;
 
 use super::file::{FitSummary, SkillBounds, SkillFile};
-use super::periodic::{PhaseShape, MAX_ORDER};
+use super::periodic::{Fourier, MAX_ORDER};
 use crate::error::CoreError;
 
 /// Thresholds of the learner.
@@ -126,55 +131,35 @@ pub fn learn(
     }
     let path = signal::integrate(&grid);
     let (first, under) = signal::period_average(&path, period_s);
-    let (heading, arc) = signal::tangents(&under);
-    let x = &path[first..first + under.len()];
-    let offsets: Vec<[f64; 2]> = (0..under.len())
-        .map(|i| {
-            let (sn, cs) = heading[i].sin_cos();
-            let d = [x[i][0] - under[i][0], x[i][1] - under[i][1]];
-            [cs * d[0] + sn * d[1], -sn * d[0] + cs * d[1]]
-        })
-        .collect();
-    let pattern_ms = offsets
-        .iter()
-        .map(|d| d[0] * d[0] + d[1] * d[1])
-        .sum::<f64>()
-        / offsets.len() as f64;
-    if pattern_ms.sqrt() < opts.min_pattern_rms_m {
+    let mut fit = Pass::run(&path[first..first + under.len()], under, period_s, opts)?;
+    if fit.pattern_ms.sqrt() < opts.min_pattern_rms_m {
         return Err(LearnError::NotPeriodic(format!(
             "the motion leaves its path by {:.1} mm RMS, at least {:.1} mm needed",
-            1e3 * pattern_ms.sqrt(),
+            1e3 * fit.pattern_ms.sqrt(),
             1e3 * opts.min_pattern_rms_m
         )));
     }
-    let length = arc.last().copied().unwrap_or(0.0);
-    let v0 = length / (under.len().max(2) - 1) as f64 / signal::DT;
-    let f = cartesian::refine_rate(&arc, &offsets, 1.0 / (v0 * period_s));
-    let phi = signal::phases(&arc, f);
-    let cart = cartesian::select_order(&phi, &offsets, opts.max_order.clamp(1, MAX_ORDER))
-        .ok_or_else(|| LearnError::NotPeriodic("the Fourier fit is singular".into()))?;
-    let shape = polar_shape(&cart)
-        .ok_or_else(|| LearnError::NotPeriodic("the pattern has no polar form".into()))?;
-    let (shape, amplitude) = shape.normalized();
-    // Score the model's path against the demonstration, sample by sample.
-    let model_sq: f64 = (0..under.len())
-        .map(|i| {
-            let (sg, om) = (shape.sigma(phi[i])[0], shape.omega(phi[i])[0]);
-            let ang = heading[i] + om;
-            let m = [
-                under[i][0] + amplitude * sg * ang.cos(),
-                under[i][1] + amplitude * sg * ang.sin(),
-            ];
-            (m[0] - x[i][0]).powi(2) + (m[1] - x[i][1]).powi(2)
-        })
-        .sum();
-    let explained = 1.0 - model_sq / (pattern_ms * offsets.len() as f64);
+    // The period average cuts corners where the path turns. With a shape in hand, the
+    // underlying path is better estimated as the path less the modelled pattern, lightly
+    // smoothed; refit on it while that explains more.
+    for _ in 0..REFINEMENTS {
+        let Some(next) = fit.refined(period_s, opts) else {
+            break;
+        };
+        if next.explained() <= fit.explained() {
+            break;
+        }
+        fit = next;
+    }
+    let explained = fit.explained();
     if explained < opts.min_explained {
         return Err(LearnError::TooNoisy {
             explained: 100.0 * explained,
             need: 100.0 * opts.min_explained,
         });
     }
+    let (shape, amplitude, f, n) = (fit.shape, fit.amplitude, fit.f, fit.x.len() as f64);
+    let (model_sq, fixed_sq, v0) = (fit.model_sq, fit.fixed_sq, fit.v0);
     Ok(SkillFile {
         name: name.to_owned(),
         amplitude_m: amplitude,
@@ -185,7 +170,8 @@ pub fn learn(
         },
         shape,
         fit: Some(FitSummary {
-            path_rms_m: (model_sq / under.len() as f64).sqrt(),
+            path_rms_m: (model_sq / n).sqrt(),
+            path_rms_fixed_m: (fixed_sq / n).sqrt(),
             explained,
             periods,
             duration_s: duration,
@@ -194,16 +180,129 @@ pub fn learn(
     })
 }
 
+/// Passes of the underlying path's refinement after the period average.
+const REFINEMENTS: usize = 3;
+
+/// One fit of the pattern around an estimate of the underlying path.
+struct Pass {
+    /// The demonstrated path over the samples fitted.
+    x: Vec<[f64; 2]>,
+    /// The underlying path's heading there.
+    heading: Vec<f64>,
+    phi: Vec<f64>,
+    local: adapt::Local,
+    shape: Fourier,
+    amplitude: f64,
+    f: f64,
+    v0: f64,
+    pattern_ms: f64,
+    model_sq: f64,
+    fixed_sq: f64,
+}
+
+impl Pass {
+    fn run(
+        x: &[[f64; 2]],
+        under: Vec<[f64; 2]>,
+        period_s: f64,
+        opts: &LearnOptions,
+    ) -> Result<Self, LearnError> {
+        let (heading, arc) = signal::tangents(&under);
+        let offsets: Vec<[f64; 2]> = (0..under.len())
+            .map(|i| {
+                let (sn, cs) = heading[i].sin_cos();
+                let d = [x[i][0] - under[i][0], x[i][1] - under[i][1]];
+                [cs * d[0] + sn * d[1], -sn * d[0] + cs * d[1]]
+            })
+            .collect();
+        let n = offsets.len().max(2);
+        let pattern_ms = offsets
+            .iter()
+            .map(|d| d[0] * d[0] + d[1] * d[1])
+            .sum::<f64>()
+            / n as f64;
+        let length = arc.last().copied().unwrap_or(0.0);
+        let v0 = length / (n - 1) as f64 / signal::DT;
+        let f = cartesian::refine_rate(&arc, &offsets, 1.0 / (v0 * period_s));
+        let phi = signal::phases(&arc, f);
+        let max_order = opts.max_order.clamp(1, MAX_ORDER);
+        let shape = fit_shape(&phi, &offsets, max_order)?;
+        // Drift in amplitude and rate smears a shape fitted with one (A, f): align each period
+        // to the first fit, fit the shape again on the aligned offsets, and score it so.
+        let block = (period_s / signal::DT).round() as usize;
+        let local = adapt::per_block(&shape, &phi, &offsets, block);
+        let mean_amp = local.amplitude.iter().sum::<f64>() / local.amplitude.len() as f64;
+        let aligned_phi: Vec<f64> = phi.iter().zip(&local.shift).map(|(p, d)| p + d).collect();
+        let aligned: Vec<[f64; 2]> = offsets
+            .iter()
+            .zip(&local.amplitude)
+            .map(|(d, a)| {
+                let k = if *a > 0.0 { mean_amp / a } else { 1.0 };
+                [k * d[0], k * d[1]]
+            })
+            .collect();
+        let (shape, amplitude) = fit_shape(&aligned_phi, &aligned, max_order)?.normalized();
+        let local = adapt::per_block(&shape, &phi, &offsets, block);
+        let model_sq = local.rss(&shape, &phi, &offsets);
+        let fixed_sq =
+            adapt::per_block(&shape, &phi, &offsets, offsets.len()).rss(&shape, &phi, &offsets);
+        Ok(Self {
+            x: x.to_vec(),
+            heading,
+            phi,
+            local,
+            shape,
+            amplitude,
+            f,
+            v0,
+            pattern_ms,
+            model_sq,
+            fixed_sq,
+        })
+    }
+
+    fn explained(&self) -> f64 {
+        1.0 - self.model_sq / (self.pattern_ms * self.x.len() as f64)
+    }
+
+    /// The fit around `x` less the modelled pattern, smoothed over a quarter period.
+    fn refined(&self, period_s: f64, opts: &LearnOptions) -> Option<Self> {
+        let less: Vec<[f64; 2]> = (0..self.x.len())
+            .map(|i| {
+                let m = adapt::offset(&self.shape, self.phi[i] + self.local.shift[i]);
+                let a = self.local.amplitude[i];
+                let (sn, cs) = self.heading[i].sin_cos();
+                let board = [cs * m[0] - sn * m[1], sn * m[0] + cs * m[1]];
+                [self.x[i][0] - a * board[0], self.x[i][1] - a * board[1]]
+            })
+            .collect();
+        let (first, under) = signal::period_average(&less, 0.25 * period_s);
+        if under.len() < 10 {
+            return None;
+        }
+        let x = &self.x[first..first + under.len()];
+        Self::run(x, under, period_s, opts).ok()
+    }
+}
+
+/// The shape (not normalised) that best explains offsets `d` at phases `phi`.
+fn fit_shape(phi: &[f64], d: &[[f64; 2]], max_order: usize) -> Result<Fourier, LearnError> {
+    let cart = cartesian::select_order(phi, d, max_order)
+        .ok_or_else(|| LearnError::NotPeriodic("the Fourier fit is singular".into()))?;
+    polar_shape(&cart)
+        .ok_or_else(|| LearnError::NotPeriodic("the pattern has no polar form".into()))
+}
+
 /// The polar shape with the fewest harmonics (from the Cartesian fit's order up) that stays
 /// within 1 % of the pattern's peak of the Cartesian fit.
-fn polar_shape(cart: &cartesian::CartesianFit) -> Option<super::periodic::Fourier> {
+fn polar_shape(cart: &cartesian::CartesianFit) -> Option<Fourier> {
     let peak = (0..360)
         .map(|i| {
             let d = cart.at(TAU * i as f64 / 360.0);
             d[0].hypot(d[1])
         })
         .fold(0.0, f64::max);
-    let mut best: Option<(f64, super::periodic::Fourier)> = None;
+    let mut best: Option<(f64, Fourier)> = None;
     let mut order = cart.along.order();
     while order <= MAX_ORDER {
         if let Some((shape, rms)) = polar::to_polar(cart, order) {
