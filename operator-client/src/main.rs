@@ -1,13 +1,12 @@
 //! `operator-client`: joystick, keyboard, simulated operators, replay and a stand-in tracker,
 //! with a live terminal view (or `--headless` status lines). See `operator-client --help`.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use clap::{Args, Parser, Subcommand};
+use clap::Parser;
 use control_core::constraints::Polygon;
 use control_core::ik::BoardFrame;
 #[cfg(feature = "joystick")]
@@ -15,7 +14,7 @@ use operator_client::joystick::{self, parse_axis, parse_button};
 use operator_client::mapping::KeyboardStick;
 #[cfg(feature = "joystick")]
 use operator_client::mapping::{AxisBinding, StickMapping};
-use operator_client::replay::{load_file, McapSelection, ReplaySource};
+use operator_client::replay::{load_file, CsvRecorder, McapSelection, ReplaySource};
 use operator_client::script::{ProfilePreset, ScriptConfig, ScriptSource};
 #[cfg(feature = "joystick")]
 use operator_client::source::SharedSource;
@@ -28,160 +27,15 @@ use operator_client::tracker::{EdgeReport, TrackerScene};
 use operator_client::ui;
 use operator_client::view::ViewModel;
 use proto::keys::RobotKeys;
-use proto::net::{NetArgs, NetConfig};
+use proto::net::NetConfig;
 use simulation::scenario::Scenario;
 use tokio::sync::watch;
 
-#[derive(Parser, Debug)]
-#[command(
-    name = "operator-client",
-    version,
-    about = "Operator client of the shared-control service"
-)]
-struct Cli {
-    #[command(flatten)]
-    common: Common,
-    #[command(subcommand)]
-    command: Command,
-}
+mod cli;
 
-#[derive(Args, Debug)]
-struct Common {
-    /// Robot id (key chunk of every stream).
-    #[arg(long, global = true, default_value = "lwr")]
-    robot: String,
-    #[command(flatten)]
-    net: NetArgs,
-    /// Node id: Header.sender and liveliness role (operator-<id>, or the tracker's id).
-    #[arg(long, global = true)]
-    id: Option<String>,
-    /// Publication rate in Hz (default 50 for operators, 100 for the tracker).
-    #[arg(long, global = true)]
-    rate: Option<f64>,
-    /// Print a status line per second instead of the live view.
-    #[arg(long, global = true)]
-    headless: bool,
-    /// Wait this long for the service to subscribe before streaming (0: do not wait).
-    #[arg(long, global = true, default_value_t = 30.0)]
-    wait_s: f64,
-}
-
-#[derive(Subcommand, Debug)]
-enum Command {
-    /// A real gamepad or joystick (gilrs).
-    Joystick(JoystickArgs),
-    /// The keyboard as a stick (live view only).
-    Keyboard(KeyboardArgs),
-    /// A simulated operator (simulation::operator_model).
-    Script(ScriptArgs),
-    /// Replay recorded samples (.csv or the service's .mcap) with their original timing.
-    Replay(ReplayArgs),
-    /// A stand-in tracker: the board pose and the scenario's moving edge.
-    Obstacle(ObstacleArgs),
-}
-
-#[derive(Args, Debug)]
-#[cfg_attr(not(feature = "joystick"), allow(dead_code))]
-struct JoystickArgs {
-    /// List the connected devices and exit.
-    #[arg(long)]
-    list: bool,
-    /// Which connected device (0 = first).
-    #[arg(long, default_value_t = 0)]
-    device: usize,
-    /// Axis driving board x1: left-x, left-y, left-z, right-x, right-y, right-z, dpad-x, dpad-y or 0-7.
-    #[arg(long, default_value = "left-x")]
-    x_axis: String,
-    /// Axis driving board x2.
-    #[arg(long, default_value = "left-y")]
-    y_axis: String,
-    #[arg(long)]
-    invert_x: bool,
-    #[arg(long)]
-    invert_y: bool,
-    /// Dead band in raw units, [0, 1).
-    #[arg(long, default_value_t = 0.05)]
-    dead_band: f64,
-    /// Board speed at full deflection (m/s).
-    #[arg(long, default_value_t = 0.3)]
-    scale: f64,
-    /// Deadman button: south, east, north, west, c, z, lt, lt2, rt, rt2, select, start, mode,
-    /// lthumb, rthumb, dpad-*, 0-18, or none (always enabled).
-    #[arg(long, default_value = "south")]
-    deadman: String,
-    /// How long to wait for a device to appear (s).
-    #[arg(long, default_value_t = 1.0)]
-    device_wait_s: f64,
-}
-
-#[derive(Args, Debug)]
-struct KeyboardArgs {
-    /// Velocity step per key press (m/s).
-    #[arg(long, default_value_t = 0.02)]
-    step: f64,
-    /// Largest speed per axis (m/s).
-    #[arg(long, default_value_t = 0.2)]
-    max: f64,
-}
-
-#[derive(Args, Debug)]
-struct ScriptArgs {
-    /// Skills meant in turn, comma separated (line, wave, cycloid).
-    #[arg(long, default_value = "wave,cycloid", value_delimiter = ',')]
-    skills: Vec<String>,
-    /// Time between skill switches (s).
-    #[arg(long, default_value_t = simulation::operator_model::DEFAULT_SWITCH_S)]
-    switch_s: f64,
-    /// Operator profile: clean, expert, novice, poor.
-    #[arg(long, default_value = "novice")]
-    profile: String,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Session length (s); 0 runs until stopped.
-    #[arg(long, default_value_t = 40.0)]
-    duration_s: f64,
-}
-
-#[derive(Args, Debug)]
-struct ReplayArgs {
-    /// A .csv (columns t_s, vx, vy[, deadman, buttons, axis0..]) or a service .mcap recording.
-    file: PathBuf,
-    /// MCAP: robot id of the recorded joystick channel (if the file has several).
-    #[arg(long)]
-    from_robot: Option<String>,
-    /// MCAP: the recorded operator (if the file has several).
-    #[arg(long)]
-    sender: Option<String>,
-}
-
-#[derive(Args, Debug)]
-struct ObstacleArgs {
-    /// How the edge is reported: segment (board coordinates), tracked (3-D pose), both, none.
-    #[arg(long, default_value = "segment")]
-    edge: String,
-    /// Board position in the robot base frame x,y,z (m); default the demo board.
-    #[arg(long, value_delimiter = ',', num_args = 3)]
-    board_position: Option<Vec<f64>>,
-    /// Board orientation w,x,y,z; default the demo board.
-    #[arg(long, value_delimiter = ',', num_args = 4)]
-    board_quaternion: Option<Vec<f64>>,
-    /// Usable board inset from the demo board's edges (m).
-    #[arg(long, default_value_t = Scenario::default().inset)]
-    inset: f64,
-    /// A keep-out zone on the board: a polygon's vertices x1,y1,x2,y2,... in board
-    /// coordinates (m), at least three; repeatable. Sent with a margin of --keep-out-margin.
-    #[arg(long, value_delimiter = ',', value_name = "X1,Y1,X2,Y2,...")]
-    keep_out: Vec<f64>,
-    /// How many numbers each --keep-out has (2 per vertex); default all of them, one zone.
-    #[arg(long)]
-    keep_out_vertices: Option<usize>,
-    /// The distance the robot keeps from the keep-out zones (m).
-    #[arg(long, default_value_t = 0.01)]
-    keep_out_margin: f64,
-    /// Run time (s); 0 runs until stopped.
-    #[arg(long, default_value_t = 0.0)]
-    duration_s: f64,
-}
+#[cfg(feature = "joystick")]
+use cli::JoystickArgs;
+use cli::{Cli, Command, Common, ObstacleArgs};
 
 /// The keep-out zones of `--keep-out`.
 fn keep_out_zones(a: &ObstacleArgs) -> Result<Vec<Polygon>, ClientError> {
@@ -276,9 +130,21 @@ async fn run_operator(
         );
     }
     let view_in = view.clone();
+    let recorder = Arc::new(Mutex::new(
+        common
+            .record_csv
+            .as_deref()
+            .map(CsvRecorder::create)
+            .transpose()
+            .map_err(fail)?,
+    ));
+    let recorder_in = recorder.clone();
     let mut on_sample = move |s: &proto::v1::JoystickSample, label: String| {
         if let Ok(mut vm) = view_in.lock() {
             vm.on_command(s, label);
+        }
+        if let Some(rec) = recorder_in.lock().ok().as_mut().and_then(|r| r.as_mut()) {
+            rec.record(s);
         }
     };
     let result = stream_commands(
@@ -300,6 +166,9 @@ async fn run_operator(
     }
     drop(stop_tx);
     let report = result?;
+    if let Some(rec) = recorder.lock().ok().and_then(|mut r| r.take()) {
+        rec.finish().map_err(fail)?;
+    }
     if let Ok(vm) = view.lock() {
         println!("{}", vm.status_line(proto::net::now_s()));
     }
@@ -439,6 +308,7 @@ async fn run(cli: Cli) -> Result<(), ClientError> {
                 seed: a.seed,
                 duration_s: duration(a.duration_s),
                 rate_hz: rate,
+                straight: a.straight,
             };
             let source = ScriptSource::new(&config).map_err(fail)?;
             run_operator(common, keys, Box::new(source), None).await

@@ -265,6 +265,60 @@ pub fn load_file(
     }
 }
 
+/// Writes the samples an operator publishes as a CSV that [`load_csv`] reads back (columns
+/// `t_s, vx, vy, deadman, buttons`, `t_s` the publication stamp): a demonstration for
+/// `service skill learn`, or a session to replay.
+/// A write error stops the recording; [`CsvRecorder::finish`] reports it.
+pub struct CsvRecorder {
+    writer: csv::Writer<std::fs::File>,
+    path: String,
+    error: Option<String>,
+}
+
+impl CsvRecorder {
+    /// Creates (or truncates) `path` and writes the header row.
+    pub fn create(path: &Path) -> Result<Self, SourceError> {
+        let shown = path.display().to_string();
+        let mut writer =
+            csv::Writer::from_path(path).map_err(|e| err(format!("cannot create {shown}: {e}")))?;
+        writer
+            .write_record(["t_s", "vx", "vy", "deadman", "buttons"])
+            .map_err(|e| err(format!("{shown}: {e}")))?;
+        Ok(Self {
+            writer,
+            path: shown,
+            error: None,
+        })
+    }
+
+    /// Appends one published sample (samples without a header or velocity are skipped).
+    pub fn record(&mut self, sample: &JoystickSample) {
+        let (Some(h), Some(v)) = (&sample.header, &sample.velocity) else {
+            return;
+        };
+        if self.error.is_some() {
+            return;
+        }
+        let written = self.writer.write_record([
+            format!("{:.6}", h.stamp_s),
+            v.x.to_string(),
+            v.y.to_string(),
+            u8::from(sample.deadman).to_string(),
+            sample.buttons.to_string(),
+        ]);
+        self.error = written.err().map(|e| e.to_string());
+    }
+
+    /// Flushes the file; the first write error, if any.
+    pub fn finish(mut self) -> Result<(), SourceError> {
+        let flushed = self.writer.flush().map_err(|e| e.to_string());
+        match self.error.take().map_or(flushed, Err) {
+            Ok(()) => Ok(()),
+            Err(e) => Err(err(format!("recording {}: {e}", self.path))),
+        }
+    }
+}
+
 /// Publishes recorded samples at their recorded times.
 pub struct ReplaySource {
     samples: Vec<RecordedSample>,

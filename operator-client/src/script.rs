@@ -10,7 +10,8 @@
 //! contract: same script, same times, bit-identical samples). The deadman is held throughout
 //! (the simulated operator's pauses release the stick, not the enable button).
 
-use control_core::skill::{builtin_skill, Skill};
+use control_core::skill::Skill;
+use simulation::operator_model::named_skill;
 use simulation::operator_model::{
     NoviceProfile, OperatorSample, OperatorScript, Segment, SimOperator, STANDARD_HEADING,
 };
@@ -64,7 +65,7 @@ impl ProfilePreset {
 /// What a simulated operator does.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ScriptConfig {
-    /// Built-in skills meant in turn (at least one).
+    /// Skills meant in turn (at least one): built in, or demonstration patterns.
     pub skills: Vec<String>,
     /// Time between skill switches `T_switch` (s).
     pub switch_s: f64,
@@ -76,6 +77,9 @@ pub struct ScriptConfig {
     pub duration_s: Option<f64>,
     /// Sample rate (Hz).
     pub rate_hz: f64,
+    /// Follow a straight line rather than keep to the standard board: a demonstration for
+    /// `service skill learn`, which needs steady stretches.
+    pub straight: bool,
 }
 
 impl Default for ScriptConfig {
@@ -88,6 +92,7 @@ impl Default for ScriptConfig {
             seed: 1,
             duration_s: Some(40.0),
             rate_hz: 50.0,
+            straight: false,
         }
     }
 }
@@ -99,9 +104,11 @@ impl ScriptConfig {
             .skills
             .iter()
             .map(|name| {
-                builtin_skill(name).ok_or_else(|| {
+                named_skill(name).map_err(|_| {
                     SourceError(format!(
-                        "skill `{name}` is not a built-in skill (line, wave, cycloid)"
+                        "skill `{name}` is neither built in (line, wave, cycloid) nor a \
+                         demonstration pattern ({})",
+                        simulation::demonstrations::NAMES.join(", ")
                     ))
                 })
             })
@@ -121,6 +128,9 @@ impl ScriptConfig {
             script
                 .segments
                 .push(Segment::new(k as f64 * self.switch_s, skill.clone(), theta));
+        }
+        if self.straight {
+            script.steering = None;
         }
         script.validate().map_err(|e| SourceError(e.to_string()))?;
         Ok(script)

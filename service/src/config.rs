@@ -32,6 +32,7 @@ use control_core::ik::{
     DEMO_STANDOFF,
 };
 use control_core::mpc::{Assist, MpcConfig, PlanLimits, ACCELERATION_TIME_S};
+use control_core::skill::file::SkillFile;
 use control_core::skill::{builtin_skill, builtin_skills, Skill};
 use proto::net::NetConfig;
 #[cfg(feature = "node")]
@@ -355,25 +356,36 @@ impl ServiceConfig {
         Ok(())
     }
 
-    /// The configured skills, in order.
+    /// The configured skills, in order: built-in names, and `file:PATH` entries, each a skill
+    /// file (`control_core::skill::file`, as `service skill learn` writes) read at start-up,
+    /// `PATH` relative to the working directory.
     pub fn skill_set(&self) -> Result<Vec<Skill>, ConfigError> {
         if self.skills.is_empty() {
             return Err(field_error("skills", "at least one skill is needed"));
         }
         let mut out: Vec<Skill> = Vec::new();
         for name in &self.skills {
-            let skill = builtin_skill(name).ok_or_else(|| {
-                let known: Vec<String> = builtin_skills()
-                    .iter()
-                    .map(|s| s.name().to_owned())
-                    .collect();
-                field_error(
-                    "skills",
-                    format!("unknown skill `{name}` (built-in: {})", known.join(", ")),
-                )
-            })?;
+            let skill = match name.strip_prefix("file:") {
+                Some(path) => skill_from_file(path)?,
+                None => builtin_skill(name).ok_or_else(|| {
+                    let known: Vec<String> = builtin_skills()
+                        .iter()
+                        .map(|s| s.name().to_owned())
+                        .collect();
+                    field_error(
+                        "skills",
+                        format!(
+                            "unknown skill `{name}` (built-in: {}; a learned skill is `file:PATH`)",
+                            known.join(", ")
+                        ),
+                    )
+                })?,
+            };
             if out.iter().any(|s| s.name() == skill.name()) {
-                return Err(field_error("skills", format!("`{name}` is listed twice")));
+                return Err(field_error(
+                    "skills",
+                    format!("`{}` is listed twice", skill.name()),
+                ));
             }
             out.push(skill);
         }
@@ -389,6 +401,15 @@ impl ServiceConfig {
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()
     }
+}
+
+/// The skill in the skill file at `path`; errors name the file and the field.
+fn skill_from_file(path: &str) -> Result<Skill, ConfigError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| field_error("skills", format!("cannot read skill file {path}: {e}")))?;
+    SkillFile::parse(&text)
+        .and_then(|f| f.skill())
+        .map_err(|e| field_error("skills", format!("skill file {path}: {e}")))
 }
 
 impl BoardConfig {

@@ -6,7 +6,7 @@
 //! the controller, compared with what it recorded), [`latency`] (clock estimation from
 //! echoes), the benchmarks ([`bench`], [`latency_bench`]), the experiments ([`eval`]), the
 //! one-command demo of the whole system ([`demo`]: service, robot bridge, operator and tracker
-//! in one process, with a report), the SVG plotter both draw with ([`plot`]), simulated peers
+//! in one process, with a report), the SVG plotter both draw with ([`plot`]), `skill learn` ([`learn`]), simulated peers
 //! for tests ([`peers`]), a relay playing a bad link ([`relay`]) and a site's zenoh router
 //! ([`router`]). Pure parts are plain modules with tests; clocks, files and the network
 //! live in `node`, `recorder`, `peers` and `relay`.
@@ -30,6 +30,8 @@ pub mod eval;
 pub mod latency;
 #[cfg(feature = "tools")]
 pub mod latency_bench;
+#[cfg(feature = "tools")]
+pub mod learn;
 #[cfg(feature = "node")]
 pub mod node;
 #[cfg(feature = "node")]

@@ -90,6 +90,10 @@ enum Command {
         unpaced: bool,
     },
     #[cfg(feature = "tools")]
+    /// Skills as data: `skill learn` fits a periodic skill to a recorded demonstration.
+    #[command(subcommand)]
+    Skill(SkillCommand),
+    #[cfg(feature = "tools")]
     /// Reproduce the paper's experiments (IV-B to IV-E) and a latency sweep in simulation.
     Eval(service::eval::EvalArgs),
     #[cfg(feature = "tools")]
@@ -127,6 +131,14 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+}
+
+#[cfg(feature = "tools")]
+#[derive(Subcommand)]
+enum SkillCommand {
+    /// Learn a periodic skill from a demonstration (.csv of joystick samples or a .mcap
+    /// recording) and write it as a skill file for `skills = ["file:…"]`.
+    Learn(service::learn::LearnArgs),
 }
 
 fn load_config(path: Option<&PathBuf>) -> Result<ServiceConfig, String> {
@@ -327,6 +339,8 @@ fn main() -> ExitCode {
         } => bench_latency(json, rates, seconds, triggers),
         #[cfg(feature = "tools")]
         Command::Eval(args) => service::eval::main(args),
+        #[cfg(feature = "tools")]
+        Command::Skill(SkillCommand::Learn(args)) => service::learn::main(args),
         #[cfg(feature = "tools")]
         Command::Relay(args) => service::relay::main(args),
         Command::Router(args) => {

@@ -22,8 +22,8 @@ use control_core::skill::periodic::{PhaseShape, PhaseSkill};
 use control_core::skill::Skill;
 
 use crate::operator_model::{
-    NoviceProfile, OperatorScript, Segment, SimOperator, STANDARD_HEADING, STANDARD_START,
-    STANDARD_V0,
+    NoviceProfile, OperatorScript, Segment, SimOperator, SteeringRegion, STANDARD_HEADING,
+    STANDARD_START, STANDARD_V0,
 };
 
 /// Peak offset the experts demonstrate at (m) and their rate (cycles per metre): a 4 cm
@@ -85,9 +85,9 @@ pub fn demonstration_skill(name: &str) -> Option<Skill> {
 
 /// A simulated expert ([`NoviceProfile::expert`]) demonstrating `skill` at
 /// [`EXPERT_AMPLITUDE_M`] and [`EXPERT_FREQUENCY_PER_M`] from the standard start and heading,
-/// along an arc of `curvature` (1/m; 0 is a straight line). The learner needs turns much
-/// gentler than the pattern (see `control_core::skill::learn`), so no board steering.
-pub fn expert_script(skill: Skill, seed: u64, curvature: f64) -> OperatorScript {
+/// along an arc of `curvature` (1/m; 0 is a straight line), or kept to the standard board
+/// (turning at its edges, as `operator-client script` does) with `steered`.
+pub fn expert_script(skill: Skill, seed: u64, curvature: f64, steered: bool) -> OperatorScript {
     let theta = vec![
         STANDARD_V0,
         STANDARD_HEADING,
@@ -102,7 +102,7 @@ pub fn expert_script(skill: Skill, seed: u64, curvature: f64) -> OperatorScript 
         profile: NoviceProfile::expert(),
         seed,
         start: STANDARD_START,
-        steering: None,
+        steering: steered.then(SteeringRegion::standard_board),
     }
 }
 
@@ -172,7 +172,8 @@ mod tests {
                 for seed in 1..=2 {
                     let skill = demonstration_skill(name).unwrap();
                     let (t, h, _) =
-                        demonstrate(expert_script(skill, seed, curvature), 20.0, 50.0).unwrap();
+                        demonstrate(expert_script(skill, seed, curvature, false), 20.0, 50.0)
+                            .unwrap();
                     let file = learn(name, &t, &h, &LearnOptions::default());
                     let file = match file {
                         Ok(f) => f,
@@ -180,12 +181,13 @@ mod tests {
                     };
                     let fit = file.fit.clone().unwrap();
                     eprintln!(
-                        "{name} curvature {curvature} seed {seed}: rms {:.2} mm, explained {:.4}, f {:.3}, A {:.4}, order {}",
+                        "{name} curvature {curvature} seed {seed}: rms {:.2} mm, explained {:.4}, f {:.3}, A {:.4}, order {}, fitted {:.1} s",
                         1e3 * fit.path_rms_m,
                         fit.explained,
                         file.frequency_per_m,
                         file.amplitude_m,
-                        file.shape.sigma.order()
+                        file.shape.sigma.order(),
+                        fit.fitted_s
                     );
                     assert!(fit.path_rms_m <= 2e-3, "{name}: {fit:?}");
                     assert!(fit.explained > 0.99, "{name}: {fit:?}");
@@ -193,6 +195,22 @@ mod tests {
                     assert!((file.amplitude_m / EXPERT_AMPLITUDE_M - 1.0).abs() < 0.12);
                     assert!(file.skill().is_ok());
                 }
+            }
+        }
+    }
+
+    /// Kept to the standard board, the simulated operator circles at 8–15 /m (radius 7–12 cm,
+    /// about the pattern's size): there is no steady stretch to learn from, and the learner
+    /// says so rather than fit the turns.
+    #[test]
+    fn a_demonstration_that_only_turns_is_refused() {
+        use control_core::skill::learn::{learn, LearnError, LearnOptions};
+        for name in NAMES {
+            let skill = demonstration_skill(name).unwrap();
+            let (t, h, _) = demonstrate(expert_script(skill, 1, 0.0, true), 20.0, 50.0).unwrap();
+            match learn(name, &t, &h, &LearnOptions::default()) {
+                Err(LearnError::TooShort { unit, .. }) => assert!(unit.contains("steady")),
+                other => panic!("{name}: {other:?}"),
             }
         }
     }

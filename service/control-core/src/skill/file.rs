@@ -50,8 +50,11 @@ pub struct FitSummary {
     pub explained: f64,
     /// Pattern periods in the demonstration.
     pub periods: f64,
-    /// Duration of the demonstration (s).
+    /// Duration of the demonstration, pauses excluded (s).
     pub duration_s: f64,
+    /// The part of it on straight enough stretches, which the shape was fitted to (s).
+    #[serde(default)]
+    pub fitted_s: f64,
     /// Speed along the underlying path (m/s).
     pub v0_mps: f64,
 }

@@ -13,9 +13,11 @@
 //! 2. the pattern's period `T` from the autocorrelation of `h`;
 //! 3. the underlying path `U`: the average of `x` over one period, which removes any
 //!    `T`-periodic pattern whatever its shape, with its heading `α` and arc length `s`;
-//! 4. the offsets `d = R(−α)(x − U)` as Fourier series in `φ`: the rate `f` by a 1-D search
-//!    near `1/(v̄ T)`, the order by the Bayesian information criterion;
-//! 5. the polar form `Σ, Ω` of those series (`polar`), normalised to a peak `|Σ| = 1`.
+//! 4. the steady stretches: where the path enters or leaves a turn, or turns tightly, the
+//!    period average cuts the corner, so those samples are left out;
+//! 5. the offsets `d = R(−α)(x − U)` as Fourier series in `φ`: the rate `f` by a 1-D search
+//!    near `1/(v̄ T)` on the longest stretch, the order by the Bayesian information criterion;
+//! 6. the polar form `Σ, Ω` of those series (`polar`), normalised to a peak `|Σ| = 1`.
 //!
 //! An operator's amplitude and rate drift; that is not part of the pattern. So each period's
 //! amplitude and phase are fitted to the first shape, the shape is fitted again to the aligned
@@ -110,7 +112,7 @@ pub fn learn(
         return Err(LearnError::TooShort {
             got: duration,
             need: opts.min_duration_s,
-            unit: "s",
+            unit: "s of motion",
         });
     }
     let (period_s, periodicity) = signal::period(&grid)
@@ -131,34 +133,15 @@ pub fn learn(
     }
     let path = signal::integrate(&grid);
     let (first, under) = signal::period_average(&path, period_s);
-    let mut fit = Pass::run(&path[first..first + under.len()], under, period_s, opts)?;
-    if fit.pattern_ms.sqrt() < opts.min_pattern_rms_m {
-        return Err(LearnError::NotPeriodic(format!(
-            "the motion leaves its path by {:.1} mm RMS, at least {:.1} mm needed",
-            1e3 * fit.pattern_ms.sqrt(),
-            1e3 * opts.min_pattern_rms_m
-        )));
-    }
-    // The period average cuts corners where the path turns. With a shape in hand, the
-    // underlying path is better estimated as the path less the modelled pattern, lightly
-    // smoothed; refit on it while that explains more.
-    for _ in 0..REFINEMENTS {
-        let Some(next) = fit.refined(period_s, opts) else {
-            break;
-        };
-        if next.explained() <= fit.explained() {
-            break;
-        }
-        fit = next;
-    }
-    let explained = fit.explained();
+    let fit = Stretches::fit(&path[first..first + under.len()], &under, period_s, opts)?;
+    let explained = 1.0 - fit.model_sq / (fit.pattern_ms * fit.n as f64);
     if explained < opts.min_explained {
         return Err(LearnError::TooNoisy {
             explained: 100.0 * explained,
             need: 100.0 * opts.min_explained,
         });
     }
-    let (shape, amplitude, f, n) = (fit.shape, fit.amplitude, fit.f, fit.x.len() as f64);
+    let (shape, amplitude, f, n) = (fit.shape, fit.amplitude, fit.f, fit.n as f64);
     let (model_sq, fixed_sq, v0) = (fit.model_sq, fit.fixed_sq, fit.v0);
     Ok(SkillFile {
         name: name.to_owned(),
@@ -175,39 +158,44 @@ pub fn learn(
             explained,
             periods,
             duration_s: duration,
+            fitted_s: n * signal::DT,
             v0_mps: v0,
         }),
     })
 }
 
-/// Passes of the underlying path's refinement after the period average.
-const REFINEMENTS: usize = 3;
+/// A stretch is steady enough for the period average when, over one period either side, the
+/// underlying heading turns by less than the first (rad: a mean curvature below about 3 /m
+/// for a 20 cm pattern) and its rate of turn changes by less than the second (rad).
+const MAX_TURN: (f64, f64) = (1.2, 0.35);
+/// Shortest straight stretch that is fitted (periods).
+const MIN_STRETCH_PERIODS: f64 = 1.0;
 
-/// One fit of the pattern around an estimate of the underlying path.
-struct Pass {
-    /// The demonstrated path over the samples fitted.
-    x: Vec<[f64; 2]>,
-    /// The underlying path's heading there.
-    heading: Vec<f64>,
-    phi: Vec<f64>,
-    local: adapt::Local,
+/// The pattern fitted on the straight stretches of a demonstration.
+struct Stretches {
     shape: Fourier,
     amplitude: f64,
     f: f64,
     v0: f64,
+    /// Samples fitted, their mean square offset, and the model's and the per-stretch fit's
+    /// sums of squares (m²).
+    n: usize,
     pattern_ms: f64,
     model_sq: f64,
     fixed_sq: f64,
 }
 
-impl Pass {
-    fn run(
+impl Stretches {
+    /// Where the path turns, the period average cuts the corner and the offsets are not the
+    /// pattern's: fit the rate and a first shape on the longest straight stretch, align every
+    /// period of every straight stretch to it, and fit the shape again on all of them.
+    fn fit(
         x: &[[f64; 2]],
-        under: Vec<[f64; 2]>,
+        under: &[[f64; 2]],
         period_s: f64,
         opts: &LearnOptions,
     ) -> Result<Self, LearnError> {
-        let (heading, arc) = signal::tangents(&under);
+        let (heading, arc) = signal::tangents(under);
         let offsets: Vec<[f64; 2]> = (0..under.len())
             .map(|i| {
                 let (sn, cs) = heading[i].sin_cos();
@@ -215,73 +203,87 @@ impl Pass {
                 [cs * d[0] + sn * d[1], -sn * d[0] + cs * d[1]]
             })
             .collect();
-        let n = offsets.len().max(2);
-        let pattern_ms = offsets
+        let block = ((period_s / signal::DT).round() as usize).max(1);
+        let runs = signal::steady_runs(
+            &heading,
+            block,
+            MAX_TURN,
+            (MIN_STRETCH_PERIODS * block as f64) as usize,
+        );
+        let longest = runs
             .iter()
-            .map(|d| d[0] * d[0] + d[1] * d[1])
+            .max_by_key(|r| r.len())
+            .cloned()
+            .ok_or(LearnError::TooShort {
+                got: 0.0,
+                need: MIN_STRETCH_PERIODS,
+                unit: "periods on a steady stretch (the path turns throughout)",
+            })?;
+        let idx: Vec<usize> = runs.iter().flat_map(|r| r.clone()).collect();
+        let n = idx.len();
+        let pattern_ms = idx
+            .iter()
+            .map(|&i| offsets[i][0].powi(2) + offsets[i][1].powi(2))
             .sum::<f64>()
             / n as f64;
-        let length = arc.last().copied().unwrap_or(0.0);
-        let v0 = length / (n - 1) as f64 / signal::DT;
-        let f = cartesian::refine_rate(&arc, &offsets, 1.0 / (v0 * period_s));
+        if pattern_ms.sqrt() < opts.min_pattern_rms_m {
+            return Err(LearnError::NotPeriodic(format!(
+                "the motion leaves its path by {:.1} mm RMS, at least {:.1} mm needed",
+                1e3 * pattern_ms.sqrt(),
+                1e3 * opts.min_pattern_rms_m
+            )));
+        }
+        let length: f64 = runs.iter().map(|r| arc[r.end - 1] - arc[r.start]).sum();
+        let v0 = length / (n.max(2) - runs.len().min(n - 1)) as f64 / signal::DT;
+        let (arc_l, d_l) = (&arc[longest.clone()], &offsets[longest.clone()]);
+        let f = cartesian::refine_rate(arc_l, d_l, 1.0 / (v0 * period_s));
         let phi = signal::phases(&arc, f);
         let max_order = opts.max_order.clamp(1, MAX_ORDER);
-        let shape = fit_shape(&phi, &offsets, max_order)?;
-        // Drift in amplitude and rate smears a shape fitted with one (A, f): align each period
-        // to the first fit, fit the shape again on the aligned offsets, and score it so.
-        let block = (period_s / signal::DT).round() as usize;
-        let local = adapt::per_block(&shape, &phi, &offsets, block);
-        let mean_amp = local.amplitude.iter().sum::<f64>() / local.amplitude.len() as f64;
-        let aligned_phi: Vec<f64> = phi.iter().zip(&local.shift).map(|(p, d)| p + d).collect();
-        let aligned: Vec<[f64; 2]> = offsets
+        let first = fit_shape(&phi[longest.clone()], d_l, max_order)?;
+        // Per period of every stretch: amplitude and phase against the first shape.
+        let adapt_all = |shape: &Fourier, block: Option<usize>| -> adapt::Local {
+            let mut all = adapt::Local {
+                amplitude: Vec::with_capacity(n),
+                shift: Vec::with_capacity(n),
+            };
+            for r in &runs {
+                let b = block.unwrap_or(r.len());
+                let l = adapt::per_block(shape, &phi[r.clone()], &offsets[r.clone()], b);
+                all.amplitude.extend(l.amplitude);
+                all.shift.extend(l.shift);
+            }
+            all
+        };
+        let local = adapt_all(&first, Some(block));
+        let mean_amp = local.amplitude.iter().sum::<f64>() / n as f64;
+        let aligned_phi: Vec<f64> = idx
+            .iter()
+            .zip(&local.shift)
+            .map(|(&i, d)| phi[i] + d)
+            .collect();
+        let aligned: Vec<[f64; 2]> = idx
             .iter()
             .zip(&local.amplitude)
-            .map(|(d, a)| {
+            .map(|(&i, a)| {
                 let k = if *a > 0.0 { mean_amp / a } else { 1.0 };
-                [k * d[0], k * d[1]]
+                [k * offsets[i][0], k * offsets[i][1]]
             })
             .collect();
         let (shape, amplitude) = fit_shape(&aligned_phi, &aligned, max_order)?.normalized();
-        let local = adapt::per_block(&shape, &phi, &offsets, block);
-        let model_sq = local.rss(&shape, &phi, &offsets);
-        let fixed_sq =
-            adapt::per_block(&shape, &phi, &offsets, offsets.len()).rss(&shape, &phi, &offsets);
+        let (phi_c, d_c): (Vec<f64>, Vec<[f64; 2]>) =
+            idx.iter().map(|&i| (phi[i], offsets[i])).unzip();
+        let model_sq = adapt_all(&shape, Some(block)).rss(&shape, &phi_c, &d_c);
+        let fixed_sq = adapt_all(&shape, None).rss(&shape, &phi_c, &d_c);
         Ok(Self {
-            x: x.to_vec(),
-            heading,
-            phi,
-            local,
             shape,
             amplitude,
             f,
             v0,
+            n,
             pattern_ms,
             model_sq,
             fixed_sq,
         })
-    }
-
-    fn explained(&self) -> f64 {
-        1.0 - self.model_sq / (self.pattern_ms * self.x.len() as f64)
-    }
-
-    /// The fit around `x` less the modelled pattern, smoothed over a quarter period.
-    fn refined(&self, period_s: f64, opts: &LearnOptions) -> Option<Self> {
-        let less: Vec<[f64; 2]> = (0..self.x.len())
-            .map(|i| {
-                let m = adapt::offset(&self.shape, self.phi[i] + self.local.shift[i]);
-                let a = self.local.amplitude[i];
-                let (sn, cs) = self.heading[i].sin_cos();
-                let board = [cs * m[0] - sn * m[1], sn * m[0] + cs * m[1]];
-                [self.x[i][0] - a * board[0], self.x[i][1] - a * board[1]]
-            })
-            .collect();
-        let (first, under) = signal::period_average(&less, 0.25 * period_s);
-        if under.len() < 10 {
-            return None;
-        }
-        let x = &self.x[first..first + under.len()];
-        Self::run(x, under, period_s, opts).ok()
     }
 }
 

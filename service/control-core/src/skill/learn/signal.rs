@@ -192,3 +192,36 @@ pub fn fourier_row(phi: f64, order: usize, row: &mut Vec<f64>) {
 pub fn phases(arc: &[f64], f: f64) -> Vec<f64> {
     arc.iter().map(|s| TAU * f * s).collect()
 }
+
+/// Index ranges of at least `min_len` samples around which, from `period` samples before to
+/// `period` after, the heading turns by less than `max_turn` and its rate of turn changes by
+/// less than `max_bend` (a steady gentle arc is fine; entering or leaving a turn is not).
+pub fn steady_runs(
+    heading: &[f64],
+    period: usize,
+    (max_turn, max_bend): (f64, f64),
+    min_len: usize,
+) -> Vec<std::ops::Range<usize>> {
+    let n = heading.len();
+    let straight = |i: usize| {
+        let (a, b) = (i.saturating_sub(period), (i + period).min(n - 1));
+        let bend = (heading[b] - heading[i]) - (heading[i] - heading[a]);
+        (heading[b] - heading[a]).abs() < max_turn && bend.abs() < max_bend
+    };
+    let mut runs = Vec::new();
+    let mut i = 0;
+    while i < n {
+        if !straight(i) {
+            i += 1;
+            continue;
+        }
+        let start = i;
+        while i < n && straight(i) {
+            i += 1;
+        }
+        if i - start >= min_len.max(1) {
+            runs.push(start..i);
+        }
+    }
+    runs
+}
