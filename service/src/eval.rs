@@ -6,6 +6,7 @@
 //! figures (drawn with [`crate::plot`]) and the metrics, and builds the one-line summary. No
 //! network.
 
+pub mod learned;
 mod plots;
 pub mod population;
 mod summary;
@@ -38,6 +39,8 @@ pub struct EvalSettings {
     pub threads: usize,
     /// The operator population (TOML); `None`: the shipped `config/population.toml`.
     pub population: Option<PathBuf>,
+    /// The learned-skills population; `None`: `config/population-learned.toml`.
+    pub learned_population: Option<PathBuf>,
 }
 
 impl Default for EvalSettings {
@@ -47,6 +50,7 @@ impl Default for EvalSettings {
             quick: false,
             threads: 1,
             population: None,
+            learned_population: None,
         }
     }
 }
@@ -104,6 +108,9 @@ pub struct EvalArgs {
     /// The operator population (TOML, see config/population.toml, which is the default).
     #[arg(long)]
     pub population: Option<PathBuf>,
+    /// The learned-skills population (TOML, see config/population-learned.toml, the default).
+    #[arg(long)]
+    pub learned_population: Option<PathBuf>,
 }
 
 /// `service eval`: progress lines, the summary, and with `--json` the JSON line last.
@@ -113,6 +120,7 @@ pub fn main(args: EvalArgs) -> ExitCode {
         quick: args.quick,
         threads: args.threads.max(1),
         population: args.population,
+        learned_population: args.learned_population,
     };
     match run(&settings, &|line| println!("{line}")) {
         Ok(report) => {
@@ -308,7 +316,23 @@ pub fn run(
     // The controller as `service run` has it by default.
     let mpc = crate::config::ServiceConfig::default().mpc;
     let (operators, pop_sessions) = population::tagged(&pop, &mpc)?;
-    let all: Vec<(Part, SessionSpec)> = suite_sessions.into_iter().chain(pop_sessions).collect();
+    let n_pop = pop_sessions.len();
+    let learned_pop = population::load_or(
+        settings.learned_population.as_deref(),
+        population::LEARNED_POPULATION,
+        settings.quick,
+    )?;
+    progress(format!(
+        "eval: learning {} from a simulated expert's demonstration",
+        learned_pop.learned.join(", ")
+    ));
+    let learned_files = learned::learn_all(&learned_pop.learned)?;
+    let (learned_ops, learned_sessions) = population::tagged(&learned_pop, &mpc)?;
+    let all: Vec<(Part, SessionSpec)> = suite_sessions
+        .into_iter()
+        .chain(pop_sessions)
+        .chain(learned_sessions)
+        .collect();
     progress(format!(
         "eval: {} sessions ({} of {} operators) on {} threads",
         all.len(),
@@ -318,8 +342,10 @@ pub fn run(
     ));
     let results = run_all(&all, settings.threads, progress)?;
     let (all_traces, times): (Vec<SessionTrace>, Vec<Vec<f64>>) = results.into_iter().unzip();
-    let (sessions, pop_sessions) = all.split_at(n_suite);
-    let (traces, pop_traces) = all_traces.split_at(n_suite);
+    let (sessions, rest) = all.split_at(n_suite);
+    let (pop_sessions, learned_sessions) = rest.split_at(n_pop);
+    let (traces, rest) = all_traces.split_at(n_suite);
+    let (pop_traces, learned_traces) = rest.split_at(n_pop);
     std::fs::create_dir_all(&settings.out)
         .map_err(|e| format!("creating {}: {e}", settings.out.display()))?;
     let mut files = Vec::new();
@@ -333,6 +359,18 @@ pub fn run(
         &settings.out,
         &mut files,
     )?;
+    progress("eval: measuring the learned skills' population".into());
+    let learned_specs: Vec<SessionSpec> = learned_sessions.iter().map(|(_, s)| s.clone()).collect();
+    let learned_metrics = learned_pop
+        .evaluate(
+            &learned_ops,
+            &learned_specs,
+            learned_traces,
+            population::plan_speed_limit(&mpc),
+        )
+        .map_err(|e| e.to_string())?;
+    let learned_summary =
+        learned::report(&learned_files, learned_metrics, &settings.out, &mut files)?;
     progress("eval: measuring (F_h, F_x fits)".into());
     let metrics = suite
         .evaluate(sessions, traces)
@@ -358,7 +396,7 @@ pub fn run(
         &mut files,
     )?;
 
-    let summary = summarise(
+    let mut summary = summarise(
         pop_metrics,
         &metrics,
         timing,
@@ -366,6 +404,7 @@ pub fn run(
         simulated_s,
         wall.elapsed().as_secs_f64(),
     );
+    summary.learned = Some(learned_summary);
     let json = serde_json::to_string_pretty(&MetricsFile {
         summary: &summary,
         experiments: &metrics,

@@ -18,6 +18,8 @@ use std::f64::consts::{FRAC_PI_2, PI};
 use std::sync::Arc;
 
 use control_core::error::{CoreError, CoreResult};
+use control_core::skill::file::SkillFile;
+use control_core::skill::learn::{learn, LearnOptions};
 use control_core::skill::periodic::{PhaseShape, PhaseSkill};
 use control_core::skill::Skill;
 
@@ -65,6 +67,15 @@ impl PhaseShape for ZigZag {
     }
     fn omega(&self, _phi: f64) -> [f64; 3] {
         [FRAC_PI_2, 0.0, 0.0]
+    }
+}
+
+/// The shape of the demonstration pattern named `name` (one of [`NAMES`]).
+pub fn demonstration_shape(name: &str) -> Option<Box<dyn PhaseShape>> {
+    match name {
+        "figure8" => Some(Box::new(FigureEight)),
+        "zigzag" => Some(Box::new(ZigZag)),
+        _ => None,
     }
 }
 
@@ -132,6 +143,25 @@ pub fn demonstrate(
     Ok((t, h, x))
 }
 
+/// Seed of the expert whose demonstration [`learned`] learns from.
+pub const EXPERT_SEED: u64 = 1;
+/// Length of that demonstration (s) and its sample rate (Hz).
+pub const DEMONSTRATION_S: f64 = 20.0;
+const DEMONSTRATION_HZ: f64 = 50.0;
+
+/// The skill file learned from a 20 s straight demonstration of pattern `name` by the simulated
+/// expert ([`expert_script`], seed [`EXPERT_SEED`]), named `name`.
+pub fn learned(name: &str) -> CoreResult<SkillFile> {
+    let skill = demonstration_skill(name).ok_or_else(|| CoreError::Unknown {
+        kind: "demonstration pattern",
+        name: name.to_owned(),
+    })?;
+    let script = expert_script(skill, EXPERT_SEED, 0.0, false);
+    let (t, h, _) = demonstrate(script, DEMONSTRATION_S, DEMONSTRATION_HZ)?;
+    learn(name, &t, &h, &LearnOptions::default())
+        .map_err(|e| CoreError::InvalidConfig(format!("learning {name}: {e}")))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -166,7 +196,6 @@ mod tests {
     /// expert's path within 2 mm RMS, with the demonstrated rate and amplitude.
     #[test]
     fn experts_demonstrations_are_learned_within_two_millimetres() {
-        use control_core::skill::learn::{learn, LearnOptions};
         for name in NAMES {
             for curvature in [0.0, 2.0] {
                 for seed in 1..=2 {
@@ -204,7 +233,7 @@ mod tests {
     /// says so rather than fit the turns.
     #[test]
     fn a_demonstration_that_only_turns_is_refused() {
-        use control_core::skill::learn::{learn, LearnError, LearnOptions};
+        use control_core::skill::learn::LearnError;
         for name in NAMES {
             let skill = demonstration_skill(name).unwrap();
             let (t, h, _) = demonstrate(expert_script(skill, 1, 0.0, true), 20.0, 50.0).unwrap();

@@ -26,14 +26,22 @@ pub fn parse(text: &str) -> Result<Population, String> {
     Ok(p)
 }
 
+/// The learned-skills population shipped with the service (`config/population-learned.toml`).
+pub const LEARNED_POPULATION: &str = include_str!("../../config/population-learned.toml");
+
 /// The population of a run: `file`, or the shipped one; `quick` keeps one short operator per
 /// group.
 pub fn load(file: Option<&Path>, quick: bool) -> Result<Population, String> {
+    load_or(file, DEFAULT_POPULATION, quick)
+}
+
+/// [`load`] with `default` as the shipped population's text.
+pub fn load_or(file: Option<&Path>, default: &str, quick: bool) -> Result<Population, String> {
     let text = match file {
         Some(f) => {
             std::fs::read_to_string(f).map_err(|e| format!("reading {}: {e}", f.display()))?
         }
-        None => DEFAULT_POPULATION.to_string(),
+        None => default.to_string(),
     };
     let mut p = parse(&text)?;
     if quick {
@@ -210,6 +218,7 @@ pub fn tagged(
     let ops = population.operators().map_err(|e| e.to_string())?;
     let sessions = population
         .sessions(&ops, mpc)
+        .map_err(|e| e.to_string())?
         .into_iter()
         .map(|s| (Part::Population, s))
         .collect();

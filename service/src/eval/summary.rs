@@ -54,6 +54,8 @@ pub struct EvalSummary {
     pub latency_200ms_velocity_error_comp: Option<f64>,
     pub latency_200ms_velocity_error_nocomp: Option<f64>,
     /// MPC step wall time over the shared-control sessions (µs).
+    /// Learned skills: the skills, and the five-skill population (`learned.md`).
+    pub learned: Option<super::learned::LearnedSummary>,
     pub cycle_us_p50: f64,
     pub cycle_us_p99: f64,
     pub cycle_us_max: f64,
@@ -123,6 +125,7 @@ pub(super) fn summarise(
         edge_clearance_sc_m: clearance("sc"),
         latency_200ms_velocity_error_comp: latency(true),
         latency_200ms_velocity_error_nocomp: latency(false),
+        learned: None,
         cycle_us_p50: timing.p50,
         cycle_us_p99: timing.p99,
         cycle_us_max: timing.max,
@@ -134,6 +137,37 @@ pub(super) fn summarise(
 
 /// A human-readable summary (several lines).
 pub fn describe(s: &EvalSummary) -> String {
+    let learned = s.learned.as_ref().map_or(String::new(), |l| {
+        let skills: Vec<String> = l
+            .by_skill
+            .iter()
+            .map(|b| {
+                format!(
+                    "{} {:.1} % (F_x SC/DC {:.2})",
+                    b.skill,
+                    100.0 * b.ident_accuracy,
+                    b.fx_sc / b.fx_dc
+                )
+            })
+            .collect();
+        let fits: Vec<String> = l
+            .skills
+            .iter()
+            .map(|k| format!("{} path RMS {:.2} mm", k.name, k.path_rms_mm))
+            .collect();
+        format!(
+            "\nlearned skills ({}): {} operators, identification {:.1} % [{}], switch delay p50 {:.2} s",
+            fits.join(", "),
+            l.operators_n,
+            100.0 * l.ident_accuracy,
+            skills.join(", "),
+            l.switch_delay_p50_s
+        )
+    });
+    describe_core(s) + &learned
+}
+
+fn describe_core(s: &EvalSummary) -> String {
     let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.3}"));
     let p = &s.population;
     format!(

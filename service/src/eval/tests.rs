@@ -11,6 +11,7 @@ fn a_quick_run_writes_valid_svg_files_and_metrics() {
         quick: true,
         threads: 2,
         population: None,
+        learned_population: None,
     };
     let report = run(&settings, &|line| println!("{line}")).unwrap();
     println!("{}", describe(&report.summary));
@@ -19,7 +20,7 @@ fn a_quick_run_writes_valid_svg_files_and_metrics() {
         .iter()
         .filter(|p| p.extension().is_some_and(|e| e == "svg"))
         .collect();
-    assert_eq!(svgs.len(), 7);
+    assert_eq!(svgs.len(), 8);
     for p in svgs {
         let text = std::fs::read_to_string(p).unwrap();
         assert!(text.starts_with("<?xml"), "{}", p.display());
@@ -30,6 +31,14 @@ fn a_quick_run_writes_valid_svg_files_and_metrics() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     let summary = &json["summary"];
+    // Issue 16: both learned skills explain their demonstrations within 2 mm, and the
+    // five-skill population reports every skill.
+    let learned = &summary["learned"];
+    assert_eq!(learned["by_skill"].as_array().unwrap().len(), 5);
+    for k in learned["skills"].as_array().unwrap() {
+        assert!(k["path_rms_mm"].as_f64().unwrap() <= 2.0, "{k}");
+        assert!(out.join(format!("{}.toml", k["name"].as_str().unwrap())).exists());
+    }
     for key in [
         "ident_accuracy",
         "ident_accuracy_turns",

@@ -82,9 +82,7 @@ pub enum LearnError {
     #[error("bad samples: {0}")]
     Input(#[from] CoreError),
     /// Too little motion to learn from.
-    #[error(
-        "the demonstration is too short: {got:.1} {unit} of motion, at least {need:.1} needed"
-    )]
+    #[error("the demonstration is too short: {got:.1} {unit}, at least {need:.1} needed")]
     TooShort {
         got: f64,
         need: f64,
@@ -149,7 +147,7 @@ pub fn learn(
         frequency_per_m: f,
         bounds: SkillBounds {
             amplitude_m: [0.0, (4.0 * amplitude).max(0.3)],
-            frequency_per_m: [f / 5.0, 5.0 * f],
+            frequency_per_m: [f / 10.0, 10.0 * f],
         },
         shape,
         fit: Some(FitSummary {

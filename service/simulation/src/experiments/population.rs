@@ -31,7 +31,7 @@ mod measure;
 #[cfg(test)]
 mod tests;
 
-pub use evaluate::{OperatorMetrics, PopulationMetrics};
+pub use evaluate::{OperatorMetrics, PopulationMetrics, SkillFigures};
 pub use fidelity::WindowFidelity;
 pub use measure::{percentile, replay_detector, DetectorPoint, Recognition};
 
@@ -47,6 +47,7 @@ use crate::operator_model::{
 use control_core::constraints::{Board, Environment};
 use control_core::error::{in_range, CoreError, CoreResult};
 use control_core::mpc::{Assist, MpcConfig};
+use control_core::skill::{builtin_skills, Skill};
 
 use super::session::{SessionSpec, World};
 
@@ -118,6 +119,11 @@ pub struct Population {
     /// A cycle counts as "in a turn" when the intended path's curvature exceeded this in the
     /// estimation window before it (1/m).
     pub turn_threshold: f64,
+    /// Demonstration patterns (`figure8`, `zigzag`) the controller knows as skills learned
+    /// from a simulated expert's 20 s demonstration, next to the three built-ins. The
+    /// operators who perform them perform the analytic pattern.
+    #[serde(default)]
+    pub learned: Vec<String>,
     pub groups: Vec<OperatorGroup>,
 }
 
@@ -219,6 +225,14 @@ impl Population {
         in_range("joystick_max_mps", self.joystick_max_mps, 0.05, 10.0)?;
         in_range("fidelity_window_s", self.fidelity_window_s, 0.5, 20.0)?;
         in_range("turn_threshold", self.turn_threshold, 0.0, 100.0)?;
+        for name in &self.learned {
+            if !crate::demonstrations::NAMES.contains(&name.as_str()) {
+                return Err(CoreError::Unknown {
+                    kind: "demonstration pattern",
+                    name: name.clone(),
+                });
+            }
+        }
         self.groups.iter().try_for_each(OperatorGroup::validate)
     }
 
@@ -276,7 +290,9 @@ impl Population {
             let direction = if rng.random::<bool>() { 1.0 } else { -1.0 };
             let mut theta = vec![speed, heading, 0.0, 0.0];
             match name.as_str() {
-                "wave" => theta.extend_from_slice(&[amplitude, frequency / speed, beta]),
+                "wave" | "figure8" | "zigzag" => {
+                    theta.extend_from_slice(&[amplitude, frequency / speed, beta])
+                }
                 "cycloid" => {
                     theta.extend_from_slice(&[amplitude, direction * frequency / speed, beta])
                 }
@@ -338,8 +354,13 @@ impl Population {
 
     /// Two sessions per operator, on the same commands: direct control, then shared control
     /// with `mpc` (its `assist` is set per session).
-    pub fn sessions(&self, operators: &[PopulationOperator], mpc: &MpcConfig) -> Vec<SessionSpec> {
-        operators
+    pub fn sessions(
+        &self,
+        operators: &[PopulationOperator],
+        mpc: &MpcConfig,
+    ) -> CoreResult<Vec<SessionSpec>> {
+        let skills = self.controller_skills()?;
+        Ok(operators
             .iter()
             .flat_map(|op| {
                 [Assist::Direct, Assist::Shared].map(|assist| {
@@ -354,9 +375,20 @@ impl Population {
                         assist,
                         ..mpc.clone()
                     };
+                    spec.skills = skills.clone();
                     spec
                 })
             })
-            .collect()
+            .collect())
+    }
+
+    /// The controller's skills: the built-ins, then each of [`Population::learned`] as
+    /// learned from [`crate::demonstrations::learned`].
+    pub fn controller_skills(&self) -> CoreResult<Vec<Skill>> {
+        let mut skills = builtin_skills();
+        for name in &self.learned {
+            skills.push(crate::demonstrations::learned(name)?.skill()?);
+        }
+        Ok(skills)
     }
 }

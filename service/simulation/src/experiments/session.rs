@@ -31,7 +31,7 @@ use control_core::estimate::Sample;
 use control_core::model::PHI0;
 use control_core::mpc::{Assist, Mode, MpcConfig, MpcController, MpcInput, MpcOutput};
 use control_core::optimize::PlanStatus;
-use control_core::skill::builtin_skills;
+use control_core::skill::{builtin_skills, Skill};
 
 use robot::{distance, Robot, RobotCycle};
 
@@ -126,6 +126,8 @@ pub struct SessionSpec {
     pub robot_substeps: usize,
     /// The controller's settings (`assist` and `warmup` say the mode).
     pub mpc: MpcConfig,
+    /// The controller's skills (the built-ins unless set).
+    pub skills: Vec<Skill>,
 }
 
 impl SessionSpec {
@@ -150,6 +152,7 @@ impl SessionSpec {
                 assist,
                 ..MpcConfig::default()
             },
+            skills: builtin_skills(),
         }
     }
 
@@ -318,7 +321,7 @@ impl ServiceLink {
 /// Runs one session. `clock` brackets every MPC step.
 pub fn run_session(spec: &SessionSpec, clock: &mut dyn StepClock) -> CoreResult<SessionTrace> {
     spec.validate()?;
-    let skills = builtin_skills();
+    let skills = spec.skills.clone();
     let mut operator = SimOperator::new(spec.script.clone())?;
     let t0 = spec.script.session_start();
     let start = spec.script.start;

@@ -93,7 +93,26 @@ pub struct PopulationMetrics {
     pub plan_speed_max_ratio: f64,
     pub violations_dc: usize,
     pub violations_sc: usize,
+    /// Per controller skill, in the controller's order.
+    pub by_skill: Vec<SkillFigures>,
     pub operators: Vec<OperatorMetrics>,
+}
+
+/// The figures of one skill over the population (NaN where none of its cycles or segments).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SkillFigures {
+    pub skill: String,
+    /// Settled identification accuracy of the cycles meant as this skill.
+    pub ident_accuracy: f64,
+    /// Median delay of the switches to this skill (s).
+    pub switch_delay_p50_s: f64,
+    pub switches: usize,
+    /// Mean F_x of its segments, straight routes, DC and SC.
+    pub fx_dc: f64,
+    pub fx_sc: f64,
+    /// The same over every operator.
+    pub fx_dc_all: f64,
+    pub fx_sc_all: f64,
 }
 
 /// Mean `F_x` of a trace's segments of `skill` (from `t_w` into each), `None` without any.
@@ -235,6 +254,31 @@ impl Pooled {
             plan_speed_max_ratio: p.plan_speed / plan_speed_limit,
             violations_dc: p.violations[0],
             violations_sc: p.violations[1],
+            by_skill: skills
+                .iter()
+                .enumerate()
+                .map(|(i, sk)| {
+                    let [c, n] = p.rec.by_truth.get(&i).copied().unwrap_or_default();
+                    let delays: Vec<f64> = p
+                        .rec
+                        .delays_to
+                        .iter()
+                        .filter(|(k, _)| *k == i)
+                        .map(|d| d.1)
+                        .collect();
+                    let name = sk.name();
+                    SkillFigures {
+                        skill: name.to_owned(),
+                        ident_accuracy: ratio(c, n),
+                        switch_delay_p50_s: percentile(&delays, 0.5),
+                        switches: delays.len(),
+                        fx_dc: fx(true, name, Assist::Direct),
+                        fx_sc: fx(true, name, Assist::Shared),
+                        fx_dc_all: fx(false, name, Assist::Direct),
+                        fx_sc_all: fx(false, name, Assist::Shared),
+                    }
+                })
+                .collect(),
             operators: rows,
         }
     }
@@ -262,7 +306,9 @@ impl Population {
             .map_or(MpcConfig::default().estimation.window, |s| {
                 s.mpc.estimation.window
             });
-        let skills = builtin_skills();
+        let skills = sessions
+            .first()
+            .map_or_else(builtin_skills, |s| s.skills.clone());
         let fx_cfg = MeasureConfig::default();
         let mut pooled = Pooled::new();
         let mut rows = Vec::new();

@@ -53,6 +53,10 @@ pub struct Recognition {
     pub unrecognised: usize,
     pub false_switches: usize,
     pub steady_s: f64,
+    /// `[correct, settled]` by the true skill's index.
+    pub by_truth: std::collections::BTreeMap<usize, [usize; 2]>,
+    /// `(skill switched to, delay)` of each true switch, as in `delays_s`.
+    pub delays_to: Vec<(usize, f64)>,
 }
 
 impl Recognition {
@@ -65,6 +69,12 @@ impl Recognition {
         self.unrecognised += o.unrecognised;
         self.false_switches += o.false_switches;
         self.steady_s += o.steady_s;
+        for (k, [c, n]) in &o.by_truth {
+            let e = self.by_truth.entry(*k).or_default();
+            e[0] += c;
+            e[1] += n;
+        }
+        self.delays_to.extend_from_slice(&o.delays_to);
     }
 
     /// Settled identification accuracy: overall, in turns, and on the straights.
@@ -120,6 +130,11 @@ pub(super) fn recognition(tracks: &[Track], switches: &[f64], window: f64) -> Re
         let ok = c.identified.is_some() && c.identified == c.truth;
         r.settled += 1;
         r.correct += usize::from(ok);
+        if let Some(truth) = c.truth {
+            let e = r.by_truth.entry(truth).or_default();
+            e[0] += usize::from(ok);
+            e[1] += 1;
+        }
         if c.turning {
             r.settled_turns += 1;
             r.correct_turns += usize::from(ok);
@@ -151,13 +166,10 @@ pub(super) fn recognition(tracks: &[Track], switches: &[f64], window: f64) -> Re
             .unwrap_or(cycles.len());
         let recognised = cycles.get(run_start).map(|c| c.t);
         if i > 0 {
-            match recognised {
-                Some(t) => r.delays_s.push(t - a),
-                None => {
-                    r.delays_s.push(b - a);
-                    r.unrecognised += 1;
-                }
-            }
+            let delay = recognised.map_or(b - a, |t| t - a);
+            r.delays_s.push(delay);
+            r.delays_to.push((truth, delay));
+            r.unrecognised += usize::from(recognised.is_none());
         }
         let steady_from = if i > 0 { a + window } else { a };
         r.steady_s += (b.min(end) - steady_from).max(0.0);

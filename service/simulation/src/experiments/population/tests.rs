@@ -64,7 +64,7 @@ fn a_small_subset_runs_and_measures() {
     let p = small_subset();
     let ops = p.operators().unwrap();
     let mpc = MpcConfig::default();
-    let sessions = p.sessions(&ops, &mpc);
+    let sessions = p.sessions(&ops, &mpc).unwrap();
     assert_eq!(sessions.len(), 2 * ops.len());
     let traces = run_all(&sessions);
     let m = p
@@ -105,7 +105,7 @@ fn a_small_subset_runs_and_measures() {
 fn debug_fidelity() {
     let p = small_subset();
     let ops = p.operators().unwrap();
-    let sessions = p.sessions(&ops[1..2], &MpcConfig::default());
+    let sessions = p.sessions(&ops[1..2], &MpcConfig::default()).unwrap();
     let traces = run_all(&sessions);
     let skills = control_core::skill::builtin_skills();
     for w in fidelity::window_fidelity(&traces[0], &traces[1], &skills, 1.5, 2.0, 2.0) {
@@ -180,7 +180,7 @@ fn population_report() {
         mpc.identification.complexity_weight = v;
     }
     println!("{:?} {:?}", mpc.estimation.path_bounds, mpc.identification);
-    let sessions = p.sessions(&ops, &mpc);
+    let sessions = p.sessions(&ops, &mpc).unwrap();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let slots: Vec<std::sync::Mutex<Option<SessionTrace>>> = sessions
         .iter()
@@ -241,7 +241,7 @@ fn debug_operators() {
         .collect();
     let mpc = MpcConfig::default();
     for op in ops.iter().filter(|o| names.contains(&o.label)) {
-        let sessions = p.sessions(std::slice::from_ref(op), &mpc);
+        let sessions = p.sessions(std::slice::from_ref(op), &mpc).unwrap();
         let sc = run_session(&sessions[1], &mut ()).unwrap();
         println!(
             "== {} {:?} switches {:?}",
@@ -269,5 +269,33 @@ fn debug_operators() {
             }
         }
         let _ = since;
+    }
+}
+
+/// Issue 16's figures on a subset of the learned-skills population (`service eval` runs all
+/// of it): run with `--ignored --nocapture`.
+#[test]
+#[ignore]
+fn learned_population_probe() {
+    let text = include_str!("../../../../config/population-learned.toml");
+    let n: usize = std::env::var("PROBE_N")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2);
+    let p: Population = toml::from_str(text).unwrap();
+    let p = p.subset(n);
+    let ops = p.operators().unwrap();
+    let mpc = MpcConfig::default();
+    let sessions = p.sessions(&ops, &mpc).unwrap();
+    let traces = run_all(&sessions);
+    let m = p
+        .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
+        .unwrap();
+    println!(
+        "ident {:.3} switch p50 {:.2} false/min {:.2} viol sc {}",
+        m.ident_accuracy, m.switch_delay_p50_s, m.false_switches_per_min, m.violations_sc
+    );
+    for s in &m.by_skill {
+        println!("{s:?}");
     }
 }
