@@ -80,6 +80,10 @@ pub struct DemoSettings {
     pub foxglove: Option<String>,
     /// A partial service configuration (TOML text) layered over the defaults (`--config`).
     pub config_layer: Option<String>,
+    /// The skills the simulated operator performs in turn (`--skills`); demonstration patterns
+    /// among them (`figure8`, `zigzag`) are learned first from a simulated expert and added
+    /// to the service's skills.
+    pub skills: Vec<String>,
 }
 
 impl Default for DemoSettings {
@@ -96,6 +100,7 @@ impl Default for DemoSettings {
             keep_out: Vec::new(),
             foxglove: None,
             config_layer: None,
+            skills: script.skills,
         }
     }
 }
@@ -125,6 +130,7 @@ impl DemoSettings {
     /// The simulated operator's script.
     pub fn script(&self) -> ScriptConfig {
         ScriptConfig {
+            skills: self.skills.clone(),
             switch_s: self.switch_s,
             seed: self.seed,
             duration_s: Some(self.duration_s),
@@ -169,6 +175,11 @@ pub struct DemoArgs {
     /// are the demo's own).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// The skills the simulated operator performs in turn, switching every --switch-s:
+    /// built-in, or the demonstration patterns figure8 and zigzag, which the demo first learns
+    /// from a simulated expert (skill files in --out) and adds to the service's skills.
+    #[arg(long, value_delimiter = ',', default_value = "wave,cycloid")]
+    pub skills: Vec<String>,
 }
 
 /// Distance the demo keeps from its keep-out zone (m).
@@ -200,6 +211,7 @@ pub fn main(args: DemoArgs) -> ExitCode {
     };
     let settings = DemoSettings {
         config_layer,
+        skills: args.skills,
         out: args.out,
         duration_s: args.duration,
         seed: args.seed,
@@ -283,6 +295,32 @@ struct Session {
     tracker_ticks: u64,
 }
 
+/// Learns each demonstration pattern in `skills` from a simulated expert, writes its skill file
+/// into `out` and adds it to the service's skills (as `file:` entries, like a user would).
+fn learn_demonstrated(
+    cfg: &mut ServiceConfig,
+    skills: &[String],
+    out: &Path,
+) -> Result<(), String> {
+    for name in skills {
+        if !simulation::demonstrations::NAMES.contains(&name.as_str())
+            || cfg
+                .skills
+                .iter()
+                .any(|s| s.ends_with(&format!("{name}.toml")))
+        {
+            continue;
+        }
+        let file = simulation::demonstrations::learned(name).map_err(|e| e.to_string())?;
+        let path = out.join(format!("{name}.toml"));
+        std::fs::write(&path, file.to_toml())
+            .map_err(|e| format!("writing {}: {e}", path.display()))?;
+        cfg.skills.push(format!("file:{}", path.display()));
+    }
+    cfg.skill_set().map_err(|e| e.to_string())?;
+    Ok(())
+}
+
 /// Runs the demo into `settings.out` (see the module docs).
 pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
     settings.validate()?;
@@ -300,6 +338,7 @@ pub async fn run(settings: &DemoSettings) -> Result<DemoReport, String> {
         Some(layer) => ServiceConfig::from_toml_layers(DEFAULT_TOML, layer)
             .map_err(|e| format!("--config: {e}"))?,
     };
+    learn_demonstrated(&mut cfg, &settings.skills, &settings.out)?;
     cfg.net.listen = Some(vec![endpoint.clone()]);
     cfg.net.connect = Some(Vec::new());
     cfg.recording = None;

@@ -239,8 +239,8 @@ fn violations(
     }
 }
 
-/// The scheduled switch (if in the session), when the commands switch, and when the cycloid
-/// was recognised (session times, s).
+/// The scheduled switch (if in the session), when the commands switch, and when the skill
+/// switched to (the script's second; the cycloid by default) was recognised (session times, s).
 fn switch_times(
     trace: &SessionTrace,
     ctx: &Context,
@@ -248,8 +248,11 @@ fn switch_times(
 ) -> (Option<f64>, Option<f64>, Option<f64>) {
     let switch_at = ctx.switches.first().copied().filter(|&s| s < end);
     let commands_at = trace.switch_times.first().copied();
-    let cycloid = ctx.skills.iter().position(|s| s == "cycloid");
-    let recognised = match (commands_at, cycloid) {
+    let to = ctx
+        .script_skills
+        .get(1)
+        .and_then(|name| ctx.skills.iter().position(|s| s == name));
+    let recognised = match (commands_at, to) {
         (Some(c), Some(i)) => recognised_at(trace, i, c),
         _ => None,
     };

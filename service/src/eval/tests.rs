@@ -37,7 +37,9 @@ fn a_quick_run_writes_valid_svg_files_and_metrics() {
     assert_eq!(learned["by_skill"].as_array().unwrap().len(), 5);
     for k in learned["skills"].as_array().unwrap() {
         assert!(k["path_rms_mm"].as_f64().unwrap() <= 2.0, "{k}");
-        assert!(out.join(format!("{}.toml", k["name"].as_str().unwrap())).exists());
+        assert!(out
+            .join(format!("{}.toml", k["name"].as_str().unwrap()))
+            .exists());
     }
     for key in [
         "ident_accuracy",
