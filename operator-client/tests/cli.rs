@@ -78,3 +78,47 @@ fn bad_settings_are_named() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// `--record-csv` writes every published sample, and `replay` reads the file back: a
+/// demonstration for `service skill learn` (issue 16).
+#[test]
+fn record_csv_writes_what_was_published() {
+    let dir = std::env::temp_dir().join(format!("oc-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let csv = dir.join("demo.csv");
+    let listen = proto::net::free_tcp_endpoint().unwrap();
+    let (ok, err) = client(&[
+        "--headless",
+        "--wait-s",
+        "0",
+        "--listen",
+        &listen,
+        "--record-csv",
+        csv.to_str().unwrap(),
+        "script",
+        "--skills",
+        "zigzag",
+        "--profile",
+        "expert",
+        "--straight",
+        "--duration-s",
+        "2",
+    ]);
+    assert!(ok, "{err}");
+    let samples = operator_client::replay::load_csv(std::fs::File::open(&csv).unwrap()).unwrap();
+    // 50 Hz for 2 s, a grid point or two either way.
+    assert!((95..=102).contains(&samples.len()), "{}", samples.len());
+    assert!(samples.iter().all(|s| s.command.deadman));
+    assert!(samples.windows(2).all(|w| w[1].t > w[0].t));
+    let (ok, err) = client(&[
+        "--record-csv",
+        "/nonexistent-dir/x.csv",
+        "script",
+        "--headless",
+    ]);
+    assert!(
+        !ok && err.contains("cannot create /nonexistent-dir/x.csv"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
