@@ -39,6 +39,9 @@ pub struct BenchSettings {
     pub seed: u64,
     /// Skills estimated every cycle: the built-ins, then their twins (1 to [`MAX_SKILLS`]).
     pub skills: usize,
+    /// After the built-ins, the two learned skills (figure8, zigzag, learned from the
+    /// simulated expert) before the twins.
+    pub learned: bool,
     /// Start cycle `k` no earlier than `k / rate_hz` after the first, as the service does (a
     /// cold search of cycle `k` runs on the second core until cycle `k + 1`); unpaced, cycles
     /// run back to back and wait for those searches.
@@ -110,12 +113,19 @@ impl SkillPattern for SlantedWave {
 const SLANTS_DEG: [f64; MAX_SKILLS - 3] =
     [45.0, -45.0, 60.0, -60.0, 30.0, -30.0, 75.0, -75.0, 90.0];
 
-/// `n` skills: the built-ins in order, then slanted waves `wave+45`, `wave-45`, `wave+60`, …
-pub fn skill_set(n: usize) -> Result<Vec<Skill>, String> {
+/// `n` skills: the built-ins in order, with `learned` the learned figure8 and zigzag, then
+/// slanted waves `wave+45`, `wave-45`, `wave+60`, …
+pub fn skill_set(n: usize, learned: bool) -> Result<Vec<Skill>, String> {
     if !(1..=MAX_SKILLS).contains(&n) {
         return Err(format!("--skills must be in 1..={MAX_SKILLS}, got {n}"));
     }
     let mut skills = builtin_skills();
+    if learned {
+        for name in simulation::demonstrations::NAMES {
+            let file = simulation::demonstrations::learned(name).map_err(|e| e.to_string())?;
+            skills.push(file.skill().map_err(|e| e.to_string())?);
+        }
+    }
     skills.truncate(n);
     for deg in SLANTS_DEG.iter().take(n.saturating_sub(skills.len())) {
         skills.push(std::sync::Arc::new(SlantedWave::new(deg.to_radians())));
@@ -130,6 +140,7 @@ impl Default for BenchSettings {
             rate_hz: 50.0,
             seed: 7,
             skills: 3,
+            learned: false,
             paced: true,
         }
     }
@@ -347,7 +358,7 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     let script = scenario.operator(settings.seed, NoviceProfile::novice());
     let start = script.start;
     let mut operator = SimOperator::new(script).map_err(|e| e.to_string())?;
-    let skills = skill_set(settings.skills)?;
+    let skills = skill_set(settings.skills, settings.learned)?;
     let mut mpc = MpcController::new(skills.clone(), MpcConfig::default(), start, 0.0)
         .map_err(|e| e.to_string())?;
     let mut joints = demo_joint_planner()?;
@@ -433,7 +444,7 @@ mod tests {
 
     #[test]
     fn slanted_waves_scale_the_skill_set_and_pacing_changes_no_outcome() {
-        let names: Vec<_> = skill_set(6)
+        let names: Vec<_> = skill_set(6, false)
             .unwrap()
             .iter()
             .map(|s| s.name().to_owned())
@@ -442,7 +453,16 @@ mod tests {
             names,
             ["line", "wave", "cycloid", "wave+45", "wave-45", "wave+60"]
         );
-        assert!(skill_set(0).is_err() && skill_set(MAX_SKILLS + 1).is_err());
+        assert!(skill_set(0, false).is_err() && skill_set(MAX_SKILLS + 1, false).is_err());
+        let learned: Vec<_> = skill_set(6, true)
+            .unwrap()
+            .iter()
+            .map(|s| s.name().to_owned())
+            .collect();
+        assert_eq!(
+            learned,
+            ["line", "wave", "cycloid", "figure8", "zigzag", "wave+45"]
+        );
         let settings = BenchSettings {
             cycles: 150,
             skills: 6,

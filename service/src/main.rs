@@ -84,6 +84,10 @@ enum Command {
         /// Skills estimated every cycle: line, wave, cycloid, then twins of them (up to 12).
         #[arg(long, default_value_t = 3)]
         skills: usize,
+        /// Put the two learned skills (figure8, zigzag, from a simulated expert) after the
+        /// built-ins, before the twins.
+        #[arg(long)]
+        learned: bool,
         /// Run the cycles back to back instead of one per period (faster, but each waits for
         /// the previous cycle's background search, which real time leaves a period to finish).
         #[arg(long)]
@@ -358,6 +362,7 @@ fn main() -> ExitCode {
             rate,
             seed,
             skills,
+            learned,
             unpaced,
         } => bench(
             json,
@@ -366,6 +371,7 @@ fn main() -> ExitCode {
                 rate_hz: rate,
                 seed,
                 skills,
+                learned,
                 paced: !unpaced,
             },
         ),
@@ -379,7 +385,7 @@ fn bench(json: bool, settings: service::bench::BenchSettings) -> ExitCode {
         eprintln!("error: --cycles must be positive and --rate in (0, 10000] Hz");
         return ExitCode::from(2);
     }
-    if let Err(e) = service::bench::skill_set(settings.skills) {
+    if let Err(e) = service::bench::skill_set(settings.skills, settings.learned) {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }
