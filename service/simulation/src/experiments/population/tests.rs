@@ -298,4 +298,17 @@ fn learned_population_probe() {
     for s in &m.by_skill {
         println!("{s:?}");
     }
+    // Confusion of the shared cycles: truth -> detail.identified counts.
+    let k = sessions[0].skills.len();
+    let mut conf = vec![vec![0usize; k + 1]; k];
+    for tr in traces.iter().skip(1).step_by(2) {
+        for c in &tr.cycles {
+            if let Some(t) = c.truth {
+                conf[t][c.detail.identified.unwrap_or(k)] += 1;
+            }
+        }
+    }
+    for (t, row) in conf.iter().enumerate() {
+        println!("{} -> {row:?}", sessions[0].skills[t].name());
+    }
 }
