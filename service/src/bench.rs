@@ -444,25 +444,17 @@ mod tests {
 
     #[test]
     fn slanted_waves_scale_the_skill_set_and_pacing_changes_no_outcome() {
-        let names: Vec<_> = skill_set(6, false)
-            .unwrap()
-            .iter()
-            .map(|s| s.name().to_owned())
-            .collect();
+        let names = |learned| -> Vec<String> {
+            let set = skill_set(6, learned).unwrap();
+            set.iter().map(|s| s.name().to_owned()).collect()
+        };
+        let twins = ["line", "wave", "cycloid", "wave+45", "wave-45", "wave+60"];
+        assert_eq!(names(false), twins);
         assert_eq!(
-            names,
-            ["line", "wave", "cycloid", "wave+45", "wave-45", "wave+60"]
-        );
-        assert!(skill_set(0, false).is_err() && skill_set(MAX_SKILLS + 1, false).is_err());
-        let learned: Vec<_> = skill_set(6, true)
-            .unwrap()
-            .iter()
-            .map(|s| s.name().to_owned())
-            .collect();
-        assert_eq!(
-            learned,
+            names(true),
             ["line", "wave", "cycloid", "figure8", "zigzag", "wave+45"]
         );
+        assert!(skill_set(0, false).is_err() && skill_set(MAX_SKILLS + 1, false).is_err());
         let settings = BenchSettings {
             cycles: 150,
             skills: 6,

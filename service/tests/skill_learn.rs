@@ -26,6 +26,14 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// `service skill learn --from CSV --name NAME --out OUT`.
+fn learn(csv: &Path, name: &str, out: &Path) -> (bool, String, String) {
+    let (csv, out) = (csv.to_str().unwrap(), out.to_str().unwrap());
+    service(&[
+        "skill", "learn", "--from", csv, "--name", name, "--out", out,
+    ])
+}
+
 /// A demonstration CSV as `operator-client --record-csv` writes it.
 fn write_csv(path: &Path, skill: &str, steered: bool) {
     let sk = demonstration_skill(skill)
@@ -49,16 +57,7 @@ fn a_demonstration_is_learned_and_the_skill_file_loads() {
         let csv = dir.join(format!("{skill}.csv"));
         write_csv(&csv, skill, false);
         let out = dir.join(format!("{skill}.toml"));
-        let (ok, stdout, stderr) = service(&[
-            "skill",
-            "learn",
-            "--from",
-            csv.to_str().unwrap(),
-            "--name",
-            skill,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let (ok, stdout, stderr) = learn(&csv, skill, &out);
         assert!(ok, "{stderr}");
         assert!(stdout.contains("path RMS"), "{stdout}");
         let file =
@@ -90,16 +89,7 @@ fn bad_skill_files_and_recordings_are_refused_naming_why() {
     let csv = dir.join("figure8.csv");
     write_csv(&csv, "figure8", false);
     let good = dir.join("figure8.toml");
-    let (ok, _, stderr) = service(&[
-        "skill",
-        "learn",
-        "--from",
-        csv.to_str().unwrap(),
-        "--name",
-        "figure8",
-        "--out",
-        good.to_str().unwrap(),
-    ]);
+    let (ok, _, stderr) = learn(&csv, "figure8", &good);
     assert!(ok, "{stderr}");
     let text = std::fs::read_to_string(&good).unwrap();
     let first_cos = text.find("cos = [").unwrap() + "cos = [".len();

@@ -311,21 +311,12 @@ pub(crate) mod tests {
     use super::*;
     use crate::skill::{Wave, MAX_RHO};
 
-    /// A figure-eight: `Σ = sin φ`, `Ω = π/2 + 0.8 cos φ`, and a loop with a bulge (`w = 1`).
+    /// A figure-eight: `Σ = sin φ`, `Ω = π/2 + 0.8 cos φ` (the wave with a nodding angle),
+    /// and a loop with a bulge (`w = 1`).
     pub fn shapes() -> Vec<Fourier> {
-        let eight = Fourier {
-            sigma: Series {
-                mean: 0.0,
-                cos: vec![0.0],
-                sin: vec![1.0],
-            },
-            omega: Series {
-                mean: FRAC_PI_2,
-                cos: vec![0.8],
-                sin: vec![0.0],
-            },
-            winding: 0,
-        };
+        let mut eight = Fourier::wave();
+        eight.omega.cos = vec![0.8];
+        eight.omega.sin = vec![0.0];
         let bulge = Fourier {
             sigma: Series {
                 mean: 0.8,
