@@ -302,13 +302,15 @@ fn learn_demonstrated(
     skills: &[String],
     out: &Path,
 ) -> Result<(), String> {
+    // A pattern the configuration already knows (by skill name, from any file) is kept.
+    let known: Vec<String> = cfg
+        .skill_set()
+        .map_err(|e| e.to_string())?
+        .iter()
+        .map(|s| s.name().to_owned())
+        .collect();
     for name in skills {
-        if !simulation::demonstrations::NAMES.contains(&name.as_str())
-            || cfg
-                .skills
-                .iter()
-                .any(|s| s.ends_with(&format!("{name}.toml")))
-        {
+        if !simulation::demonstrations::NAMES.contains(&name.as_str()) || known.contains(name) {
             continue;
         }
         let file = simulation::demonstrations::learned(name).map_err(|e| e.to_string())?;

@@ -24,9 +24,9 @@
 //! periods, and the result is scored on the demonstration itself with the amplitude and phase
 //! re-fitted once per period (as the estimator re-fits `A, f, β` every cycle): the RMS distance
 //! between `x` and the model's path, and the share of the pattern's variance it explains. The
-//! distance with one amplitude and phase for the whole demonstration is reported too. Recordings that are too
-//! short, hold no periodic pattern, or that the shape cannot explain are refused with a
-//! [`LearnError`] that says which.
+//! distance with one amplitude and phase for the whole demonstration is reported too.
+//! Recordings that are too short, hold no periodic pattern, turn throughout, or that the shape
+//! cannot explain are refused with a [`LearnError`] that says which.
 //!
 //! Contract: pure and deterministic; samples are untrusted (finite, strictly increasing times).
 
