@@ -9,6 +9,7 @@
 pub mod learned;
 mod plots;
 pub mod population;
+pub mod profile;
 mod summary;
 
 use summary::summarise;
@@ -328,10 +329,13 @@ pub fn run(
     ));
     let learned_files = learned::learn_all(&learned_pop.learned)?;
     let (learned_ops, learned_sessions) = population::tagged(&learned_pop, &mpc)?;
+    let n_learned = learned_sessions.len();
+    let (profile_pop, profile_ops, profile_sessions) = profile::sessions(&pop, &mpc)?;
     let all: Vec<(Part, SessionSpec)> = suite_sessions
         .into_iter()
         .chain(pop_sessions)
         .chain(learned_sessions)
+        .chain(profile_sessions)
         .collect();
     progress(format!(
         "eval: {} sessions ({} of {} operators) on {} threads",
@@ -343,9 +347,11 @@ pub fn run(
     let results = run_all(&all, settings.threads, progress)?;
     let (all_traces, times): (Vec<SessionTrace>, Vec<Vec<f64>>) = results.into_iter().unzip();
     let (sessions, rest) = all.split_at(n_suite);
-    let (pop_sessions, learned_sessions) = rest.split_at(n_pop);
+    let (pop_sessions, rest) = rest.split_at(n_pop);
+    let (learned_sessions, profile_sessions) = rest.split_at(n_learned);
     let (traces, rest) = all_traces.split_at(n_suite);
-    let (pop_traces, learned_traces) = rest.split_at(n_pop);
+    let (pop_traces, rest) = rest.split_at(n_pop);
+    let (learned_traces, profile_traces) = rest.split_at(n_learned);
     std::fs::create_dir_all(&settings.out)
         .map_err(|e| format!("creating {}: {e}", settings.out.display()))?;
     let mut files = Vec::new();
@@ -371,6 +377,15 @@ pub fn run(
         .map_err(|e| e.to_string())?;
     let learned_summary =
         learned::report(&learned_files, learned_metrics, &settings.out, &mut files)?;
+    progress("eval: measuring the velocity profile (both timing laws)".into());
+    let profile_summary = profile::report(
+        (&profile_pop, &profile_ops),
+        profile_sessions,
+        profile_traces,
+        &mpc,
+        &settings.out,
+        &mut files,
+    )?;
     progress("eval: measuring (F_h, F_x fits)".into());
     let metrics = suite
         .evaluate(sessions, traces)
@@ -405,6 +420,7 @@ pub fn run(
         wall.elapsed().as_secs_f64(),
     );
     summary.learned = Some(learned_summary);
+    summary.velocity_profile = Some(profile_summary);
     let json = serde_json::to_string_pretty(&MetricsFile {
         summary: &summary,
         experiments: &metrics,

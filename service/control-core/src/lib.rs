@@ -28,6 +28,7 @@ pub mod measures;
 pub mod model;
 pub mod mpc;
 pub mod optimize;
+pub mod profile;
 pub mod skill;
 #[cfg(test)]
 mod testing;

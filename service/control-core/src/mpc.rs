@@ -33,6 +33,10 @@
 //!   optimiser finds no admissible plan falls back to minimal intervention for that cycle (its
 //!   plan, when admissible, or whichever violates less).
 //!
+//! Under `velocity_profile = "path"` the SC plan is re-timed to a constant speed along its path
+//! (`profile`; [`crate::profile`] for the law): the model is the operator's, re-zeroed at the
+//! robot's phase, `x*(t) = x(s(t); θ*)` with `ds/dt = v_p / |x'(s)|`.
+//!
 //! Contract: pure and deterministic — time comes in as arguments, stage timing comes through
 //! the caller's [`StageLaps`], bad input is a [`CoreError`] (the state is then unchanged).
 
@@ -50,6 +54,7 @@ mod hold;
 mod limits;
 mod output;
 mod pause;
+mod profile;
 mod shared;
 pub use config::{Assist, MpcConfig};
 pub use limits::{PlanLimits, ACCELERATION_TIME_S};
@@ -110,7 +115,10 @@ enum Phase {
 struct PreviousShared {
     skill: usize,
     t_c: f64,
+    /// `θ*` in the operator's frame (re-zeroed at the operator's phase).
     theta_star: Vec<f64>,
+    /// Set when the plan was re-timed (`velocity_profile = "path"`).
+    robot: Option<profile::RobotPhase>,
 }
 
 /// The controller: estimators, identifier, optimiser and the state machine.

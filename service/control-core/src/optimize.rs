@@ -29,6 +29,12 @@
 //!   [`PlanStatus::Infeasible`] with its largest violation; this is a status, not an error.
 //! - Errors only for bad input: wrong `θ̂` length, NaN/inf, an invalid environment or config.
 //!
+//! Under the `path` velocity profile ([`crate::profile`]) the caller passes a path speed to
+//! [`TrajectoryOptimizer::optimize_retimed`]: each check's real time `t_j` is mapped to the model
+//! time `τ̃_j` at which the model (timed at constant speed along its path, on `θ̂`) is where the
+//! robot is at `t_j`; rows are evaluated there, obstacles at `t_c + t_j`, and speed rows on the
+//! real velocity `u(τ̃_j) dτ̃/dt`. The plan's times are the real ones.
+//!
 //! The constraints hold on the grid, and at [`FIRST_INTERVAL_CHECKS`] more points inside its first
 //! interval (the part the robot executes before the next plan): between grid points the pattern
 //! may bulge out by a little (about a millimetre at the default `M = 25` for the patterns of the
@@ -76,6 +82,8 @@ pub struct TrajectoryOptimizer {
     /// Where the constraints are imposed: the start (speed only), [`FIRST_INTERVAL_CHECKS`]
     /// points inside the first interval, and the grid.
     checks: Vec<f64>,
+    /// The checks' model times and rates for this call (see [`Self::optimize_retimed`]).
+    timed: Timed,
     path: PathEval,
     work: Workspace,
     /// The last plan's skill, time and `θ*`, to seed a cold start with the path's bend.
@@ -97,6 +105,7 @@ impl TrajectoryOptimizer {
             config,
             grid,
             checks,
+            timed: Timed::default(),
             path: PathEval::default(),
             work: Workspace::default(),
             last: None,
@@ -131,7 +140,28 @@ impl TrajectoryOptimizer {
         env: &Environment,
         warm: Option<&[f64]>,
     ) -> CoreResult<OptimizedPlan> {
+        self.optimize_retimed(skill, theta_hat, x_c, t_c, env, warm, None)
+    }
+
+    /// As [`Self::optimize_warm`], with the plan re-timed to the constant path speed `path_speed`
+    /// (m/s) when given ([`crate::profile::retime`] on `θ̂`): the model is evaluated where the
+    /// robot is at each real check time, obstacles at those real times, and the speed rows on
+    /// the real velocities. The plan's times are real and its velocities real.
+    #[allow(clippy::too_many_arguments)]
+    pub fn optimize_retimed(
+        &mut self,
+        skill: &dyn SkillPattern,
+        theta_hat: &[f64],
+        x_c: [f64; 2],
+        t_c: f64,
+        env: &Environment,
+        warm: Option<&[f64]>,
+        path_speed: Option<f64>,
+    ) -> CoreResult<OptimizedPlan> {
         validate_theta(skill, theta_hat)?;
+        if let Some(v) = path_speed {
+            finite("path speed", v)?;
+        }
         all_finite("x_c", &x_c)?;
         finite("t_c", t_c)?;
         env.validate()?;
@@ -155,12 +185,15 @@ impl TrajectoryOptimizer {
             hi: &hi,
             scales: &scales,
         };
+        self.timed.set(skill, theta_hat, path_speed, &self.checks);
         let mut nlp = ThetaRows {
             skill,
             env,
             x_c,
             t_c,
-            grid: &self.checks,
+            grid: &self.timed.model,
+            real: &self.checks,
+            rate: &self.timed.rate,
             path: &mut self.path,
             buf: Vec::with_capacity(env.n_position_rows() + env.n_speed_rows()),
         };
@@ -203,8 +236,21 @@ impl TrajectoryOptimizer {
         let mut times = Vec::with_capacity(self.grid.len() + 1);
         times.push(0.0);
         times.extend_from_slice(&self.grid);
+        // The full grid is the checks without the points inside the first interval.
+        let on_grid = |v: &[f64]| -> Vec<f64> {
+            std::iter::once(v[0])
+                .chain(v[FIRST_INTERVAL_CHECKS + 1..].iter().copied())
+                .collect()
+        };
+        let (model, rate) = (on_grid(&self.timed.model), on_grid(&self.timed.rate));
         let mut full = PathEval::default();
-        evaluate_path(skill, theta, x_c, &times, false, &mut full);
+        evaluate_path(skill, theta, x_c, &model, false, &mut full);
+        let velocities = full
+            .u
+            .iter()
+            .zip(&rate)
+            .map(|(u, r)| [u[0] * r, u[1] * r])
+            .collect();
         let mut active = ActiveCounts::from_rows(&res.rows);
         let bound_tol = |k: usize| ACTIVE_TOL * scales[k];
         active.bounds = (0..theta.len())
@@ -216,12 +262,42 @@ impl TrajectoryOptimizer {
             t_c,
             times,
             positions: full.x,
-            velocities: full.u,
+            velocities,
             status: PlanStatus::of(res),
             sqp_iterations: res.iterations,
             qp_solves: res.qp_solves,
             max_violation: res.max_violation,
             active,
+        }
+    }
+}
+
+/// Model times and rates of the optimiser's checks for one call: the real times and 1, or the
+/// timing law of a re-timed plan.
+#[derive(Clone, Debug, Default)]
+struct Timed {
+    model: Vec<f64>,
+    rate: Vec<f64>,
+}
+
+impl Timed {
+    fn set(
+        &mut self,
+        skill: &dyn SkillPattern,
+        theta: &[f64],
+        path_speed: Option<f64>,
+        checks: &[f64],
+    ) {
+        match path_speed {
+            Some(v_p) => {
+                crate::profile::retime(skill, theta, v_p, checks, &mut self.model, &mut self.rate)
+            }
+            None => {
+                self.model.clear();
+                self.model.extend_from_slice(checks);
+                self.rate.clear();
+                self.rate.resize(checks.len(), 1.0);
+            }
         }
     }
 }

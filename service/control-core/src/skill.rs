@@ -77,6 +77,19 @@ pub trait SkillPattern: Send + Sync + Debug {
     /// Whether the pattern, with these parameters, is (nearly) the same motion as no pattern.
     /// Used by identification to avoid calling a degenerate fit a different skill.
     fn is_degenerate(&self, rho: &[f64]) -> bool;
+
+    /// The pattern's period along the path (m of `s`), if it repeats: the velocity profile
+    /// ([`crate::profile`]) averages the path speed over one. `None` (the default) for patterns
+    /// that do not repeat, such as the line.
+    fn period(&self, _rho: &[f64]) -> Option<f64> {
+        None
+    }
+}
+
+/// [`SkillPattern::period`] of an oscillation `ρ = (amplitude, f, phase, …)`: `1 / |f|`.
+pub(crate) fn oscillation_period(rho: &[f64]) -> Option<f64> {
+    let f = rho.get(1)?.abs();
+    (f.is_finite() && f > 1e-9).then(|| 1.0 / f)
 }
 
 /// A shared handle to a skill.
@@ -195,6 +208,10 @@ impl SkillPattern for Wave {
     fn is_degenerate(&self, rho: &[f64]) -> bool {
         rho[0].abs() < DEGENERATE_AMPLITUDE
     }
+
+    fn period(&self, rho: &[f64]) -> Option<f64> {
+        oscillation_period(rho)
+    }
 }
 
 /// Loops around the path: `σ = r`, `ω = 2π f s + β` (counter-clockwise for `f > 0`).
@@ -247,6 +264,10 @@ impl SkillPattern for Cycloid {
     }
     fn is_degenerate(&self, rho: &[f64]) -> bool {
         rho[0].abs() < DEGENERATE_AMPLITUDE || rho[1].abs() < 0.1
+    }
+
+    fn period(&self, rho: &[f64]) -> Option<f64> {
+        oscillation_period(rho)
     }
 }
 

@@ -34,6 +34,7 @@ use proto::v1;
 use simulation::experiments::metrics::{
     recognised_at, settled_identification, Safety, VIOLATION_TOL,
 };
+use simulation::experiments::population::{percentile, period_speed_cv};
 use simulation::experiments::{CycleRecord, Delays, SessionTrace};
 
 use super::progress::mode_name;
@@ -48,7 +49,8 @@ mod trace;
 
 pub use context::Context;
 pub use figures::{
-    summary_line, BridgeFigures, DemoMetrics, LatencyFigures, RunFacts, Series, Violations,
+    summary_line, BridgeFigures, DemoMetrics, LatencyFigures, PathSpeedCv, RunFacts, Series,
+    Violations,
 };
 pub use recording::Recording;
 use trace::{cycle_record, direct_control, judge_robot, robot_samples, stamp, Clock, RobotSample};
@@ -317,6 +319,7 @@ pub fn measure(
 
     let (switch_at, commands_at, recognised) = switch_times(&trace, ctx, end);
     let (correct, counted) = settled_identification(&trace, ctx.settle_s);
+    let path_speed_cv = path_speed_cv(&trace, ctx);
 
     let (mode_shares, timing) = modes_and_timing(&statuses, &clock, &mut series);
     series.posterior = posterior(&trace, ctx, &clock);
@@ -360,6 +363,7 @@ pub fn measure(
         ident_accuracy: (counted > 0).then(|| correct as f64 / counted as f64),
         ident_cycles: counted,
         ident_settle_s: ctx.settle_s,
+        path_speed_cv,
         violations: violations(&judged, &safety, violating, (dc_samples, dc_violating), ctx),
         cycle_us_p50: timing.p50,
         cycle_us_p99: timing.p99,
@@ -375,4 +379,26 @@ pub fn measure(
         channels: rec.channels.clone(),
     };
     Ok((metrics, series))
+}
+
+/// The robot's path-speed CV per settled period, for each patterned skill of the script.
+fn path_speed_cv(trace: &SessionTrace, ctx: &Context) -> Vec<PathSpeedCv> {
+    let mut out: Vec<PathSpeedCv> = Vec::new();
+    for (name, period) in ctx.script_skills.iter().zip(&ctx.script_periods_s) {
+        let (Some(period), Some(i)) = (period, ctx.skills.iter().position(|k| k == name)) else {
+            continue;
+        };
+        if out.iter().any(|o| o.skill == *name) {
+            continue;
+        }
+        let start = trace.cycles.first().map_or(0.0, |c| c.t);
+        let cv = period_speed_cv(trace, i, *period, start + ctx.settle_s);
+        out.push(PathSpeedCv {
+            skill: name.clone(),
+            p50: percentile(&cv, 0.5),
+            p90: percentile(&cv, 0.9),
+            periods: cv.len(),
+        });
+    }
+    out
 }

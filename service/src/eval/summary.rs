@@ -56,6 +56,8 @@ pub struct EvalSummary {
     /// MPC step wall time over the shared-control sessions (µs).
     /// Learned skills: the skills, and the five-skill population (`learned.md`).
     pub learned: Option<super::learned::LearnedSummary>,
+    /// The velocity profile: both timing laws on a subset of the population (`profile.md`).
+    pub velocity_profile: Option<super::profile::ProfileSummary>,
     pub cycle_us_p50: f64,
     pub cycle_us_p99: f64,
     pub cycle_us_max: f64,
@@ -126,6 +128,7 @@ pub(super) fn summarise(
         latency_200ms_velocity_error_comp: latency(true),
         latency_200ms_velocity_error_nocomp: latency(false),
         learned: None,
+        velocity_profile: None,
         cycle_us_p50: timing.p50,
         cycle_us_p99: timing.p99,
         cycle_us_max: timing.max,
@@ -164,7 +167,25 @@ pub fn describe(s: &EvalSummary) -> String {
             l.switch_delay_p50_s
         )
     });
-    describe_core(s) + &learned
+    let profile = s.velocity_profile.as_ref().map_or(String::new(), |p| {
+        let laws: Vec<String> = p
+            .laws
+            .iter()
+            .map(|l| {
+                let cv: Vec<String> = l
+                    .skills
+                    .iter()
+                    .map(|k| format!("{} {:.3}", k.skill, k.speed_cv_p50))
+                    .collect();
+                format!("{:?} {}", l.profile, cv.join(" "))
+            })
+            .collect();
+        format!(
+            "\nvelocity profile (path-speed CV per period, p50): {}",
+            laws.join("; ")
+        )
+    });
+    describe_core(s) + &learned + &profile
 }
 
 fn describe_core(s: &EvalSummary) -> String {

@@ -70,6 +70,20 @@ fn a_quick_run_writes_valid_svg_files_and_metrics() {
         assert!(summary.get(key).is_some(), "{key} missing");
     }
     assert!(json["experiments"]["user_study"]["trials"].is_array());
+    // Issue 16's velocity profile: both laws, the same constraints kept; where a skill has
+    // settled periods under both, the path law's speed varies less.
+    let profile = report.summary.velocity_profile.as_ref().unwrap();
+    assert_eq!(profile.laws.len(), 2);
+    assert!(
+        profile.laws.iter().all(|l| l.violations_sc == 0),
+        "{profile:?}"
+    );
+    for k in &profile.laws[1].skills {
+        if let Some(u) = profile.laws[0].skills.iter().find(|u| u.skill == k.skill) {
+            assert!(k.speed_cv_p50 < u.speed_cv_p50, "{profile:?}");
+        }
+    }
+    assert!(out.join("profile.md").exists());
     let s = &report.summary;
     assert!(
         s.iv_cd_violations_dc > 0 && s.iv_cd_violations_sc == 0,

@@ -10,6 +10,7 @@ use crate::error::{CoreError, CoreResult};
 use crate::estimate::EstimatorConfig;
 use crate::identify::IdentifierConfig;
 use crate::optimize::OptimizerConfig;
+use crate::profile::VelocityProfile;
 
 /// The assistance an operator has chosen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -71,6 +72,9 @@ pub struct MpcConfig {
     /// the population benchmark it lowered the p90 of the local pattern fidelity (SC over DC)
     /// from 5.0 to 3.8 for the cycloid and from 3.4 to 3.2 for the wave, medians unchanged.
     pub min_confidence: f64,
+    /// The timing law of shared-control plans: the paper's constant `v0` along the underlying
+    /// path, or a constant speed along the pattern itself ([`crate::profile`]).
+    pub velocity_profile: VelocityProfile,
 }
 
 impl Default for MpcConfig {
@@ -90,6 +94,7 @@ impl Default for MpcConfig {
             plan_limits: PlanLimits::default(),
             min_confidence: 0.8,
             pause_min: 0.2,
+            velocity_profile: VelocityProfile::default(),
         }
     }
 }

@@ -67,14 +67,38 @@ impl MpcController {
             .as_ref()
             .filter(|(skill, _)| *skill == chosen)
             .map(|(_, th)| th.as_slice());
-        let opt = self
-            .optimizer
-            .optimize_warm(skill.as_ref(), &theta_hat, x_s, t_s, env, warm)?;
+        let retimed = self.retimed(chosen, skill.as_ref(), &theta_hat, t_s);
+        let opt = match &retimed {
+            None => {
+                self.optimizer
+                    .optimize_warm(skill.as_ref(), &theta_hat, x_s, t_s, env, warm)?
+            }
+            Some(r) => self.optimizer.optimize_retimed(
+                skill.as_ref(),
+                &r.theta,
+                x_s,
+                t_s,
+                env,
+                r.warm.as_deref(),
+                Some(r.path_speed),
+            )?,
+        };
         laps.lap(Stage::Optimize);
+        // θ* in the operator's frame: the heading tie and the status compare it with θ̂.
+        let theta_star = match &retimed {
+            None => opt.theta.clone(),
+            Some(_) if opt.plan.status == PlanStatus::Unconstrained => theta_hat.clone(),
+            Some(r) => model::propagate(skill.as_ref(), &opt.theta, -r.lead / opt.theta[model::V0]),
+        };
         self.shared = Some(PreviousShared {
             skill: chosen,
             t_c: t_s,
-            theta_star: opt.theta.clone(),
+            theta_star: theta_star.clone(),
+            robot: retimed.map(|r| profile::RobotPhase {
+                theta_star: opt.theta.clone(),
+                path_speed: r.path_speed,
+                lead: r.lead,
+            }),
         });
         if opt.plan.status == PlanStatus::Infeasible {
             // No admissible bend of the skill this cycle (budget spent, a poor basin): the
@@ -83,6 +107,10 @@ impl MpcController {
             let mi = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
             laps.lap(Stage::Optimize);
             if mi.status != PlanStatus::Infeasible || mi.max_violation < opt.plan.max_violation {
+                // The robot follows the MI plan: its phase is no longer the re-timed plan's.
+                if let Some(p) = self.shared.as_mut() {
+                    p.robot = None;
+                }
                 let mut out = from_horizon(Mode::MinimalIntervention, &mi);
                 recognition_into(&mut out, &ident, &fits);
                 out.theta_hat = Some(theta_hat);
@@ -94,7 +122,7 @@ impl MpcController {
         out.skill = Some(chosen);
         out.switched = ident.switched;
         out.theta_hat = Some(theta_hat);
-        out.theta_star = Some(opt.theta);
+        out.theta_star = Some(theta_star);
         Ok(out)
     }
 

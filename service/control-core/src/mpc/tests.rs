@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::constraints::Board;
+use crate::profile::VelocityProfile;
 use crate::skill::{builtin_skills, Cycloid, SkillPattern, Wave};
 
 const DT: f64 = 0.02;
@@ -456,4 +457,54 @@ fn plans_keep_the_speed_limits_and_the_confidence_gate() {
         },
     );
     assert!(shared > 100, "{shared} shared cycles");
+}
+
+/// Under `velocity_profile = "path"` the robot draws the operator's wave at a constant speed
+/// along it, where the paper's law swings with the pattern; the pattern and its period stay.
+#[test]
+fn the_path_profile_draws_the_wave_at_constant_speed() {
+    let (wave, th) = (Wave, wave_theta());
+    let mut figures = Vec::new();
+    for profile in [VelocityProfile::Underlying, VelocityProfile::Path] {
+        let mut mpc = controller(MpcConfig {
+            velocity_profile: profile,
+            ..MpcConfig::default()
+        });
+        let mut points = Vec::new();
+        run(
+            &mut mpc,
+            &env_free(),
+            500,
+            |k| Some(operator(&wave, &th, k as f64 * DT)),
+            |k, before, out| {
+                assert_continuous(before, out);
+                if k >= 250 {
+                    assert_eq!(out.mode, Mode::Shared, "{profile:?} at {k}");
+                    points.push(out.positions[0]);
+                }
+            },
+        );
+        let speeds: Vec<f64> = points
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) / DT)
+            .collect();
+        let mean = speeds.iter().sum::<f64>() / speeds.len() as f64;
+        let var = speeds.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / speeds.len() as f64;
+        let (lo, hi) = points.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
+            (lo.min(p[1]), hi.max(p[1]))
+        });
+        let lateral = 0.5 * (hi - lo);
+        let progress = points.last().unwrap()[0] - points[0][0];
+        figures.push((var.sqrt() / mean, mean, lateral, progress));
+    }
+    println!("(CV, mean speed, half peak-to-peak, progress): {figures:?}");
+    let [(cv_u, mean_u, lat_u, prog_u), (cv_p, mean_p, lat_p, prog_p)] = figures[..] else {
+        unreachable!()
+    };
+    assert!(cv_u > 0.2, "underlying CV {cv_u}");
+    assert!(cv_p < 0.02, "path CV {cv_p}");
+    // The same motion otherwise: mean speed, amplitude and progress along the wave.
+    assert!((mean_p / mean_u - 1.0).abs() < 0.05, "{mean_p} vs {mean_u}");
+    assert!((lat_p - lat_u).abs() < 0.003, "{lat_p} vs {lat_u}");
+    assert!((prog_p - prog_u).abs() < 0.03, "{prog_p} vs {prog_u}");
 }

@@ -153,6 +153,10 @@ impl<S: PhaseShape> SkillPattern for PhaseSkill<S> {
     fn is_degenerate(&self, rho: &[f64]) -> bool {
         rho[0].abs() < DEGENERATE_AMPLITUDE
     }
+
+    fn period(&self, rho: &[f64]) -> Option<f64> {
+        super::oscillation_period(rho)
+    }
 }
 
 /// A truncated Fourier series `c0 + Σ_n (a_n cos nφ + b_n sin nφ)`, `n = 1..=N`.

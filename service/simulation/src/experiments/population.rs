@@ -28,12 +28,14 @@
 mod evaluate;
 mod fidelity;
 mod measure;
+mod speed;
 #[cfg(test)]
 mod tests;
 
 pub use evaluate::{OperatorMetrics, PopulationMetrics, SkillFigures};
 pub use fidelity::WindowFidelity;
 pub use measure::{percentile, replay_detector, DetectorPoint, Recognition};
+pub use speed::{period_speed_cv, shape_distances};
 
 use std::f64::consts::{PI, TAU};
 

@@ -30,6 +30,8 @@ pub struct Context {
     pub command_switches: Vec<f64>,
     /// The skill meant in each segment of the script.
     pub script_skills: Vec<String>,
+    /// The pattern's period in time (`P / v0`, s) of each segment, if it has one.
+    pub script_periods_s: Vec<Option<f64>>,
     pub operator_rate_hz: f64,
     pub tracker_rate_hz: f64,
 }
@@ -67,6 +69,17 @@ impl Context {
                 .segments
                 .iter()
                 .map(|s| s.skill.name().to_owned())
+                .collect(),
+            script_periods_s: operator_script
+                .segments
+                .iter()
+                .map(|s| {
+                    let v0 = s.theta[control_core::model::V0];
+                    s.skill
+                        .period(&s.theta[control_core::model::RHO..])
+                        .filter(|_| v0 > 0.0)
+                        .map(|p| p / v0)
+                })
                 .collect(),
             operator_rate_hz: script.rate_hz,
             tracker_rate_hz: TrackerOptions::default().rate_hz,

@@ -209,6 +209,9 @@ pub struct DemoMetrics {
     pub ident_accuracy: Option<f64>,
     pub ident_cycles: usize,
     pub ident_settle_s: f64,
+    /// The robot's path speed (FK of the measured joints) within each settled shared period
+    /// of a patterned skill: its coefficient of variation, per skill (`mpc.velocity_profile`).
+    pub path_speed_cv: Vec<PathSpeedCv>,
     pub violations: Violations,
     /// Whole service cycle (status stage times) over the session (µs).
     pub cycle_us_p50: f64,
@@ -286,4 +289,13 @@ pub fn summary_line(m: &DemoMetrics) -> String {
             "NOT stopped"
         }
     )
+}
+
+/// The path speed's coefficient of variation within the settled periods of one skill.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PathSpeedCv {
+    pub skill: String,
+    pub p50: f64,
+    pub p90: f64,
+    pub periods: usize,
 }

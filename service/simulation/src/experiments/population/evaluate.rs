@@ -6,6 +6,8 @@
 //! fx_<mode>_<skill>           mean F_x over the skill's segments of the straight-route
 //!                             operators (φ = 0 is then true); `_all` over every operator
 //! plan_speed_max_ratio        largest plan speed of any shared cycle / the plan speed limit
+//! speed_cv_pXX (per skill)    the XX-th percentile over settled SC pattern periods of the
+//!                             robot's path-speed coefficient of variation (`speed`)
 //! ```
 
 use serde::Serialize;
@@ -19,6 +21,7 @@ use super::super::metrics::{mean, VIOLATION_TOL};
 use super::super::session::{SessionSpec, SessionTrace};
 use super::fidelity::{tremor_acceleration, window_fidelity, WindowFidelity};
 use super::measure::{per_min, percentile, ratio, recognition, tracks, Recognition};
+use super::speed::period_speed_cv;
 use super::{Population, PopulationOperator, Steering};
 
 /// One operator's row of the table.
@@ -113,6 +116,10 @@ pub struct SkillFigures {
     /// The same over every operator.
     pub fx_dc_all: f64,
     pub fx_sc_all: f64,
+    /// Path-speed coefficient of variation within a settled SC period: median, p90, count.
+    pub speed_cv_p50: f64,
+    pub speed_cv_p90: f64,
+    pub speed_periods: usize,
 }
 
 /// Mean `F_x` of a trace's segments of `skill` (from `t_w` into each), `None` without any.
@@ -169,6 +176,8 @@ struct Pooled {
     rec: Recognition,
     windows: Vec<WindowFidelity>,
     fx: Vec<(bool, usize, Assist, f64)>,
+    /// `(skill, cv)` of every settled SC period.
+    speed_cv: Vec<(usize, f64)>,
     tremor: Vec<f64>,
     plan_speed: f64,
     violations: [usize; 2],
@@ -180,6 +189,7 @@ impl Pooled {
             rec: Recognition::default(),
             windows: Vec::new(),
             fx: Vec::new(),
+            speed_cv: Vec::new(),
             tremor: Vec::new(),
             plan_speed: 0.0,
             violations: [0, 0],
@@ -267,7 +277,16 @@ impl Pooled {
                         .map(|d| d.1)
                         .collect();
                     let name = sk.name();
+                    let cv: Vec<f64> = p
+                        .speed_cv
+                        .iter()
+                        .filter(|(k, _)| *k == i)
+                        .map(|c| c.1)
+                        .collect();
                     SkillFigures {
+                        speed_cv_p50: percentile(&cv, 0.5),
+                        speed_cv_p90: percentile(&cv, 0.9),
+                        speed_periods: cv.len(),
                         skill: name.to_owned(),
                         ident_accuracy: ratio(c, n),
                         switch_delay_p50_s: percentile(&delays, 0.5),
@@ -355,6 +374,10 @@ impl Population {
                 for v in segment_fx(trace, i, pattern, window, fx_cfg)? {
                     pooled.fx.push((straight, i, trace.assist, v));
                 }
+            }
+            let period = 1.0 / op.frequency_hz;
+            for cv in period_speed_cv(sc, i, period, start + window) {
+                pooled.speed_cv.push((i, cv));
             }
         }
         let tremor_dc = tremor_acceleration(dc, start + window);

@@ -312,3 +312,95 @@ fn learned_population_probe() {
         println!("{} -> {row:?}", sessions[0].skills[t].name());
     }
 }
+
+/// Issue 16's velocity profile on a subset of the standard population, under both laws: run
+/// with `--ignored --nocapture` (`PROBE_N` operators per group, default 2).
+#[test]
+#[ignore]
+fn velocity_profile_probe() {
+    use control_core::profile::VelocityProfile;
+    let text = include_str!("../../../../config/population.toml");
+    let n: usize = std::env::var("PROBE_N")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2);
+    let p: Population = toml::from_str(text).unwrap();
+    let p = p.subset(n);
+    let ops = p.operators().unwrap();
+    let mut runs = Vec::new();
+    for profile in [VelocityProfile::Underlying, VelocityProfile::Path] {
+        let mpc = MpcConfig {
+            velocity_profile: profile,
+            ..MpcConfig::default()
+        };
+        let sessions = p.sessions(&ops, &mpc).unwrap();
+        let traces = run_all(&sessions);
+        let m = p
+            .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
+            .unwrap();
+        println!(
+            "{profile:?}: ident {:.3} switch p50 {:.2} false/min {:.2} viol sc {} fid wave p50 {:.2} cyc p50 {:.2} speed max ratio {:.2}",
+            m.ident_accuracy,
+            m.switch_delay_p50_s,
+            m.false_switches_per_min,
+            m.violations_sc,
+            m.fidelity_ratio_p50_wave,
+            m.fidelity_ratio_p50_cycloid,
+            m.plan_speed_max_ratio
+        );
+        for s in &m.by_skill {
+            println!(
+                "  {}: cv p50 {:.3} p90 {:.3} ({} periods) fx dc {:.4} sc {:.4} (all {:.4} {:.4})",
+                s.skill,
+                s.speed_cv_p50,
+                s.speed_cv_p90,
+                s.speed_periods,
+                s.fx_dc,
+                s.fx_sc,
+                s.fx_dc_all,
+                s.fx_sc_all
+            );
+        }
+        if std::env::var("PROBE_DETAIL").is_ok() {
+            for (tr, op) in traces.iter().skip(1).step_by(2).zip(&ops) {
+                let from = tr.cycles[0].t + mpc.estimation.window;
+                let cv = super::period_speed_cv(tr, 2, 1.0 / op.frequency_hz, from);
+                let bad: Vec<String> = cv.iter().map(|c| format!("{c:.2}")).collect();
+                println!(
+                    "  {} {:?} κ {:.1} A {:.3} f {:.2} v {:.2}: {}",
+                    op.label,
+                    op.steering,
+                    op.turn_curvature,
+                    op.amplitude_m,
+                    op.frequency_hz,
+                    op.speed_mps,
+                    bad.join(" ")
+                );
+            }
+        }
+        runs.push((sessions, traces));
+    }
+    // The re-timed robot's shape against the one the paper's law drew on the same commands.
+    let window = MpcConfig::default().estimation.window;
+    for (i, name) in [(1, "wave"), (2, "cycloid")] {
+        let mut d = Vec::new();
+        for ((a, b), op) in runs[1]
+            .1
+            .iter()
+            .zip(&runs[0].1)
+            .skip(1)
+            .step_by(2)
+            .zip(&ops)
+        {
+            let from = a.cycles[0].t + window;
+            d.extend(super::shape_distances(a, b, i, 1.0 / op.frequency_hz, from));
+        }
+        println!(
+            "{name}: shape RMS against the underlying law's p50 {:.2} p90 {:.2} max {:.2} mm ({} periods)",
+            1e3 * percentile(&d, 0.5),
+            1e3 * percentile(&d, 0.9),
+            1e3 * percentile(&d, 1.0),
+            d.len()
+        );
+    }
+}

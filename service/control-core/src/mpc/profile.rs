@@ -1,0 +1,88 @@
+//! The velocity profile in the shared-control cycle ([`crate::profile`]): under
+//! `velocity_profile = "path"` the cycle plans the operator's model re-zeroed at the robot's own
+//! phase and re-times it to a constant path speed.
+//!
+//! The robot's lead `ℓ` over the operator's model is state: each cycle it advances by how far
+//! along its path the robot's previous plan has moved (`v0* τ̃`, at the plan's model time
+//! `τ̃`) less how far the operator's model has (`v̂0 Δt`). It starts at the steady lead `ℓ*`
+//! whenever there is no previous re-timed plan of the same skill (the first cycle, a switch, a
+//! minimal-intervention cycle), and returns there if it ever strays half a period from it.
+//! Contract: pure; `None` (plan under the underlying law) for patterns without a period or an
+//! operator at rest.
+
+use super::*;
+use crate::model::{RHO, V0};
+use crate::profile::{path_speed, pattern_timing, retime, VelocityProfile};
+use crate::skill::SkillPattern;
+
+/// Slowest operator (m/s) whose plan is re-timed; below, the underlying law.
+const MIN_SPEED: f64 = 1e-3;
+
+/// Where a re-timed plan put the robot: its `θ*` (re-zeroed at the robot), path speed and lead.
+#[derive(Clone, Debug)]
+pub(super) struct RobotPhase {
+    pub(super) theta_star: Vec<f64>,
+    pub(super) path_speed: f64,
+    pub(super) lead: f64,
+}
+
+/// This cycle's re-timing: the lead, the path speed, `θ̂` re-zeroed at the robot and the warm
+/// start there (the previous plan carried on along its own timing).
+pub(super) struct Retimed {
+    pub(super) lead: f64,
+    pub(super) path_speed: f64,
+    pub(super) theta: Vec<f64>,
+    pub(super) warm: Option<Vec<f64>>,
+}
+
+impl MpcController {
+    /// The re-timing of a plan of skill `chosen` from `θ̂` at `t_s`, if the profile asks for one.
+    pub(super) fn retimed(
+        &self,
+        chosen: usize,
+        skill: &dyn SkillPattern,
+        theta_hat: &[f64],
+        t_s: f64,
+    ) -> Option<Retimed> {
+        if self.cfg.velocity_profile != VelocityProfile::Path {
+            return None;
+        }
+        let v0 = theta_hat[V0];
+        if !(v0.is_finite() && v0 > MIN_SPEED) {
+            return None;
+        }
+        let timing = pattern_timing(skill, &theta_hat[RHO..])?;
+        let previous = self
+            .shared
+            .as_ref()
+            .filter(|p| p.skill == chosen)
+            .and_then(|p| Some((p.t_c, p.robot.as_ref()?)));
+        let (mut lead, warm) = match previous {
+            Some((t_p, robot)) => {
+                let dt = (t_s - t_p).max(0.0);
+                let (mut model, mut rate) = (Vec::new(), Vec::new());
+                retime(
+                    skill,
+                    &robot.theta_star,
+                    robot.path_speed,
+                    &[dt],
+                    &mut model,
+                    &mut rate,
+                );
+                let tau = model[0];
+                let lead = robot.lead + robot.theta_star[V0] * tau - v0 * dt;
+                (lead, Some(model::propagate(skill, &robot.theta_star, tau)))
+            }
+            None => (timing.steady_lead, None),
+        };
+        if !lead.is_finite() || (lead - timing.steady_lead).abs() > 0.5 * timing.period {
+            lead = timing.steady_lead;
+        }
+        Some(Retimed {
+            lead,
+            path_speed: path_speed(v0, &timing, lead),
+            theta: model::propagate(skill, theta_hat, lead / v0),
+            warm,
+        })
+    }
+}
