@@ -55,18 +55,15 @@ pub struct ProfileSummary {
     pub laws: Vec<ProfileLaw>,
 }
 
+/// What [`sessions`] queues: the population subset, its operators and their sessions.
+pub type Queued = (
+    Population,
+    Vec<PopulationOperator>,
+    Vec<(Part, SessionSpec)>,
+);
+
 /// The comparison's population, operators and sessions (both laws, underlying first).
-pub fn sessions(
-    population: &Population,
-    mpc: &MpcConfig,
-) -> Result<
-    (
-        Population,
-        Vec<PopulationOperator>,
-        Vec<(Part, SessionSpec)>,
-    ),
-    String,
-> {
+pub fn sessions(population: &Population, mpc: &MpcConfig) -> Result<Queued, String> {
     let subset = population.subset(OPERATORS_PER_GROUP);
     let ops = subset.operators().map_err(|e| e.to_string())?;
     let mut all = Vec::new();
