@@ -59,7 +59,7 @@ mod shared;
 pub use config::{Assist, MpcConfig};
 pub use limits::{PlanLimits, ACCELERATION_TIME_S};
 use output::{from_horizon, rest_plan};
-pub use output::{HoldReason, Mode, MpcOutput, SkillFit};
+pub use output::{HoldReason, Mode, MpcOutput, PlanTiming, SkillFit};
 use pause::PauseClock;
 
 /// A stage of the step, for the caller's timing.

@@ -107,6 +107,23 @@ pub struct MpcOutput {
     /// `θ̂` and `θ*` of the chosen skill (SC).
     pub theta_hat: Option<Vec<f64>>,
     pub theta_star: Option<Vec<f64>>,
+    /// The re-timing of a shared plan under `velocity_profile = "path"`.
+    pub timing: Option<PlanTiming>,
+}
+
+/// How a shared plan was re-timed (`crate::profile`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PlanTiming {
+    /// The plan's constant path speed `v_p` (m/s).
+    pub path_speed: f64,
+    /// The robot's lead `ℓ` over the operator's model, and the steady lead `ℓ*` (m of path).
+    pub lead: f64,
+    pub steady_lead: f64,
+    /// The pattern's period `P` (m of path).
+    pub period: f64,
+    /// The lead was set to `ℓ*` this cycle: the first re-timed plan after another kind of
+    /// cycle, or a lead that had strayed half a period (a jump in the robot's phase).
+    pub relocked: bool,
 }
 
 impl MpcOutput {
@@ -148,6 +165,7 @@ pub(super) fn rest_plan(x: [f64; 2], t: f64) -> MpcOutput {
         fits: Vec::new(),
         theta_hat: None,
         theta_star: None,
+        timing: None,
     }
 }
 

@@ -4,9 +4,14 @@
 //!
 //! The robot's lead `ℓ` over the operator's model is state: each cycle it advances by how far
 //! along its path the robot's previous plan has moved (`v0* τ̃`, at the plan's model time
-//! `τ̃`) less how far the operator's model has (`v̂0 Δt`). It starts at the steady lead `ℓ*`
-//! whenever there is no previous re-timed plan of the same skill (the first cycle, a switch, a
-//! minimal-intervention cycle), and returns there if it ever strays half a period from it.
+//! `τ̃`) less how far the operator's model has (`v̂0 Δt`). Two pulls keep it near the steady
+//! lead `ℓ*`: the path speed (`profile::path_speed`, at most 10 %), and a nudge of the lead
+//! itself, a tenth of the error per cycle but at most [`MAX_NUDGE`] of path. The nudge turns the
+//! plan a little at a time where the paper's law re-anchors the robot's phase to the operator's
+//! every cycle; without it, a plan the optimiser slows down (bending around the board) would let
+//! the lead drift until it had to jump. It is set to `ℓ*` (a relock, a jump in phase) whenever
+//! there is no previous re-timed plan of the same skill (the first cycle, a switch, a
+//! minimal-intervention cycle), or if it still strays half a period.
 //! Contract: pure; `None` (plan under the underlying law) for patterns without a period or an
 //! operator at rest.
 
@@ -17,6 +22,10 @@ use crate::skill::SkillPattern;
 
 /// Slowest operator (m/s) whose plan is re-timed; below, the underlying law.
 const MIN_SPEED: f64 = 1e-3;
+/// Share of the lead's error nudged away per cycle.
+const NUDGE_GAIN: f64 = 0.1;
+/// Largest nudge of the lead in one cycle (m of path).
+pub(super) const MAX_NUDGE: f64 = 5e-4;
 
 /// Where a re-timed plan put the robot: its `θ*` (re-zeroed at the robot), path speed and lead.
 #[derive(Clone, Debug)]
@@ -30,6 +39,9 @@ pub(super) struct RobotPhase {
 /// start there (the previous plan carried on along its own timing).
 pub(super) struct Retimed {
     pub(super) lead: f64,
+    pub(super) steady_lead: f64,
+    pub(super) period: f64,
+    pub(super) relocked: bool,
     pub(super) path_speed: f64,
     pub(super) theta: Vec<f64>,
     pub(super) warm: Option<Vec<f64>>,
@@ -57,7 +69,7 @@ impl MpcController {
             .as_ref()
             .filter(|p| p.skill == chosen)
             .and_then(|p| Some((p.t_c, p.robot.as_ref()?)));
-        let (mut lead, warm) = match previous {
+        let (lead, warm) = match previous {
             Some((t_p, robot)) => {
                 let dt = (t_s - t_p).max(0.0);
                 let (mut model, mut rate) = (Vec::new(), Vec::new());
@@ -73,13 +85,20 @@ impl MpcController {
                 let lead = robot.lead + robot.theta_star[V0] * tau - v0 * dt;
                 (lead, Some(model::propagate(skill, &robot.theta_star, tau)))
             }
-            None => (timing.steady_lead, None),
+            None => (f64::NAN, None),
         };
-        if !lead.is_finite() || (lead - timing.steady_lead).abs() > 0.5 * timing.period {
-            lead = timing.steady_lead;
-        }
+        let error = timing.steady_lead - lead;
+        let relocked = !(error.abs() <= 0.5 * timing.period);
+        let lead = if relocked {
+            timing.steady_lead
+        } else {
+            lead + (NUDGE_GAIN * error).clamp(-MAX_NUDGE, MAX_NUDGE)
+        };
         Some(Retimed {
             lead,
+            steady_lead: timing.steady_lead,
+            period: timing.period,
+            relocked,
             path_speed: path_speed(v0, &timing, lead),
             theta: model::propagate(skill, theta_hat, lead / v0),
             warm,

@@ -90,6 +90,13 @@ impl MpcController {
             Some(_) if opt.plan.status == PlanStatus::Unconstrained => theta_hat.clone(),
             Some(r) => model::propagate(skill.as_ref(), &opt.theta, -r.lead / opt.theta[model::V0]),
         };
+        let timing = retimed.as_ref().map(|r| super::PlanTiming {
+            path_speed: r.path_speed,
+            lead: r.lead,
+            steady_lead: r.steady_lead,
+            period: r.period,
+            relocked: r.relocked,
+        });
         self.shared = Some(PreviousShared {
             skill: chosen,
             t_c: t_s,
@@ -123,6 +130,7 @@ impl MpcController {
         out.switched = ident.switched;
         out.theta_hat = Some(theta_hat);
         out.theta_star = Some(theta_star);
+        out.timing = timing;
         Ok(out)
     }
 

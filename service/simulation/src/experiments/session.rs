@@ -265,6 +265,8 @@ pub struct CycleDetail {
     pub evidence: Vec<Option<[f64; 2]>>,
     /// Largest speed on the plan's grid (m/s).
     pub plan_speed_max: f64,
+    /// The plan's re-timing (`velocity_profile = "path"`), if it was re-timed.
+    pub timing: Option<control_core::mpc::PlanTiming>,
 }
 
 /// A whole session.
@@ -418,6 +420,7 @@ fn cycle_record(
                 .iter()
                 .map(|v| v[0].hypot(v[1]))
                 .fold(0.0, f64::max),
+            timing: plan.timing,
         },
     }
 }

@@ -361,6 +361,18 @@ fn velocity_profile_probe() {
                 s.fx_sc_all
             );
         }
+        // Relocks of a lead that strayed (the previous cycle was re-timed too).
+        let (mut strayed, mut relocks, mut timed) = (0, 0, 0);
+        for tr in traces.iter().skip(1).step_by(2) {
+            for w in tr.cycles.windows(2) {
+                if let Some(t) = w[1].detail.timing {
+                    timed += 1;
+                    relocks += usize::from(t.relocked);
+                    strayed += usize::from(t.relocked && w[0].detail.timing.is_some());
+                }
+            }
+        }
+        println!("  re-timed cycles {timed}, relocks {relocks}, of which strayed {strayed}");
         if std::env::var("PROBE_DETAIL").is_ok() {
             for (tr, op) in traces.iter().skip(1).step_by(2).zip(&ops) {
                 let from = tr.cycles[0].t + mpc.estimation.window;
