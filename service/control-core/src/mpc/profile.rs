@@ -88,7 +88,7 @@ impl MpcController {
             None => (f64::NAN, None),
         };
         let error = timing.steady_lead - lead;
-        let relocked = !(error.abs() <= 0.5 * timing.period);
+        let relocked = error.is_nan() || error.abs() > 0.5 * timing.period;
         let lead = if relocked {
             timing.steady_lead
         } else {
