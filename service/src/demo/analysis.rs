@@ -319,7 +319,7 @@ pub fn measure(
 
     let (switch_at, commands_at, recognised) = switch_times(&trace, ctx, end);
     let (correct, counted) = settled_identification(&trace, ctx.settle_s);
-    let path_speed_cv = path_speed_cv(&trace, ctx);
+    let path_speed_cv = path_speed_cv(&trace, &robot, ctx);
 
     let (mode_shares, timing) = modes_and_timing(&statuses, &clock, &mut series);
     series.posterior = posterior(&trace, ctx, &clock);
@@ -381,8 +381,26 @@ pub fn measure(
     Ok((metrics, series))
 }
 
-/// The robot's path-speed CV per settled period, for each patterned skill of the script.
-fn path_speed_cv(trace: &SessionTrace, ctx: &Context) -> Vec<PathSpeedCv> {
+/// The robot's path-speed CV per settled period, for each patterned skill of the script. The
+/// cycles' robot positions are the joint states' FK interpolated at the cycle times: a cycle's
+/// first joint state lags its start by up to a joint-state period, which would add its jitter to
+/// every speed.
+fn path_speed_cv(trace: &SessionTrace, robot: &[RobotSample], ctx: &Context) -> Vec<PathSpeedCv> {
+    let mut trace = trace.clone();
+    for c in &mut trace.cycles {
+        let k = robot.partition_point(|r| r.0 < c.t);
+        c.executed = match (k.checked_sub(1).map(|i| &robot[i]), robot.get(k)) {
+            (Some(a), Some(b)) if b.0 > a.0 => {
+                let w = (c.t - a.0) / (b.0 - a.0);
+                [
+                    a.1[0] + w * (b.1[0] - a.1[0]),
+                    a.1[1] + w * (b.1[1] - a.1[1]),
+                ]
+            }
+            _ => [f64::NAN; 2],
+        };
+    }
+    let trace = &trace;
     let mut out: Vec<PathSpeedCv> = Vec::new();
     for (name, period) in ctx.script_skills.iter().zip(&ctx.script_periods_s) {
         let (Some(period), Some(i)) = (period, ctx.skills.iter().position(|k| k == name)) else {
