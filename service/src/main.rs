@@ -88,6 +88,10 @@ enum Command {
         /// built-ins, before the twins.
         #[arg(long)]
         learned: bool,
+        /// The shared plans' timing law: underlying (the paper's) or path (constant speed
+        /// along the pattern).
+        #[arg(long, value_enum, default_value = "underlying")]
+        velocity_profile: ProfileArg,
         /// Run the cycles back to back instead of one per period (faster, but each waits for
         /// the previous cycle's background search, which real time leaves a period to finish).
         #[arg(long)]
@@ -363,6 +367,7 @@ fn main() -> ExitCode {
             seed,
             skills,
             learned,
+            velocity_profile,
             unpaced,
         } => bench(
             json,
@@ -372,9 +377,28 @@ fn main() -> ExitCode {
                 seed,
                 skills,
                 learned,
+                velocity_profile: velocity_profile.into(),
                 paced: !unpaced,
             },
         ),
+    }
+}
+
+/// `--velocity-profile`.
+#[cfg(feature = "tools")]
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum ProfileArg {
+    Underlying,
+    Path,
+}
+
+#[cfg(feature = "tools")]
+impl From<ProfileArg> for control_core::profile::VelocityProfile {
+    fn from(p: ProfileArg) -> Self {
+        match p {
+            ProfileArg::Underlying => Self::Underlying,
+            ProfileArg::Path => Self::Path,
+        }
     }
 }
 

@@ -54,8 +54,9 @@ pub const LEAD_GAIN: f64 = 0.5;
 pub const LEAD_GAIN_CAP: f64 = 0.1;
 /// Floor on `|x'| / L̄` in the timing law.
 pub const MIN_PATH_FACTOR: f64 = 0.05;
-/// Longest integration step of the timing law (s).
-const MAX_STEP_S: f64 = 0.005;
+/// Longest integration step of the timing law (s): 50 per period of a 2 Hz pattern, where RK4
+/// keeps the speed within 0.1 % (the tests), at half the cost of 5 ms steps.
+const MAX_STEP_S: f64 = 0.01;
 
 /// What the timing law needs of the pattern, from `ρ` alone (a straight underlying path).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -134,7 +135,7 @@ pub fn path_speed(v0: f64, timing: &PatternTiming, lead: f64) -> f64 {
 /// The timing law `ds/dt = v_p / |x'(s; θ)|` at the real times `real` (ascending, from 0 on):
 /// the model times `τ̃_j = s(t_j) / v0`, at which the model is where the robot is at `t_j`, and
 /// the rates `dτ̃/dt` at them, so that the real velocity is `ẋ = u(τ̃) dτ̃/dt` for the model's
-/// `u`. Integrated by RK4 with steps of at most 5 ms.
+/// `u`. Integrated by RK4 with steps of at most 10 ms.
 pub fn retime(
     skill: &dyn SkillPattern,
     theta: &[f64],
