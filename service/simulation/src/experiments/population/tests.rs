@@ -1,5 +1,5 @@
 use super::*;
-use crate::experiments::session::{run_session, SessionTrace};
+use crate::experiments::session::{run_session, SessionSpec, SessionTrace};
 use crate::experiments::tests::run_all;
 use control_core::mpc::Mode;
 
@@ -272,12 +272,8 @@ fn debug_operators() {
     }
 }
 
-/// Issue 16's figures on a subset of the learned-skills population (`service eval` runs all
-/// of it): run with `--ignored --nocapture`.
-#[test]
-#[ignore]
-fn learned_population_probe() {
-    let text = include_str!("../../../../config/population-learned.toml");
+/// The probes' population: `text`'s first `PROBE_N` operators of each group (default 2).
+fn probe_population(text: &str) -> (Population, Vec<PopulationOperator>) {
     let n: usize = std::env::var("PROBE_N")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -285,12 +281,30 @@ fn learned_population_probe() {
     let p: Population = toml::from_str(text).unwrap();
     let p = p.subset(n);
     let ops = p.operators().unwrap();
-    let mpc = MpcConfig::default();
-    let sessions = p.sessions(&ops, &mpc).unwrap();
+    (p, ops)
+}
+
+/// Runs and measures a probe's sessions under `mpc`.
+fn probe_run(
+    p: &Population,
+    ops: &[PopulationOperator],
+    mpc: &MpcConfig,
+) -> (Vec<SessionSpec>, Vec<SessionTrace>, PopulationMetrics) {
+    let sessions = p.sessions(ops, mpc).unwrap();
     let traces = run_all(&sessions);
     let m = p
-        .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
+        .evaluate(ops, &sessions, &traces, mpc.plan_limits.max_speed)
         .unwrap();
+    (sessions, traces, m)
+}
+
+/// Issue 16's figures on a subset of the learned-skills population (`service eval` runs all
+/// of it): run with `--ignored --nocapture`.
+#[test]
+#[ignore]
+fn learned_population_probe() {
+    let (p, ops) = probe_population(include_str!("../../../../config/population-learned.toml"));
+    let (sessions, traces, m) = probe_run(&p, &ops, &MpcConfig::default());
     println!(
         "ident {:.3} switch p50 {:.2} false/min {:.2} viol sc {}",
         m.ident_accuracy, m.switch_delay_p50_s, m.false_switches_per_min, m.violations_sc
@@ -319,25 +333,14 @@ fn learned_population_probe() {
 #[ignore]
 fn velocity_profile_probe() {
     use control_core::profile::VelocityProfile;
-    let text = include_str!("../../../../config/population.toml");
-    let n: usize = std::env::var("PROBE_N")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(2);
-    let p: Population = toml::from_str(text).unwrap();
-    let p = p.subset(n);
-    let ops = p.operators().unwrap();
+    let (p, ops) = probe_population(include_str!("../../../../config/population.toml"));
     let mut runs = Vec::new();
     for profile in [VelocityProfile::Underlying, VelocityProfile::Path] {
         let mpc = MpcConfig {
             velocity_profile: profile,
             ..MpcConfig::default()
         };
-        let sessions = p.sessions(&ops, &mpc).unwrap();
-        let traces = run_all(&sessions);
-        let m = p
-            .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
-            .unwrap();
+        let (sessions, traces, m) = probe_run(&p, &ops, &mpc);
         println!(
             "{profile:?}: ident {:.3} switch p50 {:.2} false/min {:.2} viol sc {} fid wave p50 {:.2} cyc p50 {:.2} speed max ratio {:.2}",
             m.ident_accuracy,
