@@ -37,6 +37,11 @@ fn a_partial_file_overrides_only_its_fields_even_deep_in_the_core() {
     assert_eq!(cfg.ik.max_iterations, d.ik.max_iterations);
     assert_eq!(cfg.net.mode.as_deref(), Some("client"));
     assert_eq!(cfg.board, d.board);
+    let path = ServiceConfig::from_toml("[mpc]\nvelocity_profile = \"path\"\n").unwrap();
+    assert_eq!(
+        path.mpc.velocity_profile,
+        control_core::profile::VelocityProfile::Path
+    );
 }
 
 #[test]
@@ -86,6 +91,10 @@ fn bad_files_are_refused_with_the_field_named() {
         "limits.lease_timeout_s"
     );
     assert_eq!(field_of("[mpc]\nassist = \"direct\""), "mpc.assist");
+    assert_eq!(
+        field_of("[mpc]\nvelocity_profile = \"fast\""),
+        "mpc.velocity_profile"
+    );
     assert_eq!(field_of("skills = [\"wave\", \"spiral\"]"), "skills");
     assert_eq!(field_of("skills = []"), "skills");
     assert_eq!(field_of("robot_id = \"a/b\""), "robot_id");
