@@ -28,8 +28,9 @@
 //!
 //! Contract: pure arithmetic on its arguments. [`retime`] is the identity (model time equals
 //! real time, rate 1) when `v0` or `v_p` is not positive and finite; [`pattern_timing`] is
-//! `None` for patterns without a period. `|x'|` is floored at [`MIN_PATH_FACTOR`] `· L̄` so a
-//! cusp (a cycloid with `2π f r = 1`) is crossed quickly rather than with an unbounded rate.
+//! `None` for patterns without a period. `|x'|` is floored at [`MIN_PATH_FACTOR`] (`L̄ ≥ 1`: over
+//! a period on a straight path the pattern advances one period) so a cusp (a cycloid with
+//! `2π f r = 1`) is crossed quickly rather than with an unbounded rate.
 
 use crate::model::{state_derivative, V0};
 use crate::skill::SkillPattern;
@@ -52,7 +53,7 @@ const NODES: usize = 64;
 pub const LEAD_GAIN: f64 = 0.5;
 /// The lead's correction changes the path speed by at most this fraction.
 pub const LEAD_GAIN_CAP: f64 = 0.1;
-/// Floor on `|x'| / L̄` in the timing law.
+/// Floor on `|x'|` in the timing law.
 pub const MIN_PATH_FACTOR: f64 = 0.05;
 /// Longest integration step of the timing law (s): 50 per period of a 2 Hz pattern, where RK4
 /// keeps the speed within 0.1 % (the tests), at half the cost of 5 ms steps.
@@ -153,12 +154,9 @@ pub fn retime(
         rate.resize(real.len(), 1.0);
         return;
     }
-    // The floor on |x'| relative to the pattern's mean factor; without a pattern, to 1.
-    let floor = MIN_PATH_FACTOR
-        * pattern_timing(skill, &theta[crate::model::RHO..]).map_or(1.0, |p| p.mean_factor);
     let ds_dt = |s: f64| {
         let g = state_derivative(skill, theta, s);
-        v_p / g[0].hypot(g[1]).max(floor)
+        v_p / g[0].hypot(g[1]).max(MIN_PATH_FACTOR)
     };
     let (mut t, mut s) = (0.0, 0.0);
     for &target in real {

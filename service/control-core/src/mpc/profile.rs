@@ -27,22 +27,17 @@ const NUDGE_GAIN: f64 = 0.1;
 /// Largest nudge of the lead in one cycle (m of path).
 pub(super) const MAX_NUDGE: f64 = 5e-4;
 
-/// Where a re-timed plan put the robot: its `θ*` (re-zeroed at the robot), path speed and lead.
+/// Where a re-timed plan put the robot: its `θ*` (re-zeroed at the robot) and its timing.
 #[derive(Clone, Debug)]
 pub(super) struct RobotPhase {
     pub(super) theta_star: Vec<f64>,
-    pub(super) path_speed: f64,
-    pub(super) lead: f64,
+    pub(super) timing: PlanTiming,
 }
 
-/// This cycle's re-timing: the lead, the path speed, `θ̂` re-zeroed at the robot and the warm
-/// start there (the previous plan carried on along its own timing).
+/// This cycle's re-timing: its timing (lead, path speed, …), `θ̂` re-zeroed at the robot and
+/// the warm start there (the previous plan carried on along its own timing).
 pub(super) struct Retimed {
-    pub(super) lead: f64,
-    pub(super) steady_lead: f64,
-    pub(super) period: f64,
-    pub(super) relocked: bool,
-    pub(super) path_speed: f64,
+    pub(super) timing: PlanTiming,
     pub(super) theta: Vec<f64>,
     pub(super) warm: Option<Vec<f64>>,
 }
@@ -76,13 +71,13 @@ impl MpcController {
                 retime(
                     skill,
                     &robot.theta_star,
-                    robot.path_speed,
+                    robot.timing.path_speed,
                     &[dt],
                     &mut model,
                     &mut rate,
                 );
                 let tau = model[0];
-                let lead = robot.lead + robot.theta_star[V0] * tau - v0 * dt;
+                let lead = robot.timing.lead + robot.theta_star[V0] * tau - v0 * dt;
                 (lead, Some(model::propagate(skill, &robot.theta_star, tau)))
             }
             None => (f64::NAN, None),
@@ -95,11 +90,13 @@ impl MpcController {
             lead + (NUDGE_GAIN * error).clamp(-MAX_NUDGE, MAX_NUDGE)
         };
         Some(Retimed {
-            lead,
-            steady_lead: timing.steady_lead,
-            period: timing.period,
-            relocked,
-            path_speed: path_speed(v0, &timing, lead),
+            timing: PlanTiming {
+                path_speed: path_speed(v0, &timing, lead),
+                lead,
+                steady_lead: timing.steady_lead,
+                period: timing.period,
+                relocked,
+            },
             theta: model::propagate(skill, theta_hat, lead / v0),
             warm,
         })

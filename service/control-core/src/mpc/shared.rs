@@ -80,7 +80,7 @@ impl MpcController {
                 t_s,
                 env,
                 r.warm.as_deref(),
-                Some(r.path_speed),
+                Some(r.timing.path_speed),
             )?,
         };
         laps.lap(Stage::Optimize);
@@ -88,23 +88,20 @@ impl MpcController {
         let theta_star = match &retimed {
             None => opt.theta.clone(),
             Some(_) if opt.plan.status == PlanStatus::Unconstrained => theta_hat.clone(),
-            Some(r) => model::propagate(skill.as_ref(), &opt.theta, -r.lead / opt.theta[model::V0]),
+            Some(r) => model::propagate(
+                skill.as_ref(),
+                &opt.theta,
+                -r.timing.lead / opt.theta[model::V0],
+            ),
         };
-        let timing = retimed.as_ref().map(|r| super::PlanTiming {
-            path_speed: r.path_speed,
-            lead: r.lead,
-            steady_lead: r.steady_lead,
-            period: r.period,
-            relocked: r.relocked,
-        });
+        let timing = retimed.as_ref().map(|r| r.timing);
         self.shared = Some(PreviousShared {
             skill: chosen,
             t_c: t_s,
             theta_star: theta_star.clone(),
             robot: retimed.map(|r| profile::RobotPhase {
                 theta_star: opt.theta.clone(),
-                path_speed: r.path_speed,
-                lead: r.lead,
+                timing: r.timing,
             }),
         });
         if opt.plan.status == PlanStatus::Infeasible {
