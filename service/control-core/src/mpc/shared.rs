@@ -68,21 +68,19 @@ impl MpcController {
             .filter(|(skill, _)| *skill == chosen)
             .map(|(_, th)| th.as_slice());
         let retimed = self.retimed(chosen, skill.as_ref(), &theta_hat, t_s);
-        let opt = match &retimed {
-            None => {
-                self.optimizer
-                    .optimize_warm(skill.as_ref(), &theta_hat, x_s, t_s, env, warm)?
-            }
-            Some(r) => self.optimizer.optimize_retimed(
-                skill.as_ref(),
-                &r.theta,
-                x_s,
-                t_s,
-                env,
-                r.warm.as_deref(),
-                Some(r.timing.path_speed),
-            )?,
+        let (target, warm, path_speed) = match &retimed {
+            None => (&theta_hat, warm, None),
+            Some(r) => (&r.theta, r.warm.as_deref(), Some(r.timing.path_speed)),
         };
+        let opt = self.optimizer.optimize_retimed(
+            skill.as_ref(),
+            target,
+            x_s,
+            t_s,
+            env,
+            warm,
+            path_speed,
+        )?;
         laps.lap(Stage::Optimize);
         // θ* in the operator's frame: the heading tie and the status compare it with θ̂.
         let theta_star = match &retimed {
