@@ -7,7 +7,7 @@ use std::path::Path;
 use control_core::identify::IdentifierConfig;
 use control_core::mpc::MpcConfig;
 use simulation::experiments::population::{
-    replay_detector, DetectorPoint, Population, PopulationMetrics,
+    replay_detector, DetectorPoint, Population, PopulationMetrics, SETTLE_S,
 };
 use simulation::experiments::{Part, SessionTrace};
 
@@ -85,7 +85,7 @@ pub fn detector_frontier(
         traces,
         &detector_settings(mpc.identification),
         population.turn_threshold,
-        mpc.estimation.window,
+        SETTLE_S,
     )
     .map_err(|e| e.to_string())
 }

@@ -13,7 +13,7 @@ use control_core::mpc::MpcConfig;
 use control_core::profile::VelocityProfile;
 use serde::Serialize;
 use simulation::experiments::population::{
-    percentile, shape_distances, Population, PopulationOperator,
+    percentile, shape_distances, Population, PopulationOperator, SETTLE_S,
 };
 use simulation::experiments::{Part, SessionSpec, SessionTrace};
 
@@ -96,7 +96,7 @@ pub fn report(
         ));
     }
     let specs: Vec<SessionSpec> = sessions.iter().map(|(_, s)| s.clone()).collect();
-    let window = mpc.estimation.window;
+    let window = SETTLE_S;
     let limit = super::population::plan_speed_limit(mpc);
     let mut laws = Vec::new();
     for (k, law) in LAWS.iter().enumerate() {

@@ -34,7 +34,7 @@ mod tests;
 
 pub use evaluate::{OperatorMetrics, PopulationMetrics, SkillFigures};
 pub use fidelity::WindowFidelity;
-pub use measure::{percentile, replay_detector, DetectorPoint, Recognition};
+pub use measure::{percentile, replay_detector, DetectorPoint, Recognition, SETTLE_S};
 pub use speed::{period_speed_cv, shape_distances};
 
 use std::f64::consts::{PI, TAU};

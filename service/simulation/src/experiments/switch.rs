@@ -14,7 +14,7 @@
 use crate::operator_model::NoviceProfile;
 use crate::scenario::Scenario;
 use control_core::error::{CoreError, CoreResult};
-use control_core::mpc::{Assist, MpcConfig};
+use control_core::mpc::Assist;
 
 use super::metrics::{mean, median, recognised_at, settled_identification};
 use super::session::{SessionSpec, SessionTrace, World};
@@ -41,7 +41,7 @@ pub struct SwitchExperiment {
     /// standard steering's (15 1/m, turns of 6.7 cm radius).
     pub steering_max_curvature: Option<f64>,
     /// Settling time excluded from the accuracy after every switch and shared-control entry
-    /// (s); `None`: the estimation window `t_w`.
+    /// (s); `None`: the population measures' [`super::population::SETTLE_S`].
     pub settle_s: Option<f64>,
 }
 
@@ -115,9 +115,7 @@ impl SwitchExperiment {
                 CoreError::InvalidConfig("the switch lies beyond the session".into())
             })?;
             let recognised_s = recognised_at(trace, cycloid, switch_s);
-            let settle = self
-                .settle_s
-                .unwrap_or(MpcConfig::default().estimation.window);
+            let settle = self.settle_s.unwrap_or(super::population::SETTLE_S);
             let (c, n) = settled_identification(trace, settle);
             correct += c;
             counted += n;

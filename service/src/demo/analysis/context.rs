@@ -22,7 +22,7 @@ pub struct Context {
     pub scene: TrackerScene,
     /// Where the plans (and the arm) start, board coordinates.
     pub start: [f64; 2],
-    /// Identification settling time: the estimation window `t_w` (s).
+    /// Identification settling time (s), the population's.
     pub settle_s: f64,
     /// Scheduled switch times of the script (session time, s).
     pub switches: Vec<f64>,
@@ -55,7 +55,7 @@ impl Context {
             assist: cfg.assist,
             scene: scene.clone(),
             start: cfg.board.start,
-            settle_s: cfg.mpc.estimation.window,
+            settle_s: simulation::experiments::population::SETTLE_S,
             switches: operator_script.segments[1..]
                 .iter()
                 .map(|s| s.start_s - t0)

@@ -14,13 +14,13 @@ use serde::Serialize;
 
 use control_core::error::{CoreError, CoreResult};
 use control_core::measures::{fit_measure_x, MeasureConfig};
-use control_core::mpc::{Assist, MpcConfig};
+use control_core::mpc::Assist;
 use control_core::skill::{builtin_skills, Skill};
 
 use super::super::metrics::{mean, VIOLATION_TOL};
 use super::super::session::{SessionSpec, SessionTrace};
 use super::fidelity::{tremor_acceleration, window_fidelity, WindowFidelity};
-use super::measure::{per_min, percentile, ratio, recognition, tracks, Recognition};
+use super::measure::{per_min, percentile, ratio, recognition, tracks, Recognition, SETTLE_S};
 use super::speed::period_speed_cv;
 use super::{Population, PopulationOperator, Steering};
 
@@ -320,11 +320,7 @@ impl Population {
                 operators.len()
             )));
         }
-        let window = sessions
-            .first()
-            .map_or(MpcConfig::default().estimation.window, |s| {
-                s.mpc.estimation.window
-            });
+        let window = SETTLE_S;
         let skills = sessions
             .first()
             .map_or_else(builtin_skills, |s| s.skills.clone());

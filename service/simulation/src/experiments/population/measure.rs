@@ -27,6 +27,12 @@ use control_core::mpc::Mode;
 
 use super::super::session::SessionTrace;
 
+/// The settling time `t_w` the recognition measures skip after each true switch, and the span
+/// of intended path before a cycle that decides whether it is "in a turn" (s). It is the
+/// default estimation window, but fixed: a controller with another window is judged over the
+/// same cycles.
+pub const SETTLE_S: f64 = 1.5;
+
 /// How long the new skill must be chosen without a break for a switch to count as recognised
 /// (s).
 pub const CONFIRM_S: f64 = 1.0;

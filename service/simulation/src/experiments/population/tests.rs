@@ -232,7 +232,11 @@ fn population_report() {
 #[test]
 #[ignore]
 fn debug_operators() {
-    let p = shipped();
+    let p = if std::env::var("POP_LEARNED").is_ok() {
+        toml::from_str(include_str!("../../../../config/population-learned.toml")).unwrap()
+    } else {
+        shipped()
+    };
     let ops = p.operators().unwrap();
     let names: Vec<String> = std::env::var("POP_OPS")
         .unwrap()
@@ -247,6 +251,22 @@ fn debug_operators() {
             "== {} {:?} switches {:?}",
             op.label, op.skills, sc.switch_times
         );
+        if std::env::var("POP_EVIDENCE").is_ok() {
+            for c in sc.cycles.iter().step_by(5) {
+                let ev: Vec<String> = c
+                    .detail
+                    .evidence
+                    .iter()
+                    .map(|e| e.map_or("-".into(), |[l, _]| format!("{l:.1}")))
+                    .collect();
+                println!(
+                    "  {:6.2} id {:?} ℓ {}",
+                    c.t,
+                    c.detail.identified,
+                    ev.join(" ")
+                );
+            }
+        }
         let mut last = (None, None, Mode::Hold);
         let mut since = 0.0;
         for c in &sc.cycles {
@@ -304,7 +324,29 @@ fn probe_run(
 #[ignore]
 fn learned_population_probe() {
     let (p, ops) = probe_population(include_str!("../../../../config/population-learned.toml"));
-    let (sessions, traces, m) = probe_run(&p, &ops, &MpcConfig::default());
+    let mut mpc = MpcConfig::default();
+    if let Some(r) = std::env::var("PROBE_RECENCY")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        mpc.estimation.recency = Some(r);
+    }
+    if let Some(w) = std::env::var("PROBE_WINDOW")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        mpc.estimation.window = w;
+    }
+    if let Some(c) = std::env::var("PROBE_COMPLEXITY")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        mpc.identification.complexity_weight = c;
+    }
+    if let Some(c) = std::env::var("PROBE_Q").ok().and_then(|v| v.parse().ok()) {
+        mpc.identification.switch_probability = c;
+    }
+    let (sessions, traces, m) = probe_run(&p, &ops, &mpc);
     println!(
         "ident {:.3} switch p50 {:.2} false/min {:.2} viol sc {}",
         m.ident_accuracy, m.switch_delay_p50_s, m.false_switches_per_min, m.violations_sc
@@ -324,6 +366,32 @@ fn learned_population_probe() {
     }
     for (t, row) in conf.iter().enumerate() {
         println!("{} -> {row:?}", sessions[0].skills[t].name());
+    }
+    if std::env::var("PROBE_DETAIL").is_ok() {
+        let window = super::SETTLE_S;
+        for (tr, op) in traces.iter().skip(1).step_by(2).zip(&ops) {
+            let rec = super::measure::recognition(
+                &super::measure::tracks(tr, p.turn_threshold, window),
+                &tr.switch_times,
+                window,
+            );
+            let by: Vec<String> = rec
+                .by_truth
+                .iter()
+                .map(|(k, [c, n])| format!("{} {c}/{n}", sessions[0].skills[*k].name()))
+                .collect();
+            println!(
+                "  {} κ {:.1} A {:.3} f {:.2} v {:.2} λ {:.1}/m {:?}: {}",
+                op.label,
+                op.turn_curvature,
+                op.amplitude_m,
+                op.frequency_hz,
+                op.speed_mps,
+                op.frequency_hz / op.speed_mps,
+                op.skills,
+                by.join(", ")
+            );
+        }
     }
 }
 
@@ -378,7 +446,7 @@ fn velocity_profile_probe() {
         println!("  re-timed cycles {timed}, relocks {relocks}, of which strayed {strayed}");
         if std::env::var("PROBE_DETAIL").is_ok() {
             for (tr, op) in traces.iter().skip(1).step_by(2).zip(&ops) {
-                let from = tr.cycles[0].t + mpc.estimation.window;
+                let from = tr.cycles[0].t + super::SETTLE_S;
                 let cv = super::period_speed_cv(tr, 2, 1.0 / op.frequency_hz, from);
                 let bad: Vec<String> = cv.iter().map(|c| format!("{c:.2}")).collect();
                 println!(
@@ -396,7 +464,7 @@ fn velocity_profile_probe() {
         runs.push((sessions, traces));
     }
     // The re-timed robot's shape against the one the paper's law drew on the same commands.
-    let window = MpcConfig::default().estimation.window;
+    let window = super::SETTLE_S;
     for (i, name) in [(1, "wave"), (2, "cycloid")] {
         let mut d = Vec::new();
         for ((a, b), op) in runs[1]
