@@ -43,7 +43,9 @@ use crate::plan::PlanRejection;
 mod realtime;
 mod sim_link;
 
-pub use realtime::{last_allowed_cpu, lock_memory, pin_to_cpu, set_realtime_priority, Realtime};
+pub use realtime::{
+    last_allowed_cpu, lock_memory, pin_to_cpu, prefault_stack, set_realtime_priority, Realtime,
+};
 pub use sim_link::{SimFaults, SimLink, SimReport, SimSample, SimSnapshot, SPIN_BEFORE_SLOT};
 
 /// A plan as received: payload and robot time of receipt.
@@ -271,6 +273,9 @@ fn take_plans(core: &mut BridgeCore, plans: &Receiver<PlanBytes>, on_rejected: &
 /// Asks for `realtime` scheduling on the calling thread (named `thread` in the log); a refusal
 /// is logged, and the thread runs on without it.
 fn apply_realtime(thread: &str, realtime: Realtime) {
+    if realtime.priority.is_some() {
+        prefault_stack();
+    }
     if let Some(cpu) = realtime.cpu {
         match pin_to_cpu(cpu) {
             Ok(()) => tracing::debug!(thread, cpu, "pinned"),

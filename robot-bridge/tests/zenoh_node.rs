@@ -22,6 +22,37 @@ use proto::v1::{
 use proto::Message;
 use robot_bridge::config::BridgeSettings;
 
+/// Largest resident set (MB) of a bridge under `--rt-priority`: issue 18's bound. Locking
+/// every mapping at once (`mlockall` without `MCL_ONFAULT`) made it 35 MB, its threads' whole
+/// stacks included.
+const LOCKED_RSS_MAX_MB: f64 = 30.0;
+
+/// `VmLck` and `VmRSS` of process `pid` (kB), from `/proc`.
+fn locked_and_resident_kb(pid: u32) -> (u64, u64) {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .unwrap_or(0)
+    };
+    (field("VmLck:"), field("VmRSS:"))
+}
+
+/// Under `--rt-priority` the bridge locks its memory as it is touched: when the lock was
+/// granted (root or `CAP_IPC_LOCK`), its resident set stays within [`LOCKED_RSS_MAX_MB`].
+fn memory_is_locked_on_touch(pid: u32) {
+    let (locked, resident) = locked_and_resident_kb(pid);
+    println!("bridge VmLck {locked} kB, VmRSS {resident} kB");
+    if locked > 0 {
+        assert!(
+            resident as f64 / 1024.0 <= LOCKED_RSS_MAX_MB,
+            "a locked bridge holds {resident} kB"
+        );
+    }
+}
+
 /// A plan as the service sends it: signed for `robot` with the development key.
 fn signed(p: &JointPlan, robot: &str) -> Vec<u8> {
     dev_signer().unwrap().sign(robot, p.encode_to_vec())
@@ -300,6 +331,8 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     let sim = bs.sim.as_ref().expect("simulated controller statistics");
     assert!(sim.cycles > 1000);
     assert_eq!((bs.board_poses_accepted, bs.board_poses_rejected), (1, 1));
+
+    memory_is_locked_on_touch(child.id());
 
     // It stops by itself (--duration-s), gracefully.
     let deadline = Instant::now() + Duration::from_secs(20);

@@ -52,11 +52,29 @@ pub fn set_realtime_priority(priority: i32) -> std::io::Result<()> {
     rt::set_fifo(priority)
 }
 
-/// Locks the process's memory, present and future (`mlockall(MCL_CURRENT | MCL_FUTURE)`), so
-/// that no page fault (a first touch, reclaim) stalls a real-time thread. Needs `CAP_IPC_LOCK`
-/// (or root) or a large enough `RLIMIT_MEMLOCK`; an error otherwise. Linux only.
+/// Locks the process's memory, present and future, as it is touched (`mlockall(MCL_CURRENT |
+/// MCL_FUTURE | MCL_ONFAULT)`), so that no page is reclaimed under a real-time thread. Without
+/// `MCL_ONFAULT` the lock faults in every mapping at once: each thread's whole 2 MB stack and
+/// the binary's untouched pages, which took the bridge from 14 to 35 MB of RSS. The real-time
+/// threads prefault the stack they use instead ([`prefault_stack`]). A kernel without
+/// `MCL_ONFAULT` (before Linux 4.4) gets the plain lock. Needs `CAP_IPC_LOCK` (or root) or a
+/// large enough `RLIMIT_MEMLOCK`; an error otherwise. Linux only.
 pub fn lock_memory() -> std::io::Result<()> {
     rt::lock_memory()
+}
+
+/// Stack a real-time thread touches at its start ([`prefault_stack`]), far more than a cycle of
+/// the link uses.
+pub const PREFAULT_STACK_BYTES: usize = 128 * 1024;
+
+/// Touches [`PREFAULT_STACK_BYTES`] of the calling thread's stack, so that under
+/// [`lock_memory`] its pages are resident and locked before the first cycle, not faulted in
+/// during one.
+#[inline(never)]
+pub fn prefault_stack() {
+    let mut pages = [0u8; PREFAULT_STACK_BYTES];
+    // Written through black_box, so the compiler cannot leave the pages untouched.
+    std::hint::black_box(&mut pages);
 }
 
 #[cfg(target_os = "linux")]
@@ -72,6 +90,8 @@ mod rt {
 
     const MCL_CURRENT: c_int = 1;
     const MCL_FUTURE: c_int = 2;
+    const MCL_ONFAULT: c_int = 4;
+    const EINVAL: i32 = 22;
 
     extern "C" {
         fn pthread_self() -> c_ulong;
@@ -116,11 +136,17 @@ mod rt {
     }
 
     pub(super) fn lock_memory() -> std::io::Result<()> {
-        // SAFETY: mlockall takes flags only and touches no memory of ours.
-        if unsafe { mlockall(MCL_CURRENT | MCL_FUTURE) } == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::last_os_error())
+        let lock = |flags: c_int| {
+            // SAFETY: mlockall takes flags only and touches no memory of ours.
+            if unsafe { mlockall(flags) } == 0 {
+                Ok(())
+            } else {
+                Err(std::io::Error::last_os_error())
+            }
+        };
+        match lock(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) {
+            Err(e) if e.raw_os_error() == Some(EINVAL) => lock(MCL_CURRENT | MCL_FUTURE),
+            other => other,
         }
     }
 
