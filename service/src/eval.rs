@@ -316,7 +316,8 @@ pub fn run(
     let pop = population::load(settings.population.as_deref(), settings.quick)?;
     // The controller as `service run` has it by default.
     let mpc = crate::config::ServiceConfig::default().mpc;
-    let (operators, pop_sessions) = population::tagged(&pop, &mpc)?;
+    let pop_skills = pop.controller_skills().map_err(|e| e.to_string())?;
+    let (operators, pop_sessions) = population::tagged(&pop, &mpc, &pop_skills)?;
     let n_pop = pop_sessions.len();
     let learned_pop = population::load_or(
         settings.learned_population.as_deref(),
@@ -328,7 +329,11 @@ pub fn run(
         learned_pop.learned.join(", ")
     ));
     let learned_files = learned::learn_all(&learned_pop.learned)?;
-    let (learned_ops, learned_sessions) = population::tagged(&learned_pop, &mpc)?;
+    // The sessions run the skills just learned, not a second learning of the same ones.
+    let learned_skills =
+        simulation::experiments::population::Population::skills_from(&learned_files)
+            .map_err(|e| e.to_string())?;
+    let (learned_ops, learned_sessions) = population::tagged(&learned_pop, &mpc, &learned_skills)?;
     let n_learned = learned_sessions.len();
     let (profile_pop, profile_ops, profile_sessions) = profile::sessions(&pop, &mpc)?;
     let all: Vec<(Part, SessionSpec)> = suite_sessions

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use control_core::identify::IdentifierConfig;
 use control_core::mpc::MpcConfig;
+use control_core::skill::Skill;
 use simulation::experiments::population::{
     replay_detector, DetectorPoint, Population, PopulationMetrics, SETTLE_S,
 };
@@ -210,14 +211,15 @@ pub fn table(m: &PopulationMetrics) -> String {
     s
 }
 
-/// The sessions of the population, tagged for the shared runner.
+/// The sessions of the population against `skills`, tagged for the shared runner.
 pub fn tagged(
     population: &Population,
     mpc: &MpcConfig,
+    skills: &[Skill],
 ) -> Result<(Vec<Operator>, Vec<Tagged>), String> {
     let ops = population.operators().map_err(|e| e.to_string())?;
     let sessions = population
-        .sessions(&ops, mpc)
+        .sessions_with(&ops, mpc, skills)
         .map_err(|e| e.to_string())?
         .into_iter()
         .map(|s| (Part::Population, s))

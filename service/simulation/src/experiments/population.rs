@@ -49,6 +49,7 @@ use crate::operator_model::{
 use control_core::constraints::{Board, Environment};
 use control_core::error::{in_range, CoreError, CoreResult};
 use control_core::mpc::{Assist, MpcConfig};
+use control_core::skill::file::SkillFile;
 use control_core::skill::{builtin_skills, Skill};
 
 use super::session::{SessionSpec, World};
@@ -355,13 +356,23 @@ impl Population {
     }
 
     /// Two sessions per operator, on the same commands: direct control, then shared control
-    /// with `mpc` (its `assist` is set per session).
+    /// with `mpc` (its `assist` is set per session), against [`Population::controller_skills`].
     pub fn sessions(
         &self,
         operators: &[PopulationOperator],
         mpc: &MpcConfig,
     ) -> CoreResult<Vec<SessionSpec>> {
-        let skills = self.controller_skills()?;
+        self.sessions_with(operators, mpc, &self.controller_skills()?)
+    }
+
+    /// [`Population::sessions`] against `skills`, for a caller that has learned the skills
+    /// already ([`Population::skills_from`]).
+    pub fn sessions_with(
+        &self,
+        operators: &[PopulationOperator],
+        mpc: &MpcConfig,
+        skills: &[Skill],
+    ) -> CoreResult<Vec<SessionSpec>> {
         Ok(operators
             .iter()
             .flat_map(|op| {
@@ -377,7 +388,7 @@ impl Population {
                         assist,
                         ..mpc.clone()
                     };
-                    spec.skills = skills.clone();
+                    spec.skills = skills.to_vec();
                     spec
                 })
             })
@@ -387,9 +398,20 @@ impl Population {
     /// The controller's skills: the built-ins, then each of [`Population::learned`] as
     /// learned from [`crate::demonstrations::learned`].
     pub fn controller_skills(&self) -> CoreResult<Vec<Skill>> {
+        let files = self
+            .learned
+            .iter()
+            .map(|name| crate::demonstrations::learned(name))
+            .collect::<CoreResult<Vec<_>>>()?;
+        Self::skills_from(&files)
+    }
+
+    /// The built-ins, then the skills of `files` in order: [`Population::controller_skills`]
+    /// from skill files learned already.
+    pub fn skills_from(files: &[SkillFile]) -> CoreResult<Vec<Skill>> {
         let mut skills = builtin_skills();
-        for name in &self.learned {
-            skills.push(crate::demonstrations::learned(name)?.skill()?);
+        for file in files {
+            skills.push(file.skill()?);
         }
         Ok(skills)
     }
