@@ -383,10 +383,11 @@ pub fn run(
     let learned_summary =
         learned::report(&learned_files, learned_metrics, &settings.out, &mut files)?;
     progress("eval: measuring the velocity profile (both timing laws)".into());
+    let pop_specs: Vec<SessionSpec> = pop_sessions.iter().map(|(_, s)| s.clone()).collect();
     let profile_summary = profile::report(
         (&profile_pop, &profile_ops),
-        profile_sessions,
-        profile_traces,
+        (&operators, &pop_specs, pop_traces),
+        (profile_sessions, profile_traces),
         &mpc,
         &settings.out,
         &mut files,

@@ -2,6 +2,11 @@
 //! standard population, run under both timing laws (`mpc.velocity_profile`) on the same
 //! commands.
 //!
+//! Only the other law's shared-control sessions are run here. The direct-control sessions and
+//! those under the configured law are the population's own: a subset of the population draws
+//! each operator from that operator's own seeded stream, so its operators are the population's
+//! first ones, and direct control does not depend on the timing law.
+//!
 //! Per law and skill: the robot's path-speed coefficient of variation within a settled
 //! pattern period (`period_speed_cv`), F_x, and identification and violations; for `path`, the
 //! shape it draws against the one the paper's law drew (`shape_distances`). Writes
@@ -9,7 +14,7 @@
 
 use std::path::{Path, PathBuf};
 
-use control_core::mpc::MpcConfig;
+use control_core::mpc::{Assist, MpcConfig};
 use control_core::profile::VelocityProfile;
 use serde::Serialize;
 use simulation::experiments::population::{
@@ -62,47 +67,101 @@ pub type Queued = (
     Vec<(Part, SessionSpec)>,
 );
 
-/// The comparison's population, operators and sessions (both laws, underlying first).
+/// The law `mpc` does not run: the one whose sessions [`sessions`] adds.
+fn other_law(mpc: &MpcConfig) -> VelocityProfile {
+    match mpc.velocity_profile {
+        VelocityProfile::Underlying => VelocityProfile::Path,
+        VelocityProfile::Path => VelocityProfile::Underlying,
+    }
+}
+
+/// The comparison's population subset, its operators, and the sessions it adds to the
+/// population's: one shared-control session per operator under the other law.
 pub fn sessions(population: &Population, mpc: &MpcConfig) -> Result<Queued, String> {
     let subset = population.subset(OPERATORS_PER_GROUP);
     let ops = subset.operators().map_err(|e| e.to_string())?;
-    let mut all = Vec::new();
-    for law in LAWS {
-        let cfg = MpcConfig {
-            velocity_profile: law,
-            ..mpc.clone()
-        };
-        let sessions = subset.sessions(&ops, &cfg).map_err(|e| e.to_string())?;
-        all.extend(sessions.into_iter().map(|s| (Part::Population, s)));
-    }
-    Ok((subset, ops, all))
+    let cfg = MpcConfig {
+        velocity_profile: other_law(mpc),
+        ..mpc.clone()
+    };
+    let sessions = subset.sessions(&ops, &cfg).map_err(|e| e.to_string())?;
+    let shared = sessions
+        .into_iter()
+        .filter(|s| s.mpc.assist == Assist::Shared)
+        .map(|s| (Part::Population, s))
+        .collect();
+    Ok((subset, ops, shared))
 }
 
-/// Measures the sessions of [`sessions`] (same order) and writes `profile.md`.
+/// The population's operators, sessions and traces (two per operator, direct control first),
+/// which the comparison reuses.
+pub type Main<'a> = (
+    &'a [PopulationOperator],
+    &'a [SessionSpec],
+    &'a [SessionTrace],
+);
+
+/// One law's sessions and traces, two per operator, direct control first.
+type LawRun = (Vec<SessionSpec>, Vec<SessionTrace>);
+
+/// Per law (in [`LAWS`]' order), the `2 × ops` sessions and traces of the comparison: the
+/// population's, with the other law's shared-control ones in their place under that law.
+fn by_law(
+    ops: &[PopulationOperator],
+    (main_ops, main_specs, main_traces): Main,
+    added: (&[(Part, SessionSpec)], &[SessionTrace]),
+    mpc: &MpcConfig,
+) -> Result<Vec<LawRun>, String> {
+    if added.0.len() != ops.len() || added.1.len() != ops.len() {
+        return Err(format!(
+            "velocity profile: {} traces for {} operators",
+            added.1.len(),
+            ops.len()
+        ));
+    }
+    let mut out = Vec::new();
+    for law in LAWS {
+        let (mut specs, mut traces) = (Vec::new(), Vec::new());
+        for (j, op) in ops.iter().enumerate() {
+            let i = main_ops
+                .iter()
+                .position(|m| m.label == op.label)
+                .filter(|&i| 2 * i + 1 < main_traces.len() && 2 * i + 1 < main_specs.len())
+                .ok_or_else(|| {
+                    format!("velocity profile: {} is not in the population", op.label)
+                })?;
+            specs.push(main_specs[2 * i].clone());
+            traces.push(main_traces[2 * i].clone());
+            if law == mpc.velocity_profile {
+                specs.push(main_specs[2 * i + 1].clone());
+                traces.push(main_traces[2 * i + 1].clone());
+            } else {
+                specs.push(added.0[j].1.clone());
+                traces.push(added.1[j].clone());
+            }
+        }
+        out.push((specs, traces));
+    }
+    Ok(out)
+}
+
+/// Measures the comparison (the population's sessions, and those [`sessions`] added, in its
+/// order) and writes `profile.md`.
 pub fn report(
     (population, ops): (&Population, &[PopulationOperator]),
-    sessions: &[(Part, SessionSpec)],
-    traces: &[SessionTrace],
+    main: Main,
+    added: (&[(Part, SessionSpec)], &[SessionTrace]),
     mpc: &MpcConfig,
     out: &Path,
     files: &mut Vec<PathBuf>,
 ) -> Result<ProfileSummary, String> {
-    let per_law = 2 * ops.len();
-    if traces.len() != LAWS.len() * per_law || sessions.len() != traces.len() {
-        return Err(format!(
-            "velocity profile: {} traces for {} operators",
-            traces.len(),
-            ops.len()
-        ));
-    }
-    let specs: Vec<SessionSpec> = sessions.iter().map(|(_, s)| s.clone()).collect();
+    let runs = by_law(ops, main, added, mpc)?;
     let window = SETTLE_S;
     let limit = super::population::plan_speed_limit(mpc);
     let mut laws = Vec::new();
-    for (k, law) in LAWS.iter().enumerate() {
-        let range = k * per_law..(k + 1) * per_law;
+    for (law, (specs, traces)) in LAWS.iter().zip(&runs) {
         let m = population
-            .evaluate(ops, &specs[range.clone()], &traces[range.clone()], limit)
+            .evaluate(ops, specs, traces, limit)
             .map_err(|e| e.to_string())?;
         let skills = m
             .by_skill
@@ -113,8 +172,8 @@ pub fn report(
                 let mut shape = Vec::new();
                 if *law != VelocityProfile::Underlying {
                     // SC traces are the odd ones; the reference law's come first.
-                    let retimed = traces[range.clone()].iter().skip(1).step_by(2);
-                    let reference = traces[..per_law].iter().skip(1).step_by(2);
+                    let retimed = traces.iter().skip(1).step_by(2);
+                    let reference = runs[0].1.iter().skip(1).step_by(2);
                     for ((a, b), op) in retimed.zip(reference).zip(ops) {
                         let from = a.cycles.first().map_or(0.0, |c| c.t) + window;
                         shape.extend(shape_distances(a, b, i, 1.0 / op.frequency_hz, from));
