@@ -125,16 +125,10 @@ fn debug_fidelity() {
     }
 }
 
-/// The whole shipped population on two threads, summary printed (a development tool:
-/// `cargo test --release -p control-core population_report -- --ignored --nocapture`).
-#[test]
-#[ignore]
-fn population_report() {
-    let mut p = shipped();
-    if let Ok(n) = std::env::var("POP_SUBSET") {
-        p = p.subset(n.parse().unwrap());
-    }
-    let ops = p.operators().unwrap();
+/// The development probes' controller: the default, with the settings the environment names
+/// (`PHI0`, `PHI1`, `RECENCY`, `WINDOW`, `GAIN`, `CORR`, `REG`, `PAUSE_MIN`, `NO_LIMITS`,
+/// `MINCONF`, `THRESHOLD`, `Q`, `COMPLEXITY`).
+fn knobbed_mpc() -> MpcConfig {
     let mut mpc = MpcConfig::default();
     let knob = |name: &str| std::env::var(name).ok().map(|v| v.parse::<f64>().unwrap());
     if let Some(v) = knob("PHI0") {
@@ -176,9 +170,26 @@ fn population_report() {
     if let Some(v) = knob("THRESHOLD") {
         mpc.identification.switch_threshold = v;
     }
+    if let Some(v) = knob("Q") {
+        mpc.identification.switch_probability = v;
+    }
     if let Some(v) = knob("COMPLEXITY") {
         mpc.identification.complexity_weight = v;
     }
+    mpc
+}
+
+/// The whole shipped population on two threads, summary printed (a development tool:
+/// `cargo test --release -p control-core population_report -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn population_report() {
+    let mut p = shipped();
+    if let Ok(n) = std::env::var("POP_SUBSET") {
+        p = p.subset(n.parse().unwrap());
+    }
+    let ops = p.operators().unwrap();
+    let mpc = knobbed_mpc();
     println!("{:?} {:?}", mpc.estimation.path_bounds, mpc.identification);
     let sessions = p.sessions(&ops, &mpc).unwrap();
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -319,33 +330,13 @@ fn probe_run(
 }
 
 /// Issue 16's figures on a subset of the learned-skills population (`service eval` runs all
-/// of it): run with `--ignored --nocapture`.
+/// of it), under [`knobbed_mpc`]: run with `--ignored --nocapture`; `PROBE_DETAIL` adds each
+/// operator's settled accuracy per skill.
 #[test]
 #[ignore]
 fn learned_population_probe() {
     let (p, ops) = probe_population(include_str!("../../../../config/population-learned.toml"));
-    let mut mpc = MpcConfig::default();
-    if let Some(r) = std::env::var("PROBE_RECENCY")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        mpc.estimation.recency = Some(r);
-    }
-    if let Some(w) = std::env::var("PROBE_WINDOW")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        mpc.estimation.window = w;
-    }
-    if let Some(c) = std::env::var("PROBE_COMPLEXITY")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        mpc.identification.complexity_weight = c;
-    }
-    if let Some(c) = std::env::var("PROBE_Q").ok().and_then(|v| v.parse().ok()) {
-        mpc.identification.switch_probability = c;
-    }
+    let mpc = knobbed_mpc();
     let (sessions, traces, m) = probe_run(&p, &ops, &mpc);
     println!(
         "ident {:.3} switch p50 {:.2} false/min {:.2} viol sc {}",
