@@ -383,10 +383,9 @@ pub fn run(
     let learned_summary =
         learned::report(&learned_files, learned_metrics, &settings.out, &mut files)?;
     progress("eval: measuring the velocity profile (both timing laws)".into());
-    let pop_specs: Vec<SessionSpec> = pop_sessions.iter().map(|(_, s)| s.clone()).collect();
     let profile_summary = profile::report(
         (&profile_pop, &profile_ops),
-        (&operators, &pop_specs, pop_traces),
+        (&operators, pop_sessions, pop_traces),
         (profile_sessions, profile_traces),
         &mpc,
         &settings.out,

@@ -97,7 +97,7 @@ pub fn sessions(population: &Population, mpc: &MpcConfig) -> Result<Queued, Stri
 /// which the comparison reuses.
 pub type Main<'a> = (
     &'a [PopulationOperator],
-    &'a [SessionSpec],
+    &'a [(Part, SessionSpec)],
     &'a [SessionTrace],
 );
 
@@ -119,26 +119,30 @@ fn by_law(
             ops.len()
         ));
     }
-    let mut out = Vec::new();
-    for law in LAWS {
-        let (mut specs, mut traces) = (Vec::new(), Vec::new());
-        for (j, op) in ops.iter().enumerate() {
-            let i = main_ops
+    // Each operator's place in the population.
+    let main_index = ops
+        .iter()
+        .map(|op| {
+            main_ops
                 .iter()
                 .position(|m| m.label == op.label)
                 .filter(|&i| 2 * i + 1 < main_traces.len() && 2 * i + 1 < main_specs.len())
-                .ok_or_else(|| {
-                    format!("velocity profile: {} is not in the population", op.label)
-                })?;
-            specs.push(main_specs[2 * i].clone());
+                .ok_or_else(|| format!("velocity profile: {} is not in the population", op.label))
+        })
+        .collect::<Result<Vec<usize>, String>>()?;
+    let mut out = Vec::new();
+    for law in LAWS {
+        let (mut specs, mut traces) = (Vec::new(), Vec::new());
+        for (j, &i) in main_index.iter().enumerate() {
+            specs.push(main_specs[2 * i].1.clone());
             traces.push(main_traces[2 * i].clone());
-            if law == mpc.velocity_profile {
-                specs.push(main_specs[2 * i + 1].clone());
-                traces.push(main_traces[2 * i + 1].clone());
+            let (spec, trace) = if law == mpc.velocity_profile {
+                (&main_specs[2 * i + 1].1, &main_traces[2 * i + 1])
             } else {
-                specs.push(added.0[j].1.clone());
-                traces.push(added.1[j].clone());
-            }
+                (&added.0[j].1, &added.1[j])
+            };
+            specs.push(spec.clone());
+            traces.push(trace.clone());
         }
         out.push((specs, traces));
     }
