@@ -83,7 +83,8 @@ def start_service(tmp: Path) -> tuple[str, Node]:
 @pytest.fixture
 def system(tmp_path):
     endpoint, service = start_service(tmp_path)
-    bridge = Node("bridge", [binary("robot-bridge"), "--sim", "--connect", endpoint],
+    bridge = Node("bridge", [binary("robot-bridge"), "--sim", "--connect", endpoint,
+                             *sites.bridge_timing_args()],
                   tmp_path / "bridge.log")
     sys_ = System(endpoint, service, bridge, tmp_path)
     try:

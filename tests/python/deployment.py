@@ -119,12 +119,10 @@ class Deployment(sites.MultiSite):
                               host="0.0.0.0"), self.operator_router.tail()
         assert wait_listening(self.robot_router, SITE_PORT, START_TIMEOUT_S,
                               host=self.cell_ip), self.robot_router.tail()
-        rt = ["--rt-priority", str(sites.BRIDGE_RT_PRIORITY)] if os.geteuid() == 0 else []
         self.bridge = self.robot.run("bridge", [
             binary("robot-bridge"), "--sim", "--zenoh-config", files["bridge"],
             "--plan-key", self.certs / "plan-signing.pub.pem",
-            "--cycle-ms", sites.BRIDGE_CYCLE_MS, "--state-every", sites.BRIDGE_STATE_EVERY, *rt,
-            *bridge_args])
+            *sites.bridge_timing_args(), *bridge_args])
         self.tracker = self.robot.run("tracker", [
             binary("operator-client"), "--zenoh-config", files["bridge"], "--headless",
             "obstacle"])

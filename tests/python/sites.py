@@ -65,6 +65,16 @@ BRIDGE_STATE_EVERY = 2
 #: SCHED_FIFO priority of the bridge's FRI thread and simulated controller, as root.
 BRIDGE_RT_PRIORITY = 20
 
+
+def bridge_timing_args() -> list[str]:
+    """The simulated controller's timing for every bridge these tests start: BRIDGE_CYCLE_MS,
+    BRIDGE_STATE_EVERY and, as root, `--rt-priority` BRIDGE_RT_PRIORITY. Without them a loaded
+    2-core machine (CI) makes the simulated controller miss answers now and then; it falls back
+    to monitor mode, the arm stops and the service reads `hold` for a while, which tests that
+    expect shared control would rightly count as failure."""
+    rt = ["--rt-priority", str(BRIDGE_RT_PRIORITY)] if os.geteuid() == 0 else []
+    return ["--cycle-ms", str(BRIDGE_CYCLE_MS), "--state-every", str(BRIDGE_STATE_EVERY), *rt]
+
 _counter = itertools.count(1)
 
 
@@ -143,14 +153,12 @@ class Site:
     def start_bridge(self, *extra) -> Node:
         """`robot-bridge --sim` (the simulated LWR over loopback UDP) attached as a client; as
         root with its FRI thread and the simulated controller under SCHED_FIFO
-        (`--rt-priority`, BRIDGE_RT_PRIORITY): on a loaded 2-core machine the simulated
-        controller otherwise misses answers now and then, forces monitor mode (stopping the
-        arm where it is) and the bridge, re-armed, moves the arm back onto the held plan —
-        motion the fault tests would rightly count as not holding."""
-        rt = ["--rt-priority", str(BRIDGE_RT_PRIORITY)] if os.geteuid() == 0 else []
+        (bridge_timing_args): on a loaded 2-core machine the simulated controller otherwise
+        misses answers now and then, forces monitor mode (stopping the arm where it is) and the
+        bridge, re-armed, moves the arm back onto the held plan — motion the fault tests would
+        rightly count as not holding."""
         return self.run("bridge", [binary("robot-bridge"), "--sim", "--mode", "client",
-                                   "--connect", self.endpoint, "--cycle-ms", BRIDGE_CYCLE_MS,
-                                   "--state-every", BRIDGE_STATE_EVERY, *rt, *extra])
+                                   "--connect", self.endpoint, *bridge_timing_args(), *extra])
 
     def start_operator(self, skills: str = "wave", *extra) -> Node:
         """A simulated operator (`operator-client script`), streaming until stopped."""
