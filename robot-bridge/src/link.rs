@@ -296,29 +296,19 @@ fn apply_realtime(thread: &str, realtime: Realtime) {
 mod stamp {
     use std::net::UdpSocket;
     use std::os::fd::AsRawFd;
-    use std::os::raw::{c_int, c_long, c_ulong};
 
-    #[repr(C)]
-    struct Timespec {
-        tv_sec: i64,
-        tv_nsec: c_long,
-    }
-
-    const SIOCGSTAMPNS: c_ulong = 0x8907;
-
-    extern "C" {
-        fn ioctl(fd: c_int, request: c_ulong, ...) -> c_int;
-    }
+    /// `SIOCGSTAMPNS` (linux/sockios.h), which the libc crate does not export; on 64-bit
+    /// targets it reads a `timespec` of 64-bit fields (32-bit ones have a time64 variant).
+    const SIOCGSTAMPNS: libc::c_ulong = 0x8907;
 
     fn read(socket: &UdpSocket) -> Option<f64> {
-        let mut ts = Timespec {
+        let mut ts = libc::timespec {
             tv_sec: 0,
             tv_nsec: 0,
         };
-        // SAFETY: SIOCGSTAMPNS writes one struct timespec (64-bit time_t on this target) through
-        // the pointer, which points to a live, properly laid out value; the fd is open (borrowed
-        // from the socket).
-        let rc = unsafe { ioctl(socket.as_raw_fd(), SIOCGSTAMPNS, &mut ts as *mut Timespec) };
+        // SAFETY: SIOCGSTAMPNS writes one struct timespec through the pointer, which points to
+        // a live value of that type; the fd is open (borrowed from the socket).
+        let rc = unsafe { libc::ioctl(socket.as_raw_fd(), SIOCGSTAMPNS as _, &mut ts) };
         (rc == 0).then_some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9)
     }
 

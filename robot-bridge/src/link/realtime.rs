@@ -79,89 +79,72 @@ pub fn prefault_stack() {
 
 #[cfg(target_os = "linux")]
 mod rt {
-    use std::os::raw::{c_int, c_ulong};
+    use std::io::{Error, ErrorKind, Result};
 
-    #[repr(C)]
-    struct SchedParam {
-        sched_priority: c_int,
-    }
+    /// `cpu_set_t`'s capacity (`CPU_SETSIZE`).
+    const MAX_CPUS: usize = libc::CPU_SETSIZE as usize;
 
-    const SCHED_FIFO: c_int = 1;
-
-    const MCL_CURRENT: c_int = 1;
-    const MCL_FUTURE: c_int = 2;
-    const MCL_ONFAULT: c_int = 4;
-    const EINVAL: i32 = 22;
-
-    extern "C" {
-        fn pthread_self() -> c_ulong;
-        fn pthread_setschedparam(thread: c_ulong, policy: c_int, param: *const SchedParam)
-            -> c_int;
-        fn mlockall(flags: c_int) -> c_int;
-        fn sched_setaffinity(pid: c_int, size: usize, mask: *const u64) -> c_int;
-        fn sched_getaffinity(pid: c_int, size: usize, mask: *mut u64) -> c_int;
-    }
-
-    /// `cpu_set_t`: 1024 bits.
-    const MASK_WORDS: usize = 16;
-
-    pub(super) fn pin(cpu: usize) -> std::io::Result<()> {
-        if cpu >= MASK_WORDS * 64 {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                format!("CPU {cpu} is beyond the affinity mask"),
-            ));
-        }
-        let mut mask = [0u64; MASK_WORDS];
-        mask[cpu / 64] = 1 << (cpu % 64);
-        // SAFETY: the mask is a live array of the size passed; pid 0 is the calling thread.
-        let rc = unsafe { sched_setaffinity(0, std::mem::size_of_val(&mask), mask.as_ptr()) };
+    fn check(rc: libc::c_int) -> Result<()> {
         if rc == 0 {
             Ok(())
         } else {
-            Err(std::io::Error::last_os_error())
+            Err(Error::last_os_error())
         }
+    }
+
+    pub(super) fn pin(cpu: usize) -> Result<()> {
+        if cpu >= MAX_CPUS {
+            return Err(Error::new(
+                ErrorKind::InvalidInput,
+                format!("CPU {cpu} is beyond the affinity mask"),
+            ));
+        }
+        // SAFETY: cpu_set_t is plain bits, all-zero is the empty set; CPU_SET stays inside it
+        // (cpu < CPU_SETSIZE); sched_setaffinity reads the live set of the size passed, pid 0
+        // being the calling thread.
+        check(unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        })
     }
 
     pub(super) fn last_allowed_cpu() -> Option<usize> {
-        let mut mask = [0u64; MASK_WORDS];
-        // SAFETY: the kernel writes at most the size passed into the live array.
-        let rc = unsafe { sched_getaffinity(0, std::mem::size_of_val(&mask), mask.as_mut_ptr()) };
-        if rc < 0 {
-            return None;
+        // SAFETY: the kernel writes at most the size passed into the live, zeroed set;
+        // CPU_ISSET reads inside it.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) < 0 {
+                return None;
+            }
+            (0..MAX_CPUS).rev().find(|&c| libc::CPU_ISSET(c, &set))
         }
-        (0..MASK_WORDS * 64)
-            .rev()
-            .find(|&c| mask[c / 64] & (1 << (c % 64)) != 0)
     }
 
-    pub(super) fn lock_memory() -> std::io::Result<()> {
-        let lock = |flags: c_int| {
-            // SAFETY: mlockall takes flags only and touches no memory of ours.
-            if unsafe { mlockall(flags) } == 0 {
-                Ok(())
-            } else {
-                Err(std::io::Error::last_os_error())
+    pub(super) fn lock_memory() -> Result<()> {
+        // SAFETY: mlockall takes flags only and touches no memory of ours.
+        let lock = |flags| check(unsafe { libc::mlockall(flags) });
+        match lock(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) {
+            Err(e) if e.raw_os_error() == Some(libc::EINVAL) => {
+                lock(libc::MCL_CURRENT | libc::MCL_FUTURE)
             }
-        };
-        match lock(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT) {
-            Err(e) if e.raw_os_error() == Some(EINVAL) => lock(MCL_CURRENT | MCL_FUTURE),
             other => other,
         }
     }
 
-    pub(super) fn set_fifo(priority: i32) -> std::io::Result<()> {
-        let param = SchedParam {
+    pub(super) fn set_fifo(priority: i32) -> Result<()> {
+        let param = libc::sched_param {
             sched_priority: priority,
         };
-        // SAFETY: glibc's pthread_self has no preconditions; pthread_setschedparam reads one
-        // sched_param through a pointer to a live, properly laid out value (pthread_t is an
-        // unsigned long on Linux).
-        let rc = unsafe { pthread_setschedparam(pthread_self(), SCHED_FIFO, &param) };
+        // SAFETY: pthread_self has no preconditions; pthread_setschedparam reads one live
+        // sched_param through the pointer.
+        let rc =
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
         if rc == 0 {
             Ok(())
         } else {
-            Err(std::io::Error::from_raw_os_error(rc))
+            // pthread functions return the error number instead of setting errno.
+            Err(Error::from_raw_os_error(rc))
         }
     }
 }
@@ -188,5 +171,27 @@ mod rt {
     }
     pub(super) fn last_allowed_cpu() -> Option<usize> {
         None
+    }
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_pinned_thread_is_allowed_its_cpu_only_and_bad_arguments_are_errors() {
+        let last = last_allowed_cpu().expect("a Linux thread may run on some CPU");
+        // In a thread of its own: the test harness's thread keeps its affinity.
+        let pinned = std::thread::spawn(move || pin_to_cpu(last).map(|()| last_allowed_cpu()))
+            .join()
+            .unwrap();
+        assert_eq!(pinned.unwrap(), Some(last));
+
+        let beyond = pin_to_cpu(libc::CPU_SETSIZE as usize).unwrap_err();
+        assert_eq!(beyond.kind(), std::io::ErrorKind::InvalidInput);
+        for p in [0, 100] {
+            let e = set_realtime_priority(p).unwrap_err();
+            assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput, "priority {p}");
+        }
     }
 }
