@@ -10,36 +10,14 @@ use operator_client::script::{ScriptConfig, ScriptSource};
 use operator_client::stream::{stream_commands, stream_tracker, StreamOptions, TrackerOptions};
 use operator_client::tracker::TrackerScene;
 use proto::keys::{RobotKeys, Stream};
-use proto::net::{control_publisher, free_tcp_endpoint, now_s, NetConfig};
+use proto::net::{control_publisher, now_s};
 use proto::v1::{
     obstacle::Shape, BoardPose, ControllerStatus, Header, JoystickSample, ObstacleUpdate,
 };
 use proto::Message;
 use simulation::scenario::Scenario;
+use test_support::net::{collector, pair};
 use tokio::sync::watch;
-
-/// A listening session (the service's side) and a connecting one (the client's).
-async fn pair() -> (zenoh::Session, zenoh::Session) {
-    let endpoint = free_tcp_endpoint().unwrap();
-    let listener = NetConfig::listening(&[&endpoint]);
-    let service = zenoh::open(listener.zenoh_config().unwrap()).await.unwrap();
-    let client = zenoh::open(NetConfig::connecting(&[&endpoint]).zenoh_config().unwrap())
-        .await
-        .unwrap();
-    (service, client)
-}
-
-fn collector<M: Message + Default + Send + 'static>() -> (
-    Arc<Mutex<Vec<M>>>,
-    impl Fn(zenoh::sample::Sample) + Send + Sync + 'static,
-) {
-    let got = Arc::new(Mutex::new(Vec::new()));
-    let sink = got.clone();
-    (got, move |s: zenoh::sample::Sample| {
-        let m = M::decode(&*s.payload().to_bytes()).expect("valid protobuf");
-        sink.lock().unwrap().push(m);
-    })
-}
 
 fn check_headers<'a>(headers: impl Iterator<Item = &'a Header>, sender: &str, t_start: f64) {
     let mut last: Option<&Header> = None;
@@ -58,7 +36,7 @@ fn check_headers<'a>(headers: impl Iterator<Item = &'a Header>, sender: &str, t_
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
-    let (service, client) = pair().await;
+    let (service, client, _) = pair().await;
     let keys = RobotKeys::new("loop1").unwrap();
     let (got, callback) = collector::<JoystickSample>();
     let _sub = service
@@ -179,7 +157,7 @@ async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_tracker_publishes_valid_board_poses_and_moving_edges() {
-    let (service, client) = pair().await;
+    let (service, client, _) = pair().await;
     let keys = RobotKeys::new("loop2").unwrap();
     let (poses, pose_cb) = collector::<BoardPose>();
     let (updates, update_cb) = collector::<ObstacleUpdate>();
@@ -254,7 +232,7 @@ async fn the_tracker_publishes_valid_board_poses_and_moving_edges() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replay_keeps_the_recorded_gaps() {
-    let (service, client) = pair().await;
+    let (service, client, _) = pair().await;
     let keys = RobotKeys::new("loop3").unwrap();
     let (got, callback) = collector::<JoystickSample>();
     let _sub = service

@@ -7,13 +7,13 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Duration;
 
 use control_core::ik::{BoardFrame, DEMO_BOARD_POSITION, DEMO_BOARD_QUATERNION};
 use control_core::lwr::LwrModel;
 use proto::keys::{RobotKeys, Stream};
-use proto::net::{control_publisher, free_tcp_endpoint, now_s, NetConfig};
+use proto::net::{control_publisher, free_tcp_endpoint, now_s};
 use proto::signing::dev_signer;
 use proto::v1::{
     BoardPose, BridgeStatus, Header, JointPlan, JointState, Mode, PlaybackPhase, PlaybackReason,
@@ -21,6 +21,12 @@ use proto::v1::{
 };
 use proto::Message;
 use robot_bridge::config::BridgeSettings;
+use test_support::child::Spawned;
+use test_support::net::next;
+use test_support::wait;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::sample::Sample;
 
 /// Largest resident set (MB) of a bridge under `--rt-priority`: issue 18's bound. Locking
 /// every mapping at once (`mlockall` without `MCL_ONFAULT`) made it 35 MB, its threads' whole
@@ -114,111 +120,146 @@ fn plan(seq: u64, t0: f64, epoch: f64) -> JointPlan {
     }
 }
 
-#[tokio::test(flavor = "multi_thread")]
-async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
-    let endpoint = free_tcp_endpoint().unwrap();
-    let robot = format!("zt{}", std::process::id());
-    let keys = RobotKeys::new(&robot).unwrap();
-    let listen = NetConfig::listening(&[&endpoint]);
-    let session = zenoh::open(listen.zenoh_config().unwrap()).await.unwrap();
-    let states = session
-        .declare_subscriber(keys.stream(Stream::JointState))
-        .await
-        .unwrap();
-    let status = session
-        .declare_subscriber(keys.stream(Stream::BridgeStatus))
-        .await
-        .unwrap();
-    let rejected = session
-        .declare_subscriber(keys.stream(Stream::Rejected))
-        .await
-        .unwrap();
-    let tracker = session
-        .declare_publisher(keys.stream(Stream::BoardPose))
-        .await
-        .unwrap();
-    let alive = session
-        .liveliness()
-        .declare_subscriber(keys.alive("bridge"))
-        .history(true)
-        .await
-        .unwrap();
-    let publisher = control_publisher(&session, keys.stream(Stream::JointPlan))
-        .await
-        .unwrap();
+/// The test's side of the bridge: the streams it watches and feeds on its own zenoh session
+/// (listening; the bridge connects), and the bridge's process.
+struct Rig {
+    robot: String,
+    keys: RobotKeys,
+    states: Subscriber<FifoChannelHandler<Sample>>,
+    status: Subscriber<FifoChannelHandler<Sample>>,
+    rejected: Subscriber<FifoChannelHandler<Sample>>,
+    tracker: Publisher<'static>,
+    plans: Publisher<'static>,
+    bridge: Spawned,
+}
 
-    let mut child = Command::new(env!("CARGO_BIN_EXE_robot-bridge"))
-        .args(["--sim", "--robot-id", &robot, "--connect", &endpoint])
-        .args(["--duration-s", "12", "--rt-priority", "40"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-
-    // The bridge is present, then in command mode.
-    tokio::time::timeout(Duration::from_secs(10), alive.recv_async())
-        .await
-        .expect("liveliness token")
-        .unwrap();
-    let decode = |s: zenoh::sample::Sample| JointState::decode(&*s.payload().to_bytes()).unwrap();
-    let until = Instant::now() + Duration::from_secs(10);
-    let start = loop {
-        let s = tokio::time::timeout(Duration::from_secs(2), states.recv_async())
+impl Rig {
+    /// Subscribes, then starts `robot-bridge --sim` for 12 s under `--rt-priority 40` and waits
+    /// for its liveliness token.
+    async fn start() -> Self {
+        let endpoint = free_tcp_endpoint().unwrap();
+        let robot = format!("zt{}", std::process::id());
+        let keys = RobotKeys::new(&robot).unwrap();
+        // Leaked: the publishers borrow it for the rest of the test (the process ends after).
+        let session: &'static zenoh::Session =
+            Box::leak(Box::new(test_support::net::listening(&endpoint).await));
+        let (states, status, rejected) = {
+            let sub = |stream| session.declare_subscriber(keys.stream(stream));
+            (
+                sub(Stream::JointState).await.unwrap(),
+                sub(Stream::BridgeStatus).await.unwrap(),
+                sub(Stream::Rejected).await.unwrap(),
+            )
+        };
+        let tracker = session
+            .declare_publisher(keys.stream(Stream::BoardPose))
             .await
-            .expect("joint state")
             .unwrap();
-        let js = decode(s);
-        if js.fri_state == 2 {
-            break js;
+        let alive = session
+            .liveliness()
+            .declare_subscriber(keys.alive("bridge"))
+            .history(true)
+            .await
+            .unwrap();
+        let plans = control_publisher(session, keys.stream(Stream::JointPlan))
+            .await
+            .unwrap();
+        let bridge = Spawned::start(
+            Command::new(env!("CARGO_BIN_EXE_robot-bridge"))
+                .args(["--sim", "--robot-id", &robot, "--connect", &endpoint])
+                .args(["--duration-s", "12", "--rt-priority", "40"]),
+        );
+        tokio::time::timeout(Duration::from_secs(10), alive.recv_async())
+            .await
+            .expect("liveliness token")
+            .unwrap();
+        Self {
+            robot,
+            keys,
+            states,
+            status,
+            rejected,
+            tracker,
+            plans,
+            bridge,
         }
-        assert!(Instant::now() < until, "no command mode");
-    };
-    assert_eq!(start.q_measured.len(), 7);
-    assert!((start.q_measured[0] - HOME[0]).abs() < 1e-3);
-    // Before any tracker: the board point on the demo board.
-    let on_demo = start.board.expect("board point");
-    let fk = LwrModel::default().fk(&start.q_measured).unwrap();
-    let (expected, _) = BoardFrame::demo().board_coordinates(&fk.translation.vector);
-    assert!((on_demo.x - expected[0]).abs() < 1e-9 && (on_demo.y - expected[1]).abs() < 1e-9);
-
-    // A tracker moves the board; a pose with a non-unit quaternion is refused.
-    tracker
-        .put(board_pose(1, DEMO_BOARD_QUATERNION).encode_to_vec())
-        .await
-        .unwrap();
-    tracker
-        .put(board_pose(2, [0.9, 0.0, 0.0, 0.0]).encode_to_vec())
-        .await
-        .unwrap();
-
-    // Stream plans for 3 s at 50 Hz.
-    let epoch = now_s();
-    let mut sent: Vec<(u64, f64)> = Vec::new();
-    for seq in 1..=150u64 {
-        let p = plan(seq, now_s(), epoch);
-        let stamp = p.header.as_ref().unwrap().stamp_s;
-        publisher.put(signed(&p, &robot)).await.unwrap();
-        sent.push((seq, stamp));
-        tokio::time::sleep(Duration::from_millis(20)).await;
     }
-    // Drain to the newest state.
-    let mut last = None;
-    while let Ok(Ok(s)) =
-        tokio::time::timeout(Duration::from_millis(200), states.recv_async()).await
-    {
-        last = Some(decode(s));
-        if last
-            .as_ref()
-            .is_some_and(|l| l.header.as_ref().unwrap().stamp_s > now_s() - 0.01)
+
+    async fn next_state(&self) -> JointState {
+        next(&self.states, Duration::from_secs(2), "joint state").await
+    }
+
+    /// The first joint state in command mode.
+    async fn command_mode(&self) -> JointState {
+        wait::first("command mode", Duration::from_secs(10), || async {
+            Some(self.next_state().await).filter(|js| js.fri_state == 2)
+        })
+        .await
+    }
+
+    /// Streams 150 plans at 50 Hz (3 s); their sequence numbers and stamps.
+    async fn stream_plans(&self, epoch: f64) -> Vec<(u64, f64)> {
+        let mut sent = Vec::new();
+        for seq in 1..=150u64 {
+            let p = plan(seq, now_s(), epoch);
+            self.plans.put(signed(&p, &self.robot)).await.unwrap();
+            sent.push((seq, p.header.as_ref().unwrap().stamp_s));
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        sent
+    }
+
+    /// Drains the joint states to the newest one (published within the last 10 ms).
+    async fn newest_state(&self) -> JointState {
+        let mut last = None;
+        while let Ok(Ok(s)) =
+            tokio::time::timeout(Duration::from_millis(200), self.states.recv_async()).await
         {
-            break;
+            let js: JointState = test_support::net::decode(&s);
+            let fresh = js.header.as_ref().unwrap().stamp_s > now_s() - 0.01;
+            last = Some(js);
+            if fresh {
+                break;
+            }
         }
+        last.expect("joint state after the plans")
     }
-    let last = last.expect("joint state after the plans");
-    // The controller's own timestamps advance with its cycles, as the publication stamps do.
+
+    /// The bridge's status once it counts `refusals` refused plans and holds (the last plan
+    /// ends 1 s after it was sent).
+    async fn holding_status(&self, refusals: u64) -> BridgeStatus {
+        wait::first(
+            "refusals counted and holding",
+            Duration::from_secs(5),
+            || async {
+                let bs: BridgeStatus =
+                    next(&self.status, Duration::from_secs(2), "bridge status").await;
+                let counted: u64 = bs
+                    .plans
+                    .as_ref()
+                    .map_or(0, |p| p.rejections.iter().map(|r| r.count).sum());
+                (counted >= refusals && bs.phase() == PlaybackPhase::Holding).then_some(bs)
+            },
+        )
+        .await
+    }
+}
+
+/// Before any tracker, the board point is on the demo board.
+fn on_the_demo_board(js: &JointState) {
+    let board = js.board.expect("board point");
+    let fk = LwrModel::default().fk(&js.q_measured).unwrap();
+    let (expected, _) = BoardFrame::demo().board_coordinates(&fk.translation.vector);
+    assert!((board.x - expected[0]).abs() < 1e-9 && (board.y - expected[1]).abs() < 1e-9);
+}
+
+/// The arm followed the plans, the state echoes the newest of them, the controller's clock
+/// advanced with the publication stamps, and the board point is on the tracked board (shifted
+/// by SHIFT along e1, base −y, from where the demo board puts it).
+fn followed_and_echoed(start: &JointState, last: &JointState, sent: &[(u64, f64)], robot: &str) {
     let controller_s = last.controller_time_s - start.controller_time_s;
-    let published_s =
-        last.header.as_ref().unwrap().stamp_s - start.header.as_ref().unwrap().stamp_s;
+    let header = last.header.as_ref().unwrap();
+    let published_s = header.stamp_s - start.header.as_ref().unwrap().stamp_s;
     assert!(start.controller_time_s > 0.0, "{}", start.controller_time_s);
     assert!(
         (controller_s - published_s).abs() < 0.1,
@@ -230,7 +271,6 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
         .iter()
         .find(|(seq, _)| *seq == echo.origin_seq)
         .expect("echo of a sent plan");
-    let header = last.header.as_ref().unwrap();
     println!(
         "moved {moved:.4} rad (plan 0.3); echo of seq {} received {:.1} ms after its stamp; \
          state published {:.1} ms after the echoed receipt",
@@ -247,8 +287,6 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     assert!(echo.received_s >= stamp && echo.received_s <= header.stamp_s);
     assert_eq!(last.q_commanded.len(), 7);
     assert_eq!(header.sender, robot);
-    // The board point is on the tracked board: shifted by SHIFT along e1 (base −y) from where
-    // the demo board puts it.
     let board = last.board.expect("board point");
     let fk = LwrModel::default().fk(&last.q_measured).unwrap();
     let (on_demo, _) = BoardFrame::demo().board_coordinates(&fk.translation.vector);
@@ -256,26 +294,21 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
         (board.x - (on_demo[0] - SHIFT)).abs() < 1e-9 && (board.y - on_demo[1]).abs() < 1e-9,
         "{board:?} vs demo {on_demo:?}"
     );
+}
 
-    // Three bad plans: a NaN, one that ended long ago, and an unsigned one; all are published
-    // as refused.
+/// Three bad plans, a NaN, one that ended long ago and an unsigned one, are each published as
+/// refused, with their reasons and the stale one's payload.
+async fn bad_plans_are_published_as_refused(rig: &Rig, epoch: f64) {
     let mut nan = plan(151, now_s(), epoch);
     nan.points[3].q[2] = f64::NAN;
-    publisher.put(signed(&nan, &robot)).await.unwrap();
-    let stale = plan(152, now_s() - 100.0, epoch);
-    let stale_bytes = signed(&stale, &robot);
-    publisher.put(stale_bytes.clone()).await.unwrap();
-    publisher
-        .put(plan(153, now_s(), epoch).encode_to_vec())
-        .await
-        .unwrap();
-    let mut refused = Vec::new();
-    while refused.len() < 3 {
-        let r = tokio::time::timeout(Duration::from_secs(2), rejected.recv_async())
-            .await
-            .expect("refused plans")
-            .unwrap();
-        refused.push(RejectedInput::decode(&*r.payload().to_bytes()).unwrap());
+    rig.plans.put(signed(&nan, &rig.robot)).await.unwrap();
+    let stale_bytes = signed(&plan(152, now_s() - 100.0, epoch), &rig.robot);
+    rig.plans.put(stale_bytes.clone()).await.unwrap();
+    let unsigned = plan(153, now_s(), epoch).encode_to_vec();
+    rig.plans.put(unsigned).await.unwrap();
+    let mut refused: Vec<RejectedInput> = Vec::new();
+    for _ in 0..3 {
+        refused.push(next(&rig.rejected, Duration::from_secs(2), "refused plans").await);
     }
     let reasons: Vec<&str> = refused.iter().map(|r| r.reason.as_str()).collect();
     assert_eq!(
@@ -287,35 +320,17 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
         ]
     );
     let r = &refused[1];
-    assert_eq!(r.key, keys.stream(Stream::JointPlan));
+    assert_eq!(r.key, rig.keys.stream(Stream::JointPlan));
     assert_eq!(
         (r.payload.clone(), r.payload_size),
         (stale_bytes.clone(), stale_bytes.len() as u64)
     );
     assert_eq!(r.origin_sender, "service");
-    assert_eq!(r.header.as_ref().unwrap().sender, robot);
+    assert_eq!(r.header.as_ref().unwrap().sender, rig.robot);
+}
 
-    // The bridge status counts all of it.
-    let until = Instant::now() + Duration::from_secs(5);
-    let bs = loop {
-        let st = tokio::time::timeout(Duration::from_secs(2), status.recv_async())
-            .await
-            .expect("bridge status")
-            .unwrap();
-        let bs = BridgeStatus::decode(&*st.payload().to_bytes()).unwrap();
-        let refusals: u64 = bs
-            .plans
-            .as_ref()
-            .map_or(0, |p| p.rejections.iter().map(|r| r.count).sum());
-        // The last plan ends 1 s after it was sent: then the bridge holds.
-        if refusals >= 3 && bs.phase() == PlaybackPhase::Holding {
-            break bs;
-        }
-        assert!(
-            Instant::now() < until,
-            "refusals not counted, or not holding: {bs:?}"
-        );
-    };
+/// The bridge's status counts all of it: plans, FRI answers, commanded cycles, board poses.
+fn status_counts_everything(bs: &BridgeStatus, robot: &str) {
     println!("bridge status: {bs:?}");
     assert_eq!(bs.header.as_ref().unwrap().sender, robot);
     assert!(bs.link_up && bs.fri_state == 2 && bs.commanding && bs.krl_ack);
@@ -331,23 +346,32 @@ async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
     let sim = bs.sim.as_ref().expect("simulated controller statistics");
     assert!(sim.cycles > 1000);
     assert_eq!((bs.board_poses_accepted, bs.board_poses_rejected), (1, 1));
+}
 
-    memory_is_locked_on_touch(child.id());
+#[tokio::test(flavor = "multi_thread")]
+async fn plans_on_zenoh_move_the_simulated_arm_and_joint_state_echoes_them() {
+    let rig = Rig::start().await;
+    let start = rig.command_mode().await;
+    assert_eq!(start.q_measured.len(), 7);
+    assert!((start.q_measured[0] - HOME[0]).abs() < 1e-3);
+    on_the_demo_board(&start);
+
+    // A tracker moves the board; a pose with a non-unit quaternion is refused.
+    for (seq, q) in [(1, DEMO_BOARD_QUATERNION), (2, [0.9, 0.0, 0.0, 0.0])] {
+        let pose = board_pose(seq, q).encode_to_vec();
+        rig.tracker.put(pose).await.unwrap();
+    }
+
+    let epoch = now_s();
+    let sent = rig.stream_plans(epoch).await;
+    let last = rig.newest_state().await;
+    followed_and_echoed(&start, &last, &sent, &rig.robot);
+    bad_plans_are_published_as_refused(&rig, epoch).await;
+    status_counts_everything(&rig.holding_status(3).await, &rig.robot);
+    memory_is_locked_on_touch(rig.bridge.id());
 
     // It stops by itself (--duration-s), gracefully.
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let code = loop {
-        if let Some(code) = child.try_wait().unwrap() {
-            break code;
-        }
-        if Instant::now() > deadline {
-            child.kill().unwrap();
-            panic!("the bridge did not stop");
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    };
-    let mut err = String::new();
-    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+    let (code, err) = rig.bridge.wait(Duration::from_secs(20)).await;
     assert!(code.success(), "{err}");
     println!("{}", err.lines().last().unwrap_or(""));
 }

@@ -54,15 +54,6 @@ fn operator(
     (task, stop_tx)
 }
 
-async fn wait_for(what: &str, timeout: Duration, mut ok: impl FnMut() -> bool) -> Duration {
-    let start = Instant::now();
-    while !ok() {
-        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
-    start.elapsed()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_second_operator_is_refused_and_told_why_then_takes_over_when_the_first_leaves() {
     let endpoint = free_tcp_endpoint().unwrap();
@@ -90,7 +81,7 @@ async fn a_second_operator_is_refused_and_told_why_then_takes_over_when_the_firs
 
     let op1_session = connect().await;
     let (op1, stop1) = operator(op1_session.clone(), "op-1");
-    wait_for("op-1 in control", Duration::from_secs(10), || {
+    test_support::wait::until("op-1 in control", Duration::from_secs(10), || {
         in_control(&node) == "op-1"
     })
     .await;
@@ -104,10 +95,11 @@ async fn a_second_operator_is_refused_and_told_why_then_takes_over_when_the_firs
     .await
     .unwrap();
     let (op2, stop2) = operator(op2_session.clone(), "op-2");
-    let told = wait_for("op-2 told of its refusal", Duration::from_secs(10), || {
-        !refusals.lock().unwrap().is_empty()
-    })
-    .await;
+    let told =
+        test_support::wait::until("op-2 told of its refusal", Duration::from_secs(10), || {
+            !refusals.lock().unwrap().is_empty()
+        })
+        .await;
     let first = refusals.lock().unwrap()[0].clone();
     assert_eq!(first.reason, "joystick/not_in_control");
     assert_eq!(first.detail, "held by op-1");
@@ -127,7 +119,7 @@ async fn a_second_operator_is_refused_and_told_why_then_takes_over_when_the_firs
     // op-1's session closes: its token goes, the lease ends at once, op-2 takes over.
     let closed = Instant::now();
     op1_session.close().await.unwrap();
-    wait_for("op-2 in control", Duration::from_secs(10), || {
+    test_support::wait::until("op-2 in control", Duration::from_secs(10), || {
         in_control(&node) == "op-2"
     })
     .await;

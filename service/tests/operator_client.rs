@@ -24,9 +24,7 @@ async fn a_scripted_operator_drives_the_real_service_into_shared_control() {
     };
     let node = ServiceNode::start(cfg, None).await.unwrap();
 
-    let client = zenoh::open(NetConfig::connecting(&[&endpoint]).zenoh_config().unwrap())
-        .await
-        .unwrap();
+    let client = test_support::net::connecting(&endpoint).await;
     let keys = RobotKeys::new(robot).unwrap();
     let stream = tokio::spawn(async move {
         let mut source = ScriptSource::new(&ScriptConfig {

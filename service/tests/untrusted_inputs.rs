@@ -317,14 +317,6 @@ fn run(
     Ok((refused, counted, mode))
 }
 
-/// `PROPTEST_CASES` when set (a longer fuzzing run), else `default`.
-fn cases(default: u32) -> u32 {
-    std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(default)
-}
-
 /// The genuine operator still gets through when garbage floods every stream: shared control
 /// is reached and held.
 #[test]
@@ -348,7 +340,7 @@ fn a_genuine_operator_gets_through_a_flood_of_garbage() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: cases(48), ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: test_support::proptest_cases(48), ..ProptestConfig::default() })]
 
     /// Hostile arrivals mixed into a genuine session: no panic, plans always sane, and every
     /// refusal is counted exactly once in the published status.

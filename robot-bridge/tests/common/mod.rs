@@ -2,10 +2,10 @@
 //! lock step (no sockets), plans, and the limit checks on what was sent.
 
 // Joint-wise checks index several arrays by the same joint; not every test uses every helper.
-#![allow(clippy::needless_range_loop, dead_code)]
+#![allow(clippy::needless_range_loop, dead_code, unused_imports)]
 
 use control_core::lwr::N_JOINTS;
-use proto::v1::{Header, JointPlan, JointPoint};
+use proto::v1::{Header, JointPlan};
 use proto::Message;
 use robot_bridge::bridge::{BridgeConfig, BridgeCore};
 use robot_bridge::fri::{State, COMMAND_SIZE};
@@ -20,14 +20,8 @@ pub const LATENCY: f64 = 0.0003;
 /// The simulator's start posture.
 pub const HOME: [f64; N_JOINTS] = [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0];
 
-/// The number of proptest cases: `PROPTEST_CASES` if set (a documented long run sets 10 000),
-/// else `default` (what CI runs).
-pub fn cases(default: u32) -> u32 {
-    std::env::var("PROPTEST_CASES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(default)
-}
+pub use test_support::build::points;
+pub use test_support::proptest_cases as cases;
 
 /// One cycle as the bridge saw it.
 #[derive(Clone, Copy, Debug)]
@@ -175,26 +169,6 @@ pub fn plan(
 }
 
 /// `n` plan points from `t0`, `dt` apart, with the joints `q(t)` gives (no board point).
-pub fn points(
-    t0: f64,
-    n: usize,
-    dt: f64,
-    q: impl Fn(f64) -> ([f64; 7], [f64; 7]),
-) -> Vec<JointPoint> {
-    (0..n)
-        .map(|j| {
-            let t = t0 + j as f64 * dt;
-            let (q, qd) = q(t);
-            JointPoint {
-                t_s: t,
-                q: q.to_vec(),
-                qd: qd.to_vec(),
-                board: None,
-            }
-        })
-        .collect()
-}
-
 /// A smooth motion around the simulator's start posture.
 pub fn wave(t: f64) -> ([f64; 7], [f64; 7]) {
     let w = 2.0;

@@ -7,7 +7,6 @@ use std::time::Duration;
 use proto::keys::RobotKeys;
 use proto::net::NetConfig;
 use proto::v1;
-use proto::Message;
 use service::config::ServiceConfig;
 use service::peers::StatusWatcher;
 use simulation::operator_model::{NoviceProfile, SimOperator};
@@ -25,12 +24,10 @@ pub fn config(endpoint: &str, rate_hz: f64) -> ServiceConfig {
 }
 
 pub async fn session(net: NetConfig) -> zenoh::Session {
-    zenoh::open(net.zenoh_config().unwrap()).await.unwrap()
+    test_support::net::open(&net).await
 }
 
-pub async fn peer(endpoint: &str) -> zenoh::Session {
-    session(NetConfig::connecting(&[endpoint])).await
-}
+pub use test_support::net::connecting as peer;
 
 pub fn keys() -> RobotKeys {
     RobotKeys::new("lwr").unwrap()
@@ -105,16 +102,4 @@ pub fn read_mcap(bytes: &[u8]) -> BTreeMap<String, Vec<Vec<u8>>> {
     by_topic
 }
 
-pub fn sample(sender: &str, seq: u64, stamp_s: f64, h: [f64; 2]) -> Vec<u8> {
-    v1::JoystickSample {
-        header: Some(v1::Header {
-            stamp_s,
-            seq,
-            sender: sender.into(),
-        }),
-        velocity: Some(v1::Vec2 { x: h[0], y: h[1] }),
-        deadman: true,
-        ..Default::default()
-    }
-    .encode_to_vec()
-}
+pub use test_support::build::joystick_bytes as sample;
