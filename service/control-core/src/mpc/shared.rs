@@ -3,6 +3,17 @@
 //! the configured confidence (see the parent module for the whole step).
 
 use super::*;
+use crate::optimize::HorizonPlan;
+
+/// The chosen skill bent to the constraints this cycle.
+struct Bent {
+    /// θ̂ carried from the fits' anchor to the plan's start.
+    theta_hat: Vec<f64>,
+    /// θ* in the operator's frame.
+    theta_star: Vec<f64>,
+    plan: HorizonPlan,
+    timing: Option<PlanTiming>,
+}
 
 impl MpcController {
     #[allow(clippy::too_many_arguments)]
@@ -18,6 +29,47 @@ impl MpcController {
     ) -> CoreResult<MpcOutput> {
         let (previous, heading) = self.previous_propagated(t_c, t_s);
         let (fits, t_v) = self.estimate_skills(samples, t_c, heading, laps);
+        let (ident, chosen) = self.identify(&fits, t_v, laps)?;
+        let Some(chosen) = chosen else {
+            return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
+        };
+        let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
+        let bent = self.bend(chosen, fit, previous, (t_c, t_s), x_s, env, laps)?;
+        if bent.plan.status == PlanStatus::Infeasible {
+            // No admissible bend of the skill this cycle (budget spent, a poor basin): the
+            // minimal-intervention plan keeps the constraints where it can. The skill's θ* stays
+            // the warm start of the next cycle.
+            let mi = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
+            laps.lap(Stage::Optimize);
+            if mi.status != PlanStatus::Infeasible || mi.max_violation < bent.plan.max_violation {
+                // The robot follows the MI plan: its phase is no longer the re-timed plan's.
+                if let Some(p) = self.shared.as_mut() {
+                    p.robot = None;
+                }
+                let mut out = from_horizon(Mode::MinimalIntervention, &mi);
+                recognition_into(&mut out, &ident, &fits);
+                out.theta_hat = Some(bent.theta_hat);
+                return Ok(out);
+            }
+        }
+        let mut out = from_horizon(Mode::Shared, &bent.plan);
+        recognition_into(&mut out, &ident, &fits);
+        out.skill = Some(chosen);
+        out.switched = ident.switched;
+        out.theta_hat = Some(bent.theta_hat);
+        out.theta_star = Some(bent.theta_star);
+        out.timing = bent.timing;
+        Ok(out)
+    }
+
+    /// Identification of this cycle's fits (`t_v`: their anchor in the estimation clock): what
+    /// it found, and the skill to bend, `None` when the cycle plans minimal intervention.
+    fn identify(
+        &mut self,
+        fits: &[CoreResult<SkillEstimate>],
+        t_v: f64,
+        laps: &mut dyn StageLaps,
+    ) -> CoreResult<(Identification, Option<usize>)> {
         let deferred = |f: &CoreResult<SkillEstimate>| matches!(f, Err(CoreError::Deferred { .. }));
         if self.identifier.chosen().is_none() && fits.iter().any(deferred) {
             // Cold starts take their turns, one search per cycle: identification waits until
@@ -30,11 +82,11 @@ impl MpcController {
                 chosen: None,
                 switched: false,
             };
-            return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
+            return Ok((ident, None));
         }
         let dt = (t_v - self.anchor_virtual).max(0.0);
         self.anchor_virtual = t_v;
-        let ident = self.identifier.update_results(&fits, dt)?;
+        let ident = self.identifier.update_results(fits, dt)?;
         laps.lap(Stage::Identify);
         let chosen = match ident.chosen {
             Some(i) if fits[i].is_ok() => i,
@@ -43,7 +95,7 @@ impl MpcController {
                 // A fit waiting for its search has not failed: starting every skill cold again
                 // would defer it once more, for ever.
                 self.cold = !fits.iter().any(deferred);
-                return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
+                return Ok((ident, None));
             }
         };
         // Every skill's estimator runs every cycle, so the new skill's fit is warm when it is
@@ -53,9 +105,25 @@ impl MpcController {
             // Not sure which skill this is (just after a switch, an ambiguous turn): follow the
             // stick within the constraints rather than impose a guess.
             self.shared = None;
-            return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
+            return Ok((ident, None));
         }
-        let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
+        Ok((ident, Some(chosen)))
+    }
+
+    /// The chosen skill's θ̂, carried from the fits' anchor `t_c` to the plan's start `t_s`, bent
+    /// to the constraints (θ*, warm-started from the previous cycle's when the skill is the
+    /// same), and remembered as the next cycle's warm start.
+    #[allow(clippy::too_many_arguments)]
+    fn bend(
+        &mut self,
+        chosen: usize,
+        fit: &SkillEstimate,
+        previous: Option<(usize, Vec<f64>)>,
+        (t_c, t_s): (f64, f64),
+        x_s: [f64; 2],
+        env: &Environment,
+        laps: &mut dyn StageLaps,
+    ) -> CoreResult<Bent> {
         let skill = self.skills[chosen].clone();
         // θ̂ from the anchor t_c to the plan's start t_s: the operator's pattern carried on.
         let theta_hat = if t_s > t_c {
@@ -98,35 +166,16 @@ impl MpcController {
             t_c: t_s,
             theta_star: theta_star.clone(),
             robot: retimed.map(|r| profile::RobotPhase {
-                theta_star: opt.theta.clone(),
+                theta_star: opt.theta,
                 timing: r.timing,
             }),
         });
-        if opt.plan.status == PlanStatus::Infeasible {
-            // No admissible bend of the skill this cycle (budget spent, a poor basin): the
-            // minimal-intervention plan keeps the constraints where it can. The skill's θ* stays
-            // the warm start of the next cycle.
-            let mi = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
-            laps.lap(Stage::Optimize);
-            if mi.status != PlanStatus::Infeasible || mi.max_violation < opt.plan.max_violation {
-                // The robot follows the MI plan: its phase is no longer the re-timed plan's.
-                if let Some(p) = self.shared.as_mut() {
-                    p.robot = None;
-                }
-                let mut out = from_horizon(Mode::MinimalIntervention, &mi);
-                recognition_into(&mut out, &ident, &fits);
-                out.theta_hat = Some(theta_hat);
-                return Ok(out);
-            }
-        }
-        let mut out = from_horizon(Mode::Shared, &opt.plan);
-        recognition_into(&mut out, &ident, &fits);
-        out.skill = Some(chosen);
-        out.switched = ident.switched;
-        out.theta_hat = Some(theta_hat);
-        out.theta_star = Some(theta_star);
-        out.timing = timing;
-        Ok(out)
+        Ok(Bent {
+            theta_hat,
+            theta_star,
+            plan: opt.plan,
+            timing,
+        })
     }
 
     /// The previous θ*, propagated to this plan's start t_s (the warm start, with its skill)
