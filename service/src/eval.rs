@@ -300,94 +300,132 @@ fn write_figures(
     Ok(())
 }
 
-/// Runs the experiments, writes the figures and `metrics.json` into `settings.out`.
-pub fn run(
-    settings: &EvalSettings,
-    progress: &(dyn Fn(String) + Sync),
-) -> Result<EvalReport, String> {
-    let wall = Instant::now();
+/// Every session of a run, in the order they run: the suite's, the population's, the learned
+/// skills' population's and the velocity profile's other law.
+struct Queue {
+    suite: Suite,
+    population: simulation::experiments::population::Population,
+    /// The controller as `service run` has it by default.
+    mpc: control_core::mpc::MpcConfig,
+    operators: Vec<simulation::experiments::population::PopulationOperator>,
+    learned: learned::LearnedPart,
+    /// The velocity profile's operators (a subset of the population's).
+    profile: (
+        simulation::experiments::population::Population,
+        Vec<simulation::experiments::population::PopulationOperator>,
+    ),
+    all: Vec<(Part, SessionSpec)>,
+    /// Sessions of the first three parts (the rest are the profile's).
+    lens: [usize; 3],
+}
+
+fn queue(settings: &EvalSettings, progress: &(dyn Fn(String) + Sync)) -> Result<Queue, String> {
     let suite = if settings.quick {
         Suite::quick()
     } else {
         Suite::standard()
     };
     let suite_sessions = suite.sessions().map_err(|e| e.to_string())?;
-    let n_suite = suite_sessions.len();
-    let pop = population::load(settings.population.as_deref(), settings.quick)?;
-    // The controller as `service run` has it by default.
+    let population = population::load(settings.population.as_deref(), settings.quick)?;
     let mpc = crate::config::ServiceConfig::default().mpc;
-    let pop_skills = pop.controller_skills().map_err(|e| e.to_string())?;
-    let (operators, pop_sessions) = population::tagged(&pop, &mpc, &pop_skills)?;
-    let n_pop = pop_sessions.len();
-    let learned_pop = population::load_or(
+    let skills = population.controller_skills().map_err(|e| e.to_string())?;
+    let (operators, pop_sessions) = population::tagged(&population, &mpc, &skills)?;
+    let (learned, learned_sessions) = learned::sessions(
         settings.learned_population.as_deref(),
-        population::LEARNED_POPULATION,
         settings.quick,
+        &mpc,
+        progress,
     )?;
-    progress(format!(
-        "eval: learning {} from a simulated expert's demonstration",
-        learned_pop.learned.join(", ")
-    ));
-    let learned_files = learned::learn_all(&learned_pop.learned)?;
-    // The sessions run the skills just learned, not a second learning of the same ones.
-    let learned_skills =
-        simulation::experiments::population::Population::skills_from(&learned_files)
-            .map_err(|e| e.to_string())?;
-    let (learned_ops, learned_sessions) = population::tagged(&learned_pop, &mpc, &learned_skills)?;
-    let n_learned = learned_sessions.len();
-    let (profile_pop, profile_ops, profile_sessions) = profile::sessions(&pop, &mpc)?;
-    let all: Vec<(Part, SessionSpec)> = suite_sessions
+    let (profile_pop, profile_ops, profile_sessions) = profile::sessions(&population, &mpc)?;
+    let lens = [
+        suite_sessions.len(),
+        pop_sessions.len(),
+        learned_sessions.len(),
+    ];
+    let all = suite_sessions
         .into_iter()
         .chain(pop_sessions)
         .chain(learned_sessions)
         .chain(profile_sessions)
         .collect();
+    Ok(Queue {
+        suite,
+        population,
+        mpc,
+        operators,
+        learned,
+        profile: (profile_pop, profile_ops),
+        all,
+        lens,
+    })
+}
+
+/// `all` cut into consecutive parts of `lens` items, and the rest.
+fn cut<T>(all: &[T], lens: [usize; 3]) -> [&[T]; 4] {
+    let (a, rest) = all.split_at(lens[0]);
+    let (b, rest) = rest.split_at(lens[1]);
+    let (c, d) = rest.split_at(lens[2]);
+    [a, b, c, d]
+}
+
+/// The wall-clock time of every shared-control session's MPC steps (µs).
+fn shared_cycle_us(sessions: &[(Part, SessionSpec)], times: &[Vec<f64>]) -> Vec<f64> {
+    sessions
+        .iter()
+        .zip(times)
+        .filter(|((_, s), _)| s.assist() == Assist::Shared)
+        .flat_map(|(_, t)| t.iter().copied())
+        .collect()
+}
+
+/// Runs the experiments, writes the figures and `metrics.json` into `settings.out`.
+pub fn run(
+    settings: &EvalSettings,
+    progress: &(dyn Fn(String) + Sync),
+) -> Result<EvalReport, String> {
+    let wall = Instant::now();
+    let q = queue(settings, progress)?;
+    let all = &q.all;
     progress(format!(
         "eval: {} sessions ({} of {} operators) on {} threads",
         all.len(),
-        all.len() - n_suite,
-        operators.len(),
+        all.len() - q.lens[0],
+        q.operators.len(),
         settings.threads
     ));
-    let results = run_all(&all, settings.threads, progress)?;
+    let results = run_all(all, settings.threads, progress)?;
     let (all_traces, times): (Vec<SessionTrace>, Vec<Vec<f64>>) = results.into_iter().unzip();
-    let (sessions, rest) = all.split_at(n_suite);
-    let (pop_sessions, rest) = rest.split_at(n_pop);
-    let (learned_sessions, profile_sessions) = rest.split_at(n_learned);
-    let (traces, rest) = all_traces.split_at(n_suite);
-    let (pop_traces, rest) = rest.split_at(n_pop);
-    let (learned_traces, profile_traces) = rest.split_at(n_learned);
+    let [sessions, pop_sessions, learned_sessions, profile_sessions] = cut(all, q.lens);
+    let [traces, pop_traces, learned_traces, profile_traces] = cut(&all_traces, q.lens);
+    let (suite, pop, mpc, operators) = (&q.suite, &q.population, &q.mpc, &q.operators);
     std::fs::create_dir_all(&settings.out)
         .map_err(|e| format!("creating {}: {e}", settings.out.display()))?;
     let mut files = Vec::new();
     progress("eval: measuring the population (recognition, fidelity, F_x)".into());
     let pop_metrics = population::measure(
-        &pop,
-        &operators,
+        pop,
+        operators,
         pop_sessions,
         pop_traces,
-        &mpc,
+        mpc,
         &settings.out,
         &mut files,
     )?;
     progress("eval: measuring the learned skills' population".into());
-    let learned_specs: Vec<SessionSpec> = learned_sessions.iter().map(|(_, s)| s.clone()).collect();
-    let learned_metrics = learned_pop
-        .evaluate(
-            &learned_ops,
-            &learned_specs,
-            learned_traces,
-            population::plan_speed_limit(&mpc),
-        )
-        .map_err(|e| e.to_string())?;
-    let learned_summary =
-        learned::report(&learned_files, learned_metrics, &settings.out, &mut files)?;
+    let learned_summary = learned::measure(
+        &q.learned,
+        learned_sessions,
+        learned_traces,
+        mpc,
+        &settings.out,
+        &mut files,
+    )?;
     progress("eval: measuring the velocity profile (both timing laws)".into());
     let profile_summary = profile::report(
-        (&profile_pop, &profile_ops),
-        (&operators, pop_sessions, pop_traces),
+        (&q.profile.0, &q.profile.1),
+        (operators, pop_sessions, pop_traces),
         (profile_sessions, profile_traces),
-        &mpc,
+        mpc,
         &settings.out,
         &mut files,
     )?;
@@ -396,18 +434,12 @@ pub fn run(
         .evaluate(sessions, traces)
         .map_err(|e| e.to_string())?;
 
-    let mut shared_us: Vec<f64> = all
-        .iter()
-        .zip(&times)
-        .filter(|((_, s), _)| s.assist() == Assist::Shared)
-        .flat_map(|(_, t)| t.iter().copied())
-        .collect();
-    let all_shared_us = shared_us.clone();
-    let timing = Percentiles::of(&mut shared_us);
+    let all_shared_us = shared_cycle_us(all, &times);
+    let timing = Percentiles::of(&mut all_shared_us.clone());
     let simulated_s: f64 = all.iter().map(|(_, s)| s.duration_s).sum();
 
     write_figures(
-        &suite,
+        suite,
         (sessions, traces),
         &metrics,
         &all_shared_us,

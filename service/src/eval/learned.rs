@@ -9,11 +9,17 @@
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 
+use control_core::mpc::MpcConfig;
 use control_core::skill::file::SkillFile;
 use control_core::skill::periodic::PhaseShape;
 use serde::Serialize;
 use simulation::demonstrations::{self, EXPERT_AMPLITUDE_M, EXPERT_FREQUENCY_PER_M};
-use simulation::experiments::population::{PopulationMetrics, SkillFigures};
+use simulation::experiments::population::{
+    Population, PopulationMetrics, PopulationOperator, SkillFigures,
+};
+use simulation::experiments::{Part, SessionSpec, SessionTrace};
+
+use super::population;
 
 use crate::plot::{figure, line, Panel, BLUE, ORANGE};
 
@@ -45,6 +51,61 @@ pub struct LearnedSummary {
     pub false_switches_per_min: f64,
     pub violations_sc: usize,
     pub by_skill: Vec<SkillFigures>,
+}
+
+/// The learned-skills part of an evaluation: its population, the skills learned for it, and
+/// its operators.
+pub struct LearnedPart {
+    pub population: Population,
+    pub files: Vec<SkillFile>,
+    pub operators: Vec<PopulationOperator>,
+}
+
+/// Loads the learned-skills population (`file`, or the shipped one), learns its skills from the
+/// simulated expert and queues its sessions against a controller `mpc` that knows them.
+pub fn sessions(
+    file: Option<&Path>,
+    quick: bool,
+    mpc: &MpcConfig,
+    progress: &(dyn Fn(String) + Sync),
+) -> Result<(LearnedPart, Vec<(Part, SessionSpec)>), String> {
+    let population = population::load_or(file, population::LEARNED_POPULATION, quick)?;
+    progress(format!(
+        "eval: learning {} from a simulated expert's demonstration",
+        population.learned.join(", ")
+    ));
+    let files = learn_all(&population.learned)?;
+    // The sessions run the skills just learned, not a second learning of the same ones.
+    let skills = Population::skills_from(&files).map_err(|e| e.to_string())?;
+    let (operators, sessions) = population::tagged(&population, mpc, &skills)?;
+    let part = LearnedPart {
+        population,
+        files,
+        operators,
+    };
+    Ok((part, sessions))
+}
+
+/// Measures the part's traces and writes its files into `out` ([`report`]).
+pub fn measure(
+    part: &LearnedPart,
+    sessions: &[(Part, SessionSpec)],
+    traces: &[SessionTrace],
+    mpc: &MpcConfig,
+    out: &Path,
+    written: &mut Vec<PathBuf>,
+) -> Result<LearnedSummary, String> {
+    let specs: Vec<SessionSpec> = sessions.iter().map(|(_, s)| s.clone()).collect();
+    let metrics = part
+        .population
+        .evaluate(
+            &part.operators,
+            &specs,
+            traces,
+            population::plan_speed_limit(mpc),
+        )
+        .map_err(|e| e.to_string())?;
+    report(&part.files, metrics, out, written)
 }
 
 /// The learned skill files of `names`, learned from the simulated expert.
