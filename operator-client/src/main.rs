@@ -21,7 +21,7 @@ use operator_client::source::SharedSource;
 use operator_client::source::{CommandSource, KeyboardSource, RateSchedule};
 use operator_client::stream::{
     monitor, open_session, stream_commands, stream_tracker, watch_refusals, ClientError,
-    StreamOptions, TrackerOptions,
+    StreamOptions, StreamReport, TrackerOptions,
 };
 use operator_client::tracker::{EdgeReport, TrackerScene};
 use operator_client::ui;
@@ -79,6 +79,55 @@ fn mapping_of(a: &JoystickArgs) -> Result<StickMapping, ClientError> {
     Ok(mapping)
 }
 
+/// The view's task: the stream's exit, or the view's (Ok(true): the operator quit).
+type ViewTask = tokio::task::JoinHandle<std::io::Result<bool>>;
+
+/// The live terminal view (quitting it stops the stream) or, headless, status lines and a
+/// stop on Ctrl-C; both run until `done`.
+fn start_view(
+    live: bool,
+    view: Arc<Mutex<ViewModel>>,
+    keyboard: Option<operator_client::source::SharedKeyboard>,
+    done: Arc<AtomicBool>,
+    stop_tx: watch::Sender<bool>,
+) -> ViewTask {
+    if live {
+        tokio::task::spawn_blocking(move || {
+            let quit = ui::run_terminal(view, keyboard, done);
+            let _ = stop_tx.send(true);
+            quit
+        })
+    } else {
+        stop_on_ctrl_c(stop_tx);
+        tokio::spawn(async move {
+            ui::run_headless(view, done).await;
+            Ok::<bool, std::io::Error>(true)
+        })
+    }
+}
+
+async fn join_view(task: ViewTask) -> Result<(), ClientError> {
+    match task.await {
+        Ok(Ok(_)) => Ok(()),
+        Ok(Err(e)) => Err(fail(format!("terminal: {e}"))),
+        Err(e) => Err(fail(format!("view task: {e}"))),
+    }
+}
+
+/// The last status line and what was published.
+fn print_summary(view: &Mutex<ViewModel>, report: &StreamReport) {
+    if let Ok(vm) = view.lock() {
+        println!("{}", vm.status_line(proto::net::now_s()));
+    }
+    println!(
+        "published {} samples in {:.1} s ({} with a status echo), max lateness {:.1} ms",
+        report.published,
+        report.elapsed_s,
+        report.echoed,
+        1e3 * report.max_lateness_s
+    );
+}
+
 async fn run_operator(
     common: &Common,
     keys: RobotKeys,
@@ -104,21 +153,7 @@ async fn run_operator(
     .await?;
     let (stop_tx, stop_rx) = watch::channel(false);
     let done = Arc::new(AtomicBool::new(false));
-    let ui_task = if live {
-        let (view, done, stop_tx) = (view.clone(), done.clone(), stop_tx.clone());
-        Some(tokio::task::spawn_blocking(move || {
-            let quit = ui::run_terminal(view, keyboard, done);
-            let _ = stop_tx.send(true);
-            quit
-        }))
-    } else {
-        stop_on_ctrl_c(stop_tx.clone());
-        let (view, done) = (view.clone(), done.clone());
-        Some(tokio::spawn(async move {
-            ui::run_headless(view, done).await;
-            Ok::<bool, std::io::Error>(true)
-        }))
-    };
+    let ui_task = start_view(live, view.clone(), keyboard, done.clone(), stop_tx.clone());
     let options = StreamOptions {
         operator_id,
         wait_for_subscriber: (common.wait_s > 0.0).then(|| Duration::from_secs_f64(common.wait_s)),
@@ -157,28 +192,13 @@ async fn run_operator(
     )
     .await;
     done.store(true, Ordering::Relaxed);
-    if let Some(task) = ui_task {
-        match task.await {
-            Ok(Ok(_)) => {}
-            Ok(Err(e)) => return Err(fail(format!("terminal: {e}"))),
-            Err(e) => return Err(fail(format!("view task: {e}"))),
-        }
-    }
+    join_view(ui_task).await?;
     drop(stop_tx);
     let report = result?;
     if let Some(rec) = recorder.lock().ok().and_then(|mut r| r.take()) {
         rec.finish().map_err(fail)?;
     }
-    if let Ok(vm) = view.lock() {
-        println!("{}", vm.status_line(proto::net::now_s()));
-    }
-    println!(
-        "published {} samples in {:.1} s ({} with a status echo), max lateness {:.1} ms",
-        report.published,
-        report.elapsed_s,
-        report.echoed,
-        1e3 * report.max_lateness_s
-    );
+    print_summary(&view, &report);
     let _ = session.close().await;
     Ok(())
 }

@@ -278,6 +278,23 @@ fn statuses_in_session<'a>(
     Ok(statuses)
 }
 
+/// The service's cycles as a session trace, with the script's switches up to `end`.
+fn session_trace(ctx: &Context, end: f64, cycles: Vec<CycleRecord>) -> SessionTrace {
+    SessionTrace {
+        label: "demo".into(),
+        assist: ctx.assist,
+        skills: ctx.skills.clone(),
+        switch_times: ctx
+            .command_switches
+            .iter()
+            .copied()
+            .filter(|&s| s <= end)
+            .collect(),
+        delays: Delays::NONE,
+        cycles,
+    }
+}
+
 /// Measures the session (see the module docs).
 pub fn measure(
     rec: &Recording,
@@ -288,7 +305,6 @@ pub fn measure(
     let end = clock.end;
     let robot = robot_samples(rec, ctx, &clock)?;
 
-    // The service's cycles as a session trace.
     let statuses = statuses_in_session(rec, &clock)?;
     let mut cycles: Vec<CycleRecord> = statuses
         .iter()
@@ -302,19 +318,7 @@ pub fn measure(
     let judged = judge_robot(&robot, &mut cycles, ctx, &clock, &mut series);
     let (dc_samples, dc_violating) = direct_control(rec, ctx, &clock, &mut series);
 
-    let trace = SessionTrace {
-        label: "demo".into(),
-        assist: ctx.assist,
-        skills: ctx.skills.clone(),
-        switch_times: ctx
-            .command_switches
-            .iter()
-            .copied()
-            .filter(|&s| s <= end)
-            .collect(),
-        delays: Delays::NONE,
-        cycles,
-    };
+    let trace = session_trace(ctx, end, cycles);
     let safety = Safety::of(&trace, 0.0);
 
     let (switch_at, commands_at, recognised) = switch_times(&trace, ctx, end);

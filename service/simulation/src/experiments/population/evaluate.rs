@@ -204,15 +204,8 @@ impl Pooled {
         plan_speed_limit: f64,
     ) -> PopulationMetrics {
         let p = self;
-        let fx = |straight: bool, skill: &str, mode: Assist| {
-            let i = skill_index(skills, skill);
-            let v: Vec<f64> =
-                p.fx.iter()
-                    .filter(|(s, k, m, _)| (*s || !straight) && Some(*k) == i && *m == mode)
-                    .map(|f| f.3)
-                    .collect();
-            mean(&v).unwrap_or(f64::NAN)
-        };
+        let fx =
+            |straight: bool, skill: &str, mode: Assist| p.fx_mean(skills, straight, skill, mode);
         let fid_of = |skill: &str, q: f64, keep: &dyn Fn(&WindowFidelity) -> bool| {
             window_percentile(&p.windows, skill_index(skills, skill), q, keep)
         };
@@ -264,42 +257,55 @@ impl Pooled {
             plan_speed_max_ratio: p.plan_speed / plan_speed_limit,
             violations_dc: p.violations[0],
             violations_sc: p.violations[1],
-            by_skill: skills
-                .iter()
-                .enumerate()
-                .map(|(i, sk)| {
-                    let [c, n] = p.rec.by_truth.get(&i).copied().unwrap_or_default();
-                    let delays: Vec<f64> = p
-                        .rec
-                        .delays_to
-                        .iter()
-                        .filter(|(k, _)| *k == i)
-                        .map(|d| d.1)
-                        .collect();
-                    let name = sk.name();
-                    let cv: Vec<f64> = p
-                        .speed_cv
-                        .iter()
-                        .filter(|(k, _)| *k == i)
-                        .map(|c| c.1)
-                        .collect();
-                    SkillFigures {
-                        speed_cv_p50: percentile(&cv, 0.5),
-                        speed_cv_p90: percentile(&cv, 0.9),
-                        speed_periods: cv.len(),
-                        skill: name.to_owned(),
-                        ident_accuracy: ratio(c, n),
-                        switch_delay_p50_s: percentile(&delays, 0.5),
-                        switches: delays.len(),
-                        fx_dc: fx(true, name, Assist::Direct),
-                        fx_sc: fx(true, name, Assist::Shared),
-                        fx_dc_all: fx(false, name, Assist::Direct),
-                        fx_sc_all: fx(false, name, Assist::Shared),
-                    }
-                })
-                .collect(),
+            by_skill: p.by_skill(skills),
             operators: rows,
         }
+    }
+
+    /// Mean `F_x` of `skill`'s sessions under `mode` (NaN without any), on straight routes
+    /// only when `straight`.
+    fn fx_mean(&self, skills: &[Skill], straight: bool, skill: &str, mode: Assist) -> f64 {
+        let i = skill_index(skills, skill);
+        let v: Vec<f64> = self
+            .fx
+            .iter()
+            .filter(|(s, k, m, _)| (*s || !straight) && Some(*k) == i && *m == mode)
+            .map(|f| f.3)
+            .collect();
+        mean(&v).unwrap_or(f64::NAN)
+    }
+
+    /// Each skill's figures: recognition, switch delays, `F_x`, speed variation.
+    fn by_skill(&self, skills: &[Skill]) -> Vec<SkillFigures> {
+        let p = self;
+        let fx =
+            |straight: bool, skill: &str, mode: Assist| p.fx_mean(skills, straight, skill, mode);
+        skills
+            .iter()
+            .enumerate()
+            .map(|(i, sk)| {
+                let [c, n] = p.rec.by_truth.get(&i).copied().unwrap_or_default();
+                let of_skill = |pairs: &[(usize, f64)]| -> Vec<f64> {
+                    pairs.iter().filter(|(k, _)| *k == i).map(|d| d.1).collect()
+                };
+                let delays = of_skill(&p.rec.delays_to);
+                let cv = of_skill(&p.speed_cv);
+                let name = sk.name();
+                SkillFigures {
+                    speed_cv_p50: percentile(&cv, 0.5),
+                    speed_cv_p90: percentile(&cv, 0.9),
+                    speed_periods: cv.len(),
+                    skill: name.to_owned(),
+                    ident_accuracy: ratio(c, n),
+                    switch_delay_p50_s: percentile(&delays, 0.5),
+                    switches: delays.len(),
+                    fx_dc: fx(true, name, Assist::Direct),
+                    fx_sc: fx(true, name, Assist::Shared),
+                    fx_dc_all: fx(false, name, Assist::Direct),
+                    fx_sc_all: fx(false, name, Assist::Shared),
+                }
+            })
+            .collect()
     }
 }
 
