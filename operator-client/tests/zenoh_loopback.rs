@@ -34,21 +34,16 @@ fn check_headers<'a>(headers: impl Iterator<Item = &'a Header>, sender: &str, t_
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
-    let (service, client, _) = pair().await;
-    let keys = RobotKeys::new("loop1").unwrap();
-    let (got, callback) = collector::<JoystickSample>();
-    let _sub = service
-        .declare_subscriber(keys.stream(Stream::Joystick))
-        .callback(callback)
-        .await
-        .unwrap();
-    // The "service" publishes a status at 20 Hz; the client must echo the newest one.
+/// The "service" publishes a status at 20 Hz for 2 s, which the client must echo; the headers
+/// it sent.
+fn publish_statuses(
+    service: &zenoh::Session,
+    keys: &RobotKeys,
+) -> (tokio::task::JoinHandle<()>, Arc<Mutex<Vec<Header>>>) {
     let sent_status: Arc<Mutex<Vec<Header>>> = Arc::default();
     let sent_in = sent_status.clone();
     let (status_session, status_key) = (service.clone(), keys.stream(Stream::Status));
-    let status_task = tokio::spawn(async move {
+    let task = tokio::spawn(async move {
         let status_pub = control_publisher(&status_session, status_key)
             .await
             .unwrap();
@@ -67,6 +62,72 @@ async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     });
+    (task, sent_status)
+}
+
+/// Halfway through the stream (0.7 s), the "service" asks who is alive.
+fn liveliness_halfway(
+    service: &zenoh::Session,
+    keys: &RobotKeys,
+) -> tokio::task::JoinHandle<Vec<String>> {
+    let service_in = service.clone();
+    let alive_any = keys.alive_any();
+    tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(700)).await;
+        let replies = service_in.liveliness().get(alive_any).await.unwrap();
+        let mut alive = Vec::new();
+        while let Ok(r) = replies.recv_async().await {
+            if let Ok(s) = r.result() {
+                alive.push(s.key_expr().to_string());
+            }
+        }
+        alive
+    })
+}
+
+/// Every sample received is one published, unchanged, in range, with the deadman held.
+fn received_what_was_published(got: &[JoystickSample], published: &[JoystickSample]) {
+    for s in got {
+        let same = published
+            .iter()
+            .find(|p| p.header == s.header)
+            .expect("received what was published");
+        assert_eq!(same, s);
+        let v = s.velocity.unwrap();
+        assert!(v.x.is_finite() && v.y.is_finite() && v.x.abs() <= 0.6 && v.y.abs() <= 0.6);
+        assert!(s.deadman);
+    }
+}
+
+/// Most samples echo a status; the echoes name statuses that were sent, in order, with receive
+/// times after their stamps.
+fn echoes_name_sent_statuses(got: &[JoystickSample], sent: &[Header]) {
+    let echoed: Vec<_> = got.iter().filter_map(|s| s.status_echo).collect();
+    assert!(echoed.len() > got.len() / 2, "{} echoes", echoed.len());
+    for e in &echoed {
+        let h = sent
+            .iter()
+            .find(|h| h.seq == e.origin_seq)
+            .expect("a sent status");
+        assert_eq!(h.stamp_s, e.origin_stamp_s);
+        assert!(e.received_s >= e.origin_stamp_s);
+    }
+    assert!(echoed
+        .windows(2)
+        .all(|w| w[1].origin_seq >= w[0].origin_seq));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
+    let (service, client, _) = pair().await;
+    let keys = RobotKeys::new("loop1").unwrap();
+    let (got, callback) = collector::<JoystickSample>();
+    let _sub = service
+        .declare_subscriber(keys.stream(Stream::Joystick))
+        .callback(callback)
+        .await
+        .unwrap();
+    let (status_task, sent_status) = publish_statuses(&service, &keys);
 
     let config = ScriptConfig {
         duration_s: Some(1.5),
@@ -82,20 +143,7 @@ async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
     let published_in = published.clone();
     let mut on_sample =
         move |s: &JoystickSample, _: String| published_in.lock().unwrap().push(s.clone());
-    // Halfway through the stream, the "service" looks for the operator's liveliness token.
-    let service_in = service.clone();
-    let alive_any = keys.alive_any();
-    let alive_task = tokio::spawn(async move {
-        tokio::time::sleep(Duration::from_millis(700)).await;
-        let replies = service_in.liveliness().get(alive_any).await.unwrap();
-        let mut alive = Vec::new();
-        while let Ok(r) = replies.recv_async().await {
-            if let Ok(s) = r.result() {
-                alive.push(s.key_expr().to_string());
-            }
-        }
-        alive
-    });
+    let alive_task = liveliness_halfway(&service, &keys);
     let t_start = now_s();
     let report = stream_commands(
         &client,
@@ -126,31 +174,8 @@ async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
         "op1",
         t_start,
     );
-    for s in &got {
-        let same = published
-            .iter()
-            .find(|p| p.header == s.header)
-            .expect("received what was published");
-        assert_eq!(same, s);
-        let v = s.velocity.unwrap();
-        assert!(v.x.is_finite() && v.y.is_finite() && v.x.abs() <= 0.6 && v.y.abs() <= 0.6);
-        assert!(s.deadman);
-    }
-    // The echoes name statuses that were sent, with receive times after their stamps.
-    let sent = sent_status.lock().unwrap().clone();
-    let echoed: Vec<_> = got.iter().filter_map(|s| s.status_echo).collect();
-    assert!(echoed.len() > got.len() / 2, "{} echoes", echoed.len());
-    for e in &echoed {
-        let h = sent
-            .iter()
-            .find(|h| h.seq == e.origin_seq)
-            .expect("a sent status");
-        assert_eq!(h.stamp_s, e.origin_stamp_s);
-        assert!(e.received_s >= e.origin_stamp_s);
-    }
-    assert!(echoed
-        .windows(2)
-        .all(|w| w[1].origin_seq >= w[0].origin_seq));
+    received_what_was_published(&got, &published);
+    echoes_name_sent_statuses(&got, &sent_status.lock().unwrap());
     let alive = alive_task.await.unwrap();
     assert!(alive.contains(&keys.alive("operator-op1")), "{alive:?}");
 }

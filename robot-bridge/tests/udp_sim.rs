@@ -20,7 +20,7 @@ use robot_bridge::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use robot_bridge::fri::State;
 use robot_bridge::link::{
     last_allowed_cpu, lock_memory, set_realtime_priority, FriLink, LinkReport, PlanBytes, Realtime,
-    SimFaults, SimLink, SimReport, SimSample,
+    SimFaults, SimLink, SimReport, SimSample, SimSnapshot,
 };
 use robot_bridge::plan::PlanRejection;
 use robot_bridge::safety::SafetyConfig;
@@ -206,25 +206,17 @@ fn check_reference_in_bounds(log: &[SimSample], c: &SafetyConfig) {
     }
 }
 
-#[test]
-fn handshake_tracking_and_a_stream_cut_over_udp() {
-    let mut rig = Rig::start(tolerant(), true);
-    rig.wait_for_command_mode();
-    let epoch = now_s();
-    let f = wave(epoch);
-    rig.stream(3.0, &f);
-    let cut = now_s();
-    let last_end = rig.last_t0 + 1.0;
-    std::thread::sleep(Duration::from_millis(1800));
-    let (link, sim, status) = rig.stop();
-    let c = SafetyConfig::default();
-
-    // Tracking, from 0.5 s after the first plan until the cut: the arm vs the plan at the same
-    // clock (the bridge commands `lead` cycles ahead to make up for the controller's delay).
-    // "Clean" cycles are those with no disturbance in the 200 ms before: a simulator overrun (a
-    // cycle gap > 1.5 T: the machine's scheduling) delays the simulated arm, a missed answer
-    // makes the controller extrapolate.
-    let log = &sim.log;
+/// The arm's joint error against the plan `f` at the same clock over `(from, to)`: on every
+/// cycle, and on the "clean" ones, with no disturbance in the 200 ms before (a simulator
+/// overrun, a cycle gap > 1.5 T from the machine's scheduling, delays the simulated arm; a
+/// missed answer makes the controller extrapolate). The bridge commands `lead` cycles ahead to
+/// make up for the controller's delay.
+fn tracking_errors(
+    log: &[SimSample],
+    f: &dyn Fn(f64) -> ([f64; 7], [f64; 7]),
+    from: f64,
+    to: f64,
+) -> (Vec<f64>, Vec<f64>) {
     let gaps: Vec<f64> = log
         .windows(2)
         .filter(|w| {
@@ -233,21 +225,21 @@ fn handshake_tracking_and_a_stream_cut_over_udp() {
         .map(|w| w[1].t_s)
         .collect();
     let clean = |t: f64| !gaps.iter().any(|&g| g <= t && t - g < 0.2);
-    let window: Vec<&SimSample> = log
-        .iter()
-        .filter(|s| s.t_s > epoch + 0.5 && s.t_s < cut)
-        .collect();
+    let window: Vec<&SimSample> = log.iter().filter(|s| s.t_s > from && s.t_s < to).collect();
     let error = |s: &SimSample| max_joint_error(&s.q, &f(s.t_s).0);
-    let all: Vec<f64> = window.iter().map(|s| error(s)).collect();
-    let clean_errors: Vec<f64> = window
+    let all = window.iter().map(|s| error(s)).collect();
+    let clean_errors = window
         .iter()
         .filter(|s| clean(s.t_s))
         .map(|s| error(s))
         .collect();
-    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt();
-    // Stream cut: the last plan ends 1 s after its start; the bridge then brakes its command (the
-    // controller's reference) to rest and holds.
+    (all, clean_errors)
+}
+
+/// After the stream is cut the last plan ends at `last_end` and the bridge brakes its command
+/// (the controller's reference) to rest and holds: the reference's speed just before the end
+/// (rad/s), the time to rest (s) and the distance braked (rad).
+fn braking_after(log: &[SimSample], last_end: f64) -> (f64, f64, f64) {
     let v_ref = |k: usize| -> f64 {
         (0..N_JOINTS)
             .map(|j| (log[k].reference[j] - log[k - 1].reference[j]).abs() / T)
@@ -262,6 +254,28 @@ fn handshake_tracking_and_a_stream_cut_over_udp() {
     let speed_at_end = (k_end - 10..k_end).map(v_ref).fold(0.0, f64::max);
     let stop_time = log[k_rest].t_s - log[k_end].t_s;
     let stop_distance = max_joint_error(&log[k_end].reference, &log[k_rest].reference);
+    (speed_at_end, stop_time, stop_distance)
+}
+
+#[test]
+fn handshake_tracking_and_a_stream_cut_over_udp() {
+    let mut rig = Rig::start(tolerant(), true);
+    rig.wait_for_command_mode();
+    let epoch = now_s();
+    let f = wave(epoch);
+    rig.stream(3.0, &f);
+    let cut = now_s();
+    let last_end = rig.last_t0 + 1.0;
+    std::thread::sleep(Duration::from_millis(1800));
+    let (link, sim, status) = rig.stop();
+    let c = SafetyConfig::default();
+
+    // Tracking, from 0.5 s after the first plan until the cut.
+    let log = &sim.log;
+    let (all, clean_errors) = tracking_errors(log, &f, epoch + 0.5, cut);
+    let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt();
+    let (speed_at_end, stop_time, stop_distance) = braking_after(log, last_end);
     let end = log
         .iter()
         .rev()
@@ -402,6 +416,80 @@ fn steal_s() -> f64 {
     ticks / 100.0 // USER_HZ
 }
 
+/// The long run's figures.
+fn print_long_run(
+    verdict: &str,
+    entered: &SimSnapshot,
+    sim: &SimReport,
+    link: &LinkReport,
+    status: &BridgeStatus,
+    unexplained: usize,
+    steal: f64,
+) {
+    let (s, l, c) = (&sim.snapshot, &link.latency, &status.counters);
+    println!(
+        "60 s run ({verdict}): controller cycles {}, missed answers {} (before command mode {}; \
+         not explained by a stall {}), late {}, stray {}, rejected {}, forced fallbacks {} \
+         (bridge re-armed {}); machine stalls: controller thread {}, bridge answers > 1 ms from \
+         arrival {}, CPU time stolen by the hypervisor {:.0} ms; simulator overruns {} (max late \
+         {:.0} µs); controller latency {:.0} µs jitter {:.0} µs; bridge: measurements {} answers \
+         {} dropped {}, answer latency from receipt mean {:.1} µs max {:.0} µs, >100 µs {}, \
+         >500 µs {}, >1 ms {}; from the kernel's arrival stamp mean {:.1} µs max {:.0} µs; plans \
+         accepted {} rejected {}",
+        s.cycles,
+        s.stats.miss_counter,
+        entered.stats.miss_counter,
+        unexplained,
+        s.counters.late,
+        s.counters.stray,
+        s.counters.rejected,
+        s.counters.faults,
+        c.fallbacks,
+        sim.stalled_at.len(),
+        l.slow_at.len(),
+        steal * 1e3,
+        s.overruns,
+        s.max_late_s * 1e6,
+        s.stats.latency * 1e6,
+        s.stats.jitter * 1e6,
+        c.measurements,
+        c.answers,
+        c.total_dropped(),
+        l.mean_s * 1e6,
+        l.max_s * 1e6,
+        l.over_100us,
+        l.over_500us,
+        l.over_1ms,
+        l.mean_from_arrival_s * 1e6,
+        l.max_from_arrival_s * 1e6,
+        status.plan_counters.accepted,
+        status.plan_counters.total_rejected(),
+    );
+}
+
+/// Every forced fallback (well before the end) was re-armed: command mode was entered again;
+/// and the bridge saw every fallback.
+fn every_fallback_rearmed(s: &SimSnapshot, bridge_fallbacks: u64) {
+    let end = s.transitions.last().map_or(0.0, |t| t.0);
+    for (tf, _) in s
+        .transitions
+        .iter()
+        .filter(|(t, tr)| matches!(tr, Transition::Fallback(_)) && *t < end - 3.0)
+    {
+        assert!(
+            s.transitions
+                .iter()
+                .any(|(t, tr)| t > tf && matches!(tr, Transition::EnteredCommand)),
+            "not re-armed after the fallback at {tf}: {:?}",
+            s.transitions
+        );
+    }
+    assert_eq!(
+        bridge_fallbacks, s.counters.faults,
+        "the bridge saw every fallback"
+    );
+}
+
 /// The long run the issue asks for: 60 s at 2 ms, plans streamed at 50 Hz all along, the strict
 /// default controller (three missed answers in a row, or quality below "ok", end command mode).
 ///
@@ -450,43 +538,14 @@ fn sixty_seconds_at_2ms_without_missed_answers() {
         }
         (false, _) => "no real-time priority permitted: asserting only the lenient bound",
     };
-    println!(
-        "60 s run ({verdict}): controller cycles {}, missed answers {} (before command mode {}; \
-         not explained by a stall {}), late {}, stray {}, rejected {}, forced fallbacks {} \
-         (bridge re-armed {}); machine stalls: controller thread {}, bridge answers > 1 ms from \
-         arrival {}, CPU time stolen by the hypervisor {:.0} ms; simulator overruns {} (max late \
-         {:.0} µs); controller latency {:.0} µs jitter {:.0} µs; bridge: measurements {} answers \
-         {} dropped {}, answer latency from receipt mean {:.1} µs max {:.0} µs, >100 µs {}, \
-         >500 µs {}, >1 ms {}; from the kernel's arrival stamp mean {:.1} µs max {:.0} µs; plans \
-         accepted {} rejected {}",
-        s.cycles,
-        s.stats.miss_counter,
-        entered.stats.miss_counter,
+    print_long_run(
+        verdict,
+        &entered,
+        &sim,
+        &link,
+        &status,
         unexplained.len(),
-        s.counters.late,
-        s.counters.stray,
-        s.counters.rejected,
-        s.counters.faults,
-        c.fallbacks,
-        sim.stalled_at.len(),
-        l.slow_at.len(),
-        steal * 1e3,
-        s.overruns,
-        s.max_late_s * 1e6,
-        s.stats.latency * 1e6,
-        s.stats.jitter * 1e6,
-        c.measurements,
-        c.answers,
-        c.total_dropped(),
-        l.mean_s * 1e6,
-        l.max_s * 1e6,
-        l.over_100us,
-        l.over_500us,
-        l.over_1ms,
-        l.mean_from_arrival_s * 1e6,
-        l.max_from_arrival_s * 1e6,
-        status.plan_counters.accepted,
-        status.plan_counters.total_rejected(),
+        steal,
     );
     assert!(s.cycles > 29_000);
     assert_eq!(c.answers, c.measurements, "every measurement answered");
@@ -507,23 +566,5 @@ fn sixty_seconds_at_2ms_without_missed_answers() {
             s.stats.miss_counter
         );
     }
-    // Every forced fallback (well before the end) was re-armed: command mode was entered again.
-    let end = s.transitions.last().map_or(0.0, |t| t.0);
-    for (tf, _) in s
-        .transitions
-        .iter()
-        .filter(|(t, tr)| matches!(tr, Transition::Fallback(_)) && *t < end - 3.0)
-    {
-        assert!(
-            s.transitions
-                .iter()
-                .any(|(t, tr)| t > tf && matches!(tr, Transition::EnteredCommand)),
-            "not re-armed after the fallback at {tf}: {:?}",
-            s.transitions
-        );
-    }
-    assert_eq!(
-        c.fallbacks, s.counters.faults,
-        "the bridge saw every fallback"
-    );
+    every_fallback_rearmed(s, c.fallbacks);
 }
