@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use operator_client::script::{ScriptConfig, ScriptSource};
 use operator_client::source::CommandSource;
-use operator_client::stream::{stream_commands, stream_tracker, StreamOptions, TrackerOptions};
+use operator_client::stream::{stream_script, stream_tracker, TrackerOptions};
 use operator_client::tracker::TrackerScene;
 use operator_client::view::ViewModel;
 use proto::keys::{RobotKeys, Stream};
@@ -133,7 +133,6 @@ async fn loopback(seconds: f64) {
         ..TrackerOptions::default()
     };
     let mut on_tick = |_: &ObstacleUpdate| {};
-    let mut on_sample = |_: &JoystickSample, _: String| {};
     let tracker = stream_tracker(
         &client,
         &keys,
@@ -142,23 +141,8 @@ async fn loopback(seconds: f64) {
         stop_rx.clone(),
         &mut on_tick,
     );
-    let mut source = ScriptSource::new(&ScriptConfig {
-        duration_s: Some(seconds),
-        ..ScriptConfig::default()
-    })
-    .unwrap();
-    let options = StreamOptions {
-        operator_id: "op1".into(),
-        wait_for_subscriber: Some(Duration::from_secs(5)),
-    };
-    let commands = stream_commands(
-        &client,
-        &keys,
-        &options,
-        &mut source,
-        stop_rx,
-        &mut on_sample,
-    );
+    let script = (seconds, Duration::from_secs(5));
+    let commands = stream_script(&client, &keys, "op1", script, stop_rx);
     let (t, c) = tokio::join!(tracker, commands);
     let (t, c) = (t.unwrap(), c.unwrap());
     tokio::time::sleep(Duration::from_millis(200)).await;

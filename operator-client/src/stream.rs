@@ -205,6 +205,29 @@ async fn sleep_or_stop(deadline: Instant, stop: &mut watch::Receiver<bool>) -> b
     }
 }
 
+/// A scripted operator ([`crate::script::ScriptSource`]'s default script, `duration_s` long)
+/// streamed as `operator_id` with [`stream_commands`], after waiting up to `wait` for a
+/// subscriber: what the tests and the examples run as their operator.
+pub async fn stream_script(
+    session: &zenoh::Session,
+    keys: &RobotKeys,
+    operator_id: &str,
+    (duration_s, wait): (f64, Duration),
+    stop: watch::Receiver<bool>,
+) -> Result<StreamReport, ClientError> {
+    let mut source = crate::script::ScriptSource::new(&crate::script::ScriptConfig {
+        duration_s: Some(duration_s),
+        ..crate::script::ScriptConfig::default()
+    })
+    .map_err(|e| ClientError(e.to_string()))?;
+    let options = StreamOptions {
+        operator_id: operator_id.into(),
+        wait_for_subscriber: Some(wait),
+    };
+    let mut on_sample = |_: &JoystickSample, _: String| {};
+    stream_commands(session, keys, &options, &mut source, stop, &mut on_sample).await
+}
+
 /// Streams `source` as `JoystickSample`s on `keys`' joystick stream until it ends or `stop`.
 /// `on_sample` sees every published sample with the source's label (for the view).
 pub async fn stream_commands(

@@ -16,7 +16,7 @@ use proto::v1::{
 };
 use proto::Message;
 use simulation::scenario::Scenario;
-use test_support::net::{collector, pair};
+use test_support::net::{collect, pair};
 use tokio::sync::watch;
 
 fn check_headers<'a>(headers: impl Iterator<Item = &'a Header>, sender: &str, t_start: f64) {
@@ -121,12 +121,7 @@ fn echoes_name_sent_statuses(got: &[JoystickSample], sent: &[Header]) {
 async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
     let (service, client, _) = pair().await;
     let keys = RobotKeys::new("loop1").unwrap();
-    let (got, callback) = collector::<JoystickSample>();
-    let _sub = service
-        .declare_subscriber(keys.stream(Stream::Joystick))
-        .callback(callback)
-        .await
-        .unwrap();
+    let (got, _sub) = collect::<JoystickSample>(&service, keys.stream(Stream::Joystick)).await;
     let (status_task, sent_status) = publish_statuses(&service, &keys);
 
     let config = ScriptConfig {
@@ -184,18 +179,8 @@ async fn the_script_source_streams_ordered_samples_that_echo_the_status() {
 async fn the_tracker_publishes_valid_board_poses_and_moving_edges() {
     let (service, client, _) = pair().await;
     let keys = RobotKeys::new("loop2").unwrap();
-    let (poses, pose_cb) = collector::<BoardPose>();
-    let (updates, update_cb) = collector::<ObstacleUpdate>();
-    let _s1 = service
-        .declare_subscriber(keys.stream(Stream::BoardPose))
-        .callback(pose_cb)
-        .await
-        .unwrap();
-    let _s2 = service
-        .declare_subscriber(keys.stream(Stream::Obstacles))
-        .callback(update_cb)
-        .await
-        .unwrap();
+    let (poses, _s1) = collect::<BoardPose>(&service, keys.stream(Stream::BoardPose)).await;
+    let (updates, _s2) = collect::<ObstacleUpdate>(&service, keys.stream(Stream::Obstacles)).await;
     let scene = TrackerScene::default();
     let options = TrackerOptions {
         duration_s: Some(1.0),
@@ -259,12 +244,7 @@ async fn the_tracker_publishes_valid_board_poses_and_moving_edges() {
 async fn a_replay_keeps_the_recorded_gaps() {
     let (service, client, _) = pair().await;
     let keys = RobotKeys::new("loop3").unwrap();
-    let (got, callback) = collector::<JoystickSample>();
-    let _sub = service
-        .declare_subscriber(keys.stream(Stream::Joystick))
-        .callback(callback)
-        .await
-        .unwrap();
+    let (got, _sub) = collect::<JoystickSample>(&service, keys.stream(Stream::Joystick)).await;
     // Irregular gaps: 20 ms, a 250 ms pause, bursts of equal times.
     let mut csv = String::from("t_s,vx,vy,deadman\n");
     let mut t = 500.0;

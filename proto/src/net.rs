@@ -279,6 +279,13 @@ impl ResolvedNet {
         lines
     }
 
+    /// A `--check` / `doctor` line saying what was refused (`label`, then why), and their exit
+    /// code for it: 2.
+    pub fn refused(label: &str, why: impl std::fmt::Display) -> std::process::ExitCode {
+        println!("{label:<14}REFUSED: {why}");
+        std::process::ExitCode::from(2)
+    }
+
     /// The last line of `--check` / `doctor`, and their exit code: 0 if the node would
     /// start, 2 if not.
     pub fn verdict(would_start: bool) -> std::process::ExitCode {

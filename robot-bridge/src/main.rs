@@ -252,21 +252,12 @@ fn plan_keys(
 fn check(cli: &Cli) -> ExitCode {
     let s = match settings(cli) {
         Ok(s) => s,
-        Err(e) => {
-            println!("options       REFUSED: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return ResolvedNet::refused("options", e),
     };
-    let resolved = match s.net.resolve(&ATTACHED_DEFAULTS) {
-        Ok((_, r)) => r,
-        Err(e) => {
-            println!("session       REFUSED: {e}");
-            return ExitCode::from(2);
-        }
+    let resolved = match s.net.check(&ATTACHED_DEFAULTS) {
+        Ok(r) => r,
+        Err(code) => return code,
     };
-    for line in resolved.report() {
-        println!("{line}");
-    }
     let keys = match plan_keys(&s, &resolved) {
         Ok((choices, keys)) => {
             for (c, k) in choices.iter().zip(&keys) {

@@ -41,6 +41,19 @@ impl Run {
         }
     }
 
+    /// `n` cycles with the remote always asking for command mode and mirroring the measured
+    /// joints, each answer taking `latency(k)` (`None`: lost).
+    fn answered_after(&mut self, n: usize, latency: &dyn Fn(usize) -> Option<f64>) {
+        self.cycles(
+            n,
+            &Plan {
+                latency,
+                request: ALWAYS,
+                target: MIRROR,
+            },
+        );
+    }
+
     fn cycles(&mut self, n: usize, plan: &Plan) {
         for _ in 0..n {
             let now = self.k as f64 * T;
@@ -189,14 +202,7 @@ fn single_lost_answers_are_bridged() {
             Some(0.0003)
         }
     };
-    run.cycles(
-        1500,
-        &Plan {
-            latency: &latency,
-            request: ALWAYS,
-            target: MIRROR,
-        },
-    );
+    run.answered_after(1500, &latency);
     assert_eq!(run.sim.state(), State::Command);
     assert_eq!(run.transitions().len(), 1);
     assert_eq!(run.last().intf.stat.miss_counter, 10);
@@ -214,14 +220,7 @@ fn a_run_of_missing_answers_degrades_quality_and_falls_back() {
             Some(0.0003)
         }
     };
-    run.cycles(
-        200,
-        &Plan {
-            latency: &latency,
-            request: ALWAYS,
-            target: MIRROR,
-        },
-    );
+    run.answered_after(200, &latency);
     // The answers to measurements k0+10..k0+12 are missed in cycles k0+11..k0+13.
     let falls: Vec<_> = run.transitions().into_iter().skip(1).collect();
     assert_eq!(
@@ -254,14 +253,7 @@ fn late_answers_count_as_misses_and_fall_back() {
     let k0 = run.k;
     // From k0 on every answer takes 2.5 ms, longer than the 2 ms cycle.
     let latency = move |k: usize| Some(if k >= k0 { 0.0025 } else { 0.0003 });
-    run.cycles(
-        20,
-        &Plan {
-            latency: &latency,
-            request: ALWAYS,
-            target: MIRROR,
-        },
-    );
+    run.answered_after(20, &latency);
     assert_eq!(run.sim.state(), State::Monitor);
     assert!(matches!(run.sim.fault(), Some(Fault::Timing { .. })));
     assert!(run.sim.counters().late >= 15);
@@ -279,14 +271,7 @@ fn frequent_losses_fall_back_through_the_answer_rate() {
             Some(0.0003)
         }
     };
-    run.cycles(
-        200,
-        &Plan {
-            latency: &latency,
-            request: ALWAYS,
-            target: MIRROR,
-        },
-    );
+    run.answered_after(200, &latency);
     match run.sim.fault() {
         Some(Fault::Timing {
             quality,
@@ -310,14 +295,7 @@ fn fault_clears_only_after_the_remote_withdraws_and_reasks() {
             Some(0.0003)
         }
     };
-    run.cycles(
-        200,
-        &Plan {
-            latency: &latency,
-            request: ALWAYS,
-            target: MIRROR,
-        },
-    );
+    run.answered_after(200, &latency);
     assert_eq!(run.sim.state(), State::Monitor);
     assert!(run.sim.fault().is_some());
     run.cycles(

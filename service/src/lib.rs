@@ -49,3 +49,20 @@ pub mod router;
 #[cfg(feature = "node")]
 pub mod security;
 pub mod viz;
+
+/// The tokio runtime of a command, on several threads or the current one, with every driver.
+/// Failing to start one is said on stderr and is the command's exit code (1).
+#[cfg(feature = "node")]
+pub fn async_runtime(
+    multi_thread: bool,
+) -> Result<tokio::runtime::Runtime, std::process::ExitCode> {
+    let mut builder = if multi_thread {
+        tokio::runtime::Builder::new_multi_thread()
+    } else {
+        tokio::runtime::Builder::new_current_thread()
+    };
+    builder.enable_all().build().map_err(|e| {
+        eprintln!("error: cannot start the async runtime: {e}");
+        std::process::ExitCode::FAILURE
+    })
+}

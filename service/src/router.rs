@@ -36,15 +36,9 @@ pub fn main(args: RouterArgs) -> ExitCode {
     for o in &resolved.overrides {
         tracing::warn!("zenoh file overridden: {o}");
     }
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: cannot start the async runtime: {e}");
-            return ExitCode::from(1);
-        }
+    let runtime = match crate::async_runtime(true) {
+        Ok(rt) => rt,
+        Err(code) => return code,
     };
     runtime.block_on(async {
         let session = match zenoh::open(config).await {

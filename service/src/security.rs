@@ -44,21 +44,12 @@ pub fn keygen(dir: &Path) -> ExitCode {
 pub fn doctor(cfg: Result<ServiceConfig, String>) -> ExitCode {
     let cfg = match cfg {
         Ok(c) => c,
-        Err(e) => {
-            println!("config        REFUSED: {e}");
-            return ExitCode::from(2);
-        }
+        Err(e) => return ResolvedNet::refused("config", e),
     };
-    let resolved = match cfg.net.resolve(&SERVICE_DEFAULTS) {
-        Ok((_, r)) => r,
-        Err(e) => {
-            println!("session       REFUSED: {e}");
-            return ExitCode::from(2);
-        }
+    let resolved = match cfg.net.check(&SERVICE_DEFAULTS) {
+        Ok(r) => r,
+        Err(code) => return code,
     };
-    for line in resolved.report() {
-        println!("{line}");
-    }
     // The configuration was validated as it loaded (`ServiceConfig::from_toml`); what is left
     // is whether the key file itself loads.
     let key = cfg.security.plan_signing_key.as_deref().map(Path::new);

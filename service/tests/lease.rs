@@ -7,13 +7,9 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use operator_client::script::{ScriptConfig, ScriptSource};
-use operator_client::stream::{
-    stream_commands, watch_refusals, ClientError, Refusal, StreamOptions, StreamReport,
-};
+use operator_client::stream::{stream_script, watch_refusals, ClientError, Refusal, StreamReport};
 use proto::keys::RobotKeys;
 use proto::net::{free_tcp_endpoint, NetConfig};
-use proto::v1::JoystickSample;
 use service::config::{InputLimits, ServiceConfig};
 use service::node::ServiceNode;
 use tokio::sync::watch;
@@ -31,23 +27,13 @@ fn operator(
     let (stop_tx, stop_rx) = watch::channel(false);
     let id = id.to_owned();
     let task = tokio::spawn(async move {
-        let mut source = ScriptSource::new(&ScriptConfig {
-            duration_s: Some(30.0),
-            ..ScriptConfig::default()
-        })
-        .unwrap();
-        let options = StreamOptions {
-            operator_id: id,
-            wait_for_subscriber: Some(Duration::from_secs(10)),
-        };
-        let mut on_sample = |_: &JoystickSample, _: String| {};
-        stream_commands(
+        let keys = RobotKeys::new(ROBOT).unwrap();
+        stream_script(
             &session,
-            &RobotKeys::new(ROBOT).unwrap(),
-            &options,
-            &mut source,
+            &keys,
+            &id,
+            (30.0, Duration::from_secs(10)),
             stop_rx,
-            &mut on_sample,
         )
         .await
     });

@@ -4,11 +4,10 @@
 
 use std::time::Duration;
 
-use operator_client::script::{ScriptConfig, ScriptSource};
-use operator_client::stream::{stream_commands, StreamOptions};
+use operator_client::stream::stream_script;
 use proto::keys::RobotKeys;
 use proto::net::{free_tcp_endpoint, NetConfig};
-use proto::v1::{JoystickSample, Mode};
+use proto::v1::Mode;
 use service::config::ServiceConfig;
 use service::node::ServiceNode;
 use tokio::sync::watch;
@@ -27,27 +26,11 @@ async fn a_scripted_operator_drives_the_real_service_into_shared_control() {
     let client = test_support::net::connecting(&endpoint).await;
     let keys = RobotKeys::new(robot).unwrap();
     let stream = tokio::spawn(async move {
-        let mut source = ScriptSource::new(&ScriptConfig {
-            duration_s: Some(6.0),
-            ..ScriptConfig::default()
-        })
-        .unwrap();
-        let options = StreamOptions {
-            operator_id: "op1".into(),
-            wait_for_subscriber: Some(Duration::from_secs(10)),
-        };
         let (_stop_tx, stop_rx) = watch::channel(false);
-        let mut on_sample = |_: &JoystickSample, _: String| {};
-        stream_commands(
-            &client,
-            &keys,
-            &options,
-            &mut source,
-            stop_rx,
-            &mut on_sample,
-        )
-        .await
-        .unwrap()
+        let script = (6.0, Duration::from_secs(10));
+        stream_script(&client, &keys, "op1", script, stop_rx)
+            .await
+            .unwrap()
     });
 
     // Watch the service's status while the operator streams.

@@ -135,6 +135,21 @@ impl NetConfig {
         self.resolve(&NO_DEFAULTS).map(|(config, _)| config)
     }
 
+    /// The opening lines of `robot-bridge --check` and `service doctor`: how the session would
+    /// resolve, one fact a line ([`ResolvedNet::report`]); a refusal is printed as
+    /// `session REFUSED: …` and is `Err` with the exit code.
+    pub fn check(&self, defaults: &NetDefaults) -> Result<ResolvedNet, std::process::ExitCode> {
+        match self.resolve(defaults) {
+            Ok((_, resolved)) => {
+                for line in resolved.report() {
+                    println!("{line}");
+                }
+                Ok(resolved)
+            }
+            Err(e) => Err(ResolvedNet::refused("session", e)),
+        }
+    }
+
     /// The zenoh configuration, with the precedence of the module docs over `defaults`.
     pub fn resolve(
         &self,

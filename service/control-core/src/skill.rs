@@ -157,6 +157,22 @@ impl SkillPattern for Line {
     }
 }
 
+/// Seeds `(A, sign·f, β)` of a three-parameter skill: the hint's amplitude, each hinted
+/// frequency with each of `signs`, and each of [`PHASE_SEEDS`], in that order.
+fn amplitude_frequency_phase_seeds(hint: &SeedHint, signs: &[f64]) -> Vec<[f64; MAX_RHO]> {
+    let mut out = Vec::new();
+    for &f in &hint.frequencies {
+        for &sign in signs {
+            for &beta in &PHASE_SEEDS {
+                let mut rho = [0.0; MAX_RHO];
+                rho[..3].copy_from_slice(&[hint.amplitude, sign * f, beta]);
+                out.push(rho);
+            }
+        }
+    }
+    out
+}
+
 /// Side-to-side weave: `σ = A sin(2π f s + β)`, `ω = π/2`.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Wave;
@@ -195,15 +211,7 @@ impl SkillPattern for Wave {
         canonicalize_amplitude_phase(rho);
     }
     fn seeds(&self, hint: &SeedHint) -> Vec<[f64; MAX_RHO]> {
-        let mut out = Vec::new();
-        for &f in &hint.frequencies {
-            for &beta in &PHASE_SEEDS {
-                let mut rho = [0.0; MAX_RHO];
-                rho[..3].copy_from_slice(&[hint.amplitude, f, beta]);
-                out.push(rho);
-            }
-        }
-        out
+        amplitude_frequency_phase_seeds(hint, &[1.0])
     }
     fn is_degenerate(&self, rho: &[f64]) -> bool {
         rho[0].abs() < DEGENERATE_AMPLITUDE
@@ -250,17 +258,8 @@ impl SkillPattern for Cycloid {
         canonicalize_amplitude_phase(rho);
     }
     fn seeds(&self, hint: &SeedHint) -> Vec<[f64; MAX_RHO]> {
-        let mut out = Vec::new();
-        for &f in &hint.frequencies {
-            for sign in [1.0, -1.0] {
-                for &beta in &PHASE_SEEDS {
-                    let mut rho = [0.0; MAX_RHO];
-                    rho[..3].copy_from_slice(&[hint.amplitude, sign * f, beta]);
-                    out.push(rho);
-                }
-            }
-        }
-        out
+        // Loops either way round.
+        amplitude_frequency_phase_seeds(hint, &[1.0, -1.0])
     }
     fn is_degenerate(&self, rho: &[f64]) -> bool {
         rho[0].abs() < DEGENERATE_AMPLITUDE || rho[1].abs() < 0.1

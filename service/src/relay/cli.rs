@@ -73,15 +73,9 @@ pub fn main(args: RelayArgs) -> ExitCode {
         "relay {} -> {}: delay {} ms, jitter {} ms, loss {}, rto {} ms (SIGUSR1 cuts, SIGUSR2 restores)",
         args.listen, args.connect, args.delay_ms, args.jitter_ms, args.loss, args.rto_ms
     );
-    let runtime = match tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: cannot start the async runtime: {e}");
-            return ExitCode::from(1);
-        }
+    let runtime = match crate::async_runtime(false) {
+        Ok(rt) => rt,
+        Err(code) => return code,
     };
     runtime.block_on(async {
         use tokio::signal::unix::{signal, SignalKind};

@@ -64,3 +64,18 @@ pub fn collector<M: Message + Default + Send + 'static>(
     let sink = got.clone();
     (got, move |s: Sample| sink.lock().unwrap().push(decode(&s)))
 }
+
+/// Every message published on `key`, decoded as it arrives, until the returned subscriber is
+/// dropped.
+pub async fn collect<M: Message + Default + Send + 'static>(
+    session: &zenoh::Session,
+    key: String,
+) -> (Collected<M>, Subscriber<()>) {
+    let (got, callback) = collector::<M>();
+    let subscriber = session
+        .declare_subscriber(key)
+        .callback(callback)
+        .await
+        .expect("the test subscriber is declared");
+    (got, subscriber)
+}
