@@ -209,13 +209,14 @@ fn check_reference_in_bounds(log: &[SimSample], c: &SafetyConfig) {
 /// The arm's joint error against the plan `f` at the same clock over `(from, to)`: on every
 /// cycle, and on the "clean" ones, with no disturbance in the 200 ms before (a simulator
 /// overrun, a cycle gap > 1.5 T from the machine's scheduling, delays the simulated arm; a
-/// missed answer makes the controller extrapolate). The bridge commands `lead` cycles ahead to
+/// missed answer makes the controller extrapolate; so do the machine's `stalls` of the
+/// real-time threads, as the 60 s test counts them). The bridge commands `lead` cycles ahead to
 /// make up for the controller's delay.
 fn tracking_errors(
     log: &[SimSample],
     f: &dyn Fn(f64) -> ([f64; 7], [f64; 7]),
-    from: f64,
-    to: f64,
+    (from, to): (f64, f64),
+    stalls: &[f64],
 ) -> (Vec<f64>, Vec<f64>) {
     let gaps: Vec<f64> = log
         .windows(2)
@@ -223,6 +224,7 @@ fn tracking_errors(
             w[1].t_s - w[0].t_s > 1.5 * T || (w[1].state == State::Command && !w[1].answered)
         })
         .map(|w| w[1].t_s)
+        .chain(stalls.iter().copied())
         .collect();
     let clean = |t: f64| !gaps.iter().any(|&g| g <= t && t - g < 0.2);
     let window: Vec<&SimSample> = log.iter().filter(|s| s.t_s > from && s.t_s < to).collect();
@@ -272,7 +274,13 @@ fn handshake_tracking_and_a_stream_cut_over_udp() {
 
     // Tracking, from 0.5 s after the first plan until the cut.
     let log = &sim.log;
-    let (all, clean_errors) = tracking_errors(log, &f, epoch + 0.5, cut);
+    let stalls: Vec<f64> = sim
+        .stalled_at
+        .iter()
+        .chain(&link.latency.slow_at)
+        .copied()
+        .collect();
+    let (all, clean_errors) = tracking_errors(log, &f, (epoch + 0.5, cut), &stalls);
     let max = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
     let rms = |v: &[f64]| (v.iter().map(|e| e * e).sum::<f64>() / v.len().max(1) as f64).sqrt();
     let (speed_at_end, stop_time, stop_distance) = braking_after(log, last_end);
