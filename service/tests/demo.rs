@@ -4,6 +4,7 @@
 //! about 13 s of wall time.
 
 use std::collections::BTreeSet;
+use std::path::Path;
 
 use proto::keys::{RobotKeys, Stream};
 use service::demo::{DemoSettings, ProgressMode, METRICS_FILE, RECORDING_FILE, REPORT_FILE};
@@ -20,7 +21,33 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     };
     let report = service::demo::run(&settings).await.expect("the demo runs");
     println!("{}", report.summary);
+    assert_every_output_is_written(&out);
 
+    // metrics.json parses and says what the run did.
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join(METRICS_FILE)).unwrap()).unwrap();
+    println!("{}", serde_json::to_string_pretty(&m).unwrap());
+    assert_the_run_went_as_planned(&m);
+    assert_the_trajectory_was_safe(&m);
+
+    let bytes = std::fs::read(out.join(RECORDING_FILE)).unwrap();
+    assert_the_recording_has_every_stream(&bytes);
+    // Fed back through a fresh controller (the views ignored), the recording gives the same
+    // plans and statuses.
+    let replayed = service::replay::replay(&bytes, None).expect("the recording replays");
+    assert!(replayed.identical(), "{:?}", replayed.divergence);
+    assert_eq!(replayed.cycles, metric(&m, "plans_published") as u64);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The number `k` of the metrics `m`, which must be there.
+fn metric(m: &serde_json::Value, k: &str) -> f64 {
+    m[k].as_f64().unwrap_or_else(|| panic!("{k} in {m}"))
+}
+
+/// The recording, the report, the metrics and the three figures are in `out`, none empty, and
+/// the report inlines the figures.
+fn assert_every_output_is_written(out: &Path) {
     for name in [
         RECORDING_FILE,
         REPORT_FILE,
@@ -35,12 +62,12 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     }
     let html = std::fs::read_to_string(out.join(REPORT_FILE)).unwrap();
     assert_eq!(html.matches("<svg").count(), 3, "three inline figures");
+}
 
-    // metrics.json parses and says what the run did.
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join(METRICS_FILE)).unwrap()).unwrap();
-    println!("{}", serde_json::to_string_pretty(&m).unwrap());
-    let num = |k: &str| m[k].as_f64().unwrap_or_else(|| panic!("{k} in {m}"));
+/// The metrics of the session: its length, the plans made and taken, the refusals, the modes,
+/// the timings and how it ended.
+fn assert_the_run_went_as_planned(m: &serde_json::Value) {
+    let num = |k: &str| metric(m, k);
     assert!(num("duration_s") >= 10.5, "{m}");
     assert!(num("plans_published") > 100.0, "{m}");
     // The bridge takes (nearly) every plan: at most the few in flight at its start and stop.
@@ -66,6 +93,16 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
         println!("shared share {shared:.2} with FRI fallbacks (not judged)");
     }
     assert_eq!(m["switch_at_s"], serde_json::Value::Null, "wave only: {m}");
+    assert!(num("cycle_us_p50") > 0.0, "{m}");
+    assert!(m["plan_latency"]["p50_ms"].as_f64().unwrap() > 0.0, "{m}");
+    assert_eq!(m["robot_stopped_at_end"], true, "{m}");
+    assert_eq!(m["bridge"]["left_command_mode"], true, "{m}");
+    assert_eq!(m["final_mode"], "hold", "{m}");
+}
+
+/// The violation metrics were taken, and no executed cycle broke a constraint in a session
+/// without FRI fallbacks.
+fn assert_the_trajectory_was_safe(m: &serde_json::Value) {
     let v = &m["violations"];
     assert!(v["samples"].as_u64().unwrap() > 500, "{v}");
     // The executed trajectory keeps to the board and the edge's margin while the FRI link
@@ -83,17 +120,13 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
         eprintln!("{fallbacks} FRI fallbacks (a loaded machine): violations not judged");
     }
     assert!(v["min_edge_clearance_m"].as_f64().is_some(), "{v}");
-    assert!(num("cycle_us_p50") > 0.0, "{m}");
-    assert!(m["plan_latency"]["p50_ms"].as_f64().unwrap() > 0.0, "{m}");
-    assert_eq!(m["robot_stopped_at_end"], true, "{m}");
-    assert_eq!(m["bridge"]["left_command_mode"], true, "{m}");
-    assert_eq!(m["final_mode"], "hold", "{m}");
+}
 
-    // The recording opens with every stream of the session and the views, schemas embedded:
-    // protobuf for all but the URDF, which viewers take as JSON `std_msgs/msg/String`.
-    let bytes = std::fs::read(out.join(RECORDING_FILE)).unwrap();
+/// The recording holds every stream of the session and the views, schemas embedded: protobuf
+/// for all but the URDF, which viewers take as JSON `std_msgs/msg/String`.
+fn assert_the_recording_has_every_stream(bytes: &[u8]) {
     let mut topics = BTreeSet::new();
-    for message in proto::recording::read(&bytes).unwrap() {
+    for message in proto::recording::read(bytes).unwrap() {
         let message = message.expect("a readable MCAP");
         let schema = message.schema_name().expect("a schema");
         let want = service::recorder::encoding(schema);
@@ -128,12 +161,6 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     ] {
         assert!(topics.contains(&keys.stream(stream)), "{topics:?}");
     }
-    // Fed back through a fresh controller (the views ignored), the recording gives the same
-    // plans and statuses.
-    let replayed = service::replay::replay(&bytes, None).expect("the recording replays");
-    assert!(replayed.identical(), "{:?}", replayed.divergence);
-    assert_eq!(replayed.cycles, num("plans_published") as u64);
-    let _ = std::fs::remove_dir_all(&out);
 }
 
 fn keys_view(view: service::viz::View) -> String {

@@ -11,75 +11,36 @@ use proto::keys::Stream;
 use proto::net::{free_tcp_endpoint, now_s, NetConfig};
 use proto::v1;
 use proto::Message;
-use service::node::ServiceNode;
 use service::peers::{
-    put_control, BridgePeer, BridgeSettings, OperatorPeer, OperatorSettings, StatusWatcher, Stick,
+    put_control, BridgeSettings, Execution, OperatorPeer, OperatorSettings, PlanReceipt,
+    StatusWatcher, Stick,
 };
 use service::relay::DelayRelay;
+use test_support::build::header;
 
 mod common;
 use common::*;
 
+/// Statuses as the watcher received them: (the machine's clock at receipt, status).
+type Statuses = [(f64, v1::ControllerStatus)];
+
+/// Whether `t` lies in `window` (s after `start`; the end excluded).
+fn within(t: f64, start: f64, window: (f64, f64)) -> bool {
+    t >= start + window.0 && t < start + window.1
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn samples_in_plans_out_then_the_deadman_and_a_stopped_stream_hold() {
     let _serial = SERIAL.lock().await;
-    let endpoint = free_tcp_endpoint().unwrap();
-    let node = ServiceNode::start(config(&endpoint, 50.0), None)
-        .await
-        .unwrap();
+    let (node, endpoint) = start_node(50.0, None).await;
     let (op_session, bridge_session) = (peer(&endpoint).await, peer(&endpoint).await);
-    let watcher = StatusWatcher::start(&bridge_session, &keys())
-        .await
-        .unwrap();
-    let bridge = BridgePeer::start(&bridge_session, &keys(), BridgeSettings::default())
-        .await
-        .unwrap();
-    wait_until_up(&watcher).await;
+    let (watcher, bridge) = watch_and_bridge(&bridge_session, BridgeSettings::default()).await;
+    assert_alive_and_answering(&bridge_session).await;
 
-    // The node is alive and answers queries with its config and status.
-    let alive = bridge_session
-        .liveliness()
-        .get(keys().alive("service"))
+    let settings = OperatorSettings::default();
+    let operator = OperatorPeer::start(&op_session, &keys(), settings, deadman_script())
         .await
         .unwrap();
-    assert!(alive.recv_async().await.is_ok(), "liveliness token");
-    let replies = bridge_session.get(keys().query()).await.unwrap();
-    let reply = replies.recv_async().await.unwrap();
-    let body: serde_json::Value =
-        serde_json::from_slice(&reply.result().unwrap().payload().to_bytes()).unwrap();
-    assert_eq!(body["config"]["robot_id"], "lwr");
-    assert_eq!(body["config"]["rate_hz"], 50.0);
-    assert_eq!(body["status"]["mode"], "hold");
-    assert_eq!(body["status"]["hold_reason"], "no input");
-
-    // 0–4 s: the wave with the deadman held; 4–5 s: released; 5–5.6 s: held; then silence.
-    let mut sim = wave();
-    let operator = OperatorPeer::start(
-        &op_session,
-        &keys(),
-        OperatorSettings::default(),
-        move |t| {
-            let h = sim.sample(t).unwrap().h;
-            match t {
-                t if t < 4.0 => Stick::Sample {
-                    velocity: h,
-                    deadman: true,
-                },
-                t if t < 5.0 => Stick::Sample {
-                    velocity: h,
-                    deadman: false,
-                },
-                t if t < 5.6 => Stick::Sample {
-                    velocity: h,
-                    deadman: true,
-                },
-                t if t < 7.0 => Stick::Silent,
-                _ => Stick::End,
-            }
-        },
-    )
-    .await
-    .unwrap();
     let start = now_s();
     tokio::time::sleep(Duration::from_secs_f64(6.8)).await;
     let sent = operator.stop();
@@ -89,11 +50,68 @@ async fn samples_in_plans_out_then_the_deadman_and_a_stopped_stream_hold() {
 
     assert!(sent.len() > 250, "{}", sent.len());
     assert!(plans.iter().all(|r| plan_is_valid_joints(&r.plan)));
-    let phase = |r: f64, from: f64, to: f64| r >= start + from && r < start + to;
-    // Streaming: warm-up (minimal intervention) first, then shared control.
+    assert_warm_up_then_shared(&plans, start);
+    assert_shared_statuses_name_the_wave(&statuses, start);
+    // Deadman released: hold plans that come to a stop.
+    assert_statuses_hold(&statuses, start, (4.5, 5.0), "deadman released");
+    // Stream stopped: hold for stale input, stopped.
+    assert_statuses_hold(&statuses, start, (6.2, 6.8), "input stale");
+    for window in [(4.7, 5.0), (6.5, 6.8)] {
+        assert_held_plans_are_stopped(&plans, start, window);
+    }
+    let _ = op_session.close().await;
+    let _ = bridge_session.close().await;
+}
+
+/// The node's liveliness token is up, and a query answers with its config and status (holding
+/// for want of input).
+async fn assert_alive_and_answering(session: &zenoh::Session) {
+    let alive = session
+        .liveliness()
+        .get(keys().alive("service"))
+        .await
+        .unwrap();
+    assert!(alive.recv_async().await.is_ok(), "liveliness token");
+    let replies = session.get(keys().query()).await.unwrap();
+    let reply = replies.recv_async().await.unwrap();
+    let body: serde_json::Value =
+        serde_json::from_slice(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert_eq!(body["config"]["robot_id"], "lwr");
+    assert_eq!(body["config"]["rate_hz"], 50.0);
+    assert_eq!(body["status"]["mode"], "hold");
+    assert_eq!(body["status"]["hold_reason"], "no input");
+}
+
+/// 0–4 s: the wave with the deadman held; 4–5 s: released; 5–5.6 s: held; then silence, and the
+/// stream's end at 7 s.
+fn deadman_script() -> impl FnMut(f64) -> Stick + Send + 'static {
+    let mut sim = wave();
+    move |t| {
+        let h = sim.sample(t).unwrap().h;
+        match t {
+            t if t < 4.0 => Stick::Sample {
+                velocity: h,
+                deadman: true,
+            },
+            t if t < 5.0 => Stick::Sample {
+                velocity: h,
+                deadman: false,
+            },
+            t if t < 5.6 => Stick::Sample {
+                velocity: h,
+                deadman: true,
+            },
+            t if t < 7.0 => Stick::Silent,
+            _ => Stick::End,
+        }
+    }
+}
+
+/// While streaming (0–4 s): warm-up (minimal intervention or direct) first, then shared control.
+fn assert_warm_up_then_shared(plans: &[PlanReceipt], start: f64) {
     let streaming: Vec<v1::Mode> = plans
         .iter()
-        .filter(|r| phase(r.wall_s, 0.0, 4.0))
+        .filter(|r| within(r.wall_s, start, (0.0, 4.0)))
         .map(|r| mode(r.plan.mode))
         .collect();
     let first_active = streaming
@@ -106,7 +124,11 @@ async fn samples_in_plans_out_then_the_deadman_and_a_stopped_stream_hold() {
     ));
     let shared = streaming.iter().filter(|m| **m == v1::Mode::Shared).count();
     assert!(shared > 50, "{shared} shared plans of {}", streaming.len());
-    // Status names the skill in shared control; the wave is the one chosen most.
+}
+
+/// Status names the skill in shared control, the wave most often, and op-1 is in control late
+/// in the streaming (2.5–4 s).
+fn assert_shared_statuses_name_the_wave(statuses: &Statuses, start: f64) {
     let mut chosen: BTreeMap<String, usize> = BTreeMap::new();
     for (_, s) in statuses
         .iter()
@@ -119,91 +141,74 @@ async fn samples_in_plans_out_then_the_deadman_and_a_stopped_stream_hold() {
     assert_eq!(top.as_deref(), Some("wave"), "{chosen:?}");
     assert!(statuses
         .iter()
-        .filter(|(t, _)| phase(*t, 2.5, 4.0))
+        .filter(|(t, _)| within(*t, start, (2.5, 4.0)))
         .all(|(_, s)| s.operator_in_control == "op-1"));
+}
 
-    // Deadman released: hold plans that come to a stop.
-    let released: Vec<_> = statuses
+/// Some statuses arrived in `window`, and every one of them holds for `reason`.
+fn assert_statuses_hold(statuses: &Statuses, start: f64, window: (f64, f64), reason: &str) {
+    let held: Vec<_> = statuses
         .iter()
-        .filter(|(t, _)| phase(*t, 4.5, 5.0))
+        .filter(|(t, _)| within(*t, start, window))
         .collect();
-    assert!(!released.is_empty());
-    assert!(released
+    assert!(!held.is_empty(), "{window:?}");
+    assert!(
+        held.iter()
+            .all(|(_, s)| mode(s.mode) == v1::Mode::Hold && s.hold_reason == reason),
+        "{reason}"
+    );
+}
+
+/// Some plans arrived in `window`, all of them hold plans that have stopped.
+fn assert_held_plans_are_stopped(plans: &[PlanReceipt], start: f64, window: (f64, f64)) {
+    let held: Vec<_> = plans
         .iter()
-        .all(|(_, s)| mode(s.mode) == v1::Mode::Hold && s.hold_reason == "deadman released"));
-    // Stream stopped: hold for stale input, stopped.
-    let silent: Vec<_> = statuses
-        .iter()
-        .filter(|(t, _)| phase(*t, 6.2, 6.8))
+        .filter(|r| within(r.wall_s, start, window))
         .collect();
-    assert!(!silent.is_empty());
-    assert!(silent
-        .iter()
-        .all(|(_, s)| mode(s.mode) == v1::Mode::Hold && s.hold_reason == "input stale"));
-    for window in [(4.7, 5.0), (6.5, 6.8)] {
-        let held: Vec<_> = plans
-            .iter()
-            .filter(|r| phase(r.wall_s, window.0, window.1))
-            .collect();
-        assert!(!held.is_empty());
-        assert!(held.iter().all(|r| mode(r.plan.mode) == v1::Mode::Hold));
-        for r in &held {
-            if !plan_is_stopped(&r.plan) {
-                let p = &r.plan;
-                let qd = p
-                    .points
-                    .iter()
-                    .flat_map(|pt| pt.qd.iter())
-                    .fold(0.0f64, |m, v| m.max(v.abs()));
-                let dq = p
-                    .points
-                    .iter()
-                    .flat_map(|pt| pt.q.iter().zip(&p.points[0].q).map(|(a, b)| (a - b).abs()))
-                    .fold(0.0f64, f64::max);
-                eprintln!(
-                    "not stopped at {:.3}: seq {:?} max qd {qd:e} max dq {dq:e} board {:?} .. {:?}",
-                    r.wall_s - start,
-                    p.header.as_ref().map(|h| h.seq),
-                    p.points[0].board,
-                    p.points.last().unwrap().board
-                );
-            }
-        }
-        assert!(held.iter().all(|r| plan_is_stopped(&r.plan)), "{window:?}");
+    assert!(!held.is_empty());
+    assert!(held.iter().all(|r| mode(r.plan.mode) == v1::Mode::Hold));
+    for r in held.iter().filter(|r| !plan_is_stopped(&r.plan)) {
+        report_unstopped(r, start);
     }
-    let _ = op_session.close().await;
-    let _ = bridge_session.close().await;
+    assert!(held.iter().all(|r| plan_is_stopped(&r.plan)), "{window:?}");
+}
+
+/// Prints how far a plan that should have stopped still moves (for the failure's diagnosis).
+fn report_unstopped(r: &PlanReceipt, start: f64) {
+    let p = &r.plan;
+    let qd = p
+        .points
+        .iter()
+        .flat_map(|pt| pt.qd.iter())
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let dq = p
+        .points
+        .iter()
+        .flat_map(|pt| pt.q.iter().zip(&p.points[0].q).map(|(a, b)| (a - b).abs()))
+        .fold(0.0f64, f64::max);
+    eprintln!(
+        "not stopped at {:.3}: seq {:?} max qd {qd:e} max dq {dq:e} board {:?} .. {:?}",
+        r.wall_s - start,
+        p.header.as_ref().map(|h| h.seq),
+        p.points[0].board,
+        p.points.last().unwrap().board
+    );
 }
 
 #[tokio::test(flavor = "multi_thread")]
 async fn the_loop_runs_at_500_hz_with_shared_control() {
     let _serial = SERIAL.lock().await;
-    let endpoint = free_tcp_endpoint().unwrap();
     let rate = 500.0;
-    let node = ServiceNode::start(config(&endpoint, rate), None)
-        .await
-        .unwrap();
+    let (node, endpoint) = start_node(rate, None).await;
     let s = peer(&endpoint).await;
-    let watcher = StatusWatcher::start(&s, &keys()).await.unwrap();
-    let bridge = BridgePeer::start(&s, &keys(), BridgeSettings::default())
+    let (watcher, bridge) = watch_and_bridge(&s, BridgeSettings::default()).await;
+    let settings = OperatorSettings {
+        rate_hz: rate,
+        ..OperatorSettings::default()
+    };
+    let operator = OperatorPeer::start(&s, &keys(), settings, wave_until(f64::INFINITY))
         .await
         .unwrap();
-    wait_until_up(&watcher).await;
-    let mut sim = wave();
-    let operator = OperatorPeer::start(
-        &s,
-        &keys(),
-        OperatorSettings {
-            rate_hz: rate,
-            ..OperatorSettings::default()
-        },
-        move |t| Stick::Sample {
-            velocity: sim.sample(t).unwrap().h,
-            deadman: true,
-        },
-    )
-    .await
-    .unwrap();
     let (t0, seq0) = (now_s(), watcher.latest().unwrap().header.unwrap().seq);
     tokio::time::sleep(Duration::from_secs(3)).await;
     let (t1, seq1) = (now_s(), watcher.latest().unwrap().header.unwrap().seq);
@@ -232,42 +237,71 @@ async fn the_loop_runs_at_500_hz_with_shared_control() {
 #[tokio::test(flavor = "multi_thread")]
 async fn bad_inputs_are_rejected_and_counted_and_a_flood_does_not_slow_the_loop() {
     let _serial = SERIAL.lock().await;
-    let endpoint = free_tcp_endpoint().unwrap();
     let rate = 50.0;
-    let node = ServiceNode::start(config(&endpoint, rate), None)
-        .await
-        .unwrap();
+    let (node, endpoint) = start_node(rate, None).await;
     let s = peer(&endpoint).await;
     let watcher = StatusWatcher::start(&s, &keys()).await.unwrap();
     wait_until_up(&watcher).await;
-    let joystick = keys().stream(Stream::Joystick);
-    let put = |bytes: Vec<u8>| put_control(&s, &joystick, bytes).unwrap();
-    let pause = || tokio::time::sleep(Duration::from_millis(30));
+    put_bad_joystick_samples(&s).await;
+    put_bad_tracker_inputs(&s);
+    assert_every_bad_input_is_counted(&watcher).await;
 
+    let before = watcher.latest().unwrap();
+    let t0 = now_s();
+    let sent = flood_with_garbage(&s).await;
+    let t1 = now_s();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let after = watcher.latest().unwrap();
+    let during_flood = watcher
+        .all()
+        .into_iter()
+        .filter(|(t, _)| *t >= t0 && *t <= t1)
+        .count();
+    node.shutdown().await.unwrap();
+
+    let cycles = after.header.as_ref().unwrap().seq - before.header.as_ref().unwrap().seq;
+    let elapsed = t1 - t0 + 0.3;
+    let observed_rate = cycles as f64 / elapsed;
+    eprintln!(
+        "flood: {sent} garbage messages in {:.2} s; status seq advanced {cycles} in {elapsed:.2} s ({observed_rate:.1} Hz); {during_flood} statuses received during the flood",
+        t1 - t0
+    );
+    assert!(
+        observed_rate > 0.7 * rate && observed_rate < 1.2 * rate,
+        "{observed_rate}"
+    );
+    assert_the_flood_was_refused(&after, sent);
+}
+
+/// Puts one good joystick sample, then one of each kind of bad one, 30 ms apart.
+async fn put_bad_joystick_samples(s: &zenoh::Session) {
+    let joystick = keys().stream(Stream::Joystick);
+    let put = |bytes: Vec<u8>| put_control(s, &joystick, bytes).unwrap();
+    let pause = || tokio::time::sleep(Duration::from_millis(30));
     // One good sample first: the sender is known, its clock aligned.
     put(sample("op", 10, now_s(), [0.05, 0.0]));
     pause().await;
     put(vec![0xde, 0xad, 0xbe, 0xef, 0x01]);
     pause().await;
-    put(sample("op", 11, now_s(), [f64::NAN, 0.0]));
-    pause().await;
-    put(sample("op", 10, now_s(), [0.05, 0.0]));
-    pause().await;
-    put(sample("op", 9, now_s(), [0.05, 0.0]));
-    pause().await;
-    put(sample("op", 12, now_s() - 30.0, [0.05, 0.0]));
-    pause().await;
-    put(sample("op", 13, now_s() + 30.0, [0.05, 0.0]));
-    pause().await;
-    put(sample("op", 14, now_s(), [5.0, 0.0]));
-    pause().await;
-    // Tracker: a zero-length segment and a non-unit board quaternion.
+    // Non-finite, duplicate, out of order, stale, from the future, too fast: (seq, stamp's
+    // offset from now, velocity).
+    for (seq, offset_s, h) in [
+        (11, 0.0, [f64::NAN, 0.0]),
+        (10, 0.0, [0.05, 0.0]),
+        (9, 0.0, [0.05, 0.0]),
+        (12, -30.0, [0.05, 0.0]),
+        (13, 30.0, [0.05, 0.0]),
+        (14, 0.0, [5.0, 0.0]),
+    ] {
+        put(sample("op", seq, now_s() + offset_s, h));
+        pause().await;
+    }
+}
+
+/// Puts the tracker's bad inputs: a zero-length segment and a non-unit board quaternion.
+fn put_bad_tracker_inputs(s: &zenoh::Session) {
     let obstacles = v1::ObstacleUpdate {
-        header: Some(v1::Header {
-            stamp_s: now_s(),
-            seq: 1,
-            sender: "tracker".into(),
-        }),
+        header: header("tracker", 1, now_s()),
         obstacles: vec![v1::Obstacle {
             id: 1,
             shape: Some(v1::obstacle::Shape::Segment(v1::Segment {
@@ -279,17 +313,13 @@ async fn bad_inputs_are_rejected_and_counted_and_a_flood_does_not_slow_the_loop(
         }],
     };
     put_control(
-        &s,
+        s,
         &keys().stream(Stream::Obstacles),
         obstacles.encode_to_vec(),
     )
     .unwrap();
     let pose = v1::BoardPose {
-        header: Some(v1::Header {
-            stamp_s: now_s(),
-            seq: 1,
-            sender: "tracker".into(),
-        }),
+        header: header("tracker", 1, now_s()),
         pose: Some(v1::Pose {
             position: Some(v1::Vec3::default()),
             orientation: Some(v1::Quaternion {
@@ -299,7 +329,12 @@ async fn bad_inputs_are_rejected_and_counted_and_a_flood_does_not_slow_the_loop(
         }),
         bounds: None,
     };
-    put_control(&s, &keys().stream(Stream::BoardPose), pose.encode_to_vec()).unwrap();
+    put_control(s, &keys().stream(Stream::BoardPose), pose.encode_to_vec()).unwrap();
+}
+
+/// Within 3 s the status counts each bad input once under its reason, and nothing holds for
+/// the tracker, which was never accepted.
+async fn assert_every_bad_input_is_counted(watcher: &StatusWatcher) {
     let counted = watcher
         .wait_for(Duration::from_secs(3), |st| {
             let r = rejections(st);
@@ -323,10 +358,11 @@ async fn bad_inputs_are_rejected_and_counted_and_a_flood_does_not_slow_the_loop(
     }
     // The tracker was never accepted, so nothing holds for it.
     assert_ne!(counted.hold_reason, "obstacles stale");
+}
 
-    // A 10 kHz flood of garbage for 2 s: 10 messages every millisecond.
-    let before = watcher.latest().unwrap();
-    let t0 = now_s();
+/// A 10 kHz flood of garbage joystick payloads for 2 s: 10 messages every millisecond, from a
+/// thread of its own. Returns how many were put.
+async fn flood_with_garbage(s: &zenoh::Session) -> u64 {
     let flood_session = s.clone();
     let flood = std::thread::spawn(move || {
         let key = keys().stream(Stream::Joystick);
@@ -344,32 +380,15 @@ async fn bad_inputs_are_rejected_and_counted_and_a_flood_does_not_slow_the_loop(
         }
         sent
     });
-    let sent = tokio::task::spawn_blocking(move || flood.join().unwrap())
+    tokio::task::spawn_blocking(move || flood.join().unwrap())
         .await
-        .unwrap();
-    let t1 = now_s();
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let after = watcher.latest().unwrap();
-    let statuses: Vec<_> = watcher
-        .all()
-        .into_iter()
-        .filter(|(t, _)| *t >= t0 && *t <= t1)
-        .collect();
-    node.shutdown().await.unwrap();
+        .unwrap()
+}
 
-    let cycles = after.header.as_ref().unwrap().seq - before.header.as_ref().unwrap().seq;
-    let elapsed = t1 - t0 + 0.3;
-    let observed_rate = cycles as f64 / elapsed;
-    eprintln!(
-        "flood: {sent} garbage messages in {:.2} s; status seq advanced {cycles} in {elapsed:.2} s ({observed_rate:.1} Hz); {} statuses received during the flood",
-        t1 - t0,
-        statuses.len()
-    );
-    assert!(
-        observed_rate > 0.7 * rate && observed_rate < 1.2 * rate,
-        "{observed_rate}"
-    );
-    let r = rejections(&after);
+/// More than half of the `sent` garbage was refused as undecodable or dropped by a full queue
+/// (beside the one garbage sample before the flood), and no more than was sent.
+fn assert_the_flood_was_refused(after: &v1::ControllerStatus, sent: u64) {
+    let r = rejections(after);
     let garbage = r.get("joystick/decode").copied().unwrap_or(0) - 1
         + r.get("joystick/queue_full").copied().unwrap_or(0);
     eprintln!("flood: rejected as garbage or dropped by a full queue: {garbage} of {sent}: {r:?}");
@@ -380,54 +399,27 @@ async fn bad_inputs_are_rejected_and_counted_and_a_flood_does_not_slow_the_loop(
 #[tokio::test(flavor = "multi_thread")]
 async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() {
     let _serial = SERIAL.lock().await;
-    let endpoint = free_tcp_endpoint().unwrap();
-    let node = ServiceNode::start(config(&endpoint, 50.0), None)
-        .await
-        .unwrap();
+    let (node, endpoint) = start_node(50.0, None).await;
     // Operator and bridge are clients behind their own delaying TCP relays (100 ms each way),
     // with clocks 3.7 s ahead and 2.1 s behind the service's.
     let delay = Duration::from_millis(100);
     let op_relay = DelayRelay::start(&free_tcp_endpoint().unwrap(), &endpoint, delay).unwrap();
     let robot_relay = DelayRelay::start(&free_tcp_endpoint().unwrap(), &endpoint, delay).unwrap();
-    let client = |e: &str| NetConfig {
-        mode: Some("client".into()),
-        ..NetConfig::connecting(&[e])
+    let op_session = client_session(op_relay.endpoint()).await;
+    let bridge_session = client_session(robot_relay.endpoint()).await;
+    let (op_offset, robot_offset) = (3.7, -2.1);
+    let bridge_settings = BridgeSettings {
+        clock_offset_s: robot_offset,
+        ..BridgeSettings::default()
     };
-    let op_session = session(client(op_relay.endpoint())).await;
-    let bridge_session = session(client(robot_relay.endpoint())).await;
-    let watcher = StatusWatcher::start(&bridge_session, &keys())
+    let (_watcher, bridge) = watch_and_bridge(&bridge_session, bridge_settings).await;
+    let settings = OperatorSettings {
+        clock_offset_s: op_offset,
+        ..OperatorSettings::default()
+    };
+    let operator = OperatorPeer::start(&op_session, &keys(), settings, wave_until(6.0))
         .await
         .unwrap();
-    let (op_offset, robot_offset) = (3.7, -2.1);
-    let bridge = BridgePeer::start(
-        &bridge_session,
-        &keys(),
-        BridgeSettings {
-            clock_offset_s: robot_offset,
-            ..BridgeSettings::default()
-        },
-    )
-    .await
-    .unwrap();
-    wait_until_up(&watcher).await;
-    let mut sim = wave();
-    let operator = OperatorPeer::start(
-        &op_session,
-        &keys(),
-        OperatorSettings {
-            clock_offset_s: op_offset,
-            ..OperatorSettings::default()
-        },
-        move |t| match t {
-            t if t < 6.0 => Stick::Sample {
-                velocity: sim.sample(t).unwrap().h,
-                deadman: true,
-            },
-            _ => Stick::End,
-        },
-    )
-    .await
-    .unwrap();
     let start = now_s();
     tokio::time::sleep(Duration::from_secs_f64(6.0)).await;
     let status = node.latest_status().unwrap();
@@ -435,6 +427,38 @@ async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() 
     let (_, executions) = bridge.stop();
     node.shutdown().await.unwrap();
 
+    assert_delays_and_offsets_are_estimated(&status, op_offset, robot_offset);
+    // Once the robot clock is known (the first second), every control tick of the bridge finds
+    // its time inside the plan it executes: never past the end (it would hold), never before
+    // the start.
+    let settled: Vec<_> = executions
+        .iter()
+        .filter(|e| e.robot_s - robot_offset > start + 2.0)
+        .collect();
+    assert!(settled.len() > 300, "{}", settled.len());
+    assert_ticks_fall_inside_their_plans(&settled);
+    assert_no_gross_step_between_ticks(&settled);
+    let _ = op_session.close().await;
+    let _ = bridge_session.close().await;
+    drop((op_relay, robot_relay));
+}
+
+/// A session in client mode connecting to `endpoint`.
+async fn client_session(endpoint: &str) -> zenoh::Session {
+    session(NetConfig {
+        mode: Some("client".into()),
+        ..NetConfig::connecting(&[endpoint])
+    })
+    .await
+}
+
+/// Both links' delays (0.1 s) and clock offsets are estimated within 10 ms, the lead covers
+/// them within the horizon, and the service is not holding.
+fn assert_delays_and_offsets_are_estimated(
+    status: &v1::ControllerStatus,
+    op_offset: f64,
+    robot_offset: f64,
+) {
     let op = status.operator.unwrap();
     let robot = status.robot.unwrap();
     eprintln!(
@@ -457,15 +481,10 @@ async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() 
     );
     assert!(!status.lead_exceeds_horizon);
     assert_ne!(mode(status.mode), v1::Mode::Hold, "{}", status.hold_reason);
+}
 
-    // Once the robot clock is known (the first second), every control tick of the bridge finds
-    // its time inside the plan it executes: never past the end (it would hold), never before
-    // the start.
-    let settled: Vec<_> = executions
-        .iter()
-        .filter(|e| e.robot_s - robot_offset > start + 2.0)
-        .collect();
-    assert!(settled.len() > 300, "{}", settled.len());
+/// Every settled tick's plan time lies between its plan's first and last point.
+fn assert_ticks_fall_inside_their_plans(settled: &[&Execution]) {
     let outside: Vec<_> = settled
         .iter()
         .filter(|e| e.plan_s < e.plan_first_s || e.plan_s > e.plan_last_s)
@@ -483,6 +502,10 @@ async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() 
         settled.len(), outside.len(), 1e3 * since_start, 1e3 * margin_to_end
     );
     assert!(outside.is_empty(), "{:?}", outside.first());
+}
+
+/// No joint steps 0.25 rad or more between consecutive settled ticks.
+fn assert_no_gross_step_between_ticks(settled: &[&Execution]) {
     // Between plans the executed motion may step: each plan starts where the last one was at
     // its own start t_c, but the robot is already a lead (~0.22 s) further on, where consecutive
     // plans can differ (e.g. when the identifier switches skills). Reported; only a gross step
@@ -506,9 +529,6 @@ async fn delays_of_100_ms_each_way_are_estimated_and_the_plans_cover_the_lead() 
         1e3 * board, at[0].plan_seq, at[1].plan_seq, 1e3 * same_plan
     );
     assert!(step < 0.25, "{step}");
-    let _ = op_session.close().await;
-    let _ = bridge_session.close().await;
-    drop((op_relay, robot_relay));
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -517,25 +537,10 @@ async fn the_recording_holds_every_input_accepted_or_not_and_every_output() {
     let dir = std::env::temp_dir().join(format!("svc-rec-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("session.mcap");
-    let endpoint = free_tcp_endpoint().unwrap();
-    let node = ServiceNode::start(config(&endpoint, 100.0), Some(path.clone()))
-        .await
-        .unwrap();
+    let (node, endpoint) = start_node(100.0, Some(path.clone())).await;
     let s = peer(&endpoint).await;
-    let watcher = StatusWatcher::start(&s, &keys()).await.unwrap();
-    let bridge = BridgePeer::start(&s, &keys(), BridgeSettings::default())
-        .await
-        .unwrap();
-    wait_until_up(&watcher).await;
-    let mut sim = wave();
-    let operator =
-        OperatorPeer::start(&s, &keys(), OperatorSettings::default(), move |t| match t {
-            t if t < 1.5 => Stick::Sample {
-                velocity: sim.sample(t).unwrap().h,
-                deadman: true,
-            },
-            _ => Stick::End,
-        })
+    let (_watcher, bridge) = watch_and_bridge(&s, BridgeSettings::default()).await;
+    let operator = OperatorPeer::start(&s, &keys(), OperatorSettings::default(), wave_until(1.5))
         .await
         .unwrap();
     let joystick = keys().stream(Stream::Joystick);

@@ -355,19 +355,10 @@ fn rejections(ctl: &Controller) -> Vec<(String, u64)> {
         .collect()
 }
 
-#[test]
-fn bad_joystick_samples_are_refused_by_reason() {
-    let cfg = ServiceConfig::default();
-    let mut ctl = Controller::new(&cfg, 100.0).unwrap();
-    let ok = |ctl: &mut Controller, stamp: f64, seq: u64| {
-        ctl.ingest(
-            Stream::Joystick,
-            &stick(stamp, seq, [0.1, 0.0], true).encode_to_vec(),
-            stamp,
-        )
-    };
-    assert_eq!(ok(&mut ctl, 100.0, 1), Verdict::Accepted { stamp_s: 100.0 });
-    let cases: Vec<(Vec<u8>, f64, &str)> = vec![
+/// Joystick payloads a controller must refuse once it accepted "op"'s sample 1 at 100 s:
+/// (payload, receipt time, reason).
+fn bad_joystick_cases() -> Vec<(Vec<u8>, f64, &'static str)> {
+    vec![
         (vec![0xff, 0x13, 0x37], 100.1, "joystick/decode"),
         (
             stick(100.1, 2, [f64::NAN, 0.0], true).encode_to_vec(),
@@ -409,8 +400,22 @@ fn bad_joystick_samples_are_refused_by_reason() {
             100.1,
             "joystick/missing_header",
         ),
-    ];
-    for (bytes, at, reason) in &cases {
+    ]
+}
+
+#[test]
+fn bad_joystick_samples_are_refused_by_reason() {
+    let cfg = ServiceConfig::default();
+    let mut ctl = Controller::new(&cfg, 100.0).unwrap();
+    let ok = |ctl: &mut Controller, stamp: f64, seq: u64| {
+        ctl.ingest(
+            Stream::Joystick,
+            &stick(stamp, seq, [0.1, 0.0], true).encode_to_vec(),
+            stamp,
+        )
+    };
+    assert_eq!(ok(&mut ctl, 100.0, 1), Verdict::Accepted { stamp_s: 100.0 });
+    for (bytes, at, reason) in &bad_joystick_cases() {
         assert_eq!(
             ctl.ingest(Stream::Joystick, bytes, *at),
             Verdict::Rejected {
@@ -479,45 +484,21 @@ fn update(stamp: f64, seq: u64, obstacles: Vec<v1::Obstacle>) -> Vec<u8> {
     .encode_to_vec()
 }
 
-#[test]
-fn obstacles_and_board_poses_are_validated_and_converted() {
-    let cfg = ServiceConfig::default();
-    let mut ctl = Controller::new(&cfg, 10.0).unwrap();
-    let refuse = |ctl: &mut Controller, s: Stream, b: &[u8], why: &str| {
-        assert_eq!(
-            ctl.ingest(s, b, 10.0),
-            Verdict::Rejected {
-                reason: format!("{}/{why}", s.chunk())
-            }
-        )
-    };
-    refuse(
-        &mut ctl,
-        Stream::Obstacles,
-        &update(10.0, 1, vec![segment([0.1, 0.0], [0.1, 0.0])]),
-        "zero_length",
-    );
-    refuse(
-        &mut ctl,
-        Stream::Obstacles,
-        &update(10.0, 1, vec![segment([f64::NAN, 0.0], [0.1, 0.0])]),
-        "non_finite",
-    );
-    let mut two = vec![
-        segment([0.0, 0.0], [0.1, 0.0]),
-        segment([0.0, 0.0], [0.1, 0.0]),
-    ];
-    refuse(
-        &mut ctl,
-        Stream::Obstacles,
-        &update(10.0, 1, two.clone()),
-        "duplicate_id",
-    );
-    two[1].id = 2;
-    // A tracked edge lying in the demo board's plane, along the robot's y axis (board −x1).
-    let frame = BoardFrame::demo();
-    let centre = frame.point([0.1, 0.05], 0.0);
-    let edge = |w: f64| v1::Obstacle {
+/// `ctl` refuses `bytes` on `stream` (received at 10 s) for `why`.
+fn refuse(ctl: &mut Controller, stream: Stream, bytes: &[u8], why: &str) {
+    assert_eq!(
+        ctl.ingest(stream, bytes, 10.0),
+        Verdict::Rejected {
+            reason: format!("{}/{why}", stream.chunk())
+        }
+    )
+}
+
+/// A tracked edge (id 3) lying in the demo board's plane through board (0.1, 0.05), along the
+/// robot's y axis (board −x1) for a unit `w`, moving at −0.1 m/s in base y.
+fn tracked_edge(w: f64) -> v1::Obstacle {
+    let centre = BoardFrame::demo().point([0.1, 0.05], 0.0);
+    v1::Obstacle {
         id: 3,
         shape: Some(v1::obstacle::Shape::TrackedEdge(v1::TrackedEdge {
             pose: Some(v1::Pose {
@@ -544,19 +525,37 @@ fn obstacles_and_board_poses_are_validated_and_converted() {
             margin: 0.01,
             ..Default::default()
         })),
-    };
-    refuse(
-        &mut ctl,
-        Stream::Obstacles,
-        &update(10.0, 1, vec![edge(1.0)]),
-        "non_unit_quaternion",
-    );
-    let half = std::f64::consts::FRAC_1_SQRT_2;
-    two.push(edge(half));
-    assert!(matches!(
-        ctl.ingest(Stream::Obstacles, &update(10.0, 1, two), 10.0),
-        Verdict::Accepted { .. }
-    ));
+    }
+}
+
+/// An encoded board pose at (0.7, 0, 0.2) with orientation `q` (w, x, y, z), ±0.2 × ±0.1 m.
+fn board_pose(q: [f64; 4], seq: u64) -> Vec<u8> {
+    v1::BoardPose {
+        header: header(10.0 + seq as f64 * 0.01, seq, "tracker"),
+        pose: Some(v1::Pose {
+            position: Some(v1::Vec3 {
+                x: 0.7,
+                y: 0.0,
+                z: 0.2,
+            }),
+            orientation: Some(v1::Quaternion {
+                w: q[0],
+                x: q[1],
+                y: q[2],
+                z: q[3],
+            }),
+        }),
+        bounds: Some(v1::BoardBounds {
+            min: Some(v1::Vec2 { x: -0.2, y: -0.1 }),
+            max: Some(v1::Vec2 { x: 0.2, y: 0.1 }),
+        }),
+    }
+    .encode_to_vec()
+}
+
+/// The accepted [`tracked_edge`] is the tracker's third edge, converted to the board: along x1
+/// through (0.1, 0.05), 0.2 m long, moving at +0.1 m/s in x1, keeping to its left.
+fn assert_tracked_edge_is_on_the_board(ctl: &Controller) {
     let (set, _) = ctl.tracker.obstacles.clone().unwrap();
     let edges: Vec<MovingEdge> = set
         .obstacles
@@ -576,39 +575,62 @@ fn obstacles_and_board_poses_are_validated_and_converted() {
     assert!(((e.b[0] - e.a[0]).abs() - 0.2).abs() < 1e-9 && (e.b[1] - e.a[1]).abs() < 1e-9);
     assert!((e.velocity[0] - 0.1).abs() < 1e-9 && e.velocity[1].abs() < 1e-9);
     assert_eq!(e.side, control_core::constraints::Side::Left);
+}
+
+#[test]
+fn obstacles_and_board_poses_are_validated_and_converted() {
+    let cfg = ServiceConfig::default();
+    let mut ctl = Controller::new(&cfg, 10.0).unwrap();
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, vec![segment([0.1, 0.0], [0.1, 0.0])]),
+        "zero_length",
+    );
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, vec![segment([f64::NAN, 0.0], [0.1, 0.0])]),
+        "non_finite",
+    );
+    let mut two = vec![
+        segment([0.0, 0.0], [0.1, 0.0]),
+        segment([0.0, 0.0], [0.1, 0.0]),
+    ];
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, two.clone()),
+        "duplicate_id",
+    );
+    two[1].id = 2;
+    refuse(
+        &mut ctl,
+        Stream::Obstacles,
+        &update(10.0, 1, vec![tracked_edge(1.0)]),
+        "non_unit_quaternion",
+    );
+    let half = std::f64::consts::FRAC_1_SQRT_2;
+    two.push(tracked_edge(half));
+    assert!(matches!(
+        ctl.ingest(Stream::Obstacles, &update(10.0, 1, two), 10.0),
+        Verdict::Accepted { .. }
+    ));
+    assert_tracked_edge_is_on_the_board(&ctl);
 
     // Board pose: a non-unit quaternion is refused; a good one moves the board frame.
-    let pose = |q: [f64; 4], seq: u64| {
-        v1::BoardPose {
-            header: header(10.0 + seq as f64 * 0.01, seq, "tracker"),
-            pose: Some(v1::Pose {
-                position: Some(v1::Vec3 {
-                    x: 0.7,
-                    y: 0.0,
-                    z: 0.2,
-                }),
-                orientation: Some(v1::Quaternion {
-                    w: q[0],
-                    x: q[1],
-                    y: q[2],
-                    z: q[3],
-                }),
-            }),
-            bounds: Some(v1::BoardBounds {
-                min: Some(v1::Vec2 { x: -0.2, y: -0.1 }),
-                max: Some(v1::Vec2 { x: 0.2, y: 0.1 }),
-            }),
-        }
-        .encode_to_vec()
-    };
     refuse(
         &mut ctl,
         Stream::BoardPose,
-        &pose([1.0, 1.0, 0.0, 0.0], 1),
+        &board_pose([1.0, 1.0, 0.0, 0.0], 1),
         "non_unit_quaternion",
     );
     assert!(matches!(
-        ctl.ingest(Stream::BoardPose, &pose([0.5, 0.5, -0.5, -0.5], 1), 10.0),
+        ctl.ingest(
+            Stream::BoardPose,
+            &board_pose([0.5, 0.5, -0.5, -0.5], 1),
+            10.0
+        ),
         Verdict::Accepted { .. }
     ));
     assert!((ctl.board_frame().origin().x - 0.7).abs() < 1e-12);

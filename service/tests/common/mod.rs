@@ -2,13 +2,15 @@
 #![allow(dead_code)]
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::time::Duration;
 
 use proto::keys::RobotKeys;
-use proto::net::NetConfig;
+use proto::net::{free_tcp_endpoint, NetConfig};
 use proto::v1;
 use service::config::ServiceConfig;
-use service::peers::StatusWatcher;
+use service::node::ServiceNode;
+use service::peers::{BridgePeer, BridgeSettings, StatusWatcher, Stick};
 use simulation::operator_model::{NoviceProfile, SimOperator};
 use simulation::scenario::Scenario;
 
@@ -29,6 +31,27 @@ pub async fn session(net: NetConfig) -> zenoh::Session {
 
 pub use test_support::net::connecting as peer;
 
+/// A service node at `rate_hz` listening on a free loopback endpoint (recording to `record`
+/// if given), and that endpoint.
+pub async fn start_node(rate_hz: f64, record: Option<PathBuf>) -> (ServiceNode, String) {
+    let endpoint = free_tcp_endpoint().unwrap();
+    let node = ServiceNode::start(config(&endpoint, rate_hz), record)
+        .await
+        .unwrap();
+    (node, endpoint)
+}
+
+/// A status watcher and a simulated bridge on `session`, returned once the status flows.
+pub async fn watch_and_bridge(
+    session: &zenoh::Session,
+    settings: BridgeSettings,
+) -> (StatusWatcher, BridgePeer) {
+    let watcher = StatusWatcher::start(session, &keys()).await.unwrap();
+    let bridge = BridgePeer::start(session, &keys(), settings).await.unwrap();
+    wait_until_up(&watcher).await;
+    (watcher, bridge)
+}
+
 pub fn keys() -> RobotKeys {
     RobotKeys::new("lwr").unwrap()
 }
@@ -36,6 +59,19 @@ pub fn keys() -> RobotKeys {
 /// The standard session's practised operator (wave first, no pauses).
 pub fn wave() -> SimOperator {
     SimOperator::new(Scenario::default().operator(11, NoviceProfile::expert())).unwrap()
+}
+
+/// The practised operator's wave with the deadman held until `end_s`, then the stream's end
+/// (`f64::INFINITY`: it never ends).
+pub fn wave_until(end_s: f64) -> impl FnMut(f64) -> Stick + Send + 'static {
+    let mut sim = wave();
+    move |t| match t {
+        t if t < end_s => Stick::Sample {
+            velocity: sim.sample(t).unwrap().h,
+            deadman: true,
+        },
+        _ => Stick::End,
+    }
 }
 
 pub fn mode(m: i32) -> v1::Mode {
