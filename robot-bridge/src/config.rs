@@ -22,9 +22,9 @@ use proto::net::NetConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::bridge::BridgeConfig;
-use crate::fri::{CmdFlags, KrlRequest, DEFAULT_CYCLE_S};
+use crate::fri::{CmdFlags, KrlRequest, Quality, DEFAULT_CYCLE_S};
 use crate::safety::{SafetyConfig, DEFAULT_JERK_RAMP_S};
-use crate::sim::SimConfig;
+use crate::sim::{QualityThresholds, SimConfig};
 
 /// Why a configuration was refused: the field's path and what is wrong.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -178,6 +178,14 @@ pub struct SimSettings {
     pub initial_q: [f64; N_JOINTS],
     /// On SIGUSR1 the simulated controller ignores the answers this long (ms), in [1, 60000].
     pub blackout_ms: f64,
+    /// Longest run of missed answers the simulated controller bridges by extrapolation; one
+    /// more forces monitor mode. In [0, 1000]; the KRC's 2 by default. A larger value stands
+    /// for a tolerant controller on a machine whose scheduler (a loaded virtual machine)
+    /// stalls the link now and then, as the tests about other things than timing run it.
+    pub max_consecutive_misses: u32,
+    /// The lowest link quality the simulated controller stays in command mode at (the KRL
+    /// program's choice): "perfect", "ok" (default) or "bad".
+    pub keep_command_quality: String,
     /// The limits the simulated controller enforces on the arm.
     pub limits: SimLimits,
 }
@@ -247,6 +255,8 @@ impl Default for SimSettings {
             handshake_cycles: s.handshake_cycles,
             initial_q: s.initial_q,
             blackout_ms: 300.0,
+            max_consecutive_misses: s.quality.max_consecutive_misses,
+            keep_command_quality: quality_name(s.keep_command_quality).into(),
             limits: SimLimits::default(),
         }
     }
@@ -340,6 +350,21 @@ impl BridgeSettings {
     /// The simulated controller's configuration (same cycle and KRL request as the bridge).
     pub fn sim_config(&self) -> Result<SimConfig, SettingsError> {
         let cycle_time = self.fri.cycle_ms / 1e3;
+        let defaults = SimConfig::default();
+        if self.sim.max_consecutive_misses > 1000 {
+            return Err(field("sim.max_consecutive_misses", "must be in [0, 1000]"));
+        }
+        let keep_command_quality = match self.sim.keep_command_quality.as_str() {
+            "perfect" => Quality::Perfect,
+            "ok" => Quality::Ok,
+            "bad" => Quality::Bad,
+            other => {
+                return Err(field(
+                    "sim.keep_command_quality",
+                    format!("{other:?} is not one of \"perfect\", \"ok\", \"bad\""),
+                ))
+            }
+        };
         let sim = SimConfig {
             cycle_time,
             answer_deadline: cycle_time,
@@ -348,11 +373,26 @@ impl BridgeSettings {
             handshake_cycles: self.sim.handshake_cycles,
             initial_q: self.sim.initial_q,
             limits: self.sim.limits.into(),
-            ..SimConfig::default()
+            keep_command_quality,
+            quality: QualityThresholds {
+                max_consecutive_misses: self.sim.max_consecutive_misses,
+                ..defaults.quality
+            },
+            ..defaults
         };
         sim.validate()
             .map_err(|e| field("sim", format!("simulated controller: {e}")))?;
         Ok(sim)
+    }
+}
+
+/// A quality's name in the settings.
+fn quality_name(q: Quality) -> &'static str {
+    match q {
+        Quality::Perfect => "perfect",
+        Quality::Ok => "ok",
+        Quality::Bad => "bad",
+        Quality::Unacceptable => "unacceptable",
     }
 }
 
@@ -407,6 +447,18 @@ mod tests {
     }
 
     #[test]
+    fn a_tolerant_simulated_controller_is_configured_as_data() {
+        let s = BridgeSettings::from_toml(
+            "[sim]\nmax_consecutive_misses = 10\nkeep_command_quality = \"bad\"\n",
+        )
+        .unwrap();
+        let sim = s.sim_config().unwrap();
+        assert_eq!(sim.quality.max_consecutive_misses, 10);
+        assert_eq!(sim.keep_command_quality, Quality::Bad);
+        assert_eq!(sim.quality.perfect, SimConfig::default().quality.perfect);
+    }
+
+    #[test]
     fn a_partial_file_changes_only_what_it_says() {
         let s = BridgeSettings::from_toml(
             "[fri]\ncycle_ms = 4.0\nkrl = \"bool:3\"\n[safety]\nlimits.vel = [1,1,1,1,1,1,1]\n",
@@ -439,6 +491,14 @@ mod tests {
             ("[fri]\ncycle = 2\n", "unknown field `cycle`"),
             ("robot_id = \"a/b\"\n", "robot_id"),
             ("[sim]\nblackout_ms = 0\n", "sim.blackout_ms"),
+            (
+                "[sim]\nmax_consecutive_misses = 5000\n",
+                "sim.max_consecutive_misses",
+            ),
+            (
+                "[sim]\nkeep_command_quality = \"great\"\n",
+                "sim.keep_command_quality",
+            ),
         ] {
             let e = BridgeSettings::from_toml(text).unwrap_err().to_string();
             assert!(e.contains(what), "{text}: {e}");

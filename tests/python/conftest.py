@@ -3,7 +3,8 @@
 
 - `system`: its own service (a peer listening on a free `tcp/127.0.0.1` port, multicast
   scouting off, otherwise the default configuration) and a bridge driving the built-in
-  simulated LWR, connected to it; `client`: an operator client connected to it.
+  simulated LWR, connected to it (a tolerant simulated controller: sites.TOLERANT_SIM_TOML);
+  `client`: an operator client connected to it.
 - `lab`: one loopback site (sites.Site): a router with the service, the bridge and a simulated
   operator attached as clients, the operator in shared control and the robot moving; the fault
   tests kill or freeze its nodes.
@@ -83,8 +84,10 @@ def start_service(tmp: Path) -> tuple[str, Node]:
 @pytest.fixture
 def system(tmp_path):
     endpoint, service = start_service(tmp_path)
+    bridge_toml = tmp_path / "bridge.toml"
+    bridge_toml.write_text(sites.TOLERANT_SIM_TOML)
     bridge = Node("bridge", [binary("robot-bridge"), "--sim", "--connect", endpoint,
-                             *sites.bridge_timing_args()],
+                             "--config", bridge_toml, *sites.bridge_timing_args()],
                   tmp_path / "bridge.log")
     sys_ = System(endpoint, service, bridge, tmp_path)
     try:

@@ -66,6 +66,15 @@ BRIDGE_STATE_EVERY = 2
 BRIDGE_RT_PRIORITY = 20
 
 
+#: A tolerant simulated controller (`robot-bridge --config`, `[sim]`): ten missed answers in a
+#: row bridged and quality "bad" kept, as robot-bridge/tests/udp_sim.rs runs it for tests about
+#: other things than timing. Even under SCHED_FIFO a virtual machine's hypervisor stalls both
+#: real-time threads now and then (measured: 4 misses and one forced fallback in a 4.4 s test),
+#: which the strict default turns into ~0.7 s out of command mode. The fault tests keep the
+#: strict controller.
+TOLERANT_SIM_TOML = '[sim]\nmax_consecutive_misses = 10\nkeep_command_quality = "bad"\n'
+
+
 def bridge_timing_args() -> list[str]:
     """The simulated controller's timing for every bridge these tests start: BRIDGE_CYCLE_MS,
     BRIDGE_STATE_EVERY and, as root, `--rt-priority` BRIDGE_RT_PRIORITY. Without them a loaded
