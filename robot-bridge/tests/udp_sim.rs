@@ -9,7 +9,7 @@ mod common;
 
 use std::net::UdpSocket;
 use std::sync::mpsc::{sync_channel, SyncSender};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use control_core::lwr::N_JOINTS;
@@ -33,7 +33,14 @@ const T: f64 = 0.002;
 const RT_PRIORITY: i32 = 40;
 const HOME: [f64; N_JOINTS] = [0.0, 0.5, 0.0, -1.0, 0.0, 0.5, 0.0];
 
+/// One rig at a time: each pins its two real-time threads to the same (last) CPU, as the node
+/// does, so rigs of tests running in parallel would share that CPU six threads to one, which no
+/// deployment does (measured: 21 simulator overruns, up to 20 ms late, in a 5 s test).
+static ONE_RIG: Mutex<()> = Mutex::new(());
+
 struct Rig {
+    /// Held for the rig's life ([`ONE_RIG`]).
+    _alone: MutexGuard<'static, ()>,
     link: FriLink,
     sim: SimLink,
     plans: SyncSender<PlanBytes>,
@@ -47,6 +54,8 @@ struct Rig {
 
 impl Rig {
     fn start(sim: SimConfig, log: bool) -> Self {
+        // A test that failed while holding it says nothing about the next one.
+        let alone = ONE_RIG.lock().unwrap_or_else(|e| e.into_inner());
         let socket = UdpSocket::bind("127.0.0.1:0").unwrap();
         let core = BridgeCore::new(BridgeConfig::default()).unwrap();
         let (plans, inbox) = sync_channel(64);
@@ -84,6 +93,7 @@ impl Rig {
         };
         let sim = SimLink::spawn(sim, link.local_addr(), log, sim_rt, SimFaults::new()).unwrap();
         Self {
+            _alone: alone,
             link,
             sim,
             plans,
