@@ -256,7 +256,11 @@ impl Default for SimSettings {
             initial_q: s.initial_q,
             blackout_ms: 300.0,
             max_consecutive_misses: s.quality.max_consecutive_misses,
-            keep_command_quality: quality_name(s.keep_command_quality).into(),
+            keep_command_quality: KEPT_QUALITIES
+                .iter()
+                .find(|(_, q)| *q == s.keep_command_quality)
+                .map_or("ok", |(n, _)| n)
+                .into(),
             limits: SimLimits::default(),
         }
     }
@@ -354,16 +358,13 @@ impl BridgeSettings {
         if self.sim.max_consecutive_misses > 1000 {
             return Err(field("sim.max_consecutive_misses", "must be in [0, 1000]"));
         }
-        let keep_command_quality = match self.sim.keep_command_quality.as_str() {
-            "perfect" => Quality::Perfect,
-            "ok" => Quality::Ok,
-            "bad" => Quality::Bad,
-            other => {
-                return Err(field(
-                    "sim.keep_command_quality",
-                    format!("{other:?} is not one of \"perfect\", \"ok\", \"bad\""),
-                ))
-            }
+        let name = self.sim.keep_command_quality.as_str();
+        let Some(&(_, keep_command_quality)) = KEPT_QUALITIES.iter().find(|(n, _)| *n == name)
+        else {
+            return Err(field(
+                "sim.keep_command_quality",
+                format!("{name:?} is not one of \"perfect\", \"ok\", \"bad\""),
+            ));
         };
         let sim = SimConfig {
             cycle_time,
@@ -386,15 +387,13 @@ impl BridgeSettings {
     }
 }
 
-/// A quality's name in the settings.
-fn quality_name(q: Quality) -> &'static str {
-    match q {
-        Quality::Perfect => "perfect",
-        Quality::Ok => "ok",
-        Quality::Bad => "bad",
-        Quality::Unacceptable => "unacceptable",
-    }
-}
+/// The qualities the simulated controller may keep command mode at, by their settings names
+/// (`sim.keep_command_quality`).
+const KEPT_QUALITIES: [(&str, Quality); 3] = [
+    ("perfect", Quality::Perfect),
+    ("ok", Quality::Ok),
+    ("bad", Quality::Bad),
+];
 
 /// A parse error with the line it is on (serde's messages do not always name the field).
 fn syntax(text: &str, e: &toml::de::Error) -> SettingsError {

@@ -168,13 +168,6 @@ fn init_logs() {
     let _ = tracing_subscriber::fmt().with_env_filter(filter).try_init();
 }
 
-fn runtime() -> Result<tokio::runtime::Runtime, String> {
-    tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| format!("cannot start the async runtime: {e}"))
-}
-
 fn run(config: Option<PathBuf>, record: Option<PathBuf>, foxglove: Option<String>) -> ExitCode {
     let cfg = match load_config(config.as_ref()) {
         Ok(cfg) => ServiceConfig {
@@ -187,12 +180,9 @@ fn run(config: Option<PathBuf>, record: Option<PathBuf>, foxglove: Option<String
         }
     };
     init_logs();
-    let rt = match runtime() {
+    let rt = match service::async_runtime(true) {
         Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::FAILURE;
-        }
+        Err(code) => return code,
     };
     rt.block_on(async move {
         let node = match service::node::ServiceNode::start(cfg, record).await {
@@ -281,12 +271,9 @@ fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64, triggers: Vec<String
         eprintln!("error: --rates must be in (0, 2000] Hz and --seconds positive");
         return ExitCode::from(2);
     }
-    let rt = match runtime() {
+    let rt = match service::async_runtime(true) {
         Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: {e}");
-            return ExitCode::FAILURE;
-        }
+        Err(code) => return code,
     };
     let mut figures = Vec::new();
     for (rate, trigger) in rates
