@@ -100,6 +100,19 @@ fn rot90(v: [f64; 2]) -> [f64; 2] {
     [-v[1], v[0]]
 }
 
+/// `e(α + ω)` given `ea = e(α)`: the line's `ω = 0` is `ea` itself, bit for bit, which spares
+/// the estimation's hottest loop a `sin_cos` per sample. (The wave's `ω = π/2` would be
+/// `rot90(ea)`, but not bit for bit: the population's outcomes move with the last bit, so its
+/// figures would no longer compare run against run.)
+#[inline]
+fn e_turned(ea: [f64; 2], alpha: f64, omega: f64) -> [f64; 2] {
+    if omega == 0.0 {
+        ea
+    } else {
+        e(alpha + omega)
+    }
+}
+
 #[inline]
 fn axpy(acc: &mut [f64; 2], a: f64, v: [f64; 2]) {
     acc[0] += a * v[0];
@@ -127,10 +140,10 @@ fn tangent_jet(skill: &dyn SkillPattern, theta: &[f64], s: f64, with_jac: bool) 
     let (alpha, kappa) = heading(theta, s);
     let [sig, sig_s, sig_ss] = jet.sigma;
     let [om, om_s, om_ss] = jet.omega;
-    let psi = alpha + om;
     let psi_s = kappa + om_s;
     let psi_ss = theta[PHI1] + om_ss;
-    let (ea, ep) = (e(alpha), e(psi));
+    let ea = e(alpha);
+    let ep = e_turned(ea, alpha, om);
     let (pa, pp) = (rot90(ea), rot90(ep));
 
     let mut g = ea;

@@ -137,3 +137,32 @@ fn bad_input_is_an_error() {
     assert!(bad.validate().is_err());
     assert!(LsqSettings::default().validate().is_ok());
 }
+
+#[test]
+fn normal_equations_are_the_textbook_sums_for_every_size() {
+    // Sizes with a fixed-size kernel (1..=16) and one past them (the general loop).
+    for n in 1..=17usize {
+        let m = 2 * n + 3;
+        let jac: Vec<f64> = (0..m * n)
+            .map(|i| ((i * 37 % 101) as f64 - 50.0) / 7.0)
+            .collect();
+        let r: Vec<f64> = (0..m).map(|i| (i as f64 * 0.7).sin()).collect();
+        let (mut a, mut g) = (vec![f64::NAN; n * n], vec![f64::NAN; n]);
+        normal_equations(&jac, &r, n, &mut a, &mut g);
+        for j in 0..n {
+            let gj: f64 = (0..m).map(|i| jac[i * n + j] * r[i]).sum();
+            assert!(
+                (g[j] - gj).abs() <= 1e-12 * (1.0 + gj.abs()),
+                "n {n} g[{j}]"
+            );
+            for k in 0..n {
+                let ajk: f64 = (0..m).map(|i| jac[i * n + j] * jac[i * n + k]).sum();
+                assert!(
+                    (a[j * n + k] - ajk).abs() <= 1e-12 * (1.0 + ajk.abs()),
+                    "n {n}"
+                );
+                assert_eq!(a[j * n + k], a[k * n + j], "symmetric, n {n}");
+            }
+        }
+    }
+}
