@@ -88,10 +88,27 @@ impl JointPlanner {
                 expected: times.len().max(1),
             });
         }
-        let seed = self.last.sample(times[0]).map_or(self.rest, |(q, _)| q);
-        let q = self
-            .solver
-            .solve_path(&self.frame, points, self.standoff, &seed)?;
+        // Each knot starts from where the last plan is at its time (a cycle's drift away, and
+        // the posture it chose: fewer IK steps than from the knot before), beyond that plan's
+        // end from the knot before. A knot at its predecessor's point takes its joints as they
+        // are, so a plan that stands still (a hold, a braked tail) has exactly zero velocity.
+        let mut q: Vec<[f64; N_JOINTS]> = Vec::with_capacity(points.len());
+        let mut chained = self.last.sample(times[0]).map_or(self.rest, |(q, _)| q);
+        for (j, (&t, &x)) in times.iter().zip(points).enumerate() {
+            if j > 0 && x == points[j - 1] {
+                q.push(chained);
+                continue;
+            }
+            let within = self.last.times.first().is_some_and(|&a| a <= t)
+                && self.last.times.last().is_some_and(|&b| t <= b);
+            let seed = match self.last.sample(t) {
+                Some((q, _)) if within => q,
+                _ => chained,
+            };
+            let target = self.frame.tool_target(x, self.standoff)?;
+            chained = self.solver.solve(&target, &seed)?.q;
+            q.push(chained);
+        }
         let n = q.len();
         let mut qd = vec![[0.0; N_JOINTS]; n];
         for (j, qd_j) in qd.iter_mut().enumerate() {
@@ -149,17 +166,37 @@ mod tests {
                 assert!(err < 1e-4, "{err}");
             }
             if let Some(prev) = previous {
-                // The new plan starts where the old one was at the same time.
-                let (q_old, _) = prev.sample(t0).unwrap();
-                let jump = q_old
-                    .iter()
-                    .zip(&plan.q[0])
-                    .map(|(a, b)| (a - b).abs())
-                    .fold(0.0, f64::max);
-                assert!(jump < 1e-3, "joint jump {jump} rad");
+                // The same board path replanned keeps the posture the old plan chose, knot by
+                // knot: the new plan is where the old one was at the same times.
+                for (&t, q_new) in plan.times.iter().zip(&plan.q) {
+                    if t > *prev.times.last().unwrap() {
+                        break;
+                    }
+                    let (q_old, _) = prev.sample(t).unwrap();
+                    let jump = q_old
+                        .iter()
+                        .zip(q_new)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                    assert!(jump < 1e-3, "joint jump {jump} rad at {t}");
+                }
             }
             previous = Some(plan);
         }
+    }
+
+    #[test]
+    fn a_plan_that_stands_still_has_exactly_zero_joint_velocity() {
+        let mut p = planner();
+        let times: Vec<f64> = (0..=25).map(|j| j as f64 * 0.04).collect();
+        let moving: Vec<[f64; 2]> = times.iter().map(|&t| [0.05 * t, -0.02 * t]).collect();
+        p.plan(&times, &moving).unwrap();
+        // Braked to a stop at the first knot's point, one cycle later.
+        let later: Vec<f64> = times.iter().map(|t| t + 0.02).collect();
+        let stopped = vec![moving[1]; later.len()];
+        let plan = p.plan(&later, &stopped).unwrap();
+        assert!(plan.qd.iter().flatten().all(|&v| v == 0.0), "{:?}", plan.qd);
+        assert!(plan.q.iter().all(|q| *q == plan.q[0]));
     }
 
     #[test]
