@@ -15,7 +15,8 @@
 //! It includes the wait for the cycle (up to one period with the timer trigger; the wake-up of
 //! the loop with the input trigger), the cycle's computation and two zenoh hops, so it can never
 //! be shorter than the plan's own hop: `e2e_ms_min ≥ transport_ms_min` checks the matching.
-//! Wall-clock figures, reported, never asserted.
+//! [`Stages`] splits it where the plan's stamps allow: the sample's hop, the service, the plan's
+//! hop. Wall-clock figures, reported, never asserted.
 
 use std::time::Duration;
 
@@ -56,6 +57,59 @@ pub struct RateFigures {
     pub overruns: u64,
     /// Fraction of the statuses in shared control (the rest warm-up, holds).
     pub shared_fraction: f64,
+    /// Where the end-to-end time goes, for the samples whose first plan echoes them.
+    pub stages: Stages,
+}
+
+/// The end-to-end chain in three stages (ms), each `[p50, p99]`, from the stamps one plan
+/// carries for the sample it echoes (every clock is the machine's):
+///
+/// ```text
+/// sample hop = service receipt (echo.received_s) − operator publication
+/// service    = plan stamp − service receipt          (waking the loop, the cycle's computation)
+/// plan hop   = bridge receipt − plan stamp           (signing, encoding, the zenoh hop)
+/// ```
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Stages {
+    /// Samples measured (those whose first plan echoes exactly them).
+    pub n: usize,
+    pub sample_hop_ms: [f64; 2],
+    pub service_ms: [f64; 2],
+    pub plan_hop_ms: [f64; 2],
+}
+
+impl Stages {
+    /// The stages of each sample whose first plan received echoes it (not a later one).
+    pub fn of(sent: &[Sent], plans: &[PlanReceipt]) -> Self {
+        let mut first: std::collections::BTreeMap<u64, &PlanReceipt> = Default::default();
+        for r in plans {
+            if let Some(e) = &r.plan.operator_echo {
+                first.entry(e.origin_seq).or_insert(r);
+            }
+        }
+        let (mut hop_in, mut service, mut hop_out) = (Vec::new(), Vec::new(), Vec::new());
+        for s in sent {
+            let Some(r) = first.get(&s.seq) else {
+                continue;
+            };
+            let (Some(echo), Some(header)) = (&r.plan.operator_echo, &r.plan.header) else {
+                continue;
+            };
+            hop_in.push(1e3 * (echo.received_s - s.wall_s));
+            service.push(1e3 * (header.stamp_s - echo.received_s));
+            hop_out.push(1e3 * (r.wall_s - header.stamp_s));
+        }
+        let pair = |v: &mut Vec<f64>| {
+            let p = Percentiles::of(v);
+            [p.p50, p.p99]
+        };
+        Self {
+            n: hop_in.len(),
+            sample_hop_ms: pair(&mut hop_in),
+            service_ms: pair(&mut service),
+            plan_hop_ms: pair(&mut hop_out),
+        }
+    }
 }
 
 /// For each sample sent, in order, the latency (ms) to the first plan received whose operator
@@ -97,6 +151,7 @@ impl RunRecords {
     /// The figures of these records, for a run at `rate_hz` with `trigger` for `seconds`.
     fn figures(self, rate_hz: f64, trigger: Trigger, seconds: f64) -> RateFigures {
         let mut latencies = match_latencies(&self.sent, &self.plans);
+        let stages = Stages::of(&self.sent, &self.plans);
         let e2e_min = latencies.iter().copied().fold(f64::INFINITY, f64::min);
         let transport_min = self
             .plans
@@ -131,6 +186,7 @@ impl RunRecords {
             cycle_p99_ms: cyc.p99,
             overruns: self.overruns,
             shared_fraction: shared as f64 / self.all_status.len().max(1) as f64,
+            stages,
         }
     }
 }

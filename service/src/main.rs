@@ -288,6 +288,12 @@ fn bench_latency(json: bool, rates: Vec<f64>, seconds: f64, triggers: Vec<String
                     f.e2e_ms_p50, f.e2e_ms_p99, f.e2e_ms_max, f.e2e_ms_min, f.transport_ms_min,
                     f.cycle_p50_ms, f.cycle_p99_ms, f.overruns, 100.0 * f.shared_fraction
                 );
+                let st = &f.stages;
+                println!(
+                    "{:>18}  stages p50 / p99 (ms, {} samples): sample hop {:.2} / {:.2}, service {:.2} / {:.2}, plan hop {:.2} / {:.2}",
+                    "", st.n, st.sample_hop_ms[0], st.sample_hop_ms[1], st.service_ms[0],
+                    st.service_ms[1], st.plan_hop_ms[0], st.plan_hop_ms[1]
+                );
                 figures.push(f);
             }
             Err(e) => {
