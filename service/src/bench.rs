@@ -8,7 +8,9 @@
 //!
 //! Scale: `skills` beyond the three built-ins adds slanted waves ([`SlantedWave`], distinct
 //! patterns that cost what a learned skill of that shape would). The operator streams at the
-//! loop rate, and a cycle longer than the period is a deadline miss. Cycles are paced at the
+//! loop rate unless `sample_rate_hz` says faster (the cycle's cost should not follow it: the
+//! estimation window is averaged onto a fixed grid), and a cycle longer than the period is a
+//! deadline miss. Cycles are paced at the
 //! loop rate unless `paced` is off: a cold search runs on the second core between cycles.
 
 use std::time::{Duration, Instant};
@@ -35,6 +37,8 @@ pub struct BenchSettings {
     pub cycles: usize,
     /// Loop rate (Hz).
     pub rate_hz: f64,
+    /// The operator's sample rate (Hz, at least the loop rate); `None`: the loop rate.
+    pub sample_rate_hz: Option<f64>,
     /// Operator seed.
     pub seed: u64,
     /// Skills estimated every cycle: the built-ins, then their twins (1 to [`MAX_SKILLS`]).
@@ -140,6 +144,7 @@ impl Default for BenchSettings {
         Self {
             cycles: 3000,
             rate_hz: 50.0,
+            sample_rate_hz: None,
             seed: 7,
             skills: 3,
             learned: false,
@@ -183,6 +188,8 @@ impl Percentiles {
 pub struct BenchReport {
     pub cycles: usize,
     pub rate_hz: f64,
+    /// The operator's sample rate (Hz).
+    pub sample_rate_hz: f64,
     pub skills: usize,
     /// Cycles that took longer than the period `1 / rate_hz`.
     pub deadline_misses: usize,
@@ -301,6 +308,7 @@ impl Tally {
         BenchReport {
             cycles: settings.cycles,
             rate_hz: settings.rate_hz,
+            sample_rate_hz: settings.sample_rate_hz.unwrap_or(settings.rate_hz),
             skills: settings.skills,
             deadline_misses,
             shared_cycles: shared,
@@ -371,12 +379,32 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     let dt = 1.0 / settings.rate_hz;
     let keep = mpc.config().estimation.window + 0.5;
     let mut window: Vec<Sample> = Vec::new();
+    let sample_dt = 1.0 / settings.sample_rate_hz.unwrap_or(settings.rate_hz);
+    if sample_dt > dt {
+        return Err(format!(
+            "the operator's sample rate ({} Hz) must be at least the loop rate ({} Hz)",
+            1.0 / sample_dt,
+            settings.rate_hz
+        ));
+    }
+    let mut next_sample = 0u64;
     let mut tally = Tally::default();
     let wall = Instant::now();
     for k in 0..settings.cycles {
         let t = k as f64 * dt;
-        let s = operator.sample(t).map_err(|e| e.to_string())?;
-        window.push(Sample { t, h: s.h });
+        // Every operator sample up to this cycle (one a cycle at the loop rate, the same times).
+        let mut s = None;
+        while next_sample as f64 * sample_dt <= t + 1e-9 * dt {
+            let ts = next_sample as f64 * sample_dt;
+            let sample = operator.sample(ts).map_err(|e| e.to_string())?;
+            window.push(Sample { t: ts, h: sample.h });
+            s = Some(sample);
+            next_sample += 1;
+        }
+        let s = match s {
+            Some(s) => s,
+            None => operator.sample(t).map_err(|e| e.to_string())?,
+        };
         let first = window.partition_point(|x| x.t < t - keep);
         window.drain(..first);
         let env = scenario.environment(t);
@@ -408,14 +436,14 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
 /// A human-readable summary.
 pub fn describe(r: &BenchReport) -> String {
     format!(
-        "{} cycles at {} Hz, {} skills, {} deadline misses ({} shared, {} constrained, {} infeasible, {} IK failures, {} violations, identification {:.1} %)\n\
+        "{} cycles at {} Hz (samples at {} Hz), {} skills, {} deadline misses ({} shared, {} constrained, {} infeasible, {} IK failures, {} violations, identification {:.1} %)\n\
          cycle     p50 {:>8.1} µs   p99 {:>8.1} µs   max {:>8.1} µs\n\
          estimate  p50 {:>8.1} µs   p99 {:>8.1} µs\n\
          identify  p50 {:>8.1} µs\n\
          optimize  p50 {:>8.1} µs   p99 {:>8.1} µs   ({:.2} QPs per plan)\n\
          ik        p50 {:>8.1} µs   p99 {:>8.1} µs\n\
          cycles took {:.3} of real time",
-        r.cycles, r.rate_hz, r.skills, r.deadline_misses, r.shared_cycles, r.constrained_cycles, r.infeasible_cycles,
+        r.cycles, r.rate_hz, r.sample_rate_hz, r.skills, r.deadline_misses, r.shared_cycles, r.constrained_cycles, r.infeasible_cycles,
         r.ik_failures, r.violations, 100.0 * r.ident_accuracy,
         r.cycle_us_p50, r.cycle_us_p99, r.cycle_us_max,
         r.estimate_us_p50, r.estimate_us_p99,

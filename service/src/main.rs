@@ -78,6 +78,10 @@ enum Command {
         /// Loop rate (Hz).
         #[arg(long, default_value_t = 50.0)]
         rate: f64,
+        /// The simulated operator's sample rate (Hz, at least the loop rate; default the
+        /// loop rate).
+        #[arg(long)]
+        sample_rate: Option<f64>,
         /// Simulated operator seed.
         #[arg(long, default_value_t = 7)]
         seed: u64,
@@ -357,6 +361,7 @@ fn main() -> ExitCode {
             json,
             cycles,
             rate,
+            sample_rate,
             seed,
             skills,
             learned,
@@ -367,6 +372,7 @@ fn main() -> ExitCode {
             service::bench::BenchSettings {
                 cycles,
                 rate_hz: rate,
+                sample_rate_hz: sample_rate,
                 seed,
                 skills,
                 learned,
@@ -401,6 +407,12 @@ fn bench(json: bool, settings: service::bench::BenchSettings) -> ExitCode {
     if cycles == 0 || !(rate.is_finite() && rate > 0.0 && rate <= 10_000.0) {
         eprintln!("error: --cycles must be positive and --rate in (0, 10000] Hz");
         return ExitCode::from(2);
+    }
+    if let Some(r) = settings.sample_rate_hz {
+        if !(r.is_finite() && r >= rate && r <= 10_000.0) {
+            eprintln!("error: --sample-rate must be in [--rate, 10000] Hz, got {r}");
+            return ExitCode::from(2);
+        }
     }
     if let Err(e) = service::bench::skill_set(settings.skills, settings.learned) {
         eprintln!("error: {e}");

@@ -109,6 +109,13 @@ impl SkillEstimate {
     }
 }
 
+/// The samples a fit starts from: as received, or validated and gridded once for every
+/// estimator of the cycle ([`estimate_all`]), with the error the validation found.
+pub(crate) enum Window<'a> {
+    Raw(&'a [Sample]),
+    Gridded(&'a CoreResult<window::Gridded>),
+}
+
 /// The previous solution, kept for warm starts.
 #[derive(Clone, Debug)]
 struct Previous {
@@ -254,11 +261,26 @@ impl SkillEstimator {
         heading: Option<f64>,
         cold: bool,
     ) -> CoreResult<WarmFit> {
+        self.begin_on(Window::Raw(window), t_c, heading, cold)
+    }
+
+    /// [`SkillEstimator::begin`] on a raw window, or on one already gridded for this estimator.
+    pub(crate) fn begin_on(
+        &mut self,
+        window: Window<'_>,
+        t_c: f64,
+        heading: Option<f64>,
+        cold: bool,
+    ) -> CoreResult<WarmFit> {
         finite("t_c", t_c)?;
         if let Some(a) = heading {
             finite("heading", a)?;
         }
-        self.load_window(window, t_c)?;
+        match window {
+            Window::Raw(samples) => self.load_window(samples, t_c)?,
+            Window::Gridded(Ok(gridded)) => self.load_gridded(gridded)?,
+            Window::Gridded(Err(error)) => return Err(error.clone()),
+        }
         let signal_energy: f64 = self
             .h
             .iter()

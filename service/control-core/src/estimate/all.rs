@@ -40,7 +40,8 @@
 
 use std::thread::JoinHandle;
 
-use super::{Found, Sample, SkillEstimate, SkillEstimator, WarmFit};
+use super::window::{window_settings, Gridded};
+use super::{Found, Sample, SkillEstimate, SkillEstimator, WarmFit, Window};
 use crate::error::{CoreError, CoreResult};
 
 /// Where and how many cold searches run (one per controller, beside its estimators).
@@ -116,9 +117,22 @@ pub fn estimate_all(
 ) -> Vec<CoreResult<SkillEstimate>> {
     searches.collect(estimators);
     searches.pending.resize_with(estimators.len(), || None);
+    // Validated and gridded once for all estimators with the first one's window settings (in
+    // the controller, every one): the raw window grows with the operator's rate, the grid not.
+    let shared = estimators.first().map(|e| {
+        (
+            window_settings(e.config()),
+            Gridded::new(window, t_c, e.config()),
+        )
+    });
     let begun: Vec<_> = estimators
         .iter_mut()
-        .map(|e| e.begin(window, t_c, heading, cold))
+        .map(|e| match &shared {
+            Some((settings, gridded)) if *settings == window_settings(e.config()) => {
+                e.begin_on(Window::Gridded(gridded), t_c, heading, cold)
+            }
+            _ => e.begin(window, t_c, heading, cold),
+        })
         .collect();
     let mut wanting: Vec<usize> = begun
         .iter()

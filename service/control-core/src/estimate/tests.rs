@@ -413,3 +413,31 @@ fn bench_estimation() {
         }
     }
 }
+
+/// The window is validated and gridded once for all estimators (`estimate_all`); each gets
+/// exactly what its own `estimate` computes, on a 500 Hz stream, and a bad window is each one's
+/// error.
+#[test]
+fn estimating_all_skills_on_one_gridded_window_is_each_skills_own_estimate() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut op = Operator::random(&mut rng, Pattern::Wave, true);
+    op.rate = 500.0;
+    let samples = op.stream(6.0, 3);
+    let cfg = EstimatorConfig::default();
+    let (mut together, mut alone) = (estimators(&cfg), estimators(&cfg));
+    let mut searches = Searches::inline(usize::MAX);
+    for end in (800..samples.len()).step_by(10) {
+        let window = &samples[end - 800..end];
+        let t_c = window[window.len() - 1].t;
+        let all = estimate_all(&mut together, &mut searches, window, t_c, None, false);
+        for (e, got) in alone.iter_mut().zip(all) {
+            assert_eq!(got, e.estimate(window, t_c, None, false));
+        }
+    }
+    let mut bad = samples[..800].to_vec();
+    bad[400].h[0] = f64::NAN;
+    let t_c = bad[799].t;
+    for got in estimate_all(&mut together, &mut searches, &bad, t_c, None, false) {
+        assert!(matches!(got, Err(CoreError::NonFinite { .. })), "{got:?}");
+    }
+}

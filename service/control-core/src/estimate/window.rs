@@ -9,30 +9,72 @@
 //! Contract: bad windows (non-finite, not strictly increasing, too fast, a sample after `t_c`,
 //! too few samples or too short a span after trimming) are typed [`CoreError`]s.
 
-use super::{grid, Sample, SkillEstimator};
+use super::{grid, EstimatorConfig, Sample, SkillEstimator};
 use crate::error::{CoreError, CoreResult};
+
+/// A validated window trimmed to `[t_c − t_w, t_c]` and averaged onto the grid: what
+/// [`SkillEstimator::load_window`] computes from the raw samples, made once for every estimator
+/// of a cycle with the same [`window_settings`].
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Gridded {
+    t_c: f64,
+    samples: Vec<Sample>,
+}
+
+impl Gridded {
+    /// Validates `window` and grids it under `cfg`'s settings (the same checks and arithmetic
+    /// as [`SkillEstimator::load_window`]).
+    pub(super) fn new(window: &[Sample], t_c: f64, cfg: &EstimatorConfig) -> CoreResult<Self> {
+        let mut samples = Vec::new();
+        grid_window(window, t_c, cfg, &mut samples)?;
+        Ok(Self { t_c, samples })
+    }
+}
+
+/// What the gridded window depends on besides the samples and `t_c`: `(t_w, grid_hz,
+/// max_speed)`.
+pub(super) fn window_settings(cfg: &EstimatorConfig) -> (f64, f64, f64) {
+    (cfg.window, cfg.grid_hz, cfg.max_speed)
+}
+
+/// Validates `window` (as [`validate_samples`], and no sample after `t_c`), keeps the samples in
+/// `[t_c − t_w, t_c]` and averages them onto the grid ([`grid`]) into `out`.
+fn grid_window(
+    window: &[Sample],
+    t_c: f64,
+    cfg: &EstimatorConfig,
+    out: &mut Vec<Sample>,
+) -> CoreResult<()> {
+    validate_samples(window, cfg.max_speed)?;
+    if let Some(last) = window.last() {
+        if last.t > t_c {
+            return Err(CoreError::OutOfRange {
+                what: "newest sample time (after t_c)",
+                value: last.t,
+                min: f64::NEG_INFINITY,
+                max: t_c,
+            });
+        }
+    }
+    let start = window.partition_point(|s| s.t < t_c - cfg.window - 1e-9);
+    grid::onto_grid(&window[start..], t_c, 1.0 / cfg.grid_hz, out);
+    Ok(())
+}
 
 impl SkillEstimator {
     /// Validates `window`, keeps the samples in `[t_c − t_w, t_c]` on the grid ([`grid`]) and
     /// fills `τ, h, w, √w`.
     pub(super) fn load_window(&mut self, window: &[Sample], t_c: f64) -> CoreResult<()> {
-        validate_samples(window, self.cfg.max_speed)?;
-        if let Some(last) = window.last() {
-            if last.t > t_c {
-                return Err(CoreError::OutOfRange {
-                    what: "newest sample time (after t_c)",
-                    value: last.t,
-                    min: f64::NEG_INFINITY,
-                    max: t_c,
-                });
-            }
-        }
-        let start = window.partition_point(|s| s.t < t_c - self.cfg.window - 1e-9);
         let mut grid = std::mem::take(&mut self.grid);
-        grid::onto_grid(&window[start..], t_c, 1.0 / self.cfg.grid_hz, &mut grid);
-        let filled = self.fill(&grid, t_c);
+        let loaded =
+            grid_window(window, t_c, &self.cfg, &mut grid).and_then(|()| self.fill(&grid, t_c));
         self.grid = grid;
-        filled
+        loaded
+    }
+
+    /// [`SkillEstimator::load_window`] from a window gridded under its settings.
+    pub(super) fn load_gridded(&mut self, gridded: &Gridded) -> CoreResult<()> {
+        self.fill(&gridded.samples, gridded.t_c)
     }
 
     /// Checks the trimmed, gridded window's size and span and fills `τ, h, w, √w`.
@@ -85,6 +127,11 @@ pub fn validate_samples(window: &[Sample], max_speed: f64) -> CoreResult<()> {
                 what: "samples",
                 index: k,
             });
+        }
+        // `hypot` only near the limit: the squared norm's rounding (1e-16) cannot decide a
+        // verdict 1e-12 away, and a window holds a thousand samples at 500 Hz.
+        if s.h[0] * s.h[0] + s.h[1] * s.h[1] <= max_speed * max_speed * (1.0 - 1e-12) {
+            continue;
         }
         let speed = s.h[0].hypot(s.h[1]);
         if speed > max_speed {

@@ -74,8 +74,17 @@ impl PlanLimits {
 
     /// The plan speed limit for a window of commands (m/s).
     pub fn speed_limit(&self, samples: &[Sample]) -> f64 {
+        // The largest `hypot`, computed only for the samples whose squared norm is within 1e-12
+        // of the largest: the others are slower by far more than either's rounding, so the
+        // result is the same to the bit at a fraction of the cost (a 2 s window at 500 Hz).
+        let squared = |s: &Sample| s.h[0] * s.h[0] + s.h[1] * s.h[1];
+        let top = samples.iter().map(squared).fold(0.0, f64::max);
         let fastest = samples
             .iter()
+            .filter(|s| {
+                let q = squared(s);
+                q >= top * (1.0 - 1e-12) || q.is_nan()
+            })
             .map(|s| s.h[0].hypot(s.h[1]))
             .fold(0.0, f64::max);
         self.max_speed
