@@ -29,7 +29,8 @@
 //!   it lowers the data cost by [`RestartPolicy::improvement`].
 //!
 //! The window is first averaged onto a fixed grid (`grid_hz`, [`grid`]): a fit costs the same
-//! whatever the operator's sample rate. Every solution is canonicalised
+//! whatever the operator's sample rate, and [`estimate_all`] validates and grids it once for
+//! every skill, not once per skill. Every solution is canonicalised
 //! ([`model::canonicalize`]).
 //!
 //! Contract: windows are validated (finite, strictly increasing times, no sample after `t_c`,
