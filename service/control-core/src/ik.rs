@@ -197,6 +197,22 @@ impl IkSolver {
         standoff: f64,
         seed: &[f64; N_JOINTS],
     ) -> CoreResult<Vec<[f64; N_JOINTS]>> {
+        self.solve_path_hinted(frame, board_points, standoff, seed, |_| None)
+    }
+
+    /// [`IkSolver::solve_path`], but point `j` is solved from `hint(j)` when it gives one (the
+    /// last plan's joints at that point's time, say), else from the previous solution. A point
+    /// equal to its predecessor keeps the predecessor's joints as they are, so a path that
+    /// stands still is exactly still (a seed that meets its target comes back unchanged anyway;
+    /// this spares the check).
+    pub fn solve_path_hinted(
+        &self,
+        frame: &BoardFrame,
+        board_points: &[[f64; 2]],
+        standoff: f64,
+        seed: &[f64; N_JOINTS],
+        hint: impl Fn(usize) -> Option<[f64; N_JOINTS]>,
+    ) -> CoreResult<Vec<[f64; N_JOINTS]>> {
         finite("standoff", standoff)?;
         all_finite("IK seed", seed)?;
         for x in board_points {
@@ -204,8 +220,13 @@ impl IkSolver {
         }
         let mut out = Vec::with_capacity(board_points.len());
         let mut q = *seed;
-        for &x in board_points {
-            q = self.solve(&frame.tool_target(x, standoff)?, &q)?.q;
+        for (j, &x) in board_points.iter().enumerate() {
+            if j > 0 && x == board_points[j - 1] {
+                out.push(q);
+                continue;
+            }
+            let start = hint(j).unwrap_or(q);
+            q = self.solve(&frame.tool_target(x, standoff)?, &start)?.q;
             out.push(q);
         }
         Ok(out)

@@ -90,25 +90,20 @@ impl JointPlanner {
         }
         // Each knot starts from where the last plan is at its time (a cycle's drift away, and
         // the posture it chose: fewer IK steps than from the knot before), beyond that plan's
-        // end from the knot before. A knot at its predecessor's point takes its joints as they
-        // are, so a plan that stands still (a hold, a braked tail) has exactly zero velocity.
-        let mut q: Vec<[f64; N_JOINTS]> = Vec::with_capacity(points.len());
-        let mut chained = self.last.sample(times[0]).map_or(self.rest, |(q, _)| q);
-        for (j, (&t, &x)) in times.iter().zip(points).enumerate() {
-            if j > 0 && x == points[j - 1] {
-                q.push(chained);
-                continue;
-            }
-            let within = self.last.times.first().is_some_and(|&a| a <= t)
-                && self.last.times.last().is_some_and(|&b| t <= b);
-            let seed = match self.last.sample(t) {
-                Some((q, _)) if within => q,
-                _ => chained,
-            };
-            let target = self.frame.tool_target(x, self.standoff)?;
-            chained = self.solver.solve(&target, &seed)?.q;
-            q.push(chained);
-        }
+        // span from the knot before.
+        let last = &self.last;
+        let within = |t: f64| {
+            last.times.first().is_some_and(|&a| a <= t)
+                && last.times.last().is_some_and(|&b| t <= b)
+        };
+        let seed = last.sample(times[0]).map_or(self.rest, |(q, _)| q);
+        let q = self
+            .solver
+            .solve_path_hinted(&self.frame, points, self.standoff, &seed, |j| {
+                within(times[j])
+                    .then(|| last.sample(times[j]).map(|(q, _)| q))
+                    .flatten()
+            })?;
         let n = q.len();
         let mut qd = vec![[0.0; N_JOINTS]; n];
         for (j, qd_j) in qd.iter_mut().enumerate() {
