@@ -31,7 +31,9 @@
 //!   constraints; the paper used direct control). Estimators and identifier restart cold.
 //! - **Active**: the configured assistance (`Assist`): SC, MI or DC. A shared-control cycle whose
 //!   optimiser finds no admissible plan falls back to minimal intervention for that cycle (its
-//!   plan, when admissible, or whichever violates less).
+//!   plan, when admissible, or whichever violates less). A plan still not admissible is
+//!   replaced by the hold's braking along the previous plan's path when that violates less
+//!   (`HoldReason::NoAdmissiblePlan`); the phase stays active.
 //!
 //! Under `velocity_profile = "path"` the SC plan is re-timed to a constant speed along its path
 //! (`profile`; [`crate::profile`] for the law): the model is the operator's, re-zeroed at the
@@ -279,6 +281,9 @@ impl MpcController {
                     .plan_limits
                     .apply(input.env.tightened(self.cfg.safety_margin), fresh);
                 match self.active_plan(mode, fresh, newest, input.commit_until, &env, laps) {
+                    Ok(out) if out.status == PlanStatus::Infeasible => {
+                        self.admissible_or_brake(input, &env, out)
+                    }
                     Ok(out) => out,
                     Err(_) => self.hold_plan(input, HoldReason::NoPlan),
                 }

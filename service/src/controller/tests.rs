@@ -691,21 +691,109 @@ fn a_keep_out_polygon_is_validated_and_the_plans_keep_out_of_it() {
     }
     // A notched zone in the wave's way (this novice draws it towards −x), reported every cycle;
     // the plans bend around it.
-    let zone = [
+    let notched = [
         [-0.14, -0.06],
         [-0.20, -0.06],
         [-0.20, 0.06],
         [-0.17, 0.0],
         [-0.14, 0.06],
     ];
+    let run = plans_around(&notched);
+    println!("notched zone: {run:?}");
+    assert!(
+        run.active > 100,
+        "the zone was in the way in {} cycles",
+        run.active
+    );
+    // The optimiser holds the rows on its grid; the plan's points lie between grid points,
+    // where a path bending round a corner cuts it by a little (measured: 1.9 mm). Where it found
+    // no admissible plan, the plan brakes along the previous one's path, which kept the zone's
+    // margin, so the braking plans keep it too (before they did, 7 of 500 cycles published the
+    // optimiser's best effort, the deepest 6.4 mm inside the zone).
+    assert!(
+        run.closest > 0.01 - 2.5e-3,
+        "a plan came {} m from the zone",
+        run.closest
+    );
+    // A best effort is published only when braking would violate more; none did here.
+    assert!(run.best_effort.is_empty(), "{run:?}");
+}
+
+#[test]
+fn keep_out_zones_in_the_way_are_never_entered_the_plan_brakes_instead() {
+    // Zones in the wave operator's way that it runs into and gets round: two rectangles, a
+    // notch and a U open towards the operator, a thin wall, and two triangles. Without the
+    // braking, the optimiser's best efforts were published: 46 cycles at the notch (40 inside,
+    // 17.3 mm deep), 56 at the U (all inside, 14.7 mm) and 60 at the wall (6 inside, 2.9 mm).
+    let zones: [&[[f64; 2]]; 7] = [
+        &[[-0.20, -0.06], [-0.14, -0.06], [-0.14, 0.06], [-0.20, 0.06]],
+        &[[-0.20, -0.02], [-0.12, -0.02], [-0.12, 0.08], [-0.20, 0.08]],
+        &[
+            [-0.14, -0.06],
+            [-0.20, -0.06],
+            [-0.20, 0.06],
+            [-0.14, 0.06],
+            [-0.19, 0.0],
+        ],
+        &[
+            [-0.14, -0.06],
+            [-0.20, -0.06],
+            [-0.20, 0.06],
+            [-0.14, 0.06],
+            [-0.14, 0.03],
+            [-0.18, 0.03],
+            [-0.18, -0.03],
+            [-0.14, -0.03],
+        ],
+        &[[-0.16, -0.08], [-0.15, -0.08], [-0.15, 0.08], [-0.16, 0.08]],
+        &[[-0.20, -0.06], [-0.12, 0.0], [-0.20, 0.06]],
+        &[[-0.12, -0.06], [-0.20, 0.0], [-0.12, 0.06]],
+    ];
+    let runs: Vec<KeepOutRun> = zones.iter().map(|z| plans_around(z)).collect();
+    for (zone, run) in zones.iter().zip(&runs) {
+        println!("{zone:?}: {run:?}");
+    }
+    for run in &runs {
+        assert!(run.active > 50, "{run:?}");
+        assert!(run.closest > 0.01 - 2.5e-3, "{run:?}");
+        assert!(run.best_effort.is_empty(), "{run:?}");
+    }
+    // The braking is what keeps them out: the operator ran into three of them.
+    assert!(
+        runs.iter().filter(|r| r.braked > 0).count() >= 3,
+        "{runs:?}"
+    );
+}
+
+/// What 500 cycles of the wave operator did beside a keep-out zone (margin 10 mm).
+#[derive(Debug)]
+struct KeepOutRun {
+    /// Cycles with the zone's rows active.
+    active: usize,
+    /// The closest any plan but a best effort came to the zone (m, signed: inside < 0).
+    closest: f64,
+    /// Cycles that braked for want of an admissible plan.
+    braked: usize,
+    /// The distances of the best efforts published (flagged `infeasible`).
+    best_effort: Vec<f64>,
+}
+
+fn plans_around(zone: &[[f64; 2]]) -> KeepOutRun {
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.0, 0.0, 0.0, 0.0);
     let core = control_core::constraints::Polygon {
         margin: 0.01,
         ..control_core::constraints::Polygon::fixed(zone.to_vec())
     };
     let mut op = wave_operator();
-    let (mut active, mut closest, mut best_effort) = (0, f64::INFINITY, Vec::new());
+    let mut run = KeepOutRun {
+        active: 0,
+        closest: f64::INFINITY,
+        braked: 0,
+        best_effort: Vec::new(),
+    };
     for k in 0..500 {
-        let bytes = update(net.t, 10 + k, vec![keep_out(&zone, 0.01)]);
+        let bytes = update(net.t, 10 + k, vec![keep_out(zone, 0.01)]);
         let verdict = net.ctl.ingest(Stream::Obstacles, &bytes, net.t);
         assert!(matches!(verdict, Verdict::Accepted { .. }), "{verdict:?}");
         let s = op.sample(k as f64 * DT).unwrap();
@@ -717,30 +805,16 @@ fn a_keep_out_polygon_is_validated_and_the_plans_keep_out_of_it() {
             .filter_map(|p| p.board)
             .map(|p| core.signed_distance([p.x, p.y], 0.0).0)
             .fold(f64::INFINITY, f64::min);
+        run.braked += usize::from(c.status.hold_reason == "no admissible plan");
         if c.status.infeasible {
-            best_effort.push(nearest);
+            run.best_effort.push(nearest);
         } else {
-            closest = closest.min(nearest);
+            run.closest = run.closest.min(nearest);
         }
         let polygon = c.status.constraints.iter().find(|a| a.kind == "polygon");
-        active += usize::from(polygon.is_some_and(|a| a.active > 0));
+        run.active += usize::from(polygon.is_some_and(|a| a.active > 0));
     }
-    println!("zone active in {active} cycles; feasible plans at least {closest} m from it; best efforts {best_effort:?}");
-    assert!(active > 100, "the zone was in the way in {active} cycles");
-    // The optimiser holds the rows on its grid; the plan's points lie between grid points,
-    // where a path bending round a corner cuts it by a little (measured: 1.9 mm).
-    assert!(
-        closest > 0.01 - 2.5e-3,
-        "a feasible plan came {closest} m from the zone"
-    );
-    // When no admissible plan exists the optimiser's best effort is published, flagged
-    // `infeasible`, and it is not bounded: here 7 of 500 cycles, the deepest 6.4 mm inside the
-    // zone (README, "Not done yet"). What is asserted is that this stays rare.
-    assert!(
-        best_effort.len() <= 10,
-        "{} best-effort cycles",
-        best_effort.len()
-    );
+    run
 }
 
 #[test]

@@ -7,7 +7,9 @@
 //! ```
 //!
 //! with `path(d)` the previous plan's path by arc length from `x(t_h)` (straight on past its
-//! end). Contract: pure and total; the plan starts where the previous plan is at `t_h`.
+//! end). The same braking replaces a plan the optimiser could not make admissible whenever it
+//! violates the constraints less (`admissible_or_brake`). Contract: pure and total; the plan
+//! starts where the previous plan is at `t_h`.
 
 use super::*;
 
@@ -18,6 +20,43 @@ impl MpcController {
     /// off the board or into an edge wherever the path turns.
     pub(super) fn hold_plan(&mut self, input: &MpcInput, reason: HoldReason) -> MpcOutput {
         self.shared = None;
+        self.brake_plan(input, reason)
+    }
+
+    /// A plan the optimiser could not make admissible, or the braking plan in its place when
+    /// that violates `env` less (positions and speeds on its knots, the same measure for both).
+    /// A best effort is not bounded: it can run into a keep-out zone or over an edge, where the
+    /// previous plan's path, which kept the constraints, brakes short of them. The controller
+    /// stays active, so the next cycle plans afresh from the braking plan's slower state; the
+    /// shared plan's θ* stays the warm start, as after a minimal-intervention fallback.
+    pub(super) fn admissible_or_brake(
+        &mut self,
+        input: &MpcInput,
+        env: &Environment,
+        best_effort: MpcOutput,
+    ) -> MpcOutput {
+        let brake = self.brake_plan(input, HoldReason::NoAdmissiblePlan);
+        let braking = violation(env, &brake);
+        if braking >= violation(env, &best_effort) {
+            return best_effort;
+        }
+        if let Some(p) = self.shared.as_mut() {
+            // The robot brakes: its phase is no longer the re-timed plan's.
+            p.robot = None;
+        }
+        MpcOutput {
+            posterior: best_effort.posterior,
+            identified: best_effort.identified,
+            evidence: best_effort.evidence,
+            confidence: best_effort.confidence,
+            fits: best_effort.fits,
+            theta_hat: best_effort.theta_hat,
+            max_violation: braking,
+            ..brake
+        }
+    }
+
+    fn brake_plan(&self, input: &MpcInput, reason: HoldReason) -> MpcOutput {
         let t_h = self.plan_start(input.now, input.commit_until);
         let (p, v) = self.current_state(t_h);
         let horizon = self.cfg.optimization.horizon;
@@ -43,6 +82,17 @@ impl MpcController {
         out.hold_reason = Some(reason);
         out
     }
+}
+
+/// The largest violation of `env` on a plan's knots: its positions at their times, and its
+/// speeds.
+fn violation(env: &Environment, plan: &MpcOutput) -> f64 {
+    let knots = plan.times.iter().zip(&plan.positions).zip(&plan.velocities);
+    knots.fold(0.0, |worst, ((&t, &x), &u)| {
+        worst
+            .max(env.position_violation(x, t))
+            .max(env.speed_violation(u))
+    })
 }
 
 /// The previous plan's path from a time on, by arc length: where a braking robot goes.

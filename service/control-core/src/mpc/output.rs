@@ -38,6 +38,9 @@ pub enum HoldReason {
     External,
     /// Neither the assistance nor its fallback produced a plan.
     NoPlan,
+    /// The optimiser found no admissible plan this cycle, and braking along the previous plan's
+    /// path violates the constraints less than its best effort; the next cycle plans afresh.
+    NoAdmissiblePlan,
 }
 
 impl HoldReason {
@@ -50,6 +53,7 @@ impl HoldReason {
             HoldReason::StickReleased => "stick released",
             HoldReason::External => "external",
             HoldReason::NoPlan => "no plan",
+            HoldReason::NoAdmissiblePlan => "no admissible plan",
         }
     }
 }
