@@ -758,11 +758,13 @@ fn keep_out_zones_in_the_way_are_never_entered_the_plan_brakes_instead() {
         assert!(run.closest > 0.01 - 2.5e-3, "{run:?}");
         assert!(run.best_effort.is_empty(), "{run:?}");
     }
-    // The braking is what keeps them out: the operator ran into three of them.
+    // The braking is what keeps them out: the operator ran into three of them. It is a pause,
+    // not a trap: the plans resume within a second (measured: at most 29 cycles in a row).
     assert!(
         runs.iter().filter(|r| r.braked > 0).count() >= 3,
         "{runs:?}"
     );
+    assert!(runs.iter().all(|r| r.braked_in_a_row <= 50), "{runs:?}");
 }
 
 /// What 500 cycles of the wave operator did beside a keep-out zone (margin 10 mm).
@@ -772,8 +774,9 @@ struct KeepOutRun {
     active: usize,
     /// The closest any plan but a best effort came to the zone (m, signed: inside < 0).
     closest: f64,
-    /// Cycles that braked for want of an admissible plan.
+    /// Cycles that braked for want of an admissible plan, and the most in a row.
     braked: usize,
+    braked_in_a_row: usize,
     /// The distances of the best efforts published (flagged `infeasible`).
     best_effort: Vec<f64>,
 }
@@ -790,8 +793,10 @@ fn plans_around(zone: &[[f64; 2]]) -> KeepOutRun {
         active: 0,
         closest: f64::INFINITY,
         braked: 0,
+        braked_in_a_row: 0,
         best_effort: Vec::new(),
     };
+    let mut streak = 0;
     for k in 0..500 {
         let bytes = update(net.t, 10 + k, vec![keep_out(zone, 0.01)]);
         let verdict = net.ctl.ingest(Stream::Obstacles, &bytes, net.t);
@@ -805,7 +810,10 @@ fn plans_around(zone: &[[f64; 2]]) -> KeepOutRun {
             .filter_map(|p| p.board)
             .map(|p| core.signed_distance([p.x, p.y], 0.0).0)
             .fold(f64::INFINITY, f64::min);
-        run.braked += usize::from(c.status.hold_reason == "no admissible plan");
+        let braked = c.status.hold_reason == "no admissible plan";
+        run.braked += usize::from(braked);
+        streak = if braked { streak + 1 } else { 0 };
+        run.braked_in_a_row = run.braked_in_a_row.max(streak);
         if c.status.infeasible {
             run.best_effort.push(nearest);
         } else {
