@@ -17,13 +17,16 @@
 //!
 //! Contract: with no active constraint the plan is the constant command (bit for bit, no QP);
 //! otherwise the same statuses as [`crate::optimize`]: feasible to `1e-6` on the grid, or a
-//! flagged best effort. `velocities[j]` is the command on `[t_j, t_{j+1})`; the last entry
+//! flagged best effort. An SQP from the command that ends inadmissible is run once more with
+//! standing still (`u = 0`) as a start, and the less violating answer is kept. `velocities[j]` is the command on `[t_j, t_{j+1})`; the last entry
 //! repeats `u_{M−1}`. Errors only for bad input.
 
 use crate::constraints::{ConstraintValue, Environment};
 use crate::error::{all_finite, finite, CoreResult};
 use crate::optimize::sqp::{self, Nlp, Objective, Rows, Workspace};
-use crate::optimize::{ActiveCounts, HorizonPlan, OptimizerConfig, PlanStatus};
+use crate::optimize::{
+    ActiveCounts, HorizonPlan, OptimizerConfig, PlanStatus, PLAN_FEASIBILITY_TOL,
+};
 
 /// Typical command magnitude (m/s), the trust-region scale of every `u_j` component.
 const COMMAND_SCALE: f64 = 0.1;
@@ -115,14 +118,18 @@ pub fn minimal_intervention(
         steps,
         buf: Vec::with_capacity(env.n_position_rows() + env.n_speed_rows()),
     };
-    let res = sqp::solve(
-        &mut nlp,
-        &obj,
-        &[],
-        &config.sqp,
-        &mut Workspace::default(),
-        config.sqp.max_qp_solves,
-    );
+    let mut work = Workspace::default();
+    let budget = config.sqp.max_qp_solves;
+    let mut res = sqp::solve(&mut nlp, &obj, &[], &config.sqp, &mut work, budget);
+    if res.max_violation > PLAN_FEASIBILITY_TOL {
+        // From the operator's command, the rows linearised deep inside a zone can keep every QP
+        // infeasible (a robot in front of a zone, pushed into it). Standing still is admissible
+        // wherever the start is, against static constraints, and the SQP keeps an admissible
+        // start as its answer at worst: once more from there, with a budget of its own.
+        let rest = vec![0.0; n];
+        let again = sqp::solve(&mut nlp, &obj, &[&rest], &config.sqp, &mut work, budget);
+        res = res.or_less_violating(again);
+    }
 
     let mut positions = Vec::with_capacity(steps + 1);
     let mut velocities = Vec::with_capacity(steps + 1);

@@ -333,18 +333,10 @@ fn solve_with_retry(
     work: &mut Workspace,
 ) -> SqpResult {
     let budget = settings.max_qp_solves;
-    let mut res = sqp::solve(nlp, obj, starts, settings, work, budget);
+    let res = sqp::solve(nlp, obj, starts, settings, work, budget);
     if !starts.is_empty() && res.max_violation > PLAN_FEASIBILITY_TOL && res.qp_solves < budget {
         let cold = sqp::solve(nlp, obj, &[], settings, work, budget - res.qp_solves);
-        let (iterations, qp_solves) = (
-            res.iterations + cold.iterations,
-            res.qp_solves + cold.qp_solves,
-        );
-        if cold.max_violation < res.max_violation {
-            res = cold;
-        }
-        res.iterations = iterations;
-        res.qp_solves = qp_solves;
+        return res.or_less_violating(cold);
     }
     res
 }

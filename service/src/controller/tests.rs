@@ -720,7 +720,7 @@ fn a_keep_out_polygon_is_validated_and_the_plans_keep_out_of_it() {
 }
 
 #[test]
-fn keep_out_zones_in_the_way_are_never_entered_the_plan_brakes_instead() {
+fn keep_out_zones_in_the_way_are_never_entered() {
     // Zones in the wave operator's way that it runs into and gets round: two rectangles, a
     // notch and a U open towards the operator, a thin wall, and two triangles. Without the
     // braking, the optimiser's best efforts were published: 46 cycles at the notch (40 inside,
@@ -758,12 +758,11 @@ fn keep_out_zones_in_the_way_are_never_entered_the_plan_brakes_instead() {
         assert!(run.closest > 0.01 - 2.5e-3, "{run:?}");
         assert!(run.best_effort.is_empty(), "{run:?}");
     }
-    // The braking is what keeps them out: the operator ran into three of them. It is a pause,
-    // not a trap: the plans resume within a second (measured: at most 29 cycles in a row).
-    assert!(
-        runs.iter().filter(|r| r.braked > 0).count() >= 3,
-        "{runs:?}"
-    );
+    // Minimal intervention, retried from standing still when the operator's command leads its
+    // SQP astray, finds an admissible plan in every cycle here. Without that retry the cycles
+    // braked instead (22–31 at the notch, the U and the wall, up to 29 in a row); braking stays
+    // the last resort (`mpc::tests::an_inadmissible_plan_gives_way_to_braking_…`), and a pause
+    // must never become a trap.
     assert!(runs.iter().all(|r| r.braked_in_a_row <= 50), "{runs:?}");
 }
 

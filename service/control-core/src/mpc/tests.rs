@@ -23,6 +23,15 @@ fn controller(cfg: MpcConfig) -> MpcController {
     MpcController::new(builtin_skills(), cfg, [0.0, 0.0], 0.0).unwrap()
 }
 
+/// A controller in direct control from the first sample.
+fn direct_controller() -> MpcController {
+    controller(MpcConfig {
+        assist: Assist::Direct,
+        warmup: Some(Assist::Direct),
+        ..MpcConfig::default()
+    })
+}
+
 fn env_free() -> Environment {
     Environment::unconstrained()
 }
@@ -213,12 +222,7 @@ fn released_stick(pause_min: f64, shared_again: std::ops::Range<usize>) {
 
 #[test]
 fn direct_control_integrates_the_stick() {
-    let cfg = MpcConfig {
-        assist: Assist::Direct,
-        warmup: Some(Assist::Direct),
-        ..MpcConfig::default()
-    };
-    let mut mpc = controller(cfg);
+    let mut mpc = direct_controller();
     let h = [0.1, -0.05];
     run(
         &mut mpc,
@@ -507,4 +511,73 @@ fn the_path_profile_draws_the_wave_at_constant_speed() {
     assert!((mean_p / mean_u - 1.0).abs() < 0.05, "{mean_p} vs {mean_u}");
     assert!((lat_p - lat_u).abs() < 0.003, "{lat_p} vs {lat_u}");
     assert!((prog_p - prog_u).abs() < 0.03, "{prog_p} vs {prog_u}");
+}
+
+#[test]
+fn an_inadmissible_plan_gives_way_to_braking_only_where_braking_violates_less() {
+    // Direct control along +x for a second: the last plan runs straight on at 0.1 m/s.
+    let mut mpc = direct_controller();
+    let h = [0.1, 0.0];
+    let samples = run(
+        &mut mpc,
+        &env_free(),
+        50,
+        |k| {
+            Some(Sample {
+                t: k as f64 * DT,
+                h,
+            })
+        },
+        |_, _, _| {},
+    );
+    let now = 49.0 * DT;
+    let input = MpcInput {
+        now,
+        samples: &samples,
+        enabled: true,
+        hold: false,
+        env: &env_free(),
+        commit_until: None,
+    };
+    let (start, _) = mpc.last().sample(now);
+    let (grid, last) = (mpc.config().optimization.grid(), mpc.last().clone());
+    // A flagged best effort from there with a constant velocity `u`.
+    let best_effort = |u: [f64; 2]| MpcOutput {
+        mode: Mode::MinimalIntervention,
+        status: PlanStatus::Infeasible,
+        times: grid.iter().map(|&t| now + t).collect(),
+        positions: grid
+            .iter()
+            .map(|&t| [start[0] + u[0] * t, start[1] + u[1] * t])
+            .collect(),
+        velocities: vec![u; grid.len()],
+        ..last.clone()
+    };
+    let zone = |v: Vec<[f64; 2]>| Environment {
+        obstacles: vec![crate::constraints::Polygon::fixed(v).into()],
+        ..Environment::unconstrained()
+    };
+
+    // A zone beside the straight path, which the best effort swerves into: the plan brakes
+    // along the straight path instead, clear of it, to a stop.
+    let beside = zone(vec![[0.10, 0.03], [0.25, 0.03], [0.25, 0.10], [0.10, 0.10]]);
+    let out = mpc.admissible_or_brake(&input, &beside, best_effort([0.1, 0.06]));
+    assert_eq!(out.mode, Mode::Hold);
+    assert_eq!(out.hold_reason, Some(HoldReason::NoAdmissiblePlan));
+    assert_eq!(out.max_violation, 0.0);
+    assert_eq!(out.positions[0], start);
+    assert!(out.positions.iter().all(|p| p[1] == start[1]));
+    assert_eq!(*out.velocities.last().unwrap(), [0.0, 0.0]);
+
+    // A zone across the straight path 2 mm ahead, and a best effort that turns away from it
+    // in time: braking would run in (1 cm to stop from 0.1 m/s), so the best effort stands.
+    let ahead = zone(vec![
+        [start[0] + 0.002, -0.05],
+        [0.25, -0.05],
+        [0.25, 0.02],
+        [start[0] + 0.002, 0.02],
+    ]);
+    let turn = best_effort([0.0, 0.1]);
+    let out = mpc.admissible_or_brake(&input, &ahead, turn.clone());
+    assert_eq!(out, turn);
 }

@@ -149,6 +149,25 @@ pub(crate) struct SqpResult {
     pub max_violation: f64,
 }
 
+impl SqpResult {
+    /// The less violating of `self` and `again` (a second run of the same problem from another
+    /// start), carrying the work of both; `self` on a tie.
+    pub fn or_less_violating(self, again: SqpResult) -> SqpResult {
+        let (iterations, qp_solves) = (
+            self.iterations + again.iterations,
+            self.qp_solves + again.qp_solves,
+        );
+        let mut best = if again.max_violation < self.max_violation {
+            again
+        } else {
+            self
+        };
+        best.iterations = iterations;
+        best.qp_solves = qp_solves;
+        best
+    }
+}
+
 /// Reusable buffers and the curvature model of one SQP user.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Workspace {
