@@ -18,8 +18,9 @@
 //! Contract: with no active constraint the plan is the constant command (bit for bit, no QP);
 //! otherwise the same statuses as [`crate::optimize`]: feasible to `1e-6` on the grid, or a
 //! flagged best effort. An SQP from the command that ends inadmissible is run once more with
-//! standing still (`u = 0`) as a start, and the less violating answer is kept. `velocities[j]` is the command on `[t_j, t_{j+1})`; the last entry
-//! repeats `u_{M−1}`. Errors only for bad input.
+//! standing still (`u = 0`) as a start, and the less violating answer is kept.
+//! `velocities[j]` is the command on `[t_j, t_{j+1})`; the last entry repeats `u_{M−1}`. Errors
+//! only for bad input.
 
 use crate::constraints::{ConstraintValue, Environment};
 use crate::error::{all_finite, finite, CoreResult};
