@@ -12,6 +12,8 @@
 //! estimation window is averaged onto a fixed grid), and a cycle longer than the period is a
 //! deadline miss. Cycles are paced at the
 //! loop rate unless `paced` is off: a cold search runs on the second core between cycles.
+//! `keep_out` adds keep-out polygons to the scenario, whose cycles cost more than the board's
+//! and the edge's (minimal intervention's dense QP, its retry from rest).
 
 use std::time::{Duration, Instant};
 
@@ -52,6 +54,9 @@ pub struct BenchSettings {
     /// cold search of cycle `k` runs on the second core until cycle `k + 1`); unpaced, cycles
     /// run back to back and wait for those searches.
     pub paced: bool,
+    /// Keep-out zones added to the scenario's board and moving edge (the polygons' own margins
+    /// kept), as a tracker would report them.
+    pub keep_out: Vec<control_core::constraints::Polygon>,
 }
 
 /// The most skills a benchmark runs.
@@ -150,6 +155,7 @@ impl Default for BenchSettings {
             learned: false,
             velocity_profile: Default::default(),
             paced: true,
+            keep_out: Vec::new(),
         }
     }
 }
@@ -191,6 +197,8 @@ pub struct BenchReport {
     /// The operator's sample rate (Hz).
     pub sample_rate_hz: f64,
     pub skills: usize,
+    /// Keep-out zones in the scenario (`BenchSettings::keep_out`).
+    pub keep_out_zones: usize,
     /// Cycles that took longer than the period `1 / rate_hz`.
     pub deadline_misses: usize,
     pub shared_cycles: usize,
@@ -310,6 +318,7 @@ impl Tally {
             rate_hz: settings.rate_hz,
             sample_rate_hz: settings.sample_rate_hz.unwrap_or(settings.rate_hz),
             skills: settings.skills,
+            keep_out_zones: settings.keep_out.len(),
             deadline_misses,
             shared_cycles: shared,
             constrained_cycles: self.constrained,
@@ -407,7 +416,9 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
         };
         let first = window.partition_point(|x| x.t < t - keep);
         window.drain(..first);
-        let env = scenario.environment(t);
+        let mut env = scenario.environment(t);
+        env.obstacles
+            .extend(settings.keep_out.iter().cloned().map(Into::into));
         if settings.paced {
             pace(wall, t);
         }
@@ -436,14 +447,14 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
 /// A human-readable summary.
 pub fn describe(r: &BenchReport) -> String {
     format!(
-        "{} cycles at {} Hz (samples at {} Hz), {} skills, {} deadline misses ({} shared, {} constrained, {} infeasible, {} IK failures, {} violations, identification {:.1} %)\n\
+        "{} cycles at {} Hz (samples at {} Hz), {} skills, {} keep-out zones, {} deadline misses ({} shared, {} constrained, {} infeasible, {} IK failures, {} violations, identification {:.1} %)\n\
          cycle     p50 {:>8.1} µs   p99 {:>8.1} µs   max {:>8.1} µs\n\
          estimate  p50 {:>8.1} µs   p99 {:>8.1} µs\n\
          identify  p50 {:>8.1} µs\n\
          optimize  p50 {:>8.1} µs   p99 {:>8.1} µs   ({:.2} QPs per plan)\n\
          ik        p50 {:>8.1} µs   p99 {:>8.1} µs\n\
          cycles took {:.3} of real time",
-        r.cycles, r.rate_hz, r.sample_rate_hz, r.skills, r.deadline_misses, r.shared_cycles, r.constrained_cycles, r.infeasible_cycles,
+        r.cycles, r.rate_hz, r.sample_rate_hz, r.skills, r.keep_out_zones, r.deadline_misses, r.shared_cycles, r.constrained_cycles, r.infeasible_cycles,
         r.ik_failures, r.violations, 100.0 * r.ident_accuracy,
         r.cycle_us_p50, r.cycle_us_p99, r.cycle_us_max,
         r.estimate_us_p50, r.estimate_us_p99,
@@ -474,6 +485,39 @@ mod tests {
         // The first seconds after the warm-up are the identifier's settling time.
         assert!(r.ident_accuracy > 0.75, "{r:?}");
         assert!(r.estimate_us_p50 > 0.0 && r.optimize_us_p50 > 0.0 && r.ik_us_p50 > 0.0);
+    }
+
+    /// With the demo's keep-out zone in the operator's way the plans bend round it: more
+    /// constrained cycles, still no violation.
+    #[test]
+    fn a_keep_out_zone_is_planned_around() {
+        let zone = control_core::constraints::Polygon {
+            margin: crate::demo::KEEP_OUT_MARGIN_M,
+            ..control_core::constraints::Polygon::fixed(vec![
+                [0.05, -0.05],
+                [0.15, -0.05],
+                [0.15, 0.05],
+                [0.10, 0.0],
+                [0.05, 0.05],
+            ])
+        };
+        let settings = BenchSettings {
+            cycles: 600,
+            paced: false,
+            ..BenchSettings::default()
+        };
+        let free = run(&settings).unwrap();
+        let r = run(&BenchSettings {
+            keep_out: vec![zone],
+            ..settings
+        })
+        .unwrap();
+        assert_eq!(r.keep_out_zones, 1);
+        assert!(
+            r.constrained_cycles > free.constrained_cycles + 100,
+            "{r:?} {free:?}"
+        );
+        assert_eq!((r.violations, r.ik_failures), (0, 0), "{r:?}");
     }
 
     #[test]

@@ -182,8 +182,8 @@ pub struct DemoArgs {
     pub skills: Vec<String>,
 }
 
-/// Distance the demo keeps from its keep-out zone (m).
-const KEEP_OUT_MARGIN_M: f64 = 0.01;
+/// Distance the demo (and `service bench --keep-out`) keeps from a keep-out zone (m).
+pub const KEEP_OUT_MARGIN_M: f64 = 0.01;
 
 /// What a run produced.
 #[derive(Clone, Debug)]

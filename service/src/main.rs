@@ -100,6 +100,10 @@ enum Command {
         /// the previous cycle's background search, which real time leaves a period to finish).
         #[arg(long)]
         unpaced: bool,
+        /// A keep-out zone in the operator's way, as `service demo --keep-out`: a polygon's
+        /// vertices x1,y1,x2,y2,... in board coordinates (m), kept 10 mm away from.
+        #[arg(long, value_delimiter = ',', value_name = "X1,Y1,X2,Y2,...")]
+        keep_out: Vec<f64>,
     },
     #[cfg(feature = "tools")]
     /// Skills as data: `skill learn` fits a periodic skill to a recorded demonstration.
@@ -367,19 +371,34 @@ fn main() -> ExitCode {
             learned,
             velocity_profile,
             unpaced,
-        } => bench(
-            json,
-            service::bench::BenchSettings {
-                cycles,
-                rate_hz: rate,
-                sample_rate_hz: sample_rate,
-                seed,
-                skills,
-                learned,
-                velocity_profile: velocity_profile.into(),
-                paced: !unpaced,
-            },
-        ),
+            keep_out,
+        } => {
+            let keep_out = match operator_client::tracker::keep_out_zones(
+                &keep_out,
+                None,
+                service::demo::KEEP_OUT_MARGIN_M,
+            ) {
+                Ok(zones) => zones,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            bench(
+                json,
+                service::bench::BenchSettings {
+                    cycles,
+                    rate_hz: rate,
+                    sample_rate_hz: sample_rate,
+                    seed,
+                    skills,
+                    learned,
+                    velocity_profile: velocity_profile.into(),
+                    paced: !unpaced,
+                    keep_out,
+                },
+            )
+        }
     }
 }
 
