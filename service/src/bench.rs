@@ -12,8 +12,9 @@
 //! estimation window is averaged onto a fixed grid), and a cycle longer than the period is a
 //! deadline miss. Cycles are paced at the
 //! loop rate unless `paced` is off: a cold search runs on the second core between cycles.
-//! `keep_out` adds keep-out polygons to the scenario, whose cycles cost more than the board's
-//! and the edge's (minimal intervention's dense QP, its retry from rest).
+//! `keep_out` adds keep-out polygons to the scenario; beside one, most cycles are constrained
+//! and each takes more SQP iterations (the skill's bend, and minimal intervention when shared
+//! control falls back to it).
 
 use std::time::{Duration, Instant};
 
