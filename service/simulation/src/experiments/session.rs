@@ -267,6 +267,8 @@ pub struct CycleDetail {
     pub plan_speed_max: f64,
     /// The plan's re-timing (`velocity_profile = "path"`), if it was re-timed.
     pub timing: Option<control_core::mpc::PlanTiming>,
+    /// `θ*` of the chosen skill's plan (SC), for probes.
+    pub theta_star: Option<Vec<f64>>,
 }
 
 /// A whole session.
@@ -421,6 +423,7 @@ fn cycle_record(
                 .map(|v| v[0].hypot(v[1]))
                 .fold(0.0, f64::max),
             timing: plan.timing,
+            theta_star: plan.theta_star.clone(),
         },
     }
 }

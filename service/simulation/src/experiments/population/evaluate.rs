@@ -3,6 +3,10 @@
 //! ```text
 //! fidelity_ratio_pXX_<skill>  the XX-th percentile over all windows of the skill of r_SC / r_DC
 //! sc_better_share_<skill>     operators whose median window ratio of the skill is below 1
+//! fidelity_floor_pXX_<skill>  the same percentile of r_I / r_DC, the operator's intended path
+//!                             fitted alike (`fidelity`): what following the route exactly
+//!                             without any fast departure scores
+//! floor_better_share_<skill>  operators whose median floor ratio of the skill is below 1
 //! fx_<mode>_<skill>           mean F_x over the skill's segments of the straight-route
 //!                             operators (φ = 0 is then true); `_all` over every operator
 //! plan_speed_max_ratio        largest plan speed of any shared cycle / the plan speed limit
@@ -47,6 +51,9 @@ pub struct OperatorMetrics {
     pub fidelity_ratio_wave: f64,
     pub fidelity_ratio_cycloid: f64,
     pub fidelity_ratio_line: f64,
+    /// Median window floor ratio `r_I / r_DC` per skill.
+    pub fidelity_floor_wave: f64,
+    pub fidelity_floor_cycloid: f64,
     /// High-frequency acceleration RMS, SC over DC.
     pub tremor_ratio: f64,
     pub plan_speed_max_mps: f64,
@@ -91,6 +98,12 @@ pub struct PopulationMetrics {
     pub fidelity_shared_share: f64,
     pub sc_better_share_wave: f64,
     pub sc_better_share_cycloid: f64,
+    pub fidelity_floor_p50_wave: f64,
+    pub fidelity_floor_p90_wave: f64,
+    pub fidelity_floor_p50_cycloid: f64,
+    pub fidelity_floor_p90_cycloid: f64,
+    pub floor_better_share_wave: f64,
+    pub floor_better_share_cycloid: f64,
     pub tremor_ratio_p50: f64,
     pub plan_speed_limit_mps: f64,
     pub plan_speed_max_ratio: f64,
@@ -123,7 +136,7 @@ pub struct SkillFigures {
 }
 
 /// Mean `F_x` of a trace's segments of `skill` (from `t_w` into each), `None` without any.
-fn segment_fx(
+pub(super) fn segment_fx(
     trace: &SessionTrace,
     skill: usize,
     pattern: &Skill,
@@ -162,11 +175,12 @@ fn window_percentile(
     skill: Option<usize>,
     q: f64,
     keep: &dyn Fn(&WindowFidelity) -> bool,
+    of: fn(&WindowFidelity) -> f64,
 ) -> f64 {
     let v: Vec<f64> = windows
         .iter()
         .filter(|w| Some(w.skill) == skill && keep(w))
-        .map(WindowFidelity::ratio)
+        .map(of)
         .collect();
     percentile(&v, q)
 }
@@ -207,7 +221,22 @@ impl Pooled {
         let fx =
             |straight: bool, skill: &str, mode: Assist| p.fx_mean(skills, straight, skill, mode);
         let fid_of = |skill: &str, q: f64, keep: &dyn Fn(&WindowFidelity) -> bool| {
-            window_percentile(&p.windows, skill_index(skills, skill), q, keep)
+            window_percentile(
+                &p.windows,
+                skill_index(skills, skill),
+                q,
+                keep,
+                WindowFidelity::ratio,
+            )
+        };
+        let floor = |skill: &str, q: f64| {
+            window_percentile(
+                &p.windows,
+                skill_index(skills, skill),
+                q,
+                &|_| true,
+                WindowFidelity::floor_ratio,
+            )
         };
         let fid = |skill: &str, q: f64, turns: bool| fid_of(skill, q, &|w| w.turning || !turns);
         let fid_shared = |skill: &str, q: f64| fid_of(skill, q, &|w| w.shared);
@@ -252,6 +281,12 @@ impl Pooled {
             ),
             sc_better_share_wave: better(|r| r.fidelity_ratio_wave),
             sc_better_share_cycloid: better(|r| r.fidelity_ratio_cycloid),
+            fidelity_floor_p50_wave: floor("wave", 0.5),
+            fidelity_floor_p90_wave: floor("wave", 0.9),
+            fidelity_floor_p50_cycloid: floor("cycloid", 0.5),
+            fidelity_floor_p90_cycloid: floor("cycloid", 0.9),
+            floor_better_share_wave: better(|r| r.fidelity_floor_wave),
+            floor_better_share_cycloid: better(|r| r.fidelity_floor_cycloid),
             tremor_ratio_p50: percentile(&p.tremor, 0.5),
             plan_speed_limit_mps: plan_speed_limit,
             plan_speed_max_ratio: p.plan_speed / plan_speed_limit,
@@ -365,8 +400,10 @@ impl Population {
             self.fidelity_window_s,
             self.turn_threshold,
         );
-        let median_ratio =
-            |name: &str| window_percentile(&windows, skill_index(skills, name), 0.5, &|_| true);
+        let median = |name: &str, of: fn(&WindowFidelity) -> f64| {
+            window_percentile(&windows, skill_index(skills, name), 0.5, &|_| true, of)
+        };
+        let median_ratio = |name: &str| median(name, WindowFidelity::ratio);
         let straight = op.steering == Steering::None;
         for (i, pattern) in skills.iter().enumerate() {
             if pattern.n_params() == 0 {
@@ -422,6 +459,8 @@ impl Population {
             fidelity_ratio_wave: median_ratio("wave"),
             fidelity_ratio_cycloid: median_ratio("cycloid"),
             fidelity_ratio_line: median_ratio("line"),
+            fidelity_floor_wave: median("wave", WindowFidelity::floor_ratio),
+            fidelity_floor_cycloid: median("cycloid", WindowFidelity::floor_ratio),
             tremor_ratio,
             plan_speed_max_mps: plan_speed,
             violations_dc: vd,

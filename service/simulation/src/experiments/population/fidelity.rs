@@ -7,6 +7,12 @@
 //!   whole trial, so it measures the route as much as the pattern; a 2 s window with its own
 //!   clothoid measures the pattern. Shared control is compared with direct control on the
 //!   same window of the same commands: `r_SC / r_DC`.
+//! - **The floor.** The operator's intended path (the simulation's truth: steering and the
+//!   pattern's slow drift, without tremor, bias, lag or pauses) is fitted the same way:
+//!   `r_I / r_DC` is what a controller scores that removes every fast departure and follows the
+//!   operator's route exactly. Where the route curves more than one clothoid can follow in a
+//!   window, `r_I` is the larger part of `r_DC`, and no controller that keeps to the route can
+//!   score far below it.
 //! - **Tremor left.** The RMS of the executed acceleration above 4 Hz: the second difference
 //!   of the 50 Hz positions, less its moving average over a quarter period of 4 Hz.
 //!
@@ -31,12 +37,19 @@ pub struct WindowFidelity {
     pub shared: bool,
     pub rms_dc_m: f64,
     pub rms_sc_m: f64,
+    /// The intended path's residual (NaN where its fit failed).
+    pub rms_intended_m: f64,
 }
 
 impl WindowFidelity {
     /// `r_SC / r_DC`.
     pub fn ratio(&self) -> f64 {
         self.rms_sc_m / self.rms_dc_m.max(1e-9)
+    }
+
+    /// `r_I / r_DC`: the floor's ratio.
+    pub fn floor_ratio(&self) -> f64 {
+        self.rms_intended_m / self.rms_dc_m.max(1e-9)
     }
 }
 
@@ -92,6 +105,10 @@ pub fn window_fidelity(
                 let t: Vec<f64> = dc.cycles[k..end].iter().map(|c| c.t).collect();
                 let xd: Vec<[f64; 2]> = dc.cycles[k..end].iter().map(|c| c.executed).collect();
                 let xs: Vec<[f64; 2]> = sc.cycles[k..end].iter().map(|c| c.executed).collect();
+                let xi: Vec<[f64; 2]> = dc.cycles[k..end]
+                    .iter()
+                    .map(|c| c.intended_position)
+                    .collect();
                 let turning = dc.cycles[k..end]
                     .iter()
                     .any(|c| c.detail.path_curvature.abs() > turn_threshold);
@@ -110,6 +127,7 @@ pub fn window_fidelity(
                         shared,
                         rms_dc_m: d,
                         rms_sc_m: s,
+                        rms_intended_m: rms_of_fit(pattern, &t, &xi, &cfg).unwrap_or(f64::NAN),
                     });
                 }
                 k = end;
