@@ -54,12 +54,14 @@ use crate::skill::Skill;
 mod config;
 mod hold;
 mod limits;
+mod misfit;
 mod output;
 mod pause;
 mod profile;
 mod shared;
 pub use config::{Assist, MpcConfig};
 pub use limits::{PlanLimits, ACCELERATION_TIME_S};
+pub use misfit::MisfitConfig;
 use output::{from_horizon, rest_plan};
 pub use output::{HoldReason, Mode, MpcOutput, PlanTiming, SkillFit};
 use pause::PauseClock;
@@ -144,6 +146,8 @@ pub struct MpcController {
     /// `anchor` in that clock.
     anchor_virtual: f64,
     shared: Option<PreviousShared>,
+    /// The chosen skill's evidence against its recent level (`misfit`).
+    misfit: misfit::MisfitWatch,
     cold: bool,
 }
 
@@ -186,6 +190,7 @@ impl MpcController {
             last,
             anchor: t0,
             shared: None,
+            misfit: misfit::MisfitWatch::default(),
             cold: true,
         })
     }
@@ -333,6 +338,7 @@ impl MpcController {
         }
         self.searches.clear();
         self.identifier.reset();
+        self.misfit.reset();
         self.shared = None;
         self.cold = true;
     }

@@ -5,7 +5,7 @@
 //! the plan limits and the optimiser) and returns [`CoreError::InvalidConfig`] or the nested
 //! module's error for the first one out of range; nothing here panics.
 
-use super::PlanLimits;
+use super::{MisfitConfig, PlanLimits};
 use crate::error::{CoreError, CoreResult};
 use crate::estimate::EstimatorConfig;
 use crate::identify::IdentifierConfig;
@@ -75,6 +75,9 @@ pub struct MpcConfig {
     /// The timing law of shared-control plans: the paper's constant `v0` along the underlying
     /// path, or a constant speed along the pattern itself ([`crate::profile`]).
     pub velocity_profile: VelocityProfile,
+    /// The misfit watch ([`super::misfit`]): minimal intervention while the chosen skill's own
+    /// evidence has fallen far below its recent level.
+    pub misfit: MisfitConfig,
 }
 
 impl Default for MpcConfig {
@@ -95,6 +98,7 @@ impl Default for MpcConfig {
             min_confidence: 0.8,
             pause_min: 0.2,
             velocity_profile: VelocityProfile::default(),
+            misfit: MisfitConfig::default(),
         }
     }
 }
@@ -144,6 +148,7 @@ impl MpcConfig {
         self.estimation.validate()?;
         self.identification.validate()?;
         self.plan_limits.validate()?;
+        self.misfit.validate()?;
         if !(self.pause_min.is_finite() && self.pause_min >= 0.0) {
             return Err(CoreError::InvalidConfig(format!(
                 "pause_min must be non-negative, got {}",

@@ -29,7 +29,8 @@ impl MpcController {
     ) -> CoreResult<MpcOutput> {
         let (previous, heading) = self.previous_propagated(t_c, t_s);
         let (fits, t_v) = self.estimate_skills(samples, t_c, heading, laps);
-        let (ident, chosen) = self.identify(&fits, t_v, laps)?;
+        let slowing = misfit::slowing(samples);
+        let (ident, chosen) = self.identify(&fits, t_v, slowing, laps)?;
         let Some(chosen) = chosen else {
             return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
         };
@@ -62,12 +63,14 @@ impl MpcController {
         Ok(out)
     }
 
-    /// Identification of this cycle's fits (`t_v`: their anchor in the estimation clock): what
-    /// it found, and the skill to bend, `None` when the cycle plans minimal intervention.
+    /// Identification of this cycle's fits (`t_v`: their anchor in the estimation clock;
+    /// `slowing`: the stick is being let go): what it found, and the skill to bend, `None` when
+    /// the cycle plans minimal intervention.
     fn identify(
         &mut self,
         fits: &[CoreResult<SkillEstimate>],
         t_v: f64,
+        slowing: bool,
         laps: &mut dyn StageLaps,
     ) -> CoreResult<(Identification, Option<usize>)> {
         let deferred = |f: &CoreResult<SkillEstimate>| matches!(f, Err(CoreError::Deferred { .. }));
@@ -101,9 +104,14 @@ impl MpcController {
         // Every skill's estimator runs every cycle, so the new skill's fit is warm when it is
         // recognised: no cold multi-start after a switch.
         self.cold = false;
-        if ident.posterior[chosen] < self.cfg.min_confidence {
-            // Not sure which skill this is (just after a switch, an ambiguous turn): follow the
-            // stick within the constraints rather than impose a guess.
+        let l = ident.evidence.get(chosen).copied().flatten().map(|e| e[0]);
+        let misfit = self
+            .misfit
+            .update(&self.cfg.misfit, chosen, l, t_v, slowing);
+        if misfit || ident.posterior[chosen] < self.cfg.min_confidence {
+            // Not sure which skill this is (just after a switch, an ambiguous turn), or the
+            // chosen one has stopped fitting: follow the stick within the constraints rather
+            // than impose a guess.
             self.shared = None;
             return Ok((ident, None));
         }
