@@ -1,5 +1,5 @@
 use super::*;
-use crate::experiments::session::{run_session, SessionSpec, SessionTrace};
+use crate::experiments::session::{run_session, CycleRecord, SessionSpec, SessionTrace};
 use crate::experiments::tests::run_all;
 use control_core::mpc::Mode;
 
@@ -126,8 +126,8 @@ fn debug_fidelity() {
 }
 
 /// The development probes' controller: the default, with the settings the environment names
-/// (`PHI0`, `PHI1`, `RECENCY`, `WINDOW`, `GAIN`, `CORR`, `REG`, `PAUSE_MIN`, `NO_LIMITS`,
-/// `MINCONF`, `THRESHOLD`, `Q`, `COMPLEXITY`).
+/// (`PHI0`, `PHI1`, `RECENCY`, `WINDOW`, `GAIN`, `CORR`, `REG`, `REG_RHO`, `TIE`, `PAUSE_MIN`,
+/// `NO_LIMITS`, `MINCONF`, `THRESHOLD`, `Q`, `COMPLEXITY`).
 fn knobbed_mpc() -> MpcConfig {
     let mut mpc = MpcConfig::default();
     let knob = |name: &str| std::env::var(name).ok().map(|v| v.parse::<f64>().unwrap());
@@ -152,6 +152,21 @@ fn knobbed_mpc() -> MpcConfig {
     if let Some(v) = knob("REG") {
         let r = &mut mpc.estimation.regularization;
         (r.v0, r.alpha, r.phi0, r.phi1, r.rho) = (v, v, v, v, v);
+    }
+    if let Some(v) = knob("MISFIT") {
+        mpc.misfit.drop = v;
+    }
+    if let Some(v) = knob("MISFIT_TAU") {
+        mpc.misfit.level_time_s = v;
+    }
+    if let Some(v) = knob("MISFIT_LONGEST") {
+        mpc.misfit.longest_s = v;
+    }
+    if std::env::var("TIE").is_ok() {
+        mpc.tie_heading = true;
+    }
+    if let Some(v) = knob("REG_RHO") {
+        mpc.estimation.regularization.rho = v;
     }
     if let Some(v) = knob("PAUSE_MIN") {
         mpc.pause_min = v;
@@ -225,6 +240,27 @@ fn population_report() {
         );
     }
     let sc: Vec<&SessionTrace> = traces.iter().skip(1).step_by(2).collect();
+    // Confident cycles that planned minimal intervention (the misfit watch), near a switch
+    // (within 1.5 s after one) and elsewhere.
+    let (mut near, mut far, mut n_near, mut n_far) = (0usize, 0usize, 0usize, 0usize);
+    for tr in &sc {
+        for c in tr.cycles.iter().filter(|c| c.t > SETTLE_S) {
+            let is_near = tr.switch_times.iter().any(|&s| c.t >= s && c.t < s + 1.5);
+            let confident = c
+                .detail
+                .identified
+                .is_some_and(|i| c.posterior[i] >= mpc.min_confidence);
+            let gated = confident && c.mode == Mode::MinimalIntervention;
+            if is_near {
+                n_near += 1;
+                near += gated as usize;
+            } else {
+                n_far += 1;
+                far += gated as usize;
+            }
+        }
+    }
+    println!("confident MI cycles: {near} of {n_near} near switches, {far} of {n_far} elsewhere");
     let settings: Vec<_> = [0.5, 0.7, 0.9, 0.97]
         .iter()
         .flat_map(|&th| {
@@ -254,7 +290,7 @@ fn debug_operators() {
         .split(',')
         .map(String::from)
         .collect();
-    let mpc = MpcConfig::default();
+    let mpc = knobbed_mpc();
     for op in ops.iter().filter(|o| names.contains(&o.label)) {
         let sessions = p.sessions(std::slice::from_ref(op), &mpc).unwrap();
         let sc = run_session(&sessions[1], &mut ()).unwrap();
@@ -278,17 +314,18 @@ fn debug_operators() {
                 );
             }
         }
-        let mut last = (None, None, Mode::Hold);
+        let mut last = (None, None, Mode::Hold, false);
         let mut since = 0.0;
         for c in &sc.cycles {
-            let key = (c.truth, c.detail.identified, c.mode);
+            let key = (c.truth, c.detail.identified, c.mode, c.pausing);
             if key != last {
                 println!(
-                    "  {:6.2}..: truth {:?} id {:?} {:?} κ {:.1} post {:?}",
+                    "  {:6.2}..: truth {:?} id {:?} {:?} pausing {} κ {:.1} post {:?}",
                     c.t,
                     c.truth,
                     c.detail.identified,
                     c.mode,
+                    c.pausing,
                     c.detail.path_curvature,
                     c.posterior
                         .iter()
@@ -476,5 +513,202 @@ fn velocity_profile_probe() {
             1e3 * percentile(&d, 1.0),
             d.len()
         );
+    }
+}
+
+/// Per-window fidelity of the operators `POP_OPS` names, with how `θ*` moved inside each window
+/// (mean ± std per entry); with `PROBE_RES`, the pointwise residuals (mm) of the shared windows
+/// in which SC scored worse than 1.3 × DC (a development tool).
+#[test]
+#[ignore]
+fn fidelity_probe() {
+    let p = shipped();
+    let names: Vec<String> = std::env::var("POP_OPS")
+        .unwrap()
+        .split(',')
+        .map(String::from)
+        .collect();
+    let mpc = knobbed_mpc();
+    let skills = control_core::skill::builtin_skills();
+    let w_s = p.fidelity_window_s;
+    for op in p
+        .operators()
+        .unwrap()
+        .iter()
+        .filter(|o| names.contains(&o.label))
+    {
+        let sessions = p.sessions(std::slice::from_ref(op), &mpc).unwrap();
+        let dc = run_session(&sessions[0], &mut ()).unwrap();
+        let sc = run_session(&sessions[1], &mut ()).unwrap();
+        println!("== {} {:?}", op.label, op.skills);
+        for w in fidelity::window_fidelity(&dc, &sc, &skills, SETTLE_S, w_s, p.turn_threshold) {
+            let inside = |c: &&CycleRecord| c.t >= w.t && c.t < w.t + w_s;
+            let (cs, cd): (Vec<_>, Vec<_>) = (
+                sc.cycles.iter().filter(inside).collect(),
+                dc.cycles.iter().filter(inside).collect(),
+            );
+            let th: Vec<&Vec<f64>> = cs
+                .iter()
+                .filter(|c| c.chosen == Some(w.skill))
+                .filter_map(|c| c.detail.theta_star.as_ref())
+                .collect();
+            let n = th.len().max(1) as f64;
+            let stats: Vec<String> = (0..th.first().map_or(0, |t| t.len()))
+                .map(|d| {
+                    let m = th.iter().map(|t| t[d]).sum::<f64>() / n;
+                    let s = (th.iter().map(|t| (t[d] - m).powi(2)).sum::<f64>() / n).sqrt();
+                    format!("{m:.3}±{s:.3}")
+                })
+                .collect();
+            println!(
+                "{:6.2} skill {} turn {} shared {} floor {:.2} dc {:.2} sc {:.2} mm (SC/DC {:.2}) θ* {}",
+                w.t,
+                w.skill,
+                w.turning,
+                w.shared,
+                w.rms_intended_m * 1e3,
+                w.rms_dc_m * 1e3,
+                w.rms_sc_m * 1e3,
+                w.ratio(),
+                stats.join(" ")
+            );
+            if std::env::var("PROBE_RES").is_err() || !w.shared || w.ratio() <= 1.3 {
+                continue;
+            }
+            let t: Vec<f64> = cd.iter().map(|c| c.t).collect();
+            let residuals = |x: Vec<[f64; 2]>| -> Vec<f64> {
+                let pattern = skills[w.skill].as_ref();
+                let cfg = fidelity::local_config();
+                let fit = control_core::measures::local_fit_x(pattern, &t, &x, &cfg).unwrap();
+                let tau: Vec<f64> = t.iter().map(|v| v - t[0]).collect();
+                let mut ev = control_core::model::PathEval::default();
+                let start = fit.start.unwrap();
+                control_core::model::evaluate_path(
+                    pattern, &fit.theta, start, &tau, false, &mut ev,
+                );
+                ev.x.iter()
+                    .zip(&x)
+                    .map(|(a, b)| 1e3 * (a[0] - b[0]).hypot(a[1] - b[1]))
+                    .collect()
+            };
+            let rs = residuals(cs.iter().map(|c| c.executed).collect());
+            let rd = residuals(cd.iter().map(|c| c.executed).collect());
+            let ri = residuals(cd.iter().map(|c| c.intended_position).collect());
+            for k in (0..rs.len().min(cs.len())).step_by(4) {
+                let th = cs[k].detail.theta_star.as_deref().unwrap_or(&[]);
+                let at = |j: usize| th.get(j).copied().unwrap_or(f64::NAN);
+                println!(
+                    "    {:6.2} residual sc {:5.2} dc {:5.2} intended {:5.2} {:?} θ* v0 {:.3} φ0 {:.2} φ1 {:.1}",
+                    cs[k].t, rs[k], rd[k], ri[k], cs[k].status, at(0), at(2), at(3)
+                );
+            }
+        }
+    }
+}
+
+/// Fidelity against its floor by operator group, skill and whether SC imposed the skill
+/// throughout (a development tool: `POP_SUBSET=n` for fewer operators).
+#[test]
+#[ignore]
+fn fidelity_floor_probe() {
+    let mut p = shipped();
+    if let Ok(n) = std::env::var("POP_SUBSET") {
+        p = p.subset(n.parse().unwrap());
+    }
+    let ops = p.operators().unwrap();
+    let mpc = knobbed_mpc();
+    let sessions = p.sessions(&ops, &mpc).unwrap();
+    let traces = run_all(&sessions);
+    let skills = control_core::skill::builtin_skills();
+    let mut rows: Vec<(String, usize, bool, WindowFidelity)> = Vec::new();
+    for (op, pair) in ops.iter().zip(traces.chunks(2)) {
+        let group = op.label.split('/').next().unwrap().to_string();
+        let start = pair[1].cycles[0].t + measure::SETTLE_S;
+        for w in fidelity::window_fidelity(
+            &pair[0],
+            &pair[1],
+            &skills,
+            start,
+            p.fidelity_window_s,
+            p.turn_threshold,
+        ) {
+            rows.push((group.clone(), w.skill, w.shared, w));
+        }
+    }
+    for group in ["board", "open", "struggling", "all"] {
+        for skill in [1, 2] {
+            for shared in [true, false] {
+                let sel: Vec<&WindowFidelity> = rows
+                    .iter()
+                    .filter(|r| (group == "all" || r.0 == group) && r.1 == skill && r.2 == shared)
+                    .map(|r| &r.3)
+                    .collect();
+                let q = |f: &dyn Fn(&WindowFidelity) -> f64, x: f64| {
+                    measure::percentile(&sel.iter().map(|w| f(w)).collect::<Vec<_>>(), x)
+                };
+                println!(
+                    "{group:10} skill {skill} shared {shared:5} n {:4}  sc/dc {:.2} {:.2}  floor {:.2} {:.2}  sc/floor {:.2} {:.2}  dc {:.2}mm",
+                    sel.len(),
+                    q(&|w| w.ratio(), 0.5), q(&|w| w.ratio(), 0.9),
+                    q(&|w| w.floor_ratio(), 0.5), q(&|w| w.floor_ratio(), 0.9),
+                    q(&|w| w.rms_sc_m / w.rms_intended_m, 0.5), q(&|w| w.rms_sc_m / w.rms_intended_m, 0.9),
+                    q(&|w| w.rms_dc_m * 1e3, 0.5),
+                );
+            }
+        }
+    }
+}
+
+/// Per segment `F_x` of the straight-route operators under SC with the default controller and
+/// with the knobbed one, with the knobbed run's confident minimal-intervention cycles (a
+/// development tool).
+#[test]
+#[ignore]
+fn fx_probe() {
+    let p = shipped();
+    let ops: Vec<_> = p
+        .operators()
+        .unwrap()
+        .into_iter()
+        .filter(|o| o.steering == Steering::None)
+        .collect();
+    let skills = control_core::skill::builtin_skills();
+    let cfg = control_core::measures::MeasureConfig::default();
+    let (base, knobbed) = (MpcConfig::default(), knobbed_mpc());
+    for op in &ops {
+        let a = run_session(
+            &p.sessions(std::slice::from_ref(op), &base).unwrap()[1],
+            &mut (),
+        )
+        .unwrap();
+        let b = run_session(
+            &p.sessions(std::slice::from_ref(op), &knobbed).unwrap()[1],
+            &mut (),
+        )
+        .unwrap();
+        for (i, pattern) in skills.iter().enumerate().skip(1) {
+            let fa = evaluate::segment_fx(&a, i, pattern, SETTLE_S, &cfg).unwrap();
+            let fb = evaluate::segment_fx(&b, i, pattern, SETTLE_S, &cfg).unwrap();
+            let gated = b
+                .cycles
+                .iter()
+                .filter(|c| c.truth == Some(i) && c.mode == Mode::MinimalIntervention)
+                .filter(|c| {
+                    c.detail
+                        .identified
+                        .is_some_and(|k| c.posterior[k] >= knobbed.min_confidence)
+                })
+                .count();
+            for (x, y) in fa.iter().zip(&fb) {
+                println!(
+                    "{:10} {} fx {:.4} -> {:.4} ({:+.0} %) confident MI cycles {gated}",
+                    op.label,
+                    pattern.name(),
+                    x,
+                    y,
+                    100.0 * (y / x - 1.0)
+                );
+            }
+        }
     }
 }
