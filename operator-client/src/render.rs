@@ -257,6 +257,12 @@ fn status_lines(lines: &mut Vec<Line>, vm: &ViewModel, s: &StatusView, now_s: f6
         Span::styled(skill.to_string(), bold.fg(Color::Green)),
         Span::raw(format!("  confidence {:.0} %", 100.0 * s.confidence)),
     ]));
+    if s.misfit {
+        lines.push(Line::from(Span::styled(
+            "skill lost: following the stick",
+            Style::default().fg(Color::Yellow),
+        )));
+    }
     if !s.operator_in_control.is_empty() {
         lines.push(Line::from(format!("in control: {}", s.operator_in_control)));
     }

@@ -46,6 +46,8 @@ pub struct StatusView {
     pub chosen_skill: String,
     /// Posterior of the identified skill (0..1).
     pub confidence: f64,
+    /// The chosen skill stopped fitting: the service follows the stick until it knows the new one.
+    pub misfit: bool,
     /// `(skill, probability)`, in the service's order.
     pub posterior: Vec<(String, f64)>,
     pub infeasible: bool,
@@ -171,6 +173,7 @@ impl ViewModel {
             mode: mode_name(s.mode).into(),
             chosen_skill: s.chosen_skill.clone(),
             confidence: s.confidence,
+            misfit: s.misfit,
             posterior: s
                 .skills
                 .iter()

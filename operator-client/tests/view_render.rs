@@ -183,6 +183,26 @@ fn the_view_shows_the_skill_posterior_and_figures() {
 }
 
 #[test]
+fn a_lost_skill_is_shown_and_clears_with_the_next_status() {
+    let mut vm = scripted_view();
+    assert!(!text(&draw(&vm)).contains("skill lost"));
+    let lost = ControllerStatus {
+        mode: Mode::MinimalIntervention as i32,
+        misfit: true,
+        ..status(10_000, [0.0, 0.0])
+    };
+    vm.on_status(&lost, 1020.0);
+    let screen = text(&draw(&vm));
+    assert!(screen.contains("mode minimal-intervention"), "{screen}");
+    assert!(
+        screen.contains("skill lost: following the stick"),
+        "{screen}"
+    );
+    vm.on_status(&status(10_001, [0.0, 0.0]), 1020.02);
+    assert!(!text(&draw(&vm)).contains("skill lost"));
+}
+
+#[test]
 fn the_trail_is_drawn_where_the_operator_went() {
     let vm = scripted_view();
     let buf = draw(&vm);

@@ -198,6 +198,7 @@ pub fn controller_status(p: StatusParts) -> v1::ControllerStatus {
         board_position: out.positions.first().copied().and_then(vec2),
         operator_in_control: p.in_control,
         confidence: out.confidence,
+        misfit: out.misfit,
     }
 }
 
@@ -246,5 +247,7 @@ pub fn status_json(s: &v1::ControllerStatus) -> serde_json::Value {
         "hold_reason": s.hold_reason,
         "board_position": s.board_position.map(|p| [p.x, p.y]),
         "operator_in_control": s.operator_in_control,
+        "confidence": s.confidence,
+        "misfit": s.misfit,
     })
 }

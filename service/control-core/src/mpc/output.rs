@@ -106,6 +106,9 @@ pub struct MpcOutput {
     pub evidence: Vec<Option<[f64; 2]>>,
     /// Posterior of the identified skill (SC; 0 before any choice and in the other modes).
     pub confidence: f64,
+    /// The chosen skill's fit has just collapsed (the misfit watch, `misfit`): the cycle plans
+    /// minimal intervention until identification moves on.
+    pub misfit: bool,
     /// Each skill's fit (SC; `None` for a failed fit).
     pub fits: Vec<Option<SkillFit>>,
     /// `θ̂` and `θ*` of the chosen skill (SC).
@@ -166,6 +169,7 @@ pub(super) fn rest_plan(x: [f64; 2], t: f64) -> MpcOutput {
         identified: None,
         evidence: Vec::new(),
         confidence: 0.0,
+        misfit: false,
         fits: Vec::new(),
         theta_hat: None,
         theta_star: None,

@@ -30,9 +30,11 @@ impl MpcController {
         let (previous, heading) = self.previous_propagated(t_c, t_s);
         let (fits, t_v) = self.estimate_skills(samples, t_c, heading, laps);
         let slowing = misfit::slowing(samples);
-        let (ident, chosen) = self.identify(&fits, t_v, slowing, laps)?;
+        let (ident, chosen, misfit) = self.identify(&fits, t_v, slowing, laps)?;
         let Some(chosen) = chosen else {
-            return self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits);
+            let mut out = self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits)?;
+            out.misfit = misfit;
+            return Ok(out);
         };
         let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
         let bent = self.bend(chosen, fit, previous, (t_c, t_s), x_s, env, laps)?;
@@ -64,15 +66,15 @@ impl MpcController {
     }
 
     /// Identification of this cycle's fits (`t_v`: their anchor in the estimation clock;
-    /// `slowing`: the stick is being let go): what it found, and the skill to bend, `None` when
-    /// the cycle plans minimal intervention.
+    /// `slowing`: the stick is being let go): what it found, the skill to bend (`None` when
+    /// the cycle plans minimal intervention), and whether the misfit watch fired.
     fn identify(
         &mut self,
         fits: &[CoreResult<SkillEstimate>],
         t_v: f64,
         slowing: bool,
         laps: &mut dyn StageLaps,
-    ) -> CoreResult<(Identification, Option<usize>)> {
+    ) -> CoreResult<(Identification, Option<usize>, bool)> {
         let deferred = |f: &CoreResult<SkillEstimate>| matches!(f, Err(CoreError::Deferred { .. }));
         if self.identifier.chosen().is_none() && fits.iter().any(deferred) {
             // Cold starts take their turns, one search per cycle: identification waits until
@@ -85,7 +87,7 @@ impl MpcController {
                 chosen: None,
                 switched: false,
             };
-            return Ok((ident, None));
+            return Ok((ident, None, false));
         }
         let dt = (t_v - self.anchor_virtual).max(0.0);
         self.anchor_virtual = t_v;
@@ -98,7 +100,7 @@ impl MpcController {
                 // A fit waiting for its search has not failed: starting every skill cold again
                 // would defer it once more, for ever.
                 self.cold = !fits.iter().any(deferred);
-                return Ok((ident, None));
+                return Ok((ident, None, false));
             }
         };
         // Every skill's estimator runs every cycle, so the new skill's fit is warm when it is
@@ -113,9 +115,9 @@ impl MpcController {
             // chosen one has stopped fitting: follow the stick within the constraints rather
             // than impose a guess.
             self.shared = None;
-            return Ok((ident, None));
+            return Ok((ident, None, misfit));
         }
-        Ok((ident, Some(chosen)))
+        Ok((ident, Some(chosen), false))
     }
 
     /// The chosen skill's θ̂, carried from the fits' anchor `t_c` to the plan's start `t_s`, bent

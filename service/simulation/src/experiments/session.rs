@@ -269,6 +269,8 @@ pub struct CycleDetail {
     pub timing: Option<control_core::mpc::PlanTiming>,
     /// `θ*` of the chosen skill's plan (SC), for probes.
     pub theta_star: Option<Vec<f64>>,
+    /// The misfit watch fired (`MpcOutput::misfit`).
+    pub misfit: bool,
 }
 
 /// A whole session.
@@ -424,6 +426,7 @@ fn cycle_record(
                 .fold(0.0, f64::max),
             timing: plan.timing,
             theta_star: plan.theta_star.clone(),
+            misfit: plan.misfit,
         },
     }
 }
