@@ -194,6 +194,62 @@ fn knobbed_mpc() -> MpcConfig {
     mpc
 }
 
+/// After a true switch to a pattern: cycles that still imposed the old skill, and cycles in which
+/// the misfit watch fired; away from switches (1.5 s after each): cycles in which it fired, and
+/// all cycles.
+fn misfit_counts(traces: &[SessionTrace]) -> (usize, usize, usize, usize) {
+    let (mut old, mut near, mut misfits, mut steady) = (0, 0, 0, 0);
+    for tr in traces {
+        let mut previous = None;
+        let mut truth = None;
+        for c in &tr.cycles {
+            if c.truth != truth {
+                (previous, truth) = (truth, c.truth);
+            }
+            let since = tr.switch_times.iter().rev().find(|&&s| s <= c.t);
+            match since {
+                // To the line, the old pattern's fit shrinks to the line (no misfit to see).
+                Some(&s) if c.t < s + SETTLE_S && truth != Some(0) => {
+                    old += usize::from(c.chosen.is_some() && c.chosen == previous);
+                    near += usize::from(c.detail.misfit);
+                }
+                Some(&s) if c.t < s + SETTLE_S => {}
+                _ if c.t > SETTLE_S => {
+                    steady += 1;
+                    misfits += usize::from(c.detail.misfit);
+                }
+                _ => {}
+            }
+        }
+    }
+    (old, near, misfits, steady)
+}
+
+#[test]
+fn the_misfit_watch_stops_imposing_the_old_skill_after_a_switch_and_is_quiet_elsewhere() {
+    let p = shipped().subset(2);
+    let ops = p.operators().unwrap();
+    let run = |mpc: &MpcConfig| -> Vec<SessionTrace> {
+        let sessions = p.sessions(&ops, mpc).unwrap();
+        let sc: Vec<SessionSpec> = sessions.into_iter().skip(1).step_by(2).collect();
+        run_all(&sc)
+    };
+    let on = MpcConfig::default();
+    let mut off = on.clone();
+    off.misfit.drop = 0.0;
+    let (old_on, near_on, misfits_on, steady) = misfit_counts(&run(&on));
+    let (old_off, near_off, misfits_off, _) = misfit_counts(&run(&off));
+    println!("old skill imposed after switches: {old_on} (watch off {old_off}); misfits away from switches {misfits_on} of {steady}");
+    assert_eq!(misfits_off + near_off, 0);
+    // Each misfit cycle is flagged (`MpcOutput::misfit`, the status's `misfit`).
+    assert!(near_on > 20, "{near_on}");
+    assert!(old_off > 100, "{old_off}");
+    // Measured 136 against 236: the rest are switches the old skill's fit does not notice (a
+    // slow, small wave after a line, which a clothoid absorbs as curvature).
+    assert!(10 * old_on < 7 * old_off, "{old_on} vs {old_off}");
+    assert!(misfits_on * 200 < steady, "{misfits_on} of {steady}");
+}
+
 /// The whole shipped population on two threads, summary printed (a development tool:
 /// `cargo test --release -p control-core population_report -- --ignored --nocapture`).
 #[test]
@@ -709,6 +765,70 @@ fn fx_probe() {
                     100.0 * (y / x - 1.0)
                 );
             }
+        }
+    }
+}
+
+/// Per switch of a subset: how long the old skill was still imposed, when the misfit watch
+/// fired, and the old skill's evidence every other cycle (`*` misfit, `o` the old skill
+/// imposed; a development tool).
+#[test]
+#[ignore]
+fn misfit_switch_probe() {
+    let p = shipped().subset(2);
+    let ops = p.operators().unwrap();
+    let on = MpcConfig::default();
+    for op in &ops {
+        let sessions = p.sessions(std::slice::from_ref(op), &on).unwrap();
+        let tr = run_session(&sessions[1], &mut ()).unwrap();
+        for &s in &tr.switch_times {
+            let c: Vec<_> = tr
+                .cycles
+                .iter()
+                .filter(|c| c.t >= s && c.t < s + 1.5)
+                .collect();
+            let new = c.last().and_then(|c| c.truth);
+            let before = tr
+                .cycles
+                .iter()
+                .rev()
+                .find(|c| c.t < s)
+                .and_then(|c| c.truth);
+            let old_n = c
+                .iter()
+                .filter(|c| c.chosen.is_some() && c.chosen == before)
+                .count();
+            let first_misfit = c.iter().find(|c| c.detail.misfit).map(|c| c.t - s);
+            let ev: Vec<String> = c
+                .iter()
+                .take(20)
+                .step_by(2)
+                .map(|c| {
+                    let l = before
+                        .and_then(|b| c.detail.evidence.get(b).copied().flatten())
+                        .map_or(f64::NAN, |e| e[0]);
+                    format!(
+                        "{:.0}{}",
+                        l,
+                        if c.detail.misfit {
+                            "*"
+                        } else if c.chosen == before && c.chosen.is_some() {
+                            "o"
+                        } else {
+                            ""
+                        }
+                    )
+                })
+                .collect();
+            println!(
+                "{:10} {:5.2} {:?}->{:?} old {old_n:3} first misfit {:?} ℓ_old {}",
+                op.label,
+                s,
+                before,
+                new,
+                first_misfit,
+                ev.join(" ")
+            );
         }
     }
 }
