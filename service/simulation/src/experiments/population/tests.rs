@@ -832,3 +832,41 @@ fn misfit_switch_probe() {
         }
     }
 }
+
+/// The identifier's changes of choice over the population, true (to the true skill within 3 s of
+/// a true switch) or false, and whether the misfit watch fired in the second before each (a
+/// development tool).
+#[test]
+#[ignore]
+fn switch_misfit_probe() {
+    let p = shipped();
+    let ops = p.operators().unwrap();
+    let mpc = knobbed_mpc();
+    let sessions = p.sessions(&ops, &mpc).unwrap();
+    let sc: Vec<SessionSpec> = sessions.into_iter().skip(1).step_by(2).collect();
+    let traces = run_all(&sc);
+    let mut counts = std::collections::BTreeMap::<(bool, bool, bool), usize>::new();
+    for tr in &traces {
+        for (k, w) in tr.cycles.windows(2).enumerate() {
+            let (a, b) = (&w[0], &w[1]);
+            if a.detail.identified.is_none()
+                || a.detail.identified == b.detail.identified
+                || b.t < SETTLE_S
+            {
+                continue;
+            }
+            let real = tr.switch_times.iter().any(|&s| b.t >= s && b.t < s + 3.0)
+                && b.detail.identified == b.truth;
+            let from = tr.cycles[..=k + 1]
+                .iter()
+                .rev()
+                .take_while(|c| c.t > b.t - 1.0);
+            let fired = from.clone().any(|c| c.detail.misfit);
+            let to_line = b.detail.identified == Some(0);
+            *counts.entry((real, fired, to_line)).or_default() += 1;
+        }
+    }
+    for ((real, fired, to_line), n) in counts {
+        println!("true {real:5} misfit before {fired:5} to line {to_line:5}: {n}");
+    }
+}
