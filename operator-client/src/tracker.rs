@@ -221,12 +221,20 @@ pub fn keep_out_zones(
     if xy.is_empty() {
         return Ok(Vec::new());
     }
-    let per_zone = 2 * vertices.unwrap_or(xy.len() / 2);
-    if per_zone < 6 || !xy.len().is_multiple_of(per_zone) {
-        return Err(
-            "--keep-out: x,y pairs of at least three vertices per zone (--keep-out-vertices N)"
-                .into(),
-        );
+    let n = xy.len();
+    let per_zone = 2 * vertices.unwrap_or(n / 2);
+    if per_zone < 6 || !n.is_multiple_of(per_zone) {
+        // Only the tracker splits the list into zones (`--keep-out-vertices`); elsewhere the
+        // list is one zone, and the flag is not there to name.
+        return Err(match vertices {
+            None => format!(
+                "--keep-out: one zone of x,y pairs, at least three vertices, got {n} numbers"
+            ),
+            Some(v) => format!(
+                "--keep-out: {n} numbers are not whole zones of {v} x,y vertices \
+                 (--keep-out-vertices {v}, at least 3)"
+            ),
+        });
     }
     xy.chunks(per_zone)
         .map(|c| {
@@ -250,6 +258,19 @@ mod tests {
             seq: 1,
             sender: "tracker".into(),
         }
+    }
+
+    #[test]
+    fn a_bad_vertex_list_names_the_flags_there_are() {
+        let one = keep_out_zones(&[0.0, 0.0, 0.1, 0.0, 0.1], None, 0.0).unwrap_err();
+        assert!(
+            one.contains("got 5 numbers") && !one.contains("vertices N"),
+            "{one}"
+        );
+        let two = keep_out_zones(&[0.0; 10], Some(3), 0.0).unwrap_err();
+        assert!(two.contains("--keep-out-vertices 3"), "{two}");
+        assert!(keep_out_zones(&[0.0; 4], None, 0.0).is_err());
+        assert!(keep_out_zones(&[], None, 0.0).unwrap().is_empty());
     }
 
     #[test]
