@@ -870,3 +870,40 @@ fn switch_misfit_probe() {
         println!("true {real:5} misfit before {fired:5} to line {to_line:5}: {n}");
     }
 }
+
+/// The executed velocity's change per cycle where the mode changes and where it does not, over
+/// the population's SC sessions (a development tool: how bumpless the mode changes are).
+#[test]
+#[ignore]
+fn mode_change_probe() {
+    let p = shipped();
+    let ops = p.operators().unwrap();
+    let mpc = knobbed_mpc();
+    let sessions = p.sessions(&ops, &mpc).unwrap();
+    let sc: Vec<SessionSpec> = sessions.into_iter().skip(1).step_by(2).collect();
+    let traces = run_all(&sc);
+    let mut by_kind = std::collections::BTreeMap::<String, Vec<f64>>::new();
+    for tr in &traces {
+        for w in tr.cycles.windows(3).filter(|w| w[0].t > SETTLE_S) {
+            let (a, b) = (&w[1], &w[2]);
+            let dv = (b.executed_velocity[0] - a.executed_velocity[0])
+                .hypot(b.executed_velocity[1] - a.executed_velocity[1]);
+            let kind = if a.mode == b.mode {
+                "same".to_string()
+            } else {
+                format!("{:?}->{:?}", a.mode, b.mode)
+            };
+            by_kind.entry(kind).or_default().push(dv / (b.t - a.t));
+        }
+    }
+    for (kind, v) in by_kind {
+        println!(
+            "{kind:40} n {:6} |Δv|/Δt p50 {:6.2} p90 {:6.2} p99 {:6.2} max {:6.2} m/s²",
+            v.len(),
+            measure::percentile(&v, 0.5),
+            measure::percentile(&v, 0.9),
+            measure::percentile(&v, 0.99),
+            v.iter().copied().fold(0.0, f64::max)
+        );
+    }
+}
