@@ -250,12 +250,16 @@ fn the_misfit_watch_stops_imposing_the_old_skill_after_a_switch_and_is_quiet_els
     assert!(misfits_on * 200 < steady, "{misfits_on} of {steady}");
 }
 
-/// The whole shipped population on two threads, summary printed (a development tool:
-/// `cargo test --release -p control-core population_report -- --ignored --nocapture`).
+/// The whole shipped population (or the file `POP_TOML` names) on two threads, summary printed
+/// (a development tool: `cargo test --release -p simulation population_report -- --ignored
+/// --nocapture`).
 #[test]
 #[ignore]
 fn population_report() {
-    let mut p = shipped();
+    let mut p = match std::env::var("POP_TOML") {
+        Ok(path) => toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap(),
+        Err(_) => shipped(),
+    };
     if let Ok(n) = std::env::var("POP_SUBSET") {
         p = p.subset(n.parse().unwrap());
     }
