@@ -125,9 +125,14 @@ fn debug_fidelity() {
     }
 }
 
+/// The operator labels `POP_OPS` names, comma-separated (the probes' selection).
+fn pop_ops() -> Vec<String> {
+    let ops = std::env::var("POP_OPS").expect("POP_OPS names the operators, e.g. open/3");
+    ops.split(',').map(String::from).collect()
+}
+
 /// The development probes' controller: the default, with the settings the environment names
-/// (`PHI0`, `PHI1`, `RECENCY`, `WINDOW`, `GAIN`, `CORR`, `REG`, `REG_RHO`, `TIE`, `PAUSE_MIN`,
-/// `NO_LIMITS`, `MINCONF`, `THRESHOLD`, `Q`, `COMPLEXITY`).
+/// (`PHI0`, `PHI1`, `RECENCY`, `REG`, `TIE`, `NO_LIMITS`, and the plain numbers below).
 fn knobbed_mpc() -> MpcConfig {
     let mut mpc = MpcConfig::default();
     let knob = |name: &str| std::env::var(name).ok().map(|v| v.parse::<f64>().unwrap());
@@ -140,36 +145,12 @@ fn knobbed_mpc() -> MpcConfig {
     if let Some(v) = knob("RECENCY") {
         mpc.estimation.recency = Some(v);
     }
-    if let Some(v) = knob("WINDOW") {
-        mpc.estimation.window = v;
-    }
-    if let Some(v) = knob("GAIN") {
-        mpc.identification.evidence_gain = v;
-    }
-    if let Some(v) = knob("CORR") {
-        mpc.identification.correlation_time = v;
-    }
     if let Some(v) = knob("REG") {
         let r = &mut mpc.estimation.regularization;
         (r.v0, r.alpha, r.phi0, r.phi1, r.rho) = (v, v, v, v, v);
     }
-    if let Some(v) = knob("MISFIT") {
-        mpc.misfit.drop = v;
-    }
-    if let Some(v) = knob("MISFIT_TAU") {
-        mpc.misfit.level_time_s = v;
-    }
-    if let Some(v) = knob("MISFIT_LONGEST") {
-        mpc.misfit.longest_s = v;
-    }
     if std::env::var("TIE").is_ok() {
         mpc.tie_heading = true;
-    }
-    if let Some(v) = knob("REG_RHO") {
-        mpc.estimation.regularization.rho = v;
-    }
-    if let Some(v) = knob("PAUSE_MIN") {
-        mpc.pause_min = v;
     }
     if std::env::var("NO_LIMITS").is_ok() {
         mpc.plan_limits = control_core::mpc::PlanLimits {
@@ -179,17 +160,25 @@ fn knobbed_mpc() -> MpcConfig {
             operator_speed_floor: 1e3,
         };
     }
-    if let Some(v) = knob("MINCONF") {
-        mpc.min_confidence = v;
-    }
-    if let Some(v) = knob("THRESHOLD") {
-        mpc.identification.switch_threshold = v;
-    }
-    if let Some(v) = knob("Q") {
-        mpc.identification.switch_probability = v;
-    }
-    if let Some(v) = knob("COMPLEXITY") {
-        mpc.identification.complexity_weight = v;
+    let id = &mut mpc.identification;
+    let plain: [(&str, &mut f64); 12] = [
+        ("WINDOW", &mut mpc.estimation.window),
+        ("REG_RHO", &mut mpc.estimation.regularization.rho),
+        ("GAIN", &mut id.evidence_gain),
+        ("CORR", &mut id.correlation_time),
+        ("THRESHOLD", &mut id.switch_threshold),
+        ("Q", &mut id.switch_probability),
+        ("COMPLEXITY", &mut id.complexity_weight),
+        ("MISFIT", &mut mpc.misfit.drop),
+        ("MISFIT_TAU", &mut mpc.misfit.level_time_s),
+        ("MISFIT_LONGEST", &mut mpc.misfit.longest_s),
+        ("PAUSE_MIN", &mut mpc.pause_min),
+        ("MINCONF", &mut mpc.min_confidence),
+    ];
+    for (name, field) in plain {
+        if let Some(v) = knob(name) {
+            *field = v;
+        }
     }
     mpc
 }
@@ -345,11 +334,7 @@ fn debug_operators() {
         shipped()
     };
     let ops = p.operators().unwrap();
-    let names: Vec<String> = std::env::var("POP_OPS")
-        .unwrap()
-        .split(',')
-        .map(String::from)
-        .collect();
+    let names = pop_ops();
     let mpc = knobbed_mpc();
     for op in ops.iter().filter(|o| names.contains(&o.label)) {
         let sessions = p.sessions(std::slice::from_ref(op), &mpc).unwrap();
@@ -583,11 +568,7 @@ fn velocity_profile_probe() {
 #[ignore]
 fn fidelity_probe() {
     let p = shipped();
-    let names: Vec<String> = std::env::var("POP_OPS")
-        .unwrap()
-        .split(',')
-        .map(String::from)
-        .collect();
+    let names = pop_ops();
     let mpc = knobbed_mpc();
     let skills = control_core::skill::builtin_skills();
     let w_s = p.fidelity_window_s;
@@ -837,18 +818,22 @@ fn misfit_switch_probe() {
     }
 }
 
+/// The shipped population's shared-control sessions under [`knobbed_mpc`].
+fn knobbed_sc_traces() -> Vec<SessionTrace> {
+    let p = shipped();
+    let ops = p.operators().unwrap();
+    let sessions = p.sessions(&ops, &knobbed_mpc()).unwrap();
+    let sc: Vec<SessionSpec> = sessions.into_iter().skip(1).step_by(2).collect();
+    run_all(&sc)
+}
+
 /// The identifier's changes of choice over the population, true (to the true skill within 3 s of
 /// a true switch) or false, and whether the misfit watch fired in the second before each (a
 /// development tool).
 #[test]
 #[ignore]
 fn switch_misfit_probe() {
-    let p = shipped();
-    let ops = p.operators().unwrap();
-    let mpc = knobbed_mpc();
-    let sessions = p.sessions(&ops, &mpc).unwrap();
-    let sc: Vec<SessionSpec> = sessions.into_iter().skip(1).step_by(2).collect();
-    let traces = run_all(&sc);
+    let traces = knobbed_sc_traces();
     let mut counts = std::collections::BTreeMap::<(bool, bool, bool), usize>::new();
     for tr in &traces {
         for (k, w) in tr.cycles.windows(2).enumerate() {
@@ -880,12 +865,7 @@ fn switch_misfit_probe() {
 #[test]
 #[ignore]
 fn mode_change_probe() {
-    let p = shipped();
-    let ops = p.operators().unwrap();
-    let mpc = knobbed_mpc();
-    let sessions = p.sessions(&ops, &mpc).unwrap();
-    let sc: Vec<SessionSpec> = sessions.into_iter().skip(1).step_by(2).collect();
-    let traces = run_all(&sc);
+    let traces = knobbed_sc_traces();
     let mut by_kind = std::collections::BTreeMap::<String, Vec<f64>>::new();
     for tr in &traces {
         for w in tr.cycles.windows(3).filter(|w| w[0].t > SETTLE_S) {
