@@ -28,6 +28,8 @@
 mod evaluate;
 mod fidelity;
 mod measure;
+#[cfg(test)]
+mod probes;
 mod speed;
 #[cfg(test)]
 mod tests;
