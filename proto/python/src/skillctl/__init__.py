@@ -593,6 +593,8 @@ def status_line(status: Any) -> str:
         parts[0] += f" {status.chosen_skill}"
     if status.hold_reason:
         parts[0] += f" ({status.hold_reason})"
+    if status.misfit:
+        parts[0] += " (skill lost)"
     if status.skills:
         parts.append(" ".join(f"{s.skill} {s.probability:.2f}" for s in status.skills))
     p = status.board_position
