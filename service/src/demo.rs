@@ -183,7 +183,13 @@ pub struct DemoArgs {
 }
 
 /// Distance the demo (and `service bench --keep-out`) keeps from a keep-out zone (m).
-pub const KEEP_OUT_MARGIN_M: f64 = 0.01;
+pub(crate) const KEEP_OUT_MARGIN_M: f64 = 0.01;
+
+/// The keep-out zone of a `--keep-out X1,Y1,X2,Y2,...` flag (`service demo`, `service bench`):
+/// one polygon, kept [`KEEP_OUT_MARGIN_M`] away from; none for an empty list.
+pub fn keep_out_flag(xy: &[f64]) -> Result<Vec<Polygon>, String> {
+    operator_client::tracker::keep_out_zones(xy, None, KEEP_OUT_MARGIN_M)
+}
 
 /// What a run produced.
 #[derive(Clone, Debug)]
@@ -218,11 +224,7 @@ pub fn main(args: DemoArgs) -> ExitCode {
         switch_s: args.switch_s,
         rt_priority: args.rt_priority,
         foxglove: args.foxglove,
-        keep_out: match operator_client::tracker::keep_out_zones(
-            &args.keep_out,
-            None,
-            KEEP_OUT_MARGIN_M,
-        ) {
+        keep_out: match keep_out_flag(&args.keep_out) {
             Ok(zones) => zones,
             Err(e) => {
                 eprintln!("error: {e}");

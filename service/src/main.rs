@@ -373,11 +373,7 @@ fn main() -> ExitCode {
             unpaced,
             keep_out,
         } => {
-            let keep_out = match operator_client::tracker::keep_out_zones(
-                &keep_out,
-                None,
-                service::demo::KEEP_OUT_MARGIN_M,
-            ) {
+            let keep_out = match service::demo::keep_out_flag(&keep_out) {
                 Ok(zones) => zones,
                 Err(e) => {
                     eprintln!("error: {e}");
