@@ -220,26 +220,13 @@ impl Pooled {
         let p = self;
         let fx =
             |straight: bool, skill: &str, mode: Assist| p.fx_mean(skills, straight, skill, mode);
-        let fid_of = |skill: &str, q: f64, keep: &dyn Fn(&WindowFidelity) -> bool| {
-            window_percentile(
-                &p.windows,
-                skill_index(skills, skill),
-                q,
-                keep,
-                WindowFidelity::ratio,
-            )
+        let pct = |skill: &str, q, keep: &dyn Fn(&WindowFidelity) -> bool, of| {
+            window_percentile(&p.windows, skill_index(skills, skill), q, keep, of)
         };
-        let floor = |skill: &str, q: f64| {
-            window_percentile(
-                &p.windows,
-                skill_index(skills, skill),
-                q,
-                &|_| true,
-                WindowFidelity::floor_ratio,
-            )
-        };
-        let fid = |skill: &str, q: f64, turns: bool| fid_of(skill, q, &|w| w.turning || !turns);
-        let fid_shared = |skill: &str, q: f64| fid_of(skill, q, &|w| w.shared);
+        let ratio_of = WindowFidelity::ratio;
+        let fid = |skill: &str, q, turns: bool| pct(skill, q, &|w| w.turning || !turns, ratio_of);
+        let fid_shared = |skill: &str, q| pct(skill, q, &|w| w.shared, ratio_of);
+        let floor = |skill: &str, q| pct(skill, q, &|_| true, WindowFidelity::floor_ratio);
         let better = |f: fn(&OperatorMetrics) -> f64| {
             let v: Vec<f64> = rows.iter().map(f).filter(|r| r.is_finite()).collect();
             ratio(v.iter().filter(|&&r| r < 1.0).count(), v.len())
