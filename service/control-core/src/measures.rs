@@ -13,7 +13,10 @@
 //!
 //! Sinusoid fits are multimodal, so both use the cold-start machinery of estimation: seeds from
 //! the record's dominant oscillations (of `h`, or of the finite-difference velocity of `x`),
-//! ranked by initial cost, the best few polished, the lowest kept.
+//! ranked by initial cost, the best few polished, the lowest kept. Over a long trial whose
+//! pattern drifts, that can still end in a local minimum (a cycloid fitted at half its radius);
+//! [`polish_measure_x`] solves from a given start, such as another path's optimum over the same
+//! times, so that paths compared with each other can be given the same chances.
 //!
 //! Contract: validates its input (equal lengths, at least [`MIN_SAMPLES`], finite, strictly
 //! increasing times) and returns a [`CoreError`] otherwise. Deterministic.
@@ -306,6 +309,77 @@ pub fn fit_measure_x(
     position_fit(skill, times, x, cfg, true)
 }
 
+/// The minimum of [`fit_measure_x`]'s problem that a local solve reaches from one start (`θ` with
+/// `φ = 0`, clamped to the model's bounds, and `x(t_0)`): for example another path's optimum over
+/// the same times. The global measure is the lower of this and [`fit_measure_x`].
+pub fn polish_measure_x(
+    skill: &dyn SkillPattern,
+    times: &[f64],
+    x: &[[f64; 2]],
+    cfg: &MeasureConfig,
+    theta: &[f64],
+    x0: [f64; 2],
+) -> CoreResult<FitMeasure> {
+    cfg.validate()?;
+    let duration = validate_trial(times, x, "trial positions")?;
+    if theta.len() != n_theta(skill) {
+        return Err(CoreError::WrongLength {
+            what: "polish_measure_x start",
+            expected: n_theta(skill),
+            got: theta.len(),
+        });
+    }
+    all_finite("polish_measure_x start", theta)?;
+    all_finite("polish_measure_x start", &x0)?;
+    let tau: Vec<f64> = times.iter().map(|t| t - times[0]).collect();
+    let problem = PositionFit {
+        skill,
+        tau: &tau,
+        x,
+        eval: RefCell::new(PathEval::default()),
+    };
+    let (lo, hi) = fit_bounds(skill, cfg, 2, true);
+    let mut unknowns: Vec<f64> = theta.iter().chain(&x0).copied().collect();
+    for (j, v) in unknowns.iter_mut().enumerate() {
+        *v = v.clamp(lo[j], hi[j]);
+    }
+    let rep = solve_bounded(
+        &problem,
+        &mut unknowns,
+        &lo,
+        &hi,
+        &cfg.lsq,
+        &mut LsqWorkspace::default(),
+    )?;
+    Ok(measure_of(
+        skill,
+        unknowns,
+        2.0 * rep.cost,
+        duration,
+        rep.converged(),
+    ))
+}
+
+/// The measure from a solve's unknowns (`θ`, then `x(t_0)`) and its sum of squares.
+fn measure_of(
+    skill: &dyn SkillPattern,
+    unknowns: Vec<f64>,
+    sum_sq: f64,
+    duration: f64,
+    converged: bool,
+) -> FitMeasure {
+    let nt = unknowns.len() - 2;
+    let mut theta = unknowns[..nt].to_vec();
+    model::canonicalize(skill, &mut theta);
+    FitMeasure {
+        value: sum_sq / duration,
+        theta,
+        start: Some([unknowns[nt], unknowns[nt + 1]]),
+        duration,
+        converged,
+    }
+}
+
 /// [`fit_measure_x`] with a free clothoid under the pattern (`φ0, φ1` within
 /// `cfg.path_bounds`): the pattern's fit to a short stretch of a path that turns, the local
 /// pattern fidelity of an operator who steers.
@@ -346,16 +420,7 @@ fn position_fit(
     let (lo, hi) = fit_bounds(skill, cfg, 2, straight);
     let starts = seeds(skill, &tau, &v, cfg, &lo, &hi, &x[0]);
     let (unknowns, sum_sq, converged) = multi_start(&problem, starts, &lo, &hi, cfg)?;
-    let nt = unknowns.len() - 2;
-    let mut theta = unknowns[..nt].to_vec();
-    model::canonicalize(skill, &mut theta);
-    Ok(FitMeasure {
-        value: sum_sq / duration,
-        theta,
-        start: Some([unknowns[nt], unknowns[nt + 1]]),
-        duration,
-        converged,
-    })
+    Ok(measure_of(skill, unknowns, sum_sq, duration, converged))
 }
 
 #[cfg(test)]
@@ -414,6 +479,27 @@ mod tests {
             let s = fx.start.unwrap();
             assert!((s[0] - 0.3).abs() < 1e-6 && (s[1] + 0.1).abs() < 1e-6);
         }
+    }
+
+    /// A polish from near the truth of a noiseless trial ends at the truth; starts of the wrong
+    /// size or with a NaN are refused.
+    #[test]
+    fn a_polish_from_near_the_truth_finds_it_and_bad_starts_are_refused() {
+        let theta = vec![0.2, 1.8, 0.0, 0.0, 0.047, 6.5, -0.8];
+        let (times, _, x) = trial(&Cycloid, &theta, [0.1, 0.0], 12.0);
+        let cfg = MeasureConfig::default();
+        let mut near = theta.clone();
+        near[4] *= 1.1;
+        near[5] *= 0.98;
+        let f = polish_measure_x(&Cycloid, &times, &x, &cfg, &near, [0.105, -0.003]).unwrap();
+        assert!(f.value < 1e-12, "{f:?}");
+        assert!((f.theta[4] - theta[4]).abs() < 1e-6, "{f:?}");
+        let s = f.start.unwrap();
+        assert!((s[0] - 0.1).abs() < 1e-6 && s[1].abs() < 1e-6);
+        assert!(polish_measure_x(&Cycloid, &times, &x, &cfg, &theta[..5], [0.1, 0.0]).is_err());
+        let mut nan = theta.clone();
+        nan[4] = f64::NAN;
+        assert!(polish_measure_x(&Cycloid, &times, &x, &cfg, &nan, [0.1, 0.0]).is_err());
     }
 
     /// With white noise of σ per axis at 50 Hz, `F_h ≈ 2σ² · 50` (the residual is the noise), and

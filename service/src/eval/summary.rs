@@ -193,7 +193,7 @@ fn describe_core(s: &EvalSummary) -> String {
     let p = &s.population;
     format!(
         "population ({} operators): identification {:.1} % (turns {:.1} %, straights {:.1} %); switch delay p50 {:.2} s p95 {:.2} s ({} of {} switches never recognised); false switches {:.2}/min\n\
-         population fidelity SC/DC wave p50 {:.2} p90 {:.2}, cycloid p50 {:.2} p90 {:.2}; SC better for {:.0} % (wave), {:.0} % (cycloid) of operators; floor (the intended path) wave p50 {:.2} p90 {:.2}, cycloid p50 {:.2} p90 {:.2}, better for {:.0} % / {:.0} %; F_x straight routes wave DC {:.4} SC {:.4}, cycloid DC {:.4} SC {:.4}; plan speed max {:.2} of the limit; SC violations {}\n\
+         population fidelity SC/DC wave p50 {:.2} p90 {:.2}, cycloid p50 {:.2} p90 {:.2}; SC better for {:.0} % (wave), {:.0} % (cycloid) of operators; floor (the intended path) wave p50 {:.2} p90 {:.2}, cycloid p50 {:.2} p90 {:.2}, better for {:.0} % / {:.0} %; F_x straight routes wave DC {:.4} SC {:.4} intended {:.4}, cycloid DC {:.4} SC {:.4} intended {:.4}; plan speed max {:.2} of the limit; SC violations {}\n\
          IV-B switch: recognised in {}/{} sessions, delay mean {} s (max {} s); settled identification {:.1} % (tight turns {:.1} %)\n\
          IV-C/D violations (cycles): DC {}  MI {}  SC {}; deepest DC {:.1} mm  MI {:.1} mm  SC {:.1} mm; amplitude kept MI {}  SC {}\n\
          IV-E F_x wave DC {:.4}  SC {:.4}; cycloid DC {:.4}  SC {:.4} (m²/s); F_h wave {:.3}, cycloid {:.3} (m²/s³)\n\
@@ -206,8 +206,8 @@ fn describe_core(s: &EvalSummary) -> String {
         p.fidelity_ratio_p90_cycloid, 100.0 * p.sc_better_share_wave,
         100.0 * p.sc_better_share_cycloid, p.fidelity_floor_p50_wave, p.fidelity_floor_p90_wave,
         p.fidelity_floor_p50_cycloid, p.fidelity_floor_p90_cycloid,
-        100.0 * p.floor_better_share_wave, 100.0 * p.floor_better_share_cycloid, p.fx_dc_wave, p.fx_sc_wave, p.fx_dc_cycloid,
-        p.fx_sc_cycloid, p.plan_speed_max_ratio, p.violations_sc,
+        100.0 * p.floor_better_share_wave, 100.0 * p.floor_better_share_cycloid, p.fx_dc_wave, p.fx_sc_wave, p.fx_floor_wave,
+        p.fx_dc_cycloid, p.fx_sc_cycloid, p.fx_floor_cycloid, p.plan_speed_max_ratio, p.violations_sc,
         s.iv_b_switch_recognised, s.iv_b_switch_sessions, opt(s.iv_b_switch_delay_s), opt(s.iv_b_switch_delay_max_s),
         100.0 * s.iv_b_ident_accuracy, 100.0 * s.iv_b_ident_accuracy_tight_turns,
         s.iv_cd_violations_dc, s.iv_cd_violations_mi, s.iv_cd_violations_sc,

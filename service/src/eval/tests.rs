@@ -52,6 +52,8 @@ fn a_quick_run_writes_valid_svg_files_and_metrics() {
         "fx_sc_wave",
         "fx_dc_cycloid",
         "fx_sc_cycloid",
+        "fx_floor_wave",
+        "fx_floor_cycloid",
         "fidelity_ratio_p50_wave",
         "fidelity_ratio_p90_wave",
         "fidelity_ratio_p50_cycloid",

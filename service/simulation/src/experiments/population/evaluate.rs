@@ -9,6 +9,9 @@
 //! floor_better_share_<skill>  operators whose median floor ratio of the skill is below 1
 //! fx_<mode>_<skill>           mean F_x over the skill's segments of the straight-route
 //!                             operators (φ = 0 is then true); `_all` over every operator
+//! fx_floor_<skill>            the same of the operator's intended path over the same
+//!                             segments: what following the operator's drift of amplitude and
+//!                             frequency exactly, without tremor, bias or lag, scores
 //! plan_speed_max_ratio        largest plan speed of any shared cycle / the plan speed limit
 //! speed_cv_pXX (per skill)    the XX-th percentile over settled SC pattern periods of the
 //!                             robot's path-speed coefficient of variation (`speed`)
@@ -17,12 +20,12 @@
 use serde::Serialize;
 
 use control_core::error::{CoreError, CoreResult};
-use control_core::measures::{fit_measure_x, MeasureConfig};
+use control_core::measures::{fit_measure_x, polish_measure_x, MeasureConfig};
 use control_core::mpc::Assist;
 use control_core::skill::{builtin_skills, Skill};
 
 use super::super::metrics::{mean, VIOLATION_TOL};
-use super::super::session::{SessionSpec, SessionTrace};
+use super::super::session::{CycleRecord, SessionSpec, SessionTrace};
 use super::fidelity::{tremor_acceleration, window_fidelity, WindowFidelity};
 use super::measure::{per_min, percentile, ratio, recognition, tracks, Recognition, SETTLE_S};
 use super::speed::period_speed_cv;
@@ -81,6 +84,8 @@ pub struct PopulationMetrics {
     pub fx_sc_wave_all: f64,
     pub fx_dc_cycloid_all: f64,
     pub fx_sc_cycloid_all: f64,
+    pub fx_floor_wave: f64,
+    pub fx_floor_cycloid: f64,
     pub fidelity_ratio_p50_wave: f64,
     pub fidelity_ratio_p90_wave: f64,
     pub fidelity_ratio_p50_cycloid: f64,
@@ -129,39 +134,96 @@ pub struct SkillFigures {
     /// The same over every operator.
     pub fx_dc_all: f64,
     pub fx_sc_all: f64,
+    /// Mean F_x of the operators' intended paths over the same segments, straight routes.
+    pub fx_floor: f64,
     /// Path-speed coefficient of variation within a settled SC period: median, p90, count.
     pub speed_cv_p50: f64,
     pub speed_cv_p90: f64,
     pub speed_periods: usize,
 }
 
-/// Mean `F_x` of a trace's segments of `skill` (from `t_w` into each), `None` without any.
+/// `F_x` of one segment: the direct-control robot, the shared-control robot, and the
+/// operator's intended path (from the direct-control run, whose operator no controller steered).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct SegmentFx {
+    pub dc: f64,
+    pub sc: f64,
+    pub intended: f64,
+}
+
+/// The segments of `skill` in a pair of runs of one operator: from `window` into each segment
+/// between switches, the cycles meant as `skill` (at least 100 in both runs, at the same times).
+///
+/// The three paths of a segment are compared, so each fit also starts from the others' optima
+/// ([`polish_measure_x`]): a long drifting pattern has local minima, and one run's fit ending
+/// in one would otherwise count as that controller's fault.
 pub(super) fn segment_fx(
-    trace: &SessionTrace,
+    dc: &SessionTrace,
+    sc: &SessionTrace,
     skill: usize,
     pattern: &Skill,
     window: f64,
     cfg: &MeasureConfig,
-) -> CoreResult<Vec<f64>> {
-    let end = trace.cycles.last().map_or(0.0, |c| c.t);
-    let mut bounds = vec![trace.cycles.first().map_or(0.0, |c| c.t)];
-    bounds.extend(trace.switch_times.iter().copied().filter(|&s| s < end));
+) -> CoreResult<Vec<SegmentFx>> {
+    let end = sc.cycles.last().map_or(0.0, |c| c.t);
+    let mut bounds = vec![sc.cycles.first().map_or(0.0, |c| c.t)];
+    bounds.extend(sc.switch_times.iter().copied().filter(|&s| s < end));
     bounds.push(end + 1e-9);
     let mut out = Vec::new();
     for seg in bounds.windows(2) {
-        let c: Vec<_> = trace
-            .cycles
-            .iter()
-            .filter(|c| c.t >= seg[0] + window && c.t < seg[1] && c.truth == Some(skill))
-            .collect();
-        if c.len() < 100 {
+        let (cd, cs) = (
+            segment_cycles(dc, seg, window, skill),
+            segment_cycles(sc, seg, window, skill),
+        );
+        let same_times = cd.len() == cs.len() && cd.iter().zip(&cs).all(|(a, b)| a.t == b.t);
+        if cs.len() < 100 || !same_times {
             continue;
         }
-        let t: Vec<f64> = c.iter().map(|c| c.t).collect();
-        let x: Vec<[f64; 2]> = c.iter().map(|c| c.executed).collect();
-        out.push(fit_measure_x(pattern.as_ref(), &t, &x, cfg)?.value);
+        let t: Vec<f64> = cs.iter().map(|c| c.t).collect();
+        let paths: [Vec<[f64; 2]>; 3] = [
+            cd.iter().map(|c| c.executed).collect(),
+            cs.iter().map(|c| c.executed).collect(),
+            cd.iter().map(|c| c.intended_position).collect(),
+        ];
+        let mut fits = Vec::with_capacity(3);
+        for x in &paths {
+            fits.push(fit_measure_x(pattern.as_ref(), &t, x, cfg)?);
+        }
+        let mut value = [0.0; 3];
+        for (i, x) in paths.iter().enumerate() {
+            value[i] = fits[i].value;
+            for j in (0..3).filter(|&j| j != i) {
+                // Path j's optimum, moved by the offset between the paths' first points.
+                let Some(x0) = fits[j].start else { continue };
+                let x0 = [
+                    x0[0] + x[0][0] - paths[j][0][0],
+                    x0[1] + x[0][1] - paths[j][0][1],
+                ];
+                let f = polish_measure_x(pattern.as_ref(), &t, x, cfg, &fits[j].theta, x0)?;
+                value[i] = value[i].min(f.value);
+            }
+        }
+        out.push(SegmentFx {
+            dc: value[0],
+            sc: value[1],
+            intended: value[2],
+        });
     }
     Ok(out)
+}
+
+/// The cycles of `trace` meant as `skill` in `seg`, from `window` into it.
+fn segment_cycles<'a>(
+    trace: &'a SessionTrace,
+    seg: &[f64],
+    window: f64,
+    skill: usize,
+) -> Vec<&'a CycleRecord> {
+    trace
+        .cycles
+        .iter()
+        .filter(|c| c.t >= seg[0] + window && c.t < seg[1] && c.truth == Some(skill))
+        .collect()
 }
 
 /// The skill named `name`'s index in `skills`.
@@ -190,6 +252,8 @@ struct Pooled {
     rec: Recognition,
     windows: Vec<WindowFidelity>,
     fx: Vec<(bool, usize, Assist, f64)>,
+    /// `(straight, skill, F_x)` of the intended path of each segment.
+    fx_floor: Vec<(bool, usize, f64)>,
     /// `(skill, cv)` of every settled SC period.
     speed_cv: Vec<(usize, f64)>,
     tremor: Vec<f64>,
@@ -203,6 +267,7 @@ impl Pooled {
             rec: Recognition::default(),
             windows: Vec::new(),
             fx: Vec::new(),
+            fx_floor: Vec::new(),
             speed_cv: Vec::new(),
             tremor: Vec::new(),
             plan_speed: 0.0,
@@ -250,6 +315,8 @@ impl Pooled {
             fx_sc_wave_all: fx(false, "wave", Assist::Shared),
             fx_dc_cycloid_all: fx(false, "cycloid", Assist::Direct),
             fx_sc_cycloid_all: fx(false, "cycloid", Assist::Shared),
+            fx_floor_wave: p.fx_floor_mean(skills, "wave"),
+            fx_floor_cycloid: p.fx_floor_mean(skills, "cycloid"),
             fidelity_ratio_p50_wave: fid("wave", 0.5, false),
             fidelity_ratio_p90_wave: fid("wave", 0.9, false),
             fidelity_ratio_p50_cycloid: fid("cycloid", 0.5, false),
@@ -297,6 +364,18 @@ impl Pooled {
         mean(&v).unwrap_or(f64::NAN)
     }
 
+    /// Mean `F_x` of `skill`'s intended paths on straight routes (NaN without any).
+    fn fx_floor_mean(&self, skills: &[Skill], skill: &str) -> f64 {
+        let i = skill_index(skills, skill);
+        let v: Vec<f64> = self
+            .fx_floor
+            .iter()
+            .filter(|(s, k, _)| *s && Some(*k) == i)
+            .map(|f| f.2)
+            .collect();
+        mean(&v).unwrap_or(f64::NAN)
+    }
+
     /// Each skill's figures: recognition, switch delays, `F_x`, speed variation.
     fn by_skill(&self, skills: &[Skill]) -> Vec<SkillFigures> {
         let p = self;
@@ -325,6 +404,7 @@ impl Pooled {
                     fx_sc: fx(true, name, Assist::Shared),
                     fx_dc_all: fx(false, name, Assist::Direct),
                     fx_sc_all: fx(false, name, Assist::Shared),
+                    fx_floor: p.fx_floor_mean(skills, name),
                 }
             })
             .collect()
@@ -396,10 +476,10 @@ impl Population {
             if pattern.n_params() == 0 {
                 continue;
             }
-            for trace in [dc, sc] {
-                for v in segment_fx(trace, i, pattern, window, fx_cfg)? {
-                    pooled.fx.push((straight, i, trace.assist, v));
-                }
+            for f in segment_fx(dc, sc, i, pattern, window, fx_cfg)? {
+                pooled.fx.push((straight, i, dc.assist, f.dc));
+                pooled.fx.push((straight, i, sc.assist, f.sc));
+                pooled.fx_floor.push((straight, i, f.intended));
             }
             let period = 1.0 / op.frequency_hz;
             for cv in period_speed_cv(sc, i, period, start + window) {

@@ -570,20 +570,18 @@ fn fx_probe() {
     let cfg = control_core::measures::MeasureConfig::default();
     let (base, knobbed) = (MpcConfig::default(), knobbed_mpc());
     for op in &ops {
-        let a = run_session(
-            &p.sessions(std::slice::from_ref(op), &base).unwrap()[1],
-            &mut (),
-        )
-        .unwrap();
-        let b = run_session(
-            &p.sessions(std::slice::from_ref(op), &knobbed).unwrap()[1],
-            &mut (),
-        )
-        .unwrap();
+        let run = |mpc: &MpcConfig| -> Vec<SessionTrace> {
+            p.sessions(std::slice::from_ref(op), mpc)
+                .unwrap()
+                .iter()
+                .map(|s| run_session(s, &mut ()).unwrap())
+                .collect()
+        };
+        let (a, b) = (run(&base), run(&knobbed));
         for (i, pattern) in skills.iter().enumerate().skip(1) {
-            let fa = evaluate::segment_fx(&a, i, pattern, SETTLE_S, &cfg).unwrap();
-            let fb = evaluate::segment_fx(&b, i, pattern, SETTLE_S, &cfg).unwrap();
-            let gated = b
+            let fa = evaluate::segment_fx(&a[0], &a[1], i, pattern, SETTLE_S, &cfg).unwrap();
+            let fb = evaluate::segment_fx(&b[0], &b[1], i, pattern, SETTLE_S, &cfg).unwrap();
+            let gated = b[1]
                 .cycles
                 .iter()
                 .filter(|c| c.truth == Some(i) && c.mode == Mode::MinimalIntervention)
@@ -595,12 +593,14 @@ fn fx_probe() {
                 .count();
             for (x, y) in fa.iter().zip(&fb) {
                 println!(
-                    "{:10} {} fx {:.4} -> {:.4} ({:+.0} %) confident MI cycles {gated}",
+                    "{:10} {} fx DC {:.4} SC {:.4} -> {:.4} ({:+.0} %) intended {:.4} confident MI cycles {gated}",
                     op.label,
                     pattern.name(),
-                    x,
-                    y,
-                    100.0 * (y / x - 1.0)
+                    x.dc,
+                    x.sc,
+                    y.sc,
+                    100.0 * (y.sc / x.sc - 1.0),
+                    x.intended,
                 );
             }
         }
@@ -742,5 +742,94 @@ fn mode_change_probe() {
             measure::percentile(&v, 0.99),
             v.iter().copied().fold(0.0, f64::max)
         );
+    }
+}
+
+/// Per straight-route segment of `POP_OPS`' operators: `F_x` and its fitted `θ` for the DC and
+/// SC robots and the intended path, then per second of the SC segment the mean `θ*` the
+/// plans imposed and the robot's and the intended path's speeds (a development tool).
+#[test]
+#[ignore]
+fn fx_segment_probe() {
+    let p = shipped();
+    let want = pop_ops();
+    let ops: Vec<_> = p
+        .operators()
+        .unwrap()
+        .into_iter()
+        .filter(|o| want.contains(&o.label))
+        .collect();
+    let skills = control_core::skill::builtin_skills();
+    let cfg = control_core::measures::MeasureConfig::default();
+    let mpc = knobbed_mpc();
+    for op in &ops {
+        let sessions = p.sessions(std::slice::from_ref(op), &mpc).unwrap();
+        let (dc, sc) = (
+            run_session(&sessions[0], &mut ()).unwrap(),
+            run_session(&sessions[1], &mut ()).unwrap(),
+        );
+        for (i, pattern) in skills.iter().enumerate().skip(1) {
+            let end = sc.cycles.last().map_or(0.0, |c| c.t);
+            let mut bounds = vec![sc.cycles[0].t];
+            bounds.extend(sc.switch_times.iter().copied());
+            bounds.push(end);
+            for seg in bounds.windows(2) {
+                let pick = |tr: &SessionTrace| -> Vec<CycleRecord> {
+                    tr.cycles
+                        .iter()
+                        .filter(|c| c.t >= seg[0] + SETTLE_S && c.t < seg[1])
+                        .filter(|c| c.truth == Some(i))
+                        .cloned()
+                        .collect()
+                };
+                let (cd, cs) = (pick(&dc), pick(&sc));
+                if cs.len() < 100 {
+                    continue;
+                }
+                let fit = |c: &[CycleRecord], f: fn(&CycleRecord) -> [f64; 2]| {
+                    let t: Vec<f64> = c.iter().map(|c| c.t).collect();
+                    let x: Vec<[f64; 2]> = c.iter().map(f).collect();
+                    control_core::measures::fit_measure_x(pattern.as_ref(), &t, &x, &cfg).unwrap()
+                };
+                println!(
+                    "{} {} {:.1}-{:.1} s",
+                    op.label,
+                    pattern.name(),
+                    seg[0],
+                    seg[1]
+                );
+                for (what, f) in [
+                    ("dc", fit(&cd, |c| c.executed)),
+                    ("sc", fit(&cs, |c| c.executed)),
+                    ("intended", fit(&cs, |c| c.intended_position)),
+                ] {
+                    let th: Vec<String> = f.theta.iter().map(|v| format!("{v:.4}")).collect();
+                    println!("  {what:9} F_x {:.4} theta [{}]", f.value, th.join(", "));
+                }
+                for chunk in cs.chunks(50) {
+                    let th: Vec<&Vec<f64>> = chunk
+                        .iter()
+                        .filter_map(|c| c.detail.theta_star.as_ref())
+                        .collect();
+                    let mean_of =
+                        |k: usize| th.iter().map(|t| t[k]).sum::<f64>() / th.len().max(1) as f64;
+                    let speed = |f: fn(&CycleRecord) -> [f64; 2]| {
+                        chunk.iter().map(|c| f(c)[0].hypot(f(c)[1])).sum::<f64>()
+                            / chunk.len() as f64
+                    };
+                    let shared = chunk.iter().filter(|c| c.mode == Mode::Shared).count();
+                    println!(
+                        "  t {:5.1} shared {shared:2} chosen-right {:2} theta* v0 {:.3} r {:.4} f {:.2} | speed robot {:.3} intended {:.3}",
+                        chunk[0].t,
+                        chunk.iter().filter(|c| c.chosen == Some(i)).count(),
+                        mean_of(0),
+                        mean_of(4),
+                        mean_of(5),
+                        speed(|c| c.executed_velocity),
+                        speed(|c| c.intended_velocity),
+                    );
+                }
+            }
+        }
     }
 }

@@ -154,3 +154,51 @@ fn the_misfit_watch_stops_imposing_the_old_skill_after_a_switch_and_is_quiet_els
     assert!(10 * old_on < 7 * old_off, "{old_on} vs {old_off}");
     assert!(misfits_on * 200 < steady, "{misfits_on} of {steady}");
 }
+
+/// `F_x` of a long drifting pattern has local minima. On this straight-route cycloid (open/12's
+/// second cycloid segment) the plain multi-start fitted the shared-control robot's path at half
+/// its radius, scoring it 3× its direct-control run; started also from the other paths' optima,
+/// every path's value is at most its plain fit's, and that one's falls to near the others'.
+#[test]
+fn segment_fx_gives_each_path_the_others_optima_as_starts() {
+    let p = shipped();
+    let op: Vec<_> = p
+        .operators()
+        .unwrap()
+        .into_iter()
+        .filter(|o| o.label == "open/12")
+        .collect();
+    let traces = run_all(&p.sessions(&op, &MpcConfig::default()).unwrap());
+    let (dc, sc) = (&traces[0], &traces[1]);
+    let skills = control_core::skill::builtin_skills();
+    let cycloid = &skills[2];
+    let cfg = control_core::measures::MeasureConfig::default();
+    let segments = evaluate::segment_fx(dc, sc, 2, cycloid, SETTLE_S, &cfg).unwrap();
+    assert_eq!(segments.len(), 2, "{segments:?}");
+    let plain = |tr: &SessionTrace, lo: f64, hi: f64| {
+        let c: Vec<_> = tr
+            .cycles
+            .iter()
+            .filter(|c| c.t >= lo && c.t < hi && c.truth == Some(2))
+            .collect();
+        let t: Vec<f64> = c.iter().map(|c| c.t).collect();
+        let x: Vec<[f64; 2]> = c.iter().map(|c| c.executed).collect();
+        control_core::measures::fit_measure_x(cycloid.as_ref(), &t, &x, &cfg)
+            .unwrap()
+            .value
+    };
+    let last = sc.switch_times.iter().copied().fold(0.0, f64::max);
+    let end = sc.cycles.last().unwrap().t + 1e-9;
+    let (dc_plain, sc_plain) = (
+        plain(dc, last + SETTLE_S, end),
+        plain(sc, last + SETTLE_S, end),
+    );
+    let s = segments[1];
+    println!("plain DC {dc_plain:.4} SC {sc_plain:.4}; seeded {s:?}");
+    assert!(s.dc <= dc_plain && s.sc <= sc_plain);
+    assert!(
+        sc_plain > 2.0 * dc_plain,
+        "the local minimum is no longer hit"
+    );
+    assert!(s.sc < 1.25 * s.dc, "{s:?}");
+}
