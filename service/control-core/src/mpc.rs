@@ -46,8 +46,9 @@ use crate::constraints::Environment;
 use crate::error::{finite, CoreError, CoreResult};
 use crate::estimate::{estimate_all, Sample, Searches, SkillEstimate, SkillEstimator};
 use crate::identify::{Identification, Identifier};
-use crate::intervention::minimal_intervention;
+use crate::intervention::minimal_intervention_to;
 use crate::model::{self, ALPHA};
+use crate::optimize::HorizonPlan;
 use crate::optimize::{PlanStatus, TrajectoryOptimizer};
 use crate::skill::Skill;
 
@@ -58,6 +59,7 @@ mod misfit;
 mod output;
 mod pause;
 mod profile;
+mod ramp;
 mod shared;
 pub use config::{Assist, MpcConfig};
 pub use limits::{PlanLimits, ACCELERATION_TIME_S};
@@ -148,6 +150,8 @@ pub struct MpcController {
     shared: Option<PreviousShared>,
     /// The chosen skill's evidence against its recent level (`misfit`).
     misfit: misfit::MisfitWatch,
+    /// Minimal intervention's ramp from the previous mode's motion (`ramp`).
+    ramp: Option<ramp::Ramp>,
     cold: bool,
 }
 
@@ -191,6 +195,7 @@ impl MpcController {
             anchor: t0,
             shared: None,
             misfit: misfit::MisfitWatch::default(),
+            ramp: None,
             cold: true,
         })
     }
@@ -388,7 +393,7 @@ impl MpcController {
             }
             Assist::MinimalIntervention => {
                 self.shared = None;
-                let plan = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
+                let plan = self.intervene(newest.h, x_s, t_s, env)?;
                 laps.lap(Stage::Optimize);
                 from_horizon(Mode::MinimalIntervention, &plan)
             }
@@ -396,6 +401,30 @@ impl MpcController {
         };
         self.anchor = t_c;
         Ok(out)
+    }
+
+    /// The minimal-intervention plan from `x_s` at `t_s` towards the command `h`, ramped from
+    /// the previous plan's motion when the previous cycle was in another mode (`ramp`).
+    fn intervene(
+        &mut self,
+        h: [f64; 2],
+        x_s: [f64; 2],
+        t_s: f64,
+        env: &Environment,
+    ) -> CoreResult<HorizonPlan> {
+        let blend = self.cfg.mode_blend_s;
+        let opt = &self.cfg.optimization;
+        if blend > 0.0 && self.last.mode != Mode::MinimalIntervention {
+            self.ramp = Some(ramp::Ramp::new(t_s, self.last.clone()));
+        }
+        if self.ramp.as_ref().is_some_and(|r| r.over(t_s, blend)) {
+            self.ramp = None;
+        }
+        let target = match &self.ramp {
+            Some(r) => r.target(h, t_s, opt.horizon / opt.steps as f64, opt.steps, blend),
+            None => vec![h; opt.steps],
+        };
+        minimal_intervention_to(&target, x_s, t_s, env, opt)
     }
 }
 

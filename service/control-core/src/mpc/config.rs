@@ -78,6 +78,10 @@ pub struct MpcConfig {
     /// The misfit watch ([`super::misfit`]): minimal intervention while the chosen skill's own
     /// evidence has fallen far below its recent level.
     pub misfit: MisfitConfig,
+    /// Time (s) over which minimal intervention's target ramps from the previous mode's motion
+    /// to the stick ([`super::ramp`]) when a cycle enters it from shared control, a hold or
+    /// direct control; 0 steps to the stick at once.
+    pub mode_blend_s: f64,
 }
 
 impl Default for MpcConfig {
@@ -99,6 +103,7 @@ impl Default for MpcConfig {
             pause_min: 0.2,
             velocity_profile: VelocityProfile::default(),
             misfit: MisfitConfig::default(),
+            mode_blend_s: 0.0,
         }
     }
 }
@@ -153,6 +158,12 @@ impl MpcConfig {
             return Err(CoreError::InvalidConfig(format!(
                 "pause_min must be non-negative, got {}",
                 self.pause_min
+            )));
+        }
+        if !(self.mode_blend_s.is_finite() && (0.0..=1.0).contains(&self.mode_blend_s)) {
+            return Err(CoreError::InvalidConfig(format!(
+                "mode_blend_s must lie in [0, 1] s, got {}",
+                self.mode_blend_s
             )));
         }
         if !(0.0..1.0).contains(&self.min_confidence) {

@@ -581,3 +581,48 @@ fn an_inadmissible_plan_gives_way_to_braking_only_where_braking_violates_less() 
     let out = mpc.admissible_or_brake(&input, &ahead, turn.clone());
     assert_eq!(out, turn);
 }
+
+/// With `mode_blend_s`, the warm-up's minimal intervention ramps from rest to the stick instead
+/// of stepping to it: the first plan's first command is near zero, the plans stay continuous,
+/// and after the blend time the command is the stick's again. Without it, the first command is
+/// the stick's.
+#[test]
+fn the_mode_blend_ramps_into_minimal_intervention_from_rest() {
+    let h = [0.15, 0.05];
+    let stick = |k: usize| {
+        Some(Sample {
+            t: k as f64 * DT,
+            h,
+        })
+    };
+    let first_commands = |blend: f64| {
+        let mut mpc = controller(MpcConfig {
+            mode_blend_s: blend,
+            ..MpcConfig::default()
+        });
+        let mut firsts = Vec::new();
+        run(&mut mpc, &env_free(), 20, stick, |_, before, out| {
+            assert_continuous(before, out);
+            if out.mode == Mode::MinimalIntervention {
+                firsts.push(out.velocities[0]);
+            }
+        });
+        firsts
+    };
+    let stepped = first_commands(0.0);
+    assert_eq!(stepped[0], h);
+    let ramped = first_commands(0.1);
+    let speed = |v: [f64; 2]| v[0].hypot(v[1]);
+    assert!(speed(ramped[0]) < 0.2 * speed(h), "{:?}", ramped[0]);
+    for w in ramped.windows(2).take(4) {
+        assert!(speed(w[1]) >= speed(w[0]) - 1e-12, "{ramped:?}");
+    }
+    assert_eq!(*ramped.last().unwrap(), h);
+    for bad in [-0.1, f64::NAN, 2.0] {
+        let cfg = MpcConfig {
+            mode_blend_s: bad,
+            ..MpcConfig::default()
+        };
+        assert!(cfg.validate().is_err(), "{bad}");
+    }
+}

@@ -70,7 +70,7 @@ fn knobbed_mpc() -> MpcConfig {
         };
     }
     let id = &mut mpc.identification;
-    let plain: [(&str, &mut f64); 12] = [
+    let plain: [(&str, &mut f64); 13] = [
         ("WINDOW", &mut mpc.estimation.window),
         ("REG_RHO", &mut mpc.estimation.regularization.rho),
         ("GAIN", &mut id.evidence_gain),
@@ -83,6 +83,7 @@ fn knobbed_mpc() -> MpcConfig {
         ("MISFIT_LONGEST", &mut mpc.misfit.longest_s),
         ("PAUSE_MIN", &mut mpc.pause_min),
         ("MINCONF", &mut mpc.min_confidence),
+        ("MODE_BLEND", &mut mpc.mode_blend_s),
     ];
     for (name, field) in plain {
         if let Some(v) = knob(name) {
@@ -720,19 +721,48 @@ fn switch_misfit_probe() {
 fn mode_change_probe() {
     let traces = knobbed_sc_traces();
     let mut by_kind = std::collections::BTreeMap::<String, Vec<f64>>::new();
+    let dvdt = |a: &CycleRecord, b: &CycleRecord| {
+        (b.executed_velocity[0] - a.executed_velocity[0])
+            .hypot(b.executed_velocity[1] - a.executed_velocity[1])
+            / (b.t - a.t)
+    };
     for tr in &traces {
-        for w in tr.cycles.windows(3).filter(|w| w[0].t > SETTLE_S) {
+        for w in tr.cycles.windows(8).filter(|w| w[0].t > SETTLE_S) {
             let (a, b) = (&w[1], &w[2]);
-            let dv = (b.executed_velocity[0] - a.executed_velocity[0])
-                .hypot(b.executed_velocity[1] - a.executed_velocity[1]);
             let kind = if a.mode == b.mode {
                 "same".to_string()
             } else {
                 format!("{:?}->{:?}", a.mode, b.mode)
             };
-            by_kind.entry(kind).or_default().push(dv / (b.t - a.t));
+            if a.mode != b.mode {
+                // The largest step over the change and the five cycles after it.
+                let after = w[1..].windows(2).map(|p| dvdt(&p[0], &p[1]));
+                by_kind
+                    .entry(format!("{kind} (+5 cycles, max)"))
+                    .or_default()
+                    .push(after.fold(0.0, f64::max));
+            }
+            by_kind.entry(kind).or_default().push(dvdt(a, b));
         }
     }
+    let min_conf = knobbed_mpc().min_confidence;
+    let mut why = std::collections::BTreeMap::<&str, usize>::new();
+    for c in traces.iter().flat_map(|t| &t.cycles) {
+        if c.mode != Mode::MinimalIntervention || c.t <= SETTLE_S {
+            continue;
+        }
+        let confident = c
+            .detail
+            .identified
+            .is_some_and(|k| c.posterior.get(k).is_some_and(|&p| p >= min_conf));
+        let reason = match (confident, c.detail.misfit) {
+            (false, _) => "MI: no confident skill",
+            (true, true) => "MI: misfit",
+            (true, false) => "MI: no admissible bend",
+        };
+        *why.entry(reason).or_default() += 1;
+    }
+    println!("{why:?}");
     for (kind, v) in by_kind {
         println!(
             "{kind:40} n {:6} |Δv|/Δt p50 {:6.2} p90 {:6.2} p99 {:6.2} max {:6.2} m/s²",
