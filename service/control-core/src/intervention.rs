@@ -15,9 +15,6 @@
 //! (linearised at the iterate, ℓ1 merit, elastic fallback). It keeps the robot safe but knows
 //! nothing of the pattern: it is the foil for shared control.
 //!
-//! The target may also change over the horizon ([`minimal_intervention_to`]), as when the
-//! controller ramps into minimal intervention from another mode (`mpc::ramp`).
-//!
 //! Contract: with no active constraint the plan is the constant command (bit for bit, no QP);
 //! otherwise the same statuses as [`crate::optimize`]: feasible to `1e-6` on the grid, or a
 //! flagged best effort. An SQP from the command that ends inadmissible is run once more with
@@ -94,37 +91,15 @@ pub fn minimal_intervention(
     env: &Environment,
     config: &OptimizerConfig,
 ) -> CoreResult<HorizonPlan> {
-    config.validate()?;
-    minimal_intervention_to(&vec![h_c; config.steps], x_c, t_c, env, config)
-}
-
-/// [`minimal_intervention`] towards a command that changes over the horizon: `target[j]` for
-/// command `j` (`config.steps` of them), as when the controller ramps into minimal intervention.
-pub fn minimal_intervention_to(
-    target: &[[f64; 2]],
-    x_c: [f64; 2],
-    t_c: f64,
-    env: &Environment,
-    config: &OptimizerConfig,
-) -> CoreResult<HorizonPlan> {
-    let steps = config.steps;
-    if target.len() != steps {
-        return Err(crate::error::CoreError::WrongLength {
-            what: "minimal-intervention target",
-            got: target.len(),
-            expected: steps,
-        });
-    }
-    for h in target {
-        all_finite("h_c", h)?;
-    }
+    all_finite("h_c", &h_c)?;
     all_finite("x_c", &x_c)?;
     finite("t_c", t_c)?;
     env.validate()?;
     config.validate()?;
+    let steps = config.steps;
     let dt = config.horizon / steps as f64;
     let n = 2 * steps;
-    let target: Vec<f64> = (0..n).map(|k| target[k / 2][k % 2]).collect();
+    let target: Vec<f64> = (0..n).map(|k| h_c[k % 2]).collect();
     let weights = vec![1.0; n];
     let lo = vec![f64::NEG_INFINITY; n];
     let hi = vec![f64::INFINITY; n];

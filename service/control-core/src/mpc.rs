@@ -46,20 +46,19 @@ use crate::constraints::Environment;
 use crate::error::{finite, CoreError, CoreResult};
 use crate::estimate::{estimate_all, Sample, Searches, SkillEstimate, SkillEstimator};
 use crate::identify::{Identification, Identifier};
-use crate::intervention::minimal_intervention_to;
+use crate::intervention::minimal_intervention;
 use crate::model::{self, ALPHA};
-use crate::optimize::HorizonPlan;
 use crate::optimize::{PlanStatus, TrajectoryOptimizer};
 use crate::skill::Skill;
 
 mod config;
 mod hold;
+mod junction;
 mod limits;
 mod misfit;
 mod output;
 mod pause;
 mod profile;
-mod ramp;
 mod shared;
 pub use config::{Assist, MpcConfig};
 pub use limits::{PlanLimits, ACCELERATION_TIME_S};
@@ -150,8 +149,6 @@ pub struct MpcController {
     shared: Option<PreviousShared>,
     /// The chosen skill's evidence against its recent level (`misfit`).
     misfit: misfit::MisfitWatch,
-    /// Minimal intervention's ramp from the previous mode's motion (`ramp`).
-    ramp: Option<ramp::Ramp>,
     cold: bool,
 }
 
@@ -195,7 +192,6 @@ impl MpcController {
             anchor: t0,
             shared: None,
             misfit: misfit::MisfitWatch::default(),
-            ramp: None,
             cold: true,
         })
     }
@@ -290,7 +286,10 @@ impl MpcController {
                     .cfg
                     .plan_limits
                     .apply(input.env.tightened(self.cfg.safety_margin), fresh);
-                match self.active_plan(mode, fresh, newest, input.commit_until, &env, laps) {
+                let planned = self
+                    .active_plan(mode, fresh, newest, input.commit_until, &env, laps)
+                    .map(|out| self.continuous(out, &env));
+                match planned {
                     Ok(out) if out.status == PlanStatus::Infeasible => {
                         self.admissible_or_brake(input, &env, out)
                     }
@@ -393,7 +392,7 @@ impl MpcController {
             }
             Assist::MinimalIntervention => {
                 self.shared = None;
-                let plan = self.intervene(newest.h, x_s, t_s, env)?;
+                let plan = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
                 laps.lap(Stage::Optimize);
                 from_horizon(Mode::MinimalIntervention, &plan)
             }
@@ -403,28 +402,17 @@ impl MpcController {
         Ok(out)
     }
 
-    /// The minimal-intervention plan from `x_s` at `t_s` towards the command `h`, ramped from
-    /// the previous plan's motion when the previous cycle was in another mode (`ramp`).
-    fn intervene(
-        &mut self,
-        h: [f64; 2],
-        x_s: [f64; 2],
-        t_s: f64,
-        env: &Environment,
-    ) -> CoreResult<HorizonPlan> {
-        let blend = self.cfg.mode_blend_s;
-        let opt = &self.cfg.optimization;
-        if blend > 0.0 && self.last.mode != Mode::MinimalIntervention {
-            self.ramp = Some(ramp::Ramp::new(t_s, self.last.clone()));
+    /// `out` bent to leave its start with the previous plan's velocity (`junction`), for
+    /// shared control and minimal intervention when `junction_s > 0`.
+    fn continuous(&self, mut out: MpcOutput, env: &Environment) -> MpcOutput {
+        let assisted = matches!(out.mode, Mode::Shared | Mode::MinimalIntervention);
+        if assisted && self.cfg.junction_s > 0.0 {
+            if let Some(&t_s) = out.times.first() {
+                let (_, v_prev) = self.last.sample(t_s);
+                junction::smooth_start(&mut out, v_prev, self.cfg.junction_s, env);
+            }
         }
-        if self.ramp.as_ref().is_some_and(|r| r.over(t_s, blend)) {
-            self.ramp = None;
-        }
-        let target = match &self.ramp {
-            Some(r) => r.target(h, t_s, opt.horizon / opt.steps as f64, opt.steps, blend),
-            None => vec![h; opt.steps],
-        };
-        minimal_intervention_to(&target, x_s, t_s, env, opt)
+        out
     }
 }
 

@@ -78,10 +78,9 @@ pub struct MpcConfig {
     /// The misfit watch ([`super::misfit`]): minimal intervention while the chosen skill's own
     /// evidence has fallen far below its recent level.
     pub misfit: MisfitConfig,
-    /// Time (s) over which minimal intervention's target ramps from the previous mode's motion
-    /// to the stick ([`super::ramp`]) when a cycle enters it from shared control, a hold or
-    /// direct control; 0 steps to the stick at once.
-    pub mode_blend_s: f64,
+    /// Time (s) over which each shared-control or minimal-intervention plan is bent to leave
+    /// its start with the previous plan's velocity ([`super::junction`]); 0 leaves the step.
+    pub junction_s: f64,
 }
 
 impl Default for MpcConfig {
@@ -103,7 +102,7 @@ impl Default for MpcConfig {
             pause_min: 0.2,
             velocity_profile: VelocityProfile::default(),
             misfit: MisfitConfig::default(),
-            mode_blend_s: 0.0,
+            junction_s: 0.0,
         }
     }
 }
@@ -160,10 +159,10 @@ impl MpcConfig {
                 self.pause_min
             )));
         }
-        if !(self.mode_blend_s.is_finite() && (0.0..=1.0).contains(&self.mode_blend_s)) {
+        if !(self.junction_s.is_finite() && (0.0..=1.0).contains(&self.junction_s)) {
             return Err(CoreError::InvalidConfig(format!(
-                "mode_blend_s must lie in [0, 1] s, got {}",
-                self.mode_blend_s
+                "junction_s must lie in [0, 1] s, got {}",
+                self.junction_s
             )));
         }
         if !(0.0..1.0).contains(&self.min_confidence) {

@@ -11,6 +11,7 @@
 //! violates the constraints less (`admissible_or_brake`). Contract: pure and total; the plan
 //! starts where the previous plan is at `t_h`.
 
+use super::junction::violation;
 use super::*;
 
 impl MpcController {
@@ -86,15 +87,6 @@ impl MpcController {
 
 /// The largest violation of `env` on a plan's knots: its positions at their times, and its
 /// speeds.
-fn violation(env: &Environment, plan: &MpcOutput) -> f64 {
-    let knots = plan.times.iter().zip(&plan.positions).zip(&plan.velocities);
-    knots.fold(0.0, |worst, ((&t, &x), &u)| {
-        worst
-            .max(env.position_violation(x, t))
-            .max(env.speed_violation(u))
-    })
-}
-
 /// The previous plan's path from a time on, by arc length: where a braking robot goes.
 struct PathTrace {
     /// Points along the path and their arc length from the first.

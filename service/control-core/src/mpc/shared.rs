@@ -32,7 +32,7 @@ impl MpcController {
         let slowing = misfit::slowing(samples);
         let (ident, chosen, misfit) = self.identify(&fits, t_v, slowing, laps)?;
         let Some(chosen) = chosen else {
-            let mut out = self.minimal_plan(newest.h, (x_s, t_s), env, laps, (&ident, &fits))?;
+            let mut out = self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits)?;
             out.misfit = misfit;
             return Ok(out);
         };
@@ -42,7 +42,7 @@ impl MpcController {
             // No admissible bend of the skill this cycle (budget spent, a poor basin): the
             // minimal-intervention plan keeps the constraints where it can. The skill's θ* stays
             // the warm start of the next cycle.
-            let mi = self.intervene(newest.h, x_s, t_s, env)?;
+            let mi = minimal_intervention(newest.h, x_s, t_s, env, &self.cfg.optimization)?;
             laps.lap(Stage::Optimize);
             if mi.status != PlanStatus::Infeasible || mi.max_violation < bent.plan.max_violation {
                 // The robot follows the MI plan: its phase is no longer the re-timed plan's.
@@ -232,17 +232,19 @@ impl MpcController {
         (fits, t_v)
     }
 
-    /// The minimal-intervention plan of a shared-control cycle from `x_s` at `t_s`, with what
-    /// identification found.
+    /// The minimal-intervention plan of a shared-control cycle, with what identification found.
+    #[allow(clippy::too_many_arguments)]
     pub(super) fn minimal_plan(
         &mut self,
         h: [f64; 2],
-        (x_s, t_s): ([f64; 2], f64),
+        x_s: [f64; 2],
+        t_s: f64,
         env: &Environment,
         laps: &mut dyn StageLaps,
-        (ident, fits): (&Identification, &[CoreResult<SkillEstimate>]),
+        ident: &Identification,
+        fits: &[CoreResult<SkillEstimate>],
     ) -> CoreResult<MpcOutput> {
-        let plan = self.intervene(h, x_s, t_s, env)?;
+        let plan = minimal_intervention(h, x_s, t_s, env, &self.cfg.optimization)?;
         laps.lap(Stage::Optimize);
         let mut out = from_horizon(Mode::MinimalIntervention, &plan);
         recognition_into(&mut out, ident, fits);

@@ -582,12 +582,12 @@ fn an_inadmissible_plan_gives_way_to_braking_only_where_braking_violates_less() 
     assert_eq!(out, turn);
 }
 
-/// With `mode_blend_s`, the warm-up's minimal intervention ramps from rest to the stick instead
-/// of stepping to it: the first plan's first command is near zero, the plans stay continuous,
-/// and after the blend time the command is the stick's again. Without it, the first command is
-/// the stick's.
+/// With `junction_s`, each assisted plan leaves its start with the previous plan's velocity:
+/// from rest, the warm-up's first plan starts at rest instead of at the stick's velocity, every
+/// junction is continuous in position and velocity, and the plans reach the stick's command
+/// after the junction time. Without it, the first plan starts at the stick's velocity.
 #[test]
-fn the_mode_blend_ramps_into_minimal_intervention_from_rest() {
+fn the_junction_makes_consecutive_plans_continuous_in_velocity() {
     let h = [0.15, 0.05];
     let stick = |k: usize| {
         Some(Sample {
@@ -595,32 +595,33 @@ fn the_mode_blend_ramps_into_minimal_intervention_from_rest() {
             h,
         })
     };
-    let first_commands = |blend: f64| {
+    let starts = |junction: f64| {
         let mut mpc = controller(MpcConfig {
-            mode_blend_s: blend,
+            junction_s: junction,
             ..MpcConfig::default()
         });
         let mut firsts = Vec::new();
         run(&mut mpc, &env_free(), 20, stick, |_, before, out| {
             assert_continuous(before, out);
             if out.mode == Mode::MinimalIntervention {
-                firsts.push(out.velocities[0]);
+                let (_, v_before) = before.sample(out.t_c);
+                firsts.push((v_before, out.sample(out.t_c).1, out.sample(out.t_c + 0.12).1));
             }
         });
         firsts
     };
-    let stepped = first_commands(0.0);
-    assert_eq!(stepped[0], h);
-    let ramped = first_commands(0.1);
-    let speed = |v: [f64; 2]| v[0].hypot(v[1]);
-    assert!(speed(ramped[0]) < 0.2 * speed(h), "{:?}", ramped[0]);
-    for w in ramped.windows(2).take(4) {
-        assert!(speed(w[1]) >= speed(w[0]) - 1e-12, "{ramped:?}");
+    let stepped = starts(0.0);
+    assert_eq!(stepped[0].1, h);
+    let smooth = starts(0.1);
+    assert_eq!(smooth[0].0, [0.0, 0.0]);
+    for (before, start, later) in &smooth {
+        let d = (before[0] - start[0]).hypot(before[1] - start[1]);
+        assert!(d < 1e-12, "velocity stepped by {d} m/s");
+        assert_eq!(*later, h);
     }
-    assert_eq!(*ramped.last().unwrap(), h);
     for bad in [-0.1, f64::NAN, 2.0] {
         let cfg = MpcConfig {
-            mode_blend_s: bad,
+            junction_s: bad,
             ..MpcConfig::default()
         };
         assert!(cfg.validate().is_err(), "{bad}");

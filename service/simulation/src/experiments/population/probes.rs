@@ -83,7 +83,7 @@ fn knobbed_mpc() -> MpcConfig {
         ("MISFIT_LONGEST", &mut mpc.misfit.longest_s),
         ("PAUSE_MIN", &mut mpc.pause_min),
         ("MINCONF", &mut mpc.min_confidence),
-        ("MODE_BLEND", &mut mpc.mode_blend_s),
+        ("JUNCTION", &mut mpc.junction_s),
     ];
     for (name, field) in plain {
         if let Some(v) = knob(name) {
