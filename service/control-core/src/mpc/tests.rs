@@ -605,7 +605,11 @@ fn the_junction_makes_consecutive_plans_continuous_in_velocity() {
             assert_continuous(before, out);
             if out.mode == Mode::MinimalIntervention {
                 let (_, v_before) = before.sample(out.t_c);
-                firsts.push((v_before, out.sample(out.t_c).1, out.sample(out.t_c + 0.12).1));
+                firsts.push((
+                    v_before,
+                    out.sample(out.t_c).1,
+                    out.sample(out.t_c + 0.12).1,
+                ));
             }
         });
         firsts
