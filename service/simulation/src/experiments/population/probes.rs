@@ -70,7 +70,7 @@ fn knobbed_mpc() -> MpcConfig {
         };
     }
     let id = &mut mpc.identification;
-    let plain: [(&str, &mut f64); 13] = [
+    let plain: [(&str, &mut f64); 14] = [
         ("WINDOW", &mut mpc.estimation.window),
         ("REG_RHO", &mut mpc.estimation.regularization.rho),
         ("GAIN", &mut id.evidence_gain),
@@ -84,6 +84,7 @@ fn knobbed_mpc() -> MpcConfig {
         ("PAUSE_MIN", &mut mpc.pause_min),
         ("MINCONF", &mut mpc.min_confidence),
         ("JUNCTION", &mut mpc.junction_s),
+        ("REG_V0", &mut mpc.estimation.regularization.v0),
     ];
     for (name, field) in plain {
         if let Some(v) = knob(name) {
