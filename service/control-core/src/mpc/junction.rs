@@ -13,8 +13,8 @@
 //!
 //! so positions stay continuous, velocities become so, and from `t_s + T` on the plan is the
 //! optimiser's; the bend is at most `4 T |Δv| / 27`. The bent plan is kept only when it violates
-//! the constraints on its knots no more than the plan did, so the correction can never make an
-//! admissible plan inadmissible.
+//! the constraints no more than the plan did, on its knots and between the knots of the bent
+//! stretch, so the correction cannot make an admissible plan inadmissible there.
 //!
 //! Contract: pure.
 
@@ -58,11 +58,28 @@ pub(super) fn smooth_start(
             v[d] += dv[d] * dphi;
         }
     }
-    if violation(env, &bent) > violation(env, plan).max(0.0) {
+    let inside = |p: &MpcOutput| bend_violation(env, p, t_s, t_bend);
+    if violation(env, &bent) > violation(env, plan).max(0.0)
+        || inside(&bent) > inside(plan).max(0.0)
+    {
         return false;
     }
     *plan = bent;
     true
+}
+
+/// The worst position violation between the knots of the bent stretch `[t_s, t_s + t_bend]`
+/// (a quarter, half and three quarters into each interval), where the robot goes on the
+/// Hermite curve through the knots rather than through them alone.
+fn bend_violation(env: &Environment, plan: &MpcOutput, t_s: f64, t_bend: f64) -> f64 {
+    let mut worst: f64 = 0.0;
+    for w in plan.times.windows(2).take_while(|w| w[0] < t_s + t_bend) {
+        for f in [0.25, 0.5, 0.75] {
+            let t = w[0] + f * (w[1] - w[0]);
+            worst = worst.max(env.position_violation(plan.sample(t).0, t));
+        }
+    }
+    worst
 }
 
 /// The worst position or speed violation on a plan's knots.
