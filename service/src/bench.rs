@@ -49,8 +49,9 @@ pub struct BenchSettings {
     /// After the built-ins, the two learned skills (figure8, zigzag, learned from the
     /// simulated expert) before the twins.
     pub learned: bool,
-    /// The shared plans' timing law (`mpc.velocity_profile`).
-    pub velocity_profile: control_core::profile::VelocityProfile,
+    /// The controller's settings (`service bench --config`: a service configuration's `[mpc]`;
+    /// `--velocity-profile` sets its timing law).
+    pub mpc: MpcConfig,
     /// Start cycle `k` no earlier than `k / rate_hz` after the first, as the service does (a
     /// cold search of cycle `k` runs on the second core until cycle `k + 1`); unpaced, cycles
     /// run back to back and wait for those searches.
@@ -154,7 +155,7 @@ impl Default for BenchSettings {
             seed: 7,
             skills: 3,
             learned: false,
-            velocity_profile: Default::default(),
+            mpc: MpcConfig::default(),
             paced: true,
             keep_out: Vec::new(),
         }
@@ -380,10 +381,7 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     let start = script.start;
     let mut operator = SimOperator::new(script).map_err(|e| e.to_string())?;
     let skills = skill_set(settings.skills, settings.learned)?;
-    let cfg = MpcConfig {
-        velocity_profile: settings.velocity_profile,
-        ..MpcConfig::default()
-    };
+    let cfg = settings.mpc.clone();
     let mut mpc = MpcController::new(skills.clone(), cfg, start, 0.0).map_err(|e| e.to_string())?;
     let mut joints = demo_joint_planner()?;
     let dt = 1.0 / settings.rate_hz;

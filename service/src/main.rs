@@ -93,9 +93,13 @@ enum Command {
         #[arg(long)]
         learned: bool,
         /// The shared plans' timing law: underlying (the paper's) or path (constant speed
-        /// along the pattern).
-        #[arg(long, value_enum, default_value = "underlying")]
-        velocity_profile: ProfileArg,
+        /// along the pattern); default the configuration's (`underlying`).
+        #[arg(long, value_enum)]
+        velocity_profile: Option<ProfileArg>,
+        /// A service configuration file layered over the defaults, as `service run --config`:
+        /// the cycles run with its `[mpc]` settings (the skills come from --skills).
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Run the cycles back to back instead of one per period (faster, but each waits for
         /// the previous cycle's background search, which real time leaves a period to finish).
         #[arg(long)]
@@ -370,6 +374,7 @@ fn main() -> ExitCode {
             skills,
             learned,
             velocity_profile,
+            config,
             unpaced,
             keep_out,
         } => {
@@ -380,6 +385,20 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
+            // Without --config, the core's defaults, as before there was a flag.
+            let mut mpc = match config {
+                None => control_core::mpc::MpcConfig::default(),
+                Some(path) => match load_config(Some(&path)) {
+                    Ok(c) => c.mpc,
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(2);
+                    }
+                },
+            };
+            if let Some(p) = velocity_profile {
+                mpc.velocity_profile = p.into();
+            }
             bench(
                 json,
                 service::bench::BenchSettings {
@@ -389,7 +408,7 @@ fn main() -> ExitCode {
                     seed,
                     skills,
                     learned,
-                    velocity_profile: velocity_profile.into(),
+                    mpc,
                     paced: !unpaced,
                     keep_out,
                 },
