@@ -85,8 +85,6 @@ impl MpcController {
     }
 }
 
-/// The largest violation of `env` on a plan's knots: its positions at their times, and its
-/// speeds.
 /// The previous plan's path from a time on, by arc length: where a braking robot goes.
 struct PathTrace {
     /// Points along the path and their arc length from the first.

@@ -82,7 +82,8 @@ fn bend_violation(env: &Environment, plan: &MpcOutput, t_s: f64, t_bend: f64) ->
     worst
 }
 
-/// The worst position or speed violation on a plan's knots.
+/// The largest violation of `env` on a plan's knots: its positions at their times, and its
+/// speeds (also the hold's measure of which plan violates less).
 pub(super) fn violation(env: &Environment, plan: &MpcOutput) -> f64 {
     let knots = plan.times.iter().zip(&plan.positions).zip(&plan.velocities);
     knots.fold(0.0, |worst, ((&t, &x), &u)| {
