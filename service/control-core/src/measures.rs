@@ -306,7 +306,7 @@ pub fn fit_measure_x(
     x: &[[f64; 2]],
     cfg: &MeasureConfig,
 ) -> CoreResult<FitMeasure> {
-    position_fit(skill, times, x, cfg, true)
+    position_fit(skill, times, x, cfg, true, None)
 }
 
 /// The minimum of [`fit_measure_x`]'s problem that a local solve reaches from one start (`θ` with
@@ -320,8 +320,6 @@ pub fn polish_measure_x(
     theta: &[f64],
     x0: [f64; 2],
 ) -> CoreResult<FitMeasure> {
-    cfg.validate()?;
-    let duration = validate_trial(times, x, "trial positions")?;
     if theta.len() != n_theta(skill) {
         return Err(CoreError::WrongLength {
             what: "polish_measure_x start",
@@ -331,53 +329,7 @@ pub fn polish_measure_x(
     }
     all_finite("polish_measure_x start", theta)?;
     all_finite("polish_measure_x start", &x0)?;
-    let tau: Vec<f64> = times.iter().map(|t| t - times[0]).collect();
-    let problem = PositionFit {
-        skill,
-        tau: &tau,
-        x,
-        eval: RefCell::new(PathEval::default()),
-    };
-    let (lo, hi) = fit_bounds(skill, cfg, 2, true);
-    let mut unknowns: Vec<f64> = theta.iter().chain(&x0).copied().collect();
-    for (j, v) in unknowns.iter_mut().enumerate() {
-        *v = v.clamp(lo[j], hi[j]);
-    }
-    let rep = solve_bounded(
-        &problem,
-        &mut unknowns,
-        &lo,
-        &hi,
-        &cfg.lsq,
-        &mut LsqWorkspace::default(),
-    )?;
-    Ok(measure_of(
-        skill,
-        unknowns,
-        2.0 * rep.cost,
-        duration,
-        rep.converged(),
-    ))
-}
-
-/// The measure from a solve's unknowns (`θ`, then `x(t_0)`) and its sum of squares.
-fn measure_of(
-    skill: &dyn SkillPattern,
-    unknowns: Vec<f64>,
-    sum_sq: f64,
-    duration: f64,
-    converged: bool,
-) -> FitMeasure {
-    let nt = unknowns.len() - 2;
-    let mut theta = unknowns[..nt].to_vec();
-    model::canonicalize(skill, &mut theta);
-    FitMeasure {
-        value: sum_sq / duration,
-        theta,
-        start: Some([unknowns[nt], unknowns[nt + 1]]),
-        duration,
-        converged,
-    }
+    position_fit(skill, times, x, cfg, true, Some((theta, x0)))
 }
 
 /// [`fit_measure_x`] with a free clothoid under the pattern (`φ0, φ1` within
@@ -389,28 +341,22 @@ pub fn local_fit_x(
     x: &[[f64; 2]],
     cfg: &MeasureConfig,
 ) -> CoreResult<FitMeasure> {
-    position_fit(skill, times, x, cfg, false)
+    position_fit(skill, times, x, cfg, false, None)
 }
 
+/// The position fit: from the seeds of the record's oscillations (`start: None`), or one local
+/// solve from `start` (`θ` with `φ = 0`, and `x(t_0)`, clamped to the bounds).
 fn position_fit(
     skill: &dyn SkillPattern,
     times: &[f64],
     x: &[[f64; 2]],
     cfg: &MeasureConfig,
     straight: bool,
+    start: Option<(&[f64], [f64; 2])>,
 ) -> CoreResult<FitMeasure> {
     cfg.validate()?;
     let duration = validate_trial(times, x, "trial positions")?;
     let tau: Vec<f64> = times.iter().map(|t| t - times[0]).collect();
-    // Central-difference velocities, only for seeding.
-    let last = tau.len() - 1;
-    let v: Vec<[f64; 2]> = (0..tau.len())
-        .map(|k| {
-            let (a, b) = (k.saturating_sub(1), (k + 1).min(last));
-            let dt = tau[b] - tau[a];
-            [(x[b][0] - x[a][0]) / dt, (x[b][1] - x[a][1]) / dt]
-        })
-        .collect();
     let problem = PositionFit {
         skill,
         tau: &tau,
@@ -418,9 +364,40 @@ fn position_fit(
         eval: RefCell::new(PathEval::default()),
     };
     let (lo, hi) = fit_bounds(skill, cfg, 2, straight);
-    let starts = seeds(skill, &tau, &v, cfg, &lo, &hi, &x[0]);
-    let (unknowns, sum_sq, converged) = multi_start(&problem, starts, &lo, &hi, cfg)?;
-    Ok(measure_of(skill, unknowns, sum_sq, duration, converged))
+    let (unknowns, sum_sq, converged) = match start {
+        Some((theta, x0)) => {
+            let mut u: Vec<f64> = theta.iter().chain(&x0).copied().collect();
+            for (j, v) in u.iter_mut().enumerate() {
+                *v = v.clamp(lo[j], hi[j]);
+            }
+            let mut ws = LsqWorkspace::default();
+            let rep = solve_bounded(&problem, &mut u, &lo, &hi, &cfg.lsq, &mut ws)?;
+            (u, 2.0 * rep.cost, rep.converged())
+        }
+        None => {
+            // Central-difference velocities, only for seeding.
+            let last = tau.len() - 1;
+            let v: Vec<[f64; 2]> = (0..tau.len())
+                .map(|k| {
+                    let (a, b) = (k.saturating_sub(1), (k + 1).min(last));
+                    let dt = tau[b] - tau[a];
+                    [(x[b][0] - x[a][0]) / dt, (x[b][1] - x[a][1]) / dt]
+                })
+                .collect();
+            let starts = seeds(skill, &tau, &v, cfg, &lo, &hi, &x[0]);
+            multi_start(&problem, starts, &lo, &hi, cfg)?
+        }
+    };
+    let nt = unknowns.len() - 2;
+    let mut theta = unknowns[..nt].to_vec();
+    model::canonicalize(skill, &mut theta);
+    Ok(FitMeasure {
+        value: sum_sq / duration,
+        theta,
+        start: Some([unknowns[nt], unknowns[nt + 1]]),
+        duration,
+        converged,
+    })
 }
 
 #[cfg(test)]
