@@ -213,7 +213,7 @@ pub(super) fn segment_fx(
 }
 
 /// The cycles of `trace` meant as `skill` in `seg`, from `window` into it.
-fn segment_cycles<'a>(
+pub(super) fn segment_cycles<'a>(
     trace: &'a SessionTrace,
     seg: &[f64],
     window: f64,

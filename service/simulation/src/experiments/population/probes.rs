@@ -3,7 +3,7 @@
 //! `POP_OPS=open/3 cargo test --release -p simulation fidelity_probe -- --ignored --nocapture`.
 //! The controller's settings come from the environment ([`knobbed_mpc`]). They assert nothing.
 
-use super::tests::{shipped, small_subset};
+use super::tests::{shipped, shipped_operators, small_subset};
 use super::*;
 use crate::experiments::session::{run_session, CycleRecord, SessionSpec, SessionTrace};
 use crate::experiments::tests::run_all;
@@ -565,12 +565,7 @@ fn fidelity_floor_probe() {
 #[ignore]
 fn fx_probe() {
     let p = shipped();
-    let ops: Vec<_> = p
-        .operators()
-        .unwrap()
-        .into_iter()
-        .filter(|o| o.steering == Steering::None)
-        .collect();
+    let ops = shipped_operators(|o| o.steering == Steering::None);
     let skills = control_core::skill::builtin_skills();
     let cfg = control_core::measures::MeasureConfig::default();
     let (base, knobbed) = (MpcConfig::default(), knobbed_mpc());
@@ -787,12 +782,7 @@ fn mode_change_probe() {
 fn fx_segment_probe() {
     let p = shipped();
     let want = pop_ops();
-    let ops: Vec<_> = p
-        .operators()
-        .unwrap()
-        .into_iter()
-        .filter(|o| want.contains(&o.label))
-        .collect();
+    let ops = shipped_operators(|o| want.contains(&o.label));
     let skills = control_core::skill::builtin_skills();
     let cfg = control_core::measures::MeasureConfig::default();
     let mpc = knobbed_mpc();
@@ -808,21 +798,14 @@ fn fx_segment_probe() {
             bounds.extend(sc.switch_times.iter().copied());
             bounds.push(end);
             for seg in bounds.windows(2) {
-                let pick = |tr: &SessionTrace| -> Vec<CycleRecord> {
-                    tr.cycles
-                        .iter()
-                        .filter(|c| c.t >= seg[0] + SETTLE_S && c.t < seg[1])
-                        .filter(|c| c.truth == Some(i))
-                        .cloned()
-                        .collect()
-                };
+                let pick = |tr| evaluate::segment_cycles(tr, seg, SETTLE_S, i);
                 let (cd, cs) = (pick(&dc), pick(&sc));
                 if cs.len() < 100 {
                     continue;
                 }
-                let fit = |c: &[CycleRecord], f: fn(&CycleRecord) -> [f64; 2]| {
+                let fit = |c: &[&CycleRecord], f: fn(&CycleRecord) -> [f64; 2]| {
                     let t: Vec<f64> = c.iter().map(|c| c.t).collect();
-                    let x: Vec<[f64; 2]> = c.iter().map(f).collect();
+                    let x: Vec<[f64; 2]> = c.iter().map(|c| f(c)).collect();
                     control_core::measures::fit_measure_x(pattern.as_ref(), &t, &x, &cfg).unwrap()
                 };
                 println!(

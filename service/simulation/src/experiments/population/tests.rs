@@ -7,6 +7,15 @@ pub(crate) fn shipped() -> Population {
     toml::from_str(include_str!("../../../../config/population.toml")).expect("population parses")
 }
 
+/// The shipped population's operators that `keep` accepts.
+pub(super) fn shipped_operators(
+    keep: impl Fn(&PopulationOperator) -> bool,
+) -> Vec<PopulationOperator> {
+    let mut ops = shipped().operators().expect("the shipped operators");
+    ops.retain(|o| keep(o));
+    ops
+}
+
 /// One operator of each group, 14 s with two switches.
 pub(super) fn small_subset() -> Population {
     let mut p = shipped().subset(1);
@@ -162,12 +171,7 @@ fn the_misfit_watch_stops_imposing_the_old_skill_after_a_switch_and_is_quiet_els
 #[test]
 fn segment_fx_gives_each_path_the_others_optima_as_starts() {
     let p = shipped();
-    let op: Vec<_> = p
-        .operators()
-        .unwrap()
-        .into_iter()
-        .filter(|o| o.label == "open/12")
-        .collect();
+    let op = shipped_operators(|o| o.label == "open/12");
     let traces = run_all(&p.sessions(&op, &MpcConfig::default()).unwrap());
     let (dc, sc) = (&traces[0], &traces[1]);
     let skills = control_core::skill::builtin_skills();
