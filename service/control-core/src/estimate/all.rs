@@ -15,7 +15,7 @@
 //! warm fit (a cold start) is [`CoreError::Deferred`] until it has one.
 //!
 //! In the background ([`EstimatorConfig::background_search`], the default) a search of cycle
-//! `k` runs on its own thread, on a copy of the estimator holding cycle `k`'s window, while the
+//! `k` runs on its skill's search thread (one per skill, kept for the controller's life), on a copy of the estimator holding cycle `k`'s window, while the
 //! cycle goes on with the warm fit. Cycle `k + 1` waits for its answer before anything else,
 //! and when the search beat cycle `k`'s warm fit by [`RestartPolicy::improvement`] its solution
 //! becomes the prior that cycle `k + 1`'s warm fit starts from:
@@ -38,19 +38,50 @@
 //! [`EstimatorConfig::background_search`]: super::EstimatorConfig::background_search
 //! [`CoreError::Deferred`]: crate::error::CoreError::Deferred
 
-use std::thread::JoinHandle;
+use std::sync::mpsc::{channel, Receiver, Sender};
 
+use super::search::SearchJob;
 use super::window::{window_settings, Gridded};
 use super::{Found, Sample, SkillEstimate, SkillEstimator, WarmFit, Window};
 use crate::error::{CoreError, CoreResult};
+
+/// One skill's search thread, kept for the controller's life: a search hands it a copy of the
+/// estimator and gets its answer on the next cycle. (Started once rather than per search:
+/// a thread's start-up, about 130 µs of system time under `strace` here, was paid in every
+/// cycle that started a search, 13 % of the benchmark's cycles.)
+#[derive(Debug)]
+struct Worker {
+    jobs: Sender<(SkillEstimator, SearchJob)>,
+    answers: Receiver<CoreResult<Found>>,
+}
+
+impl Worker {
+    fn start() -> std::io::Result<Self> {
+        let (jobs, inbox) = channel::<(SkillEstimator, SearchJob)>();
+        let (outbox, answers) = channel();
+        std::thread::Builder::new()
+            .name("skill-search".into())
+            .spawn(move || {
+                // Ends when the controller drops its end of either channel.
+                while let Ok((worker, job)) = inbox.recv() {
+                    if outbox.send(worker.search_alone(job)).is_err() {
+                        break;
+                    }
+                }
+            })?;
+        Ok(Self { jobs, answers })
+    }
+}
 
 /// Where and how many cold searches run (one per controller, beside its estimators).
 #[derive(Debug)]
 pub struct Searches {
     budget: usize,
     background: bool,
-    /// Per skill, the search started last cycle.
-    pending: Vec<Option<JoinHandle<CoreResult<Found>>>>,
+    /// Per skill, its search thread (started on its first search).
+    workers: Vec<Option<Worker>>,
+    /// Per skill, whether a search started last cycle awaits its answer.
+    pending: Vec<bool>,
     /// Per skill, why last cycle's search failed: a cold start whose search fails reports
     /// that error, as inline, rather than [`CoreError::Deferred`] cycle after cycle (which
     /// would hold identification back for as long as the search keeps failing).
@@ -63,12 +94,13 @@ impl Searches {
         Self {
             budget,
             background: false,
+            workers: Vec::new(),
             pending: Vec::new(),
             failed: Vec::new(),
         }
     }
 
-    /// At most `budget` searches per cycle, each on its own thread, answered the next cycle.
+    /// At most `budget` searches per cycle, each on its skill's thread, answered the next cycle.
     pub fn background(budget: usize) -> Self {
         Self {
             background: true,
@@ -76,9 +108,15 @@ impl Searches {
         }
     }
 
-    /// Forgets the searches in flight (their threads finish on their own; their answers are
-    /// dropped), as when the estimators restart.
+    /// Forgets the searches in flight, as when the estimators restart: a thread with a search
+    /// in flight is let go (it finishes on its own and its answer is dropped), so that no
+    /// stale answer reaches a later cycle; idle threads are kept.
     pub fn clear(&mut self) {
+        for (worker, pending) in self.workers.iter_mut().zip(&self.pending) {
+            if *pending {
+                *worker = None;
+            }
+        }
         self.pending.clear();
         self.failed.clear();
     }
@@ -86,22 +124,49 @@ impl Searches {
     /// Waits for last cycle's searches and hands each answer to its estimator.
     fn collect(&mut self, estimators: &mut [SkillEstimator]) {
         self.failed.resize_with(estimators.len(), || None);
-        for ((e, slot), failed) in estimators
+        self.workers.resize_with(estimators.len(), || None);
+        for (((e, pending), failed), worker) in estimators
             .iter_mut()
             .zip(&mut self.pending)
             .zip(&mut self.failed)
+            .zip(&mut self.workers)
         {
+            if !std::mem::take(pending) {
+                *failed = None;
+                continue;
+            }
             // A search that failed (or whose thread died) leaves the warm fit as it was.
-            *failed = match slot.take().map(JoinHandle::join) {
-                None => None,
+            let answer = worker.as_ref().map(|w| w.answers.recv());
+            *failed = match answer {
                 Some(Ok(Ok(found))) => {
                     e.adopt(found);
                     None
                 }
                 Some(Ok(Err(error))) => Some(error),
-                Some(Err(_)) => Some(CoreError::Solver("the background search panicked".into())),
+                Some(Err(_)) | None => {
+                    *worker = None;
+                    Some(CoreError::Solver("the background search panicked".into()))
+                }
             };
         }
+    }
+
+    /// Hands `e`'s cold search to skill `i`'s thread, starting it if need be; false when no
+    /// thread can take it (the caller then searches inline).
+    fn start(&mut self, i: usize, e: &SkillEstimator, fit: &WarmFit) -> bool {
+        let worker = &mut self.workers[i];
+        if worker.is_none() {
+            *worker = Worker::start().ok();
+        }
+        let Some(w) = worker else {
+            return false;
+        };
+        if w.jobs.send((e.clone(), fit.search_job())).is_err() {
+            *worker = None;
+            return false;
+        }
+        self.pending[i] = true;
+        true
     }
 }
 
@@ -116,7 +181,8 @@ pub fn estimate_all(
     cold: bool,
 ) -> Vec<CoreResult<SkillEstimate>> {
     searches.collect(estimators);
-    searches.pending.resize_with(estimators.len(), || None);
+    searches.pending.resize(estimators.len(), false);
+    searches.workers.resize_with(estimators.len(), || None);
     // Validated and gridded once for all estimators with the first one's window settings (in
     // the controller, every one): the raw window grows with the operator's rate, the grid not.
     let shared = estimators.first().map(|e| {
@@ -141,44 +207,27 @@ pub fn estimate_all(
         .map(|(i, _)| i)
         .collect();
     wanting.sort_by_key(|&i| (std::cmp::Reverse(estimators[i].deferred), i));
-    let allowed = &wanting[..wanting.len().min(searches.budget)];
-    let background = searches.background;
+    wanting.truncate(searches.budget);
     estimators
         .iter_mut()
         .zip(begun)
-        .zip(&mut searches.pending)
         .enumerate()
-        .map(|(i, ((e, fit), slot))| {
+        .map(|(i, (e, fit))| {
             let failed = searches.failed.get_mut(i).and_then(Option::take);
             let fit = fit?;
-            let search = allowed.contains(&i);
+            let search = wanting.contains(&i);
             e.deferred = if fit.wants_search() && !search {
                 e.deferred + 1
             } else {
                 0
             };
-            if search && background {
-                if let Ok(handle) = spawn_search(e, &fit) {
-                    *slot = Some(handle);
-                    return match (e.complete(fit, false), failed) {
-                        (Err(CoreError::Deferred { .. }), Some(error)) => Err(error),
-                        (result, _) => result,
-                    };
-                }
+            if search && searches.background && searches.start(i, e, &fit) {
+                return match (e.complete(fit, false), failed) {
+                    (Err(CoreError::Deferred { .. }), Some(error)) => Err(error),
+                    (result, _) => result,
+                };
             }
             e.complete(fit, search)
         })
         .collect()
-}
-
-/// Starts `e`'s cold search on a copy of it (which holds this cycle's window).
-fn spawn_search(
-    e: &SkillEstimator,
-    fit: &WarmFit,
-) -> std::io::Result<JoinHandle<CoreResult<Found>>> {
-    let worker = e.clone();
-    let job = fit.search_job();
-    std::thread::Builder::new()
-        .name("skill-search".into())
-        .spawn(move || worker.search_alone(job))
 }
