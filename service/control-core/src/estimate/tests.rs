@@ -441,3 +441,36 @@ fn estimating_all_skills_on_one_gridded_window_is_each_skills_own_estimate() {
         assert!(matches!(got, Err(CoreError::NonFinite { .. })), "{got:?}");
     }
 }
+
+/// A restart drops the searches in flight: after `clear` (with the estimators reset, as the
+/// controller restarts), the background estimates are exactly a fresh controller's, so no
+/// answer of a search started before the restart reaches a cycle after it. The persistent
+/// search threads are reused across many searches.
+#[test]
+fn a_cleared_background_search_leaves_no_stale_answer() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let op = Operator::random(&mut rng, Pattern::Cycloid { ccw: true }, true);
+    let samples = op.stream(8.0, 3);
+    let cfg = EstimatorConfig::default();
+    let window_at = |end: usize| {
+        let w = &samples[end.saturating_sub(75)..end];
+        (w, w[w.len() - 1].t)
+    };
+    let (mut used, mut fresh) = (estimators(&cfg), estimators(&cfg));
+    let mut searches = Searches::background(usize::MAX);
+    // Cold: every skill's search starts, and is still in flight at the restart.
+    for end in [40, 75] {
+        let (w, t_c) = window_at(end);
+        estimate_all(&mut used, &mut searches, w, t_c, None, end == 40);
+    }
+    searches.clear();
+    used.iter_mut().for_each(SkillEstimator::reset);
+    let mut fresh_searches = Searches::background(usize::MAX);
+    for end in (80..samples.len()).step_by(3) {
+        let (w, t_c) = window_at(end);
+        let cold = end == 80;
+        let a = estimate_all(&mut used, &mut searches, w, t_c, None, cold);
+        let b = estimate_all(&mut fresh, &mut fresh_searches, w, t_c, None, cold);
+        assert_eq!(a, b, "cycle ending at sample {end}");
+    }
+}
