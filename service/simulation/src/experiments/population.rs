@@ -30,6 +30,7 @@ mod fidelity;
 mod measure;
 #[cfg(test)]
 mod probes;
+mod segments;
 mod speed;
 #[cfg(test)]
 mod tests;

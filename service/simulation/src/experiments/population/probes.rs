@@ -579,8 +579,8 @@ fn fx_probe() {
         };
         let (a, b) = (run(&base), run(&knobbed));
         for (i, pattern) in skills.iter().enumerate().skip(1) {
-            let fa = evaluate::segment_fx(&a[0], &a[1], i, pattern, SETTLE_S, &cfg).unwrap();
-            let fb = evaluate::segment_fx(&b[0], &b[1], i, pattern, SETTLE_S, &cfg).unwrap();
+            let fa = segments::segment_fx(&a[0], &a[1], i, pattern, SETTLE_S, &cfg).unwrap();
+            let fb = segments::segment_fx(&b[0], &b[1], i, pattern, SETTLE_S, &cfg).unwrap();
             let gated = b[1]
                 .cycles
                 .iter()
@@ -798,7 +798,7 @@ fn fx_segment_probe() {
             bounds.extend(sc.switch_times.iter().copied());
             bounds.push(end);
             for seg in bounds.windows(2) {
-                let pick = |tr| evaluate::segment_cycles(tr, seg, SETTLE_S, i);
+                let pick = |tr| segments::segment_cycles(tr, seg, SETTLE_S, i);
                 let (cd, cs) = (pick(&dc), pick(&sc));
                 if cs.len() < 100 {
                     continue;

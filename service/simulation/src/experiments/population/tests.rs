@@ -177,7 +177,7 @@ fn segment_fx_gives_each_path_the_others_optima_as_starts() {
     let skills = control_core::skill::builtin_skills();
     let cycloid = &skills[2];
     let cfg = control_core::measures::MeasureConfig::default();
-    let segments = evaluate::segment_fx(dc, sc, 2, cycloid, SETTLE_S, &cfg).unwrap();
+    let segments = segments::segment_fx(dc, sc, 2, cycloid, SETTLE_S, &cfg).unwrap();
     assert_eq!(segments.len(), 2, "{segments:?}");
     let plain = |tr: &SessionTrace, lo: f64, hi: f64| {
         let c: Vec<_> = tr
