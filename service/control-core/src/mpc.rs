@@ -52,6 +52,7 @@ use crate::optimize::{PlanStatus, TrajectoryOptimizer};
 use crate::skill::Skill;
 
 mod config;
+mod cut;
 mod hold;
 mod junction;
 mod limits;
@@ -149,6 +150,8 @@ pub struct MpcController {
     shared: Option<PreviousShared>,
     /// The chosen skill's evidence against its recent level (`misfit`).
     misfit: misfit::MisfitWatch,
+    /// The estimation window's cut after a misfit (`cut`).
+    cut: cut::WindowCut,
     cold: bool,
 }
 
@@ -192,6 +195,7 @@ impl MpcController {
             anchor: t0,
             shared: None,
             misfit: misfit::MisfitWatch::default(),
+            cut: cut::WindowCut::default(),
             cold: true,
         })
     }
@@ -343,6 +347,7 @@ impl MpcController {
         self.searches.clear();
         self.identifier.reset();
         self.misfit.reset();
+        self.cut.reset();
         self.shared = None;
         self.cold = true;
     }

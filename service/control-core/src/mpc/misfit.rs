@@ -65,6 +65,12 @@ pub struct MisfitConfig {
     pub level_time_s: f64,
     /// `T_m` (s): the longest misfit.
     pub longest_s: f64,
+    /// Whether a misfit cuts the estimation window at its onset ([`super::cut`]).
+    pub cut_window: bool,
+    /// `m` (s): the cut is this long before the onset.
+    pub cut_margin_s: f64,
+    /// `w_min` (s): the least window a cut leaves.
+    pub cut_min_s: f64,
 }
 
 impl Default for MisfitConfig {
@@ -73,6 +79,9 @@ impl Default for MisfitConfig {
             drop: 12.0,
             level_time_s: 1.0,
             longest_s: 1.0,
+            cut_window: true,
+            cut_margin_s: 0.0,
+            cut_min_s: 0.4,
         }
     }
 }
@@ -86,9 +95,16 @@ impl MisfitConfig {
                 self.drop
             )));
         }
+        if !(self.cut_margin_s.is_finite() && self.cut_margin_s >= 0.0) {
+            return Err(CoreError::InvalidConfig(format!(
+                "misfit.cut_margin_s must be non-negative, got {}",
+                self.cut_margin_s
+            )));
+        }
         for (name, v) in [
             ("misfit.level_time_s", self.level_time_s),
             ("misfit.longest_s", self.longest_s),
+            ("misfit.cut_min_s", self.cut_min_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(CoreError::InvalidConfig(format!(
@@ -185,6 +201,9 @@ mod tests {
         drop: 8.0,
         level_time_s: 1.0,
         longest_s: 0.8,
+        cut_window: false,
+        cut_margin_s: 0.1,
+        cut_min_s: 0.4,
     };
 
     #[test]

@@ -110,6 +110,7 @@ impl MpcController {
         let misfit = self
             .misfit
             .update(&self.cfg.misfit, chosen, l, t_v, slowing);
+        self.cut.observe(&self.cfg.misfit, misfit, chosen, t_v);
         if misfit || ident.posterior[chosen] < self.cfg.min_confidence {
             // Not sure which skill this is (just after a switch, an ambiguous turn), or the
             // chosen one has stopped fitting: follow the stick within the constraints rather
@@ -219,6 +220,8 @@ impl MpcController {
         let mut window = std::mem::take(&mut self.virtual_window);
         self.pauses.map(samples, &mut window);
         let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
+        let window_s = self.cfg.estimation.window;
+        self.cut.apply(&self.cfg.misfit, &mut window, t_v, window_s);
         let fits = estimate_all(
             &mut self.estimators,
             &mut self.searches,

@@ -174,18 +174,27 @@ fn deadman_and_external_holds() {
 fn a_released_stick_holds_until_it_moves_again() {
     // This operator's pattern runs on through the pause (the simulated novices' stops), so
     // the fits need a few cycles to catch up; without the pause clock it is a whole warm-up.
-    for (pause_min, shared_again) in [(0.2, 200..215), (0.0, 260..290)] {
-        released_stick(pause_min, shared_again);
+    // The phase jump at the restart is a misfit, and the window cut (`cut`) then leaves the
+    // fits 0.4 s of window to start from, which costs a few cycles more in minimal
+    // intervention than the whole window did.
+    for (pause_min, cut_window, shared_again) in [
+        (0.2, false, 200..215),
+        (0.2, true, 200..235),
+        (0.0, true, 260..290),
+    ] {
+        released_stick(pause_min, cut_window, shared_again);
     }
 }
 
 /// With `pause_min > 0` the pause is cut out of the estimation clock and shared control goes on
 /// at once; with 0 estimation restarts and warms up in minimal intervention.
-fn released_stick(pause_min: f64, shared_again: std::ops::Range<usize>) {
-    let mut mpc = controller(MpcConfig {
+fn released_stick(pause_min: f64, cut_window: bool, shared_again: std::ops::Range<usize>) {
+    let mut cfg = MpcConfig {
         pause_min,
         ..MpcConfig::default()
-    });
+    };
+    cfg.misfit.cut_window = cut_window;
+    let mut mpc = controller(cfg);
     let (wave, th) = (Wave, wave_theta());
     let mut reasons = Vec::new();
     run(
@@ -216,7 +225,7 @@ fn released_stick(pause_min: f64, shared_again: std::ops::Range<usize>) {
     let first_shared = (200..300).find(|&k| reasons[k].1 == Mode::Shared);
     assert!(
         first_shared.is_some_and(|k| shared_again.contains(&k)),
-        "pause_min {pause_min}: shared again at {first_shared:?}"
+        "pause_min {pause_min}, cut {cut_window}: shared again at {first_shared:?}"
     );
 }
 

@@ -41,7 +41,7 @@ fn pop_ops() -> Vec<String> {
 }
 
 /// The development probes' controller: the default, with the settings the environment names
-/// (`PHI0`, `PHI1`, `RECENCY`, `REG`, `TIE`, `NO_LIMITS`, and the plain numbers below).
+/// (`PHI0`, `PHI1`, `RECENCY`, `REG`, `TIE`, `NO_LIMITS`, `NO_CUT`, and the plain numbers below).
 fn knobbed_mpc() -> MpcConfig {
     let mut mpc = MpcConfig::default();
     let knob = |name: &str| std::env::var(name).ok().map(|v| v.parse::<f64>().unwrap());
@@ -64,6 +64,9 @@ fn knobbed_mpc() -> MpcConfig {
     if std::env::var("TIE").is_ok() {
         mpc.tie_heading = true;
     }
+    if std::env::var("NO_CUT").is_ok() {
+        mpc.misfit.cut_window = false;
+    }
     if std::env::var("NO_LIMITS").is_ok() {
         mpc.plan_limits = control_core::mpc::PlanLimits {
             max_speed: 1e3,
@@ -73,7 +76,7 @@ fn knobbed_mpc() -> MpcConfig {
         };
     }
     let id = &mut mpc.identification;
-    let plain: [(&str, &mut f64); 14] = [
+    let plain: [(&str, &mut f64); 16] = [
         ("WINDOW", &mut mpc.estimation.window),
         ("REG_RHO", &mut mpc.estimation.regularization.rho),
         ("GAIN", &mut id.evidence_gain),
@@ -88,6 +91,8 @@ fn knobbed_mpc() -> MpcConfig {
         ("MINCONF", &mut mpc.min_confidence),
         ("JUNCTION", &mut mpc.junction_s),
         ("REG_V0", &mut mpc.estimation.regularization.v0),
+        ("CUT_MARGIN", &mut mpc.misfit.cut_margin_s),
+        ("CUT_MIN", &mut mpc.misfit.cut_min_s),
     ];
     for (name, field) in plain {
         if let Some(v) = knob(name) {
