@@ -693,6 +693,7 @@ fn knobbed_sc_traces() -> Vec<SessionTrace> {
 fn switch_misfit_probe() {
     let traces = knobbed_sc_traces();
     let mut counts = std::collections::BTreeMap::<(bool, bool, bool), usize>::new();
+    let mut pairs = std::collections::BTreeMap::<_, usize>::new();
     for tr in &traces {
         for (k, w) in tr.cycles.windows(2).enumerate() {
             let (a, b) = (&w[0], &w[1]);
@@ -711,10 +712,23 @@ fn switch_misfit_probe() {
             let fired = from.clone().any(|c| c.detail.misfit);
             let to_line = b.detail.identified == Some(0);
             *counts.entry((real, fired, to_line)).or_default() += 1;
+            if !real {
+                let key = (a.detail.identified, b.detail.identified, b.truth);
+                *pairs.entry(key).or_default() += 1;
+            }
         }
     }
     for ((real, fired, to_line), n) in counts {
         println!("true {real:5} misfit before {fired:5} to line {to_line:5}: {n}");
+    }
+    let name = |i: Option<usize>| i.map_or("-", |i| ["line", "wave", "cycloid"][i.min(2)]);
+    for ((from, to, truth), n) in pairs {
+        println!(
+            "false: {} -> {} (truth {}): {n}",
+            name(from),
+            name(to),
+            name(truth)
+        );
     }
 }
 
