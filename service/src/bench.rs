@@ -385,7 +385,7 @@ pub fn run(settings: &BenchSettings) -> Result<BenchReport, String> {
     let mut mpc = MpcController::new(skills.clone(), cfg, start, 0.0).map_err(|e| e.to_string())?;
     let mut joints = demo_joint_planner()?;
     let dt = 1.0 / settings.rate_hz;
-    let keep = mpc.config().estimation.window + 0.5;
+    let keep = mpc.config().history_s();
     let mut window: Vec<Sample> = Vec::new();
     let sample_dt = 1.0 / settings.sample_rate_hz.unwrap_or(settings.rate_hz);
     if sample_dt > dt {

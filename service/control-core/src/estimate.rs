@@ -232,6 +232,21 @@ impl SkillEstimator {
         self.prev.as_ref().map(|p| (p.t_c, p.theta.as_slice()))
     }
 
+    /// Makes `theta` at `t_c` (with its mean squared residual, m²/s²) the previous solution,
+    /// which the next estimate starts warm from and is regularised towards.
+    pub fn seed(&mut self, t_c: f64, theta: &[f64], mean_squared_residual: f64) -> CoreResult<()> {
+        model::validate_theta(self.skill.as_ref(), theta)?;
+        crate::error::finite("seed t_c", t_c)?;
+        crate::error::finite("seed mean squared residual", mean_squared_residual)?;
+        self.prev = Some(Previous {
+            t_c,
+            theta: theta.to_vec(),
+            mean_squared_residual,
+        });
+        self.cycles_since_search = 0;
+        Ok(())
+    }
+
     /// Forgets the previous solution: the next estimate is a cold start.
     pub fn reset(&mut self) {
         self.prev = None;

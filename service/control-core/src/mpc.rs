@@ -59,6 +59,7 @@ mod limits;
 mod misfit;
 mod output;
 mod pause;
+mod plan_window;
 mod profile;
 mod shared;
 pub use config::{Assist, MpcConfig};
@@ -67,6 +68,7 @@ pub use misfit::MisfitConfig;
 use output::{from_horizon, rest_plan};
 pub use output::{HoldReason, Mode, MpcOutput, PlanTiming, SkillFit};
 use pause::PauseClock;
+pub use plan_window::PlanWindowConfig;
 
 /// A stage of the step, for the caller's timing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -152,6 +154,8 @@ pub struct MpcController {
     misfit: misfit::MisfitWatch,
     /// The estimation window's cut after a misfit (`cut`).
     cut: cut::WindowCut,
+    /// The plans' own fit, when configured (`plan_window`).
+    plan_fits: plan_window::PlanFits,
     cold: bool,
 }
 
@@ -179,6 +183,7 @@ impl MpcController {
             Searches::inline(budget)
         };
         let optimizer = TrajectoryOptimizer::new(cfg.optimization.clone())?;
+        let plan_fits = plan_window::PlanFits::new(&skills, &cfg.plan_window, &cfg.estimation)?;
         let last = rest_plan(x0, t0);
         Ok(Self {
             cfg,
@@ -196,6 +201,7 @@ impl MpcController {
             shared: None,
             misfit: misfit::MisfitWatch::default(),
             cut: cut::WindowCut::default(),
+            plan_fits,
             cold: true,
         })
     }
@@ -348,6 +354,7 @@ impl MpcController {
         self.identifier.reset();
         self.misfit.reset();
         self.cut.reset();
+        self.plan_fits.reset();
         self.shared = None;
         self.cold = true;
     }

@@ -102,7 +102,7 @@ impl Controller {
             received_s: received,
             origin_seq: h.seq,
         });
-        let keep = self.cfg.mpc.estimation.window + stale_after + 0.5;
+        let keep = self.cfg.mpc.history_s() + stale_after;
         while op.samples.front().is_some_and(|s| h.stamp_s - s.0 > keep) {
             op.samples.pop_front();
         }

@@ -5,7 +5,7 @@
 //! the plan limits and the optimiser) and returns [`CoreError::InvalidConfig`] or the nested
 //! module's error for the first one out of range; nothing here panics.
 
-use super::{MisfitConfig, PlanLimits};
+use super::{MisfitConfig, PlanLimits, PlanWindowConfig};
 use crate::error::{CoreError, CoreResult};
 use crate::estimate::EstimatorConfig;
 use crate::identify::IdentifierConfig;
@@ -81,6 +81,9 @@ pub struct MpcConfig {
     /// Time (s) over which each shared-control or minimal-intervention plan is bent to leave
     /// its start with the previous plan's velocity ([`super::junction`]); 0 leaves the step.
     pub junction_s: f64,
+    /// A longer window for the chosen skill's fit that plans bend ([`super::plan_window`]);
+    /// off by default.
+    pub plan_window: PlanWindowConfig,
 }
 
 impl Default for MpcConfig {
@@ -103,11 +106,18 @@ impl Default for MpcConfig {
             velocity_profile: VelocityProfile::default(),
             misfit: MisfitConfig::default(),
             junction_s: 0.0,
+            plan_window: PlanWindowConfig::default(),
         }
     }
 }
 
 impl MpcConfig {
+    /// How much of the operator's recent samples (s) a caller must keep for the controller:
+    /// the longest window any fit reads, and half a second to spare.
+    pub fn history_s(&self) -> f64 {
+        self.estimation.window.max(self.plan_window.window_s) + 0.5
+    }
+
     /// The mode of the warm-up: `warmup`, or by default direct control for direct control and
     /// minimal intervention for the assisted modes.
     pub fn warmup_mode(&self) -> Assist {
@@ -153,6 +163,7 @@ impl MpcConfig {
         self.identification.validate()?;
         self.plan_limits.validate()?;
         self.misfit.validate()?;
+        self.plan_window.validate(self.estimation.window)?;
         if !(self.pause_min.is_finite() && self.pause_min >= 0.0) {
             return Err(CoreError::InvalidConfig(format!(
                 "pause_min must be non-negative, got {}",

@@ -32,11 +32,16 @@ impl MpcController {
         let slowing = misfit::slowing(samples);
         let (ident, chosen, misfit) = self.identify(&fits, t_v, slowing, laps)?;
         let Some(chosen) = chosen else {
+            self.plan_fits.idle();
             let mut out = self.minimal_plan(newest.h, x_s, t_s, env, laps, &ident, &fits)?;
             out.misfit = misfit;
             return Ok(out);
         };
-        let fit: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
+        let identified: &SkillEstimate = fits[chosen].as_ref().map_err(Clone::clone)?;
+        let plan_fit = self
+            .plan_fits
+            .fit(chosen, identified, &self.virtual_window, t_v, heading);
+        let fit = plan_fit.as_ref().unwrap_or(identified);
         let bent = self.bend(chosen, fit, previous, (t_c, t_s), x_s, env, laps)?;
         if bent.plan.status == PlanStatus::Infeasible {
             // No admissible bend of the skill this cycle (budget spent, a poor basin): the

@@ -640,3 +640,76 @@ fn the_junction_makes_consecutive_plans_continuous_in_velocity() {
         assert!(cfg.validate().is_err(), "{bad}");
     }
 }
+
+/// `plan_window`: shared control bends its own, longer fit of the chosen skill (so the plans
+/// differ from the default's while identification is the same), plans stay continuous, and bad
+/// settings are refused.
+#[test]
+fn a_plan_window_bends_its_own_fit_and_bad_settings_are_refused() {
+    let (wave, th) = (Wave, wave_theta());
+    let plan_window = |window_s| MpcConfig {
+        plan_window: PlanWindowConfig {
+            window_s,
+            recency_s: 0.8,
+        },
+        ..MpcConfig::default()
+    };
+    // A tremor, so that the two windows' fits differ.
+    let tremulous = |k: usize| {
+        let t = k as f64 * DT;
+        let mut s = operator(&wave, &th, t);
+        s.h[0] += 0.01 * (37.0 * t).sin();
+        s.h[1] += 0.01 * (23.0 * t).cos();
+        Some(s)
+    };
+    let mut runs = Vec::new();
+    for cfg in [MpcConfig::default(), plan_window(2.5)] {
+        let mut mpc = controller(cfg);
+        let mut shared = Vec::new();
+        run(&mut mpc, &env_free(), 300, tremulous, |k, before, out| {
+            assert_continuous(before, out);
+            if out.mode == Mode::Shared {
+                shared.push((k, out.identified, out.theta_star.clone()));
+            }
+        });
+        runs.push(shared);
+    }
+    let (short, long) = (&runs[0], &runs[1]);
+    assert!(
+        short.len() > 150 && long.len() > 150,
+        "{} {}",
+        short.len(),
+        long.len()
+    );
+    assert!(
+        long.iter().all(|(_, id, _)| *id == Some(1)),
+        "the wave throughout"
+    );
+    let differ = short
+        .iter()
+        .zip(long)
+        .filter(|(a, b)| a.0 == b.0 && a.2 != b.2)
+        .count();
+    let gap = short
+        .iter()
+        .zip(long)
+        .filter_map(|(a, b)| Some((a.2.as_ref()?[0] - b.2.as_ref()?[0]).abs()))
+        .fold(0.0, f64::max);
+    assert!(
+        differ > 100,
+        "only {differ} plans differ (largest v0 gap {gap})"
+    );
+    for (w, r) in [
+        (1.0, 0.8),
+        (f64::NAN, 0.8),
+        (2.5, 0.0),
+        (20.0, 0.8),
+        (-1.0, 0.8),
+    ] {
+        let mut cfg = plan_window(w);
+        cfg.plan_window.recency_s = r;
+        assert!(cfg.validate().is_err(), "window {w}, recency {r}");
+    }
+    assert_eq!(MpcConfig::default().history_s(), 2.0);
+    assert_eq!(plan_window(3.0).history_s(), 3.5);
+}

@@ -333,7 +333,7 @@ pub fn run_session(spec: &SessionSpec, clock: &mut dyn StepClock) -> CoreResult<
     let start = spec.script.start;
     let mut mpc = MpcController::new(skills.clone(), spec.mpc.clone(), start, t0)?;
     let dt = 1.0 / spec.rate_hz;
-    let keep = spec.mpc.estimation.window + 0.5;
+    let keep = spec.mpc.history_s();
     let d = spec.delays;
 
     let mut link = ServiceLink::default();

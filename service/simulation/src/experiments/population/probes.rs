@@ -76,7 +76,7 @@ fn knobbed_mpc() -> MpcConfig {
         };
     }
     let id = &mut mpc.identification;
-    let plain: [(&str, &mut f64); 16] = [
+    let plain: [(&str, &mut f64); 18] = [
         ("WINDOW", &mut mpc.estimation.window),
         ("REG_RHO", &mut mpc.estimation.regularization.rho),
         ("GAIN", &mut id.evidence_gain),
@@ -93,6 +93,8 @@ fn knobbed_mpc() -> MpcConfig {
         ("REG_V0", &mut mpc.estimation.regularization.v0),
         ("CUT_MARGIN", &mut mpc.misfit.cut_margin_s),
         ("CUT_MIN", &mut mpc.misfit.cut_min_s),
+        ("PLAN_WINDOW", &mut mpc.plan_window.window_s),
+        ("PLAN_RECENCY", &mut mpc.plan_window.recency_s),
     ];
     for (name, field) in plain {
         if let Some(v) = knob(name) {
