@@ -225,7 +225,8 @@ impl MpcController {
         let mut window = std::mem::take(&mut self.virtual_window);
         self.pauses.map(samples, &mut window);
         let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
-        let window_s = self.cfg.estimation.window;
+        // Until the longest window that reads these samples (the plans' own, if any) has passed.
+        let window_s = (self.cfg.estimation.window).max(self.cfg.plan_window.window_s);
         self.cut.apply(&self.cfg.misfit, &mut window, t_v, window_s);
         let fits = estimate_all(
             &mut self.estimators,
