@@ -173,15 +173,7 @@ impl MpcController {
             .map(|s| SkillEstimator::new(s.clone(), cfg.estimation.clone()))
             .collect::<CoreResult<Vec<_>>>()?;
         let identifier = Identifier::new(skills.len(), cfg.identification)?;
-        let budget = match cfg.estimation.searches_per_cycle {
-            0 => usize::MAX,
-            b => b,
-        };
-        let searches = if cfg.estimation.background_search {
-            Searches::background(budget)
-        } else {
-            Searches::inline(budget)
-        };
+        let searches = Searches::for_config(&cfg.estimation);
         let optimizer = TrajectoryOptimizer::new(cfg.optimization.clone())?;
         let plan_fits = plan_window::PlanFits::new(&skills, &cfg.plan_window, &cfg.estimation)?;
         let last = rest_plan(x0, t0);

@@ -108,6 +108,20 @@ impl Searches {
         }
     }
 
+    /// The searches `cfg` asks for: its [`EstimatorConfig::searches_per_cycle`] (0: no budget),
+    /// in the background when [`EstimatorConfig::background_search`].
+    pub fn for_config(cfg: &super::EstimatorConfig) -> Self {
+        let budget = match cfg.searches_per_cycle {
+            0 => usize::MAX,
+            b => b,
+        };
+        if cfg.background_search {
+            Self::background(budget)
+        } else {
+            Self::inline(budget)
+        }
+    }
+
     /// Forgets the searches in flight, as when the estimators restart: a thread with a search
     /// in flight is let go (it finishes on its own and its answer is dropped), so that no
     /// stale answer reaches a later cycle; idle threads are kept.
@@ -182,7 +196,6 @@ pub fn estimate_all(
 ) -> Vec<CoreResult<SkillEstimate>> {
     searches.collect(estimators);
     searches.pending.resize(estimators.len(), false);
-    searches.workers.resize_with(estimators.len(), || None);
     // Validated and gridded once for all estimators with the first one's window settings (in
     // the controller, every one): the raw window grows with the operator's rate, the grid not.
     let shared = estimators.first().map(|e| {

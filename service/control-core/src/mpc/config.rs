@@ -115,7 +115,12 @@ impl MpcConfig {
     /// How much of the operator's recent samples (s) a caller must keep for the controller:
     /// the longest window any fit reads, and half a second to spare.
     pub fn history_s(&self) -> f64 {
-        self.estimation.window.max(self.plan_window.window_s) + 0.5
+        self.longest_window_s() + 0.5
+    }
+
+    /// The longest window any fit reads (s): estimation's, or the plans' own when longer.
+    pub fn longest_window_s(&self) -> f64 {
+        self.estimation.window.max(self.plan_window.window_s)
     }
 
     /// The mode of the warm-up: `warmup`, or by default direct control for direct control and

@@ -91,20 +91,15 @@ pub(crate) struct PlanFits {
 }
 
 impl PlanFits {
-    /// None when `cfg` is off.
+    /// The plans' estimators of `skills`; none (every fit `None`) when `cfg` is off.
     pub fn new(
         skills: &[Skill],
         cfg: &PlanWindowConfig,
         base: &EstimatorConfig,
     ) -> CoreResult<Self> {
-        let searches = if base.background_search {
-            Searches::background(usize::MAX)
-        } else {
-            Searches::inline(usize::MAX)
-        };
         let mut out = Self {
             estimators: Vec::new(),
-            searches,
+            searches: Searches::for_config(base),
             warm: None,
         };
         if cfg.enabled() {

@@ -226,7 +226,7 @@ impl MpcController {
         self.pauses.map(samples, &mut window);
         let t_v = self.pauses.virtual_time(t_c).unwrap_or(t_c);
         // Until the longest window that reads these samples (the plans' own, if any) has passed.
-        let window_s = (self.cfg.estimation.window).max(self.cfg.plan_window.window_s);
+        let window_s = self.cfg.longest_window_s();
         self.cut.apply(&self.cfg.misfit, &mut window, t_v, window_s);
         let fits = estimate_all(
             &mut self.estimators,
