@@ -254,6 +254,13 @@ pub fn main(args: DemoArgs) -> ExitCode {
         Ok(report) => {
             println!("report: {}", report.report.display());
             println!("{}", report.summary);
+            if let Some(hint) = analysis::timing_hint(
+                &report.metrics.bridge,
+                &report.metrics.mode_shares,
+                settings.rt_priority,
+            ) {
+                eprintln!("{hint}");
+            }
             ExitCode::SUCCESS
         }
         Err(e) => {

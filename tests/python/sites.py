@@ -81,8 +81,16 @@ def bridge_timing_args() -> list[str]:
     2-core machine (CI) makes the simulated controller miss answers now and then; it falls back
     to monitor mode, the arm stops and the service reads `hold` for a while, which tests that
     expect shared control would rightly count as failure."""
-    rt = ["--rt-priority", str(BRIDGE_RT_PRIORITY)] if os.geteuid() == 0 else []
-    return ["--cycle-ms", str(BRIDGE_CYCLE_MS), "--state-every", str(BRIDGE_STATE_EVERY), *rt]
+    return ["--cycle-ms", str(BRIDGE_CYCLE_MS), "--state-every", str(BRIDGE_STATE_EVERY),
+            *rt_priority_args()]
+
+
+def rt_priority_args() -> list[str]:
+    """`--rt-priority` BRIDGE_RT_PRIORITY as root (the bridge's and `service demo`'s), else
+    nothing: without it a loaded or just-woken virtual machine delays the 2 ms FRI answers
+    enough that the simulated controller never enters command mode (seen in CI: an 8 s demo
+    wholly in hold)."""
+    return ["--rt-priority", str(BRIDGE_RT_PRIORITY)] if os.geteuid() == 0 else []
 
 _counter = itertools.count(1)
 

@@ -15,6 +15,7 @@ import time
 
 import motion
 import paths
+import sites
 import skillctl
 import views
 from nodes import Node, binary, free_endpoint, wait_listening
@@ -25,8 +26,10 @@ DEMO_TIMEOUT_S = 180.0
 
 
 def demo(tmp, duration: float, *extra) -> Node:
+    """`service demo`, with real-time priority as root (see `sites.rt_priority_args`)."""
     return Node("demo", [binary("service"), "demo", "--duration", str(duration), "--out",
-                         tmp / "demo", "--quiet", *extra], tmp / "demo.log")
+                         tmp / "demo", "--quiet", *sites.rt_priority_args(), *extra],
+                tmp / "demo.log")
 
 
 def wait_done(node: Node) -> dict:

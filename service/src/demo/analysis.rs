@@ -49,8 +49,8 @@ mod trace;
 
 pub use context::Context;
 pub use figures::{
-    summary_line, BridgeFigures, DemoMetrics, LatencyFigures, PathSpeedCv, RunFacts, Series,
-    Violations,
+    summary_line, timing_hint, BridgeFigures, DemoMetrics, LatencyFigures, PathSpeedCv, RunFacts,
+    Series, Violations,
 };
 pub use recording::Recording;
 use trace::{cycle_record, direct_control, judge_robot, robot_samples, stamp, Clock, RobotSample};

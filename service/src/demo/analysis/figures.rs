@@ -291,6 +291,34 @@ pub fn summary_line(m: &DemoMetrics) -> String {
     )
 }
 
+/// Why the arm spent the session out of command mode, when the simulated controller's timing
+/// is the reason and real-time scheduling was not asked for (`rt_priority`), from the bridge's
+/// counters `b` and the session's `mode_shares`: a loaded machine
+/// delays the bridge's 2 ms FRI answers, the controller refuses command mode (or falls back
+/// from it) and the service holds. `None` when the timing was not at fault.
+pub fn timing_hint(
+    b: &BridgeFigures,
+    mode_shares: &BTreeMap<String, f64>,
+    rt_priority: Option<i32>,
+) -> Option<String> {
+    let late = b.sim_answers_late + b.sim_answers_missed;
+    let never_commanded = mode_shares.keys().all(|k| k == "hold");
+    if rt_priority.is_some() || late == 0 || (b.fallbacks_to_monitor == 0 && !never_commanded) {
+        return None;
+    }
+    let what = if never_commanded {
+        "never entered command mode".to_owned()
+    } else {
+        format!("fell back to monitor mode {} times", b.fallbacks_to_monitor)
+    };
+    Some(format!(
+        "note: the simulated controller {what}: {late} of its {} FRI answers came late or not \
+         at all (a loaded machine); --rt-priority 20 (needs CAP_SYS_NICE or root) keeps them in \
+         time",
+        b.sim_cycles
+    ))
+}
+
 /// The path speed's coefficient of variation within the settled periods of one skill.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct PathSpeedCv {
