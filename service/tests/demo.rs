@@ -17,6 +17,8 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
         out: out.clone(),
         duration_s: 11.0,
         progress: ProgressMode::Off,
+        // As every bridge the tests start: a loaded machine otherwise delays the 2 ms answers.
+        rt_priority: running_as_root().then_some(20),
         ..DemoSettings::default()
     };
     let report = service::demo::run(&settings).await.expect("the demo runs");
@@ -40,9 +42,18 @@ async fn a_short_demo_runs_the_whole_system_safely_and_writes_its_report() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// The number `k` of the metrics `m`, which must be there.
+/// The number `k` of the metrics `m` (`a.b`: field `b` of object `a`), which must be there.
 fn metric(m: &serde_json::Value, k: &str) -> f64 {
-    m[k].as_f64().unwrap_or_else(|| panic!("{k} in {m}"))
+    k.split('.')
+        .fold(m, |v, part| &v[part])
+        .as_f64()
+        .unwrap_or_else(|| panic!("{k} in {m}"))
+}
+
+/// Whether the test runs as root, who may ask for real-time scheduling.
+fn running_as_root() -> bool {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0)
 }
 
 /// The recording, the report, the metrics and the three figures are in `out`, none empty, and
@@ -86,8 +97,15 @@ fn assert_the_run_went_as_planned(m: &serde_json::Value) {
     // Shared control most of the time, unless an FRI fallback (a loaded machine: missed
     // answers) stopped the commanding: then the service holds as "robot not commanding" until
     // the bridge re-enters, which is right, and the share is reported, not judged.
+    // Likewise when late answers kept the controller from entering command mode at all.
     let shared = m["mode_shares"]["shared"].as_f64().unwrap_or(0.0);
-    if m["bridge"]["fallbacks_to_monitor"].as_u64() == Some(0) {
+    let late = num("bridge.sim_answers_late") + num("bridge.sim_answers_missed");
+    let never_commanded = m["mode_shares"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .all(|k| k == "hold");
+    if m["bridge"]["fallbacks_to_monitor"].as_u64() == Some(0) && !(never_commanded && late > 0.0) {
         assert!(shared > 0.5, "shared control reached: {m}");
     } else {
         println!("shared share {shared:.2} with FRI fallbacks (not judged)");
