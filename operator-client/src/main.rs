@@ -126,6 +126,9 @@ fn print_summary(view: &Mutex<ViewModel>, report: &StreamReport) {
         report.echoed,
         1e3 * report.max_lateness_s
     );
+    if let Some(note) = report.rate_note() {
+        eprintln!("{note}");
+    }
 }
 
 async fn run_operator(

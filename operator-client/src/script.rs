@@ -210,4 +210,8 @@ impl CommandSource for ScriptSource {
             None => self.label.clone(),
         }
     }
+
+    fn skipped(&self) -> u64 {
+        self.schedule.skipped()
+    }
 }

@@ -60,6 +60,11 @@ pub trait CommandSource: Send {
     fn command_at(&mut self, t: f64) -> Result<Command, SourceError>;
     /// A short name for status lines ("script wave+cycloid novice", "joystick ...").
     fn label(&self) -> String;
+    /// Due times passed over so far because the stream was late for them (a rate source skips
+    /// them rather than send a burst of stale samples).
+    fn skipped(&self) -> u64 {
+        0
+    }
 }
 
 /// The fixed-rate schedule of rate sources, with an optional end.
@@ -68,6 +73,7 @@ pub struct RateSchedule {
     rate_hz: f64,
     duration_s: Option<f64>,
     next_k: u64,
+    skipped: u64,
 }
 
 impl RateSchedule {
@@ -87,6 +93,7 @@ impl RateSchedule {
             rate_hz,
             duration_s,
             next_k: 0,
+            skipped: 0,
         })
     }
 
@@ -104,8 +111,14 @@ impl RateSchedule {
         if self.duration_s.is_some_and(|d| t > d + 1e-9) {
             return None;
         }
+        self.skipped += k - self.next_k;
         self.next_k = k + 1;
         Some(t)
+    }
+
+    /// Grid times passed over so far because `now` was already past them.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
     }
 }
 
@@ -142,6 +155,10 @@ impl CommandSource for SharedSource {
 
     fn label(&self) -> String {
         self.label.clone()
+    }
+
+    fn skipped(&self) -> u64 {
+        self.schedule.skipped()
     }
 }
 
@@ -182,6 +199,10 @@ impl CommandSource for KeyboardSource {
     fn label(&self) -> String {
         "keyboard".into()
     }
+
+    fn skipped(&self) -> u64 {
+        self.schedule.skipped()
+    }
 }
 
 #[cfg(test)]
@@ -195,7 +216,9 @@ mod tests {
         assert_eq!(s.next_due(0.0), Some(0.02));
         // Late: the loop woke at 0.071, the next due point is 0.08 (0.04..0.06 are skipped).
         assert_eq!(s.next_due(0.071), Some(0.08));
+        assert_eq!(s.skipped(), 2);
         assert_eq!(s.next_due(0.08), Some(0.1));
+        assert_eq!(s.skipped(), 2);
         assert_eq!(s.next_due(0.1), None);
         assert!(RateSchedule::new(0.0, None).is_err());
         assert!(RateSchedule::new(50.0, Some(f64::NAN)).is_err());

@@ -166,6 +166,26 @@ pub struct StreamReport {
     pub elapsed_s: f64,
     /// Messages published with a status echo.
     pub echoed: u64,
+    /// Due samples the source passed over because the stream was late for them
+    /// ([`crate::source::CommandSource::skipped`]).
+    pub skipped: u64,
+}
+
+impl StreamReport {
+    /// A note when the stream could not hold its source's rate: more than 1 % of the due
+    /// samples were skipped (a timer coarser than the period, or a busy machine).
+    pub fn rate_note(&self) -> Option<String> {
+        let due = self.published + self.skipped;
+        (self.skipped * 100 > due).then(|| {
+            format!(
+                "note: {} of {} due samples were skipped because the stream was late for them \
+                 ({:.0} Hz sent): this machine's timer or load could not hold the rate",
+                self.skipped,
+                due,
+                self.published as f64 / self.elapsed_s.max(1e-9)
+            )
+        })
+    }
 }
 
 /// Polls the publisher's matching status until a subscriber is there, or fails after `wait`.
@@ -300,5 +320,6 @@ pub async fn stream_commands(
         on_sample(&sample, source.label());
     }
     report.elapsed_s = start.elapsed().as_secs_f64();
+    report.skipped = source.skipped();
     Ok(report)
 }
