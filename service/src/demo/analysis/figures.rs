@@ -309,7 +309,10 @@ pub fn timing_hint(
     let what = if never_commanded {
         "never entered command mode".to_owned()
     } else {
-        format!("fell back to monitor mode {} times", b.fallbacks_to_monitor)
+        match b.fallbacks_to_monitor {
+            1 => "fell back to monitor mode once".to_owned(),
+            n => format!("fell back to monitor mode {n} times"),
+        }
     };
     Some(format!(
         "note: the simulated controller {what}: {late} of its {} FRI answers came late or not \

@@ -52,6 +52,12 @@ fn a_session_lost_to_late_fri_answers_says_how_to_keep_them_in_time() {
     };
     let hint = timing_hint(&fell, &shares(&["hold", "shared"]), None).expect("a hint");
     assert!(hint.contains("fell back to monitor mode 2 times"), "{hint}");
+    let once = BridgeFigures {
+        fallbacks_to_monitor: 1,
+        ..late.clone()
+    };
+    let hint = timing_hint(&once, &shares(&["hold", "shared"]), None).expect("a hint");
+    assert!(hint.contains("fell back to monitor mode once"), "{hint}");
     // No hint: real-time asked for, no late answers, or late answers that cost nothing.
     assert_eq!(timing_hint(&fell, &shares(&["hold"]), Some(20)), None);
     let on_time = BridgeFigures {
