@@ -53,6 +53,9 @@ pub use progress::ProgressMode;
 const COME_UP: Duration = Duration::from_secs(20);
 /// Longest wait for the robot to come to rest after the operator stops.
 const SETTLE: Duration = Duration::from_secs(6);
+/// How long the demo waits for the simulated controller's command mode before the operator
+/// starts anyway (`live::await_command_mode`).
+const COMMAND_WAIT: Duration = Duration::from_secs(10);
 /// File names in the output directory.
 pub const RECORDING_FILE: &str = "session.mcap";
 pub const REPORT_FILE: &str = "report.html";

@@ -1,5 +1,5 @@
-//! The live part of the demo: the bridge's echo awaited, the tracker started, the scripted
-//! operator streamed with a progress line (Ctrl-C stops it cleanly), then the hold awaited
+//! The live part of the demo: the bridge's echo awaited, the tracker started, command mode
+//! awaited (for a while), the scripted operator streamed with a progress line (Ctrl-C stops it cleanly), then the hold awaited
 //! until the arm is at rest under command, and the tracker stopped.
 //!
 //! Contract: every task started here is stopped or finished before [`drive`] returns `Ok`; an
@@ -23,7 +23,7 @@ use robot_bridge::node::NodeReport;
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 
-use super::{progress, DemoSettings, Plant, Session, COME_UP, SETTLE};
+use super::{progress, DemoSettings, Plant, Session, COME_UP, COMMAND_WAIT, SETTLE};
 use crate::node::ServiceNode;
 
 /// The bridge's task, as the demo watches it.
@@ -74,6 +74,7 @@ pub(super) async fn drive(
 
     let net = NetConfig::connecting(&[&plant.endpoint]);
     let (tracker, tracker_stop) = start_tracker(&net, plant).await?;
+    await_command_mode(node, bridge, plant).await?;
     let stream = operate(node, bridge, plant, settings, &net).await?;
     come_to_rest(node, bridge, plant).await?;
     // A little longer, so that the recording holds the arm at rest.
@@ -209,19 +210,21 @@ async fn operate(
     Ok(stream)
 }
 
-/// Waits for the hold to bring the arm to rest under command; only a failed subscriber is an
-/// error (a robot that does not settle in time is logged).
-async fn come_to_rest(
+/// The newest `JointState` of the bridge, kept by a subscriber that lives as long as the
+/// returned handle.
+async fn watch_arm(
     node: &ServiceNode,
-    bridge: &BridgeTask,
     plant: &Plant,
-) -> Result<(), String> {
-    // The operator is gone: the service holds; wait for the plan's start to come to rest, and
-    // the arm with it, under command (after an FRI fallback the re-armed bridge first brings the
-    // arm back onto the held plan).
+) -> Result<
+    (
+        zenoh::pubsub::Subscriber<()>,
+        Arc<std::sync::Mutex<Option<ArmState>>>,
+    ),
+    String,
+> {
     let arm: Arc<std::sync::Mutex<Option<ArmState>>> = Arc::default();
     let arm_cb = arm.clone();
-    let _arm_watch = node
+    let subscriber = node
         .session()
         .declare_subscriber(plant.keys.stream(Stream::JointState))
         .callback(move |sample| {
@@ -233,6 +236,52 @@ async fn come_to_rest(
         })
         .await
         .map_err(|e| format!("joint state subscriber: {e}"))?;
+    Ok((subscriber, arm))
+}
+
+/// Waits up to [`COMMAND_WAIT`] for the simulated controller to enter command mode, so that
+/// the operator's script is not spent while the arm cannot move (a loaded machine delays the
+/// handshake); after that the session starts anyway, and the summary's note says why the arm
+/// held. Only a failed subscriber or a stopped bridge is an error.
+async fn await_command_mode(
+    node: &ServiceNode,
+    bridge: &BridgeTask,
+    plant: &Plant,
+) -> Result<(), String> {
+    let (_watch, arm) = watch_arm(node, plant).await?;
+    let command = u32::from(fri::State::Command.to_wire());
+    let entered = wait_for(node, bridge, COMMAND_WAIT, "command mode", |_| {
+        arm.lock()
+            .ok()
+            .and_then(|a| a.as_ref().map(|(state, _)| *state == command))
+            .unwrap_or(false)
+    })
+    .await;
+    match entered {
+        Ok(()) => Ok(()),
+        Err(_) if bridge.is_finished() => Err("the robot bridge stopped early".into()),
+        Err(_) => {
+            tracing::warn!(
+                "the simulated controller has not entered command mode after {:.0} s; the \
+                 operator starts anyway",
+                COMMAND_WAIT.as_secs_f64()
+            );
+            Ok(())
+        }
+    }
+}
+
+/// Waits for the hold to bring the arm to rest under command; only a failed subscriber is an
+/// error (a robot that does not settle in time is logged).
+async fn come_to_rest(
+    node: &ServiceNode,
+    bridge: &BridgeTask,
+    plant: &Plant,
+) -> Result<(), String> {
+    // The operator is gone: the service holds; wait for the plan's start to come to rest, and
+    // the arm with it, under command (after an FRI fallback the re-armed bridge first brings the
+    // arm back onto the held plan).
+    let (_arm_watch, arm) = watch_arm(node, plant).await?;
     let mut last: Option<[f64; 2]> = None;
     let mut last_q: Option<Vec<f64>> = None;
     let mut still = 0;
