@@ -20,9 +20,14 @@
 //! - Consecutive windows overlap in all but `δt` of data. Adding every window's `ℓ` would count
 //!   each sample about `N` times; tempering by `γ = δt / Σw` counts it once. (Then the evidence
 //!   rate `γ ℓ = −(δt/τ_corr) ln σ̂² − …` no longer depends on the window length.)
-//! - A failed fit (`None`) or a degenerate one (a pattern of near-zero amplitude, which is the
-//!   line in disguise) gets no likelihood mass this cycle; the transition gives it back a little
-//!   prior mass next cycle.
+//! - A failed fit (`None`) gets no likelihood mass this cycle; the transition gives it back a
+//!   little prior mass next cycle.
+//! - A degenerate fit (a pattern of near-zero amplitude, the line in disguise) is scored as the
+//!   fit it is: it explains no more than the line and pays for its extra parameters, so the
+//!   line gains on it at the penalty's rate instead of its mass vanishing at once. A slow
+//!   pattern's straight stretch or a brief lull in it then no longer wipes out its posterior
+//!   (on the population benchmark: 1.90 → 1.62 false switches a minute, the same accuracy and
+//!   delays; README "The operator population").
 //! - Hysteresis: the chosen skill changes only when another skill's posterior reaches
 //!   `switch_threshold`. The first cycle with evidence chooses the arg-max.
 //!
@@ -104,7 +109,7 @@ impl IdentifierConfig {
 pub struct Identification {
     /// Posterior probability of each skill (same order as the fits), summing to 1.
     pub posterior: Vec<f64>,
-    /// Untempered window log-evidence `ℓ_i` (`None` for failed or degenerate fits).
+    /// Untempered window log-evidence `ℓ_i` (`None` for failed fits).
     pub log_evidence: Vec<Option<f64>>,
     /// `(ℓ_i, δt / Σw)` per skill, what [`Identifier::filter`] takes.
     pub evidence: Vec<Option<[f64; 2]>>,
@@ -157,8 +162,7 @@ impl Identifier {
 
     /// The window log-evidence `ℓ` of one fit (see the module docs), `None` when it carries none.
     pub fn log_evidence(&self, fit: &SkillEstimate) -> Option<f64> {
-        if fit.degenerate || fit.weight_sum.is_nan() || fit.weight_sum <= 0.0 || fit.n_samples == 0
-        {
+        if fit.weight_sum.is_nan() || fit.weight_sum <= 0.0 || fit.n_samples == 0 {
             return None;
         }
         let msr = fit.data_cost / fit.weight_sum + self.cfg.noise_floor.powi(2);

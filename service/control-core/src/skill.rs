@@ -74,8 +74,8 @@ pub trait SkillPattern: Send + Sync + Debug {
     fn canonicalize(&self, rho: &mut [f64]);
     /// Starting points for a cold-start fit.
     fn seeds(&self, hint: &SeedHint) -> Vec<[f64; MAX_RHO]>;
-    /// Whether the pattern, with these parameters, is (nearly) the same motion as no pattern.
-    /// Used by identification to avoid calling a degenerate fit a different skill.
+    /// Whether the pattern, with these parameters, is (nearly) the same motion as no pattern
+    /// (reported with each fit, [`crate::estimate::SkillEstimate::degenerate`]).
     fn is_degenerate(&self, rho: &[f64]) -> bool;
 
     /// The pattern's period along the path (m of `s`), if it repeats: the velocity profile

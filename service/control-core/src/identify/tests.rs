@@ -190,17 +190,37 @@ fn penalty_prefers_the_simpler_skill_on_a_tie_and_hysteresis_holds() {
 }
 
 #[test]
-fn failed_and_degenerate_fits_get_no_mass() {
+fn failed_fits_get_no_mass_and_degenerate_ones_lose_to_the_line_gradually() {
     let mut id = Identifier::new(3, IdentifierConfig::default()).unwrap();
-    let good = fit(1e-2, 4, false);
-    let degenerate = fit(1e-6, 7, true);
-    let r = id
-        .update(&[Some(&good), Some(&degenerate), None], 0.02)
-        .unwrap();
-    assert_eq!(r.posterior[WAVE], 0.0);
+    let line = fit(1e-2, 4, false);
+    let wave = fit(1e-3, 7, false);
+    let r = id.update(&[Some(&line), Some(&wave), None], 0.02).unwrap();
     assert_eq!(r.posterior[CYCLOID], 0.0);
-    assert_eq!(r.log_evidence[WAVE], None);
-    assert_eq!(r.chosen, Some(LINE));
+    assert_eq!(r.log_evidence[CYCLOID], None);
+    for _ in 0..50 {
+        id.update(&[Some(&line), Some(&wave), None], 0.02).unwrap();
+    }
+    assert_eq!(id.chosen(), Some(WAVE));
+    // The wave's fit collapses to no pattern: it fits as the line does and pays for its three
+    // extra parameters. Its mass does not vanish at once; the line takes over within a second.
+    let degenerate = fit(1e-2, 7, true);
+    let r = id
+        .update(&[Some(&line), Some(&degenerate), None], 0.02)
+        .unwrap();
+    assert!(r.log_evidence[WAVE].is_some());
+    assert!(r.posterior[WAVE] > 0.9, "{:?}", r.posterior);
+    assert_eq!(r.chosen, Some(WAVE));
+    let mut line_at = None;
+    for i in 1..=100 {
+        let r = id
+            .update(&[Some(&line), Some(&degenerate), None], 0.02)
+            .unwrap();
+        if r.chosen == Some(LINE) {
+            line_at = Some(i);
+            break;
+        }
+    }
+    assert!(line_at.is_some_and(|i| i > 1 && i <= 50), "{line_at:?}");
     // No evidence at all: the posterior only diffuses, nothing is chosen anew.
     let mut fresh = Identifier::new(3, IdentifierConfig::default()).unwrap();
     let r = fresh.update(&[None, None, None], 0.02).unwrap();
