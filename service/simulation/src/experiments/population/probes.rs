@@ -106,7 +106,8 @@ fn knobbed_mpc() -> MpcConfig {
 
 /// The whole shipped population (or the file `POP_TOML` names) on two threads, summary printed
 /// (a development tool: `cargo test --release -p simulation population_report -- --ignored
-/// --nocapture`).
+/// --nocapture`). `RATE` runs the sessions at another loop and sample rate than 50 Hz (`F_x`
+/// and the violation counts are sums over samples, so they scale with it).
 #[test]
 #[ignore]
 fn population_report() {
@@ -120,7 +121,12 @@ fn population_report() {
     let ops = p.operators().unwrap();
     let mpc = knobbed_mpc();
     println!("{:?} {:?}", mpc.estimation.path_bounds, mpc.identification);
-    let sessions = p.sessions(&ops, &mpc).unwrap();
+    let mut sessions = p.sessions(&ops, &mpc).unwrap();
+    if let Ok(r) = std::env::var("RATE") {
+        for s in &mut sessions {
+            s.rate_hz = r.parse().unwrap();
+        }
+    }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let slots: Vec<std::sync::Mutex<Option<SessionTrace>>> = sessions
         .iter()
