@@ -58,6 +58,9 @@ fn knobbed_mpc() -> MpcConfig {
         let r = &mut mpc.estimation.regularization;
         (r.v0, r.alpha, r.phi0, r.phi1, r.rho) = (v, v, v, v, v);
     }
+    if let Some(v) = knob("RESTART_INTERVAL") {
+        mpc.estimation.restart.interval = v as usize;
+    }
     if let Some(v) = knob("QP_BUDGET") {
         mpc.optimization.sqp.max_qp_solves = v as usize;
     }
