@@ -79,7 +79,7 @@ fn knobbed_mpc() -> MpcConfig {
         };
     }
     let id = &mut mpc.identification;
-    let plain: [(&str, &mut f64); 18] = [
+    let plain: [(&str, &mut f64); 19] = [
         ("WINDOW", &mut mpc.estimation.window),
         ("REG_RHO", &mut mpc.estimation.regularization.rho),
         ("GAIN", &mut id.evidence_gain),
@@ -98,6 +98,7 @@ fn knobbed_mpc() -> MpcConfig {
         ("CUT_MIN", &mut mpc.misfit.cut_min_s),
         ("PLAN_WINDOW", &mut mpc.plan_window.window_s),
         ("PLAN_RECENCY", &mut mpc.plan_window.recency_s),
+        ("GRID_HZ", &mut mpc.estimation.grid_hz),
     ];
     for (name, field) in plain {
         if let Some(v) = knob(name) {
