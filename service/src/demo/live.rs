@@ -1,6 +1,7 @@
 //! The live part of the demo: the bridge's echo awaited, the tracker started, command mode
-//! awaited (for a while), the scripted operator streamed with a progress line (Ctrl-C stops it cleanly), then the hold awaited
-//! until the arm is at rest under command, and the tracker stopped.
+//! awaited (for a while), the scripted operator streamed with a progress line (Ctrl-C stops it
+//! cleanly), then the hold awaited until the arm is at rest under command, and the tracker
+//! stopped.
 //!
 //! Contract: every task started here is stopped or finished before [`drive`] returns `Ok`; an
 //! error names the node that failed.
