@@ -211,33 +211,49 @@ async fn operate(
     Ok(stream)
 }
 
-/// The newest `JointState` of the bridge, kept by a subscriber that lives as long as the
-/// returned handle.
-async fn watch_arm(
-    node: &ServiceNode,
-    plant: &Plant,
-) -> Result<
-    (
-        zenoh::pubsub::Subscriber<()>,
-        Arc<std::sync::Mutex<Option<ArmState>>>,
-    ),
-    String,
-> {
-    let arm: Arc<std::sync::Mutex<Option<ArmState>>> = Arc::default();
-    let arm_cb = arm.clone();
-    let subscriber = node
-        .session()
-        .declare_subscriber(plant.keys.stream(Stream::JointState))
-        .callback(move |sample| {
-            if let Ok(js) = v1::JointState::decode(&*sample.payload().to_bytes()) {
-                if let Ok(mut a) = arm_cb.lock() {
-                    *a = Some((js.fri_state, js.q_measured));
+/// The bridge's newest `JointState` (FRI state and measured joints), kept by a subscriber that
+/// lives as long as the watch.
+struct ArmWatch {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    newest: Arc<std::sync::Mutex<Option<ArmState>>>,
+}
+
+impl ArmWatch {
+    async fn start(node: &ServiceNode, plant: &Plant) -> Result<Self, String> {
+        let newest: Arc<std::sync::Mutex<Option<ArmState>>> = Arc::default();
+        let into = newest.clone();
+        let subscriber = node
+            .session()
+            .declare_subscriber(plant.keys.stream(Stream::JointState))
+            .callback(move |sample| {
+                if let Ok(js) = v1::JointState::decode(&*sample.payload().to_bytes()) {
+                    if let Ok(mut a) = into.lock() {
+                        *a = Some((js.fri_state, js.q_measured));
+                    }
                 }
-            }
+            })
+            .await
+            .map_err(|e| format!("joint state subscriber: {e}"))?;
+        Ok(Self {
+            _subscriber: subscriber,
+            newest,
         })
-        .await
-        .map_err(|e| format!("joint state subscriber: {e}"))?;
-    Ok((subscriber, arm))
+    }
+
+    /// The newest state, if one has come.
+    fn newest(&self) -> Option<ArmState> {
+        self.newest.lock().ok().and_then(|a| a.clone())
+    }
+
+    /// Whether the newest state is in FRI command mode.
+    fn commanding(&self) -> bool {
+        self.newest().is_some_and(|(state, _)| is_command(state))
+    }
+}
+
+/// Whether a `JointState`'s FRI state is command mode.
+fn is_command(fri_state: u32) -> bool {
+    fri_state == u32::from(fri::State::Command.to_wire())
 }
 
 /// Waits up to [`COMMAND_WAIT`] for the simulated controller to enter command mode, so that
@@ -249,13 +265,9 @@ async fn await_command_mode(
     bridge: &BridgeTask,
     plant: &Plant,
 ) -> Result<(), String> {
-    let (_watch, arm) = watch_arm(node, plant).await?;
-    let command = u32::from(fri::State::Command.to_wire());
+    let arm = ArmWatch::start(node, plant).await?;
     let entered = wait_for(node, bridge, COMMAND_WAIT, "command mode", |_| {
-        arm.lock()
-            .ok()
-            .and_then(|a| a.as_ref().map(|(state, _)| *state == command))
-            .unwrap_or(false)
+        arm.commanding()
     })
     .await;
     match entered {
@@ -282,7 +294,7 @@ async fn come_to_rest(
     // The operator is gone: the service holds; wait for the plan's start to come to rest, and
     // the arm with it, under command (after an FRI fallback the re-armed bridge first brings the
     // arm back onto the held plan).
-    let (_arm_watch, arm) = watch_arm(node, plant).await?;
+    let arm = ArmWatch::start(node, plant).await?;
     let mut last: Option<[f64; 2]> = None;
     let mut last_q: Option<Vec<f64>> = None;
     let mut still = 0;
@@ -297,8 +309,8 @@ async fn come_to_rest(
             let rest =
                 matches!((last, p), (Some(a), Some(b)) if (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-6);
             last = p;
-            let (fri_state, q) = arm.lock().ok().and_then(|a| a.clone()).unwrap_or_default();
-            let arm_still = fri_state == u32::from(fri::State::Command.to_wire())
+            let (fri_state, q) = arm.newest().unwrap_or_default();
+            let arm_still = is_command(fri_state)
                 && last_q.as_ref().is_some_and(|l| {
                     l.len() == q.len() && l.iter().zip(&q).all(|(a, b)| (a - b).abs() < 1e-5)
                 });

@@ -293,9 +293,9 @@ pub fn summary_line(m: &DemoMetrics) -> String {
 
 /// Why the arm spent the session out of command mode, when the simulated controller's timing
 /// is the reason and real-time scheduling was not asked for (`rt_priority`), from the bridge's
-/// counters `b` and the session's `mode_shares`: a loaded machine
-/// delays the bridge's 2 ms FRI answers, the controller refuses command mode (or falls back
-/// from it) and the service holds. `None` when the timing was not at fault.
+/// counters `b` and the session's `mode_shares`: a loaded machine delays the bridge's 2 ms FRI
+/// answers, the controller refuses command mode (or falls back from it) and the service holds.
+/// `None` when the timing was not at fault.
 pub fn timing_hint(
     b: &BridgeFigures,
     mode_shares: &BTreeMap<String, f64>,
