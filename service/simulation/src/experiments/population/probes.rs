@@ -79,7 +79,9 @@ fn knobbed_mpc() -> MpcConfig {
         };
     }
     let id = &mut mpc.identification;
-    let plain: [(&str, &mut f64); 19] = [
+    let plain: [(&str, &mut f64); 21] = [
+        ("POOR_FIT", &mut mpc.estimation.restart.poor_fit),
+        ("IMPROVEMENT", &mut mpc.estimation.restart.improvement),
         ("WINDOW", &mut mpc.estimation.window),
         ("REG_RHO", &mut mpc.estimation.regularization.rho),
         ("GAIN", &mut id.evidence_gain),
@@ -131,24 +133,7 @@ fn population_report() {
             s.rate_hz = r.parse().unwrap();
         }
     }
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<SessionTrace>>> = sessions
-        .iter()
-        .map(|_| std::sync::Mutex::new(None))
-        .collect();
-    std::thread::scope(|s| {
-        for _ in 0..2 {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some(spec) = sessions.get(i) else { break };
-                *slots[i].lock().unwrap() = Some(run_session(spec, &mut ()).unwrap());
-            });
-        }
-    });
-    let traces: Vec<SessionTrace> = slots
-        .into_iter()
-        .map(|m| m.into_inner().unwrap().unwrap())
-        .collect();
+    let traces = run_two_threads(&sessions);
     let m = p
         .evaluate(&ops, &sessions, &traces, mpc.plan_limits.max_speed)
         .unwrap();
@@ -257,6 +242,178 @@ fn debug_operators() {
             }
         }
         let _ = since;
+    }
+}
+
+/// Every session on two threads, traces in the sessions' order.
+fn run_two_threads(sessions: &[SessionSpec]) -> Vec<SessionTrace> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let slots: Vec<std::sync::Mutex<Option<SessionTrace>>> = sessions
+        .iter()
+        .map(|_| std::sync::Mutex::new(None))
+        .collect();
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(spec) = sessions.get(i) else { break };
+                *slots[i].lock().unwrap() = Some(run_session(spec, &mut ()).unwrap());
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .map(|m| m.into_inner().unwrap().unwrap())
+        .collect()
+}
+
+/// The skill with the largest window evidence `ℓ` in a cycle, if any skill has evidence.
+fn best_evidence(c: &CycleRecord) -> Option<usize> {
+    let ev = &c.detail.evidence;
+    (0..ev.len())
+        .filter_map(|i| ev[i].map(|e| (i, e[0])))
+        .max_by(|x, y| x.1.total_cmp(&y.1))
+        .map(|x| x.0)
+}
+
+/// How soon the window evidence itself tells a switch, against how often it misleads, on the
+/// shipped population's SC sessions under [`knobbed_mpc`] (`--ignored --nocapture`):
+/// - after each true switch, when the new skill's `ℓ` first leads the old one's, and when it is
+///   first the largest of all, three cycles in a row;
+/// - a run-length detector on the evidence alone (switch to a skill once its `ℓ` has been the
+///   largest for `n` cycles in a row), with its delays and its false switches per minute of
+///   steady skill (more than 1.5 s after a switch), for comparison with the identifier's.
+#[test]
+#[ignore]
+fn evidence_lead_probe() {
+    let p = shipped();
+    let ops = p.operators().unwrap();
+    let mpc = knobbed_mpc();
+    let sessions = p.sessions(&ops, &mpc).unwrap();
+    let traces = run_two_threads(&sessions);
+    let sc: Vec<&SessionTrace> = traces.iter().skip(1).step_by(2).collect();
+    let (mut over_old, mut largest) = (Vec::new(), Vec::new());
+    for c in sc.iter().map(|tr| &tr.cycles) {
+        for k in 1..c.len() {
+            let (Some(a), Some(b)) = (c[k - 1].truth, c[k].truth) else {
+                continue;
+            };
+            if a == b {
+                continue;
+            }
+            let ell = |j: usize, i: usize| c[j].detail.evidence.get(i).copied().flatten();
+            let (mut run_old, mut run_all) = (0, 0);
+            let (mut got_old, mut got_all) = (None, None);
+            for j in (k..c.len()).take_while(|&j| c[j].truth == Some(b) && c[j].t < c[k].t + 4.0) {
+                let leads = matches!((ell(j, b), ell(j, a)), (Some(x), Some(y)) if x[0] > y[0]);
+                run_old = if leads { run_old + 1 } else { 0 };
+                run_all = if best_evidence(&c[j]) == Some(b) {
+                    run_all + 1
+                } else {
+                    0
+                };
+                if run_old == 3 {
+                    got_old = got_old.or(Some(c[j - 2].t - c[k].t));
+                }
+                if run_all == 3 {
+                    got_all = got_all.or(Some(c[j - 2].t - c[k].t));
+                }
+            }
+            over_old.extend(got_old);
+            largest.extend(got_all);
+        }
+    }
+    println!(
+        "new skill's ℓ leads the old one's: p50 {:.2} p95 {:.2} s ({} switches); the largest of all: p50 {:.2} p95 {:.2} s ({})",
+        percentile(&over_old, 0.5),
+        percentile(&over_old, 0.95),
+        over_old.len(),
+        percentile(&largest, 0.5),
+        percentile(&largest, 0.95),
+        largest.len()
+    );
+    // Steady cycles whose largest ℓ is not the truth's, in turns and on straights, by pair.
+    let k = sessions[0].skills.len();
+    let mut wrong = vec![vec![[0usize; 2]; k]; k];
+    let mut steady = [0usize; 2];
+    for tr in &sc {
+        for c in tr.cycles.iter().filter(|c| c.t > SETTLE_S) {
+            let (Some(truth), Some(best)) = (c.truth, best_evidence(c)) else {
+                continue;
+            };
+            if tr.switch_times.iter().any(|&s| c.t >= s && c.t < s + 1.5) {
+                continue;
+            }
+            let turn = usize::from(c.detail.path_curvature.abs() > p.turn_threshold);
+            steady[turn] += 1;
+            if best != truth {
+                wrong[truth][best][turn] += 1;
+            }
+        }
+    }
+    println!(
+        "steady cycles: {} on straights, {} in turns",
+        steady[0], steady[1]
+    );
+    for (t, row) in wrong.iter().enumerate() {
+        for (b, n) in row.iter().enumerate().filter(|(_, n)| n[0] + n[1] > 0) {
+            println!(
+                "  {} read as {}: {} on straights, {} in turns",
+                sessions[0].skills[t].name(),
+                sessions[0].skills[b].name(),
+                n[0],
+                n[1]
+            );
+        }
+    }
+    for n in [3usize, 5, 8, 12, 16, 20, 25, 30] {
+        let (mut delays, mut wrong, mut steady_s) = (Vec::new(), 0usize, 0.0f64);
+        for c in sc.iter().map(|tr| &tr.cycles) {
+            let (mut chosen, mut candidate, mut run) = (None, None, 0usize);
+            let mut switched_at = f64::NEG_INFINITY;
+            let mut pending: Option<(f64, usize)> = None;
+            for j in 0..c.len() {
+                if let (Some(a), Some(b)) = (j.checked_sub(1).and_then(|i| c[i].truth), c[j].truth)
+                {
+                    if a != b {
+                        pending = Some((c[j].t, b));
+                        switched_at = c[j].t;
+                    }
+                }
+                let best = best_evidence(&c[j]);
+                run = if best.is_some() && best == candidate {
+                    run + 1
+                } else {
+                    1
+                };
+                candidate = best;
+                let steady = c[j].t > SETTLE_S && c[j].t - switched_at > 1.5 && pending.is_none();
+                if steady && j > 0 {
+                    steady_s += c[j].t - c[j - 1].t;
+                }
+                if let Some(b) = candidate.filter(|&b| run >= n && chosen != Some(b)) {
+                    let first = chosen.is_none();
+                    chosen = Some(b);
+                    match pending {
+                        Some((ts, truth)) if truth == b && !first => {
+                            delays.push(c[j].t - ts);
+                            pending = None;
+                        }
+                        _ => wrong += usize::from(steady && !first),
+                    }
+                }
+                if pending.is_some_and(|(ts, _)| c[j].t - ts > 4.0) {
+                    pending = None;
+                }
+            }
+        }
+        println!(
+            "run-length detector, {n:2} cycles: delay p50 {:.2} p95 {:.2} s ({} recognised), {:.2} false switches a minute",
+            percentile(&delays, 0.5),
+            percentile(&delays, 0.95),
+            delays.len(),
+            wrong as f64 / (steady_s / 60.0)
+        );
     }
 }
 
