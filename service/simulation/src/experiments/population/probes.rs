@@ -336,7 +336,9 @@ fn evidence_lead_probe() {
     let k = sessions[0].skills.len();
     let mut wrong = vec![vec![[0usize; 2]; k]; k];
     let mut steady = [0usize; 2];
-    for tr in &sc {
+    // Per operator: its steady cycles and those read wrong.
+    let mut by_operator = vec![[0usize; 2]; sc.len()];
+    for (o, tr) in sc.iter().enumerate() {
         for c in tr.cycles.iter().filter(|c| c.t > SETTLE_S) {
             let (Some(truth), Some(best)) = (c.truth, best_evidence(c)) else {
                 continue;
@@ -346,8 +348,10 @@ fn evidence_lead_probe() {
             }
             let turn = usize::from(c.detail.path_curvature.abs() > p.turn_threshold);
             steady[turn] += 1;
+            by_operator[o][0] += 1;
             if best != truth {
                 wrong[truth][best][turn] += 1;
+                by_operator[o][1] += 1;
             }
         }
     }
@@ -365,6 +369,24 @@ fn evidence_lead_probe() {
                 n[1]
             );
         }
+    }
+    // The operators with the most steady cycles read wrong, with the pattern's loop ratio
+    // `2π A f / v` (a cycloid's loops close above 1).
+    let mut worst: Vec<usize> = (0..sc.len()).collect();
+    worst.sort_by_key(|&o| std::cmp::Reverse(by_operator[o][1]));
+    for &o in worst.iter().take(8) {
+        let op = &ops[o];
+        println!(
+            "  {}: {} of {} steady cycles read wrong; A {:.3} m, f {:.2} Hz, v {:.2} m/s, 2πAf/v {:.2}, {:?}",
+            op.label,
+            by_operator[o][1],
+            by_operator[o][0],
+            op.amplitude_m,
+            op.frequency_hz,
+            op.speed_mps,
+            std::f64::consts::TAU * op.amplitude_m * op.frequency_hz / op.speed_mps,
+            op.skills
+        );
     }
     for n in [3usize, 5, 8, 12, 16, 20, 25, 30] {
         let (mut delays, mut wrong, mut steady_s) = (Vec::new(), 0usize, 0.0f64);
