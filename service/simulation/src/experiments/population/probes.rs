@@ -276,22 +276,9 @@ fn best_evidence(c: &CycleRecord) -> Option<usize> {
         .map(|x| x.0)
 }
 
-/// How soon the window evidence itself tells a switch, against how often it misleads, on the
-/// shipped population's SC sessions under [`knobbed_mpc`] (`--ignored --nocapture`):
-/// - after each true switch, when the new skill's `ℓ` first leads the old one's, and when it is
-///   first the largest of all, three cycles in a row;
-/// - a run-length detector on the evidence alone (switch to a skill once its `ℓ` has been the
-///   largest for `n` cycles in a row), with its delays and its false switches per minute of
-///   steady skill (more than 1.5 s after a switch), for comparison with the identifier's.
-#[test]
-#[ignore]
-fn evidence_lead_probe() {
-    let p = shipped();
-    let ops = p.operators().unwrap();
-    let mpc = knobbed_mpc();
-    let sessions = p.sessions(&ops, &mpc).unwrap();
-    let traces = run_two_threads(&sessions);
-    let sc: Vec<&SessionTrace> = traces.iter().skip(1).step_by(2).collect();
+/// When, after each true switch in `sc`, the new skill's `ℓ` first leads the old one's, and
+/// when it is first the largest of all, three cycles in a row (s after the switch).
+fn switch_leads(sc: &[&SessionTrace]) -> (Vec<f64>, Vec<f64>) {
     let (mut over_old, mut largest) = (Vec::new(), Vec::new());
     for c in sc.iter().map(|tr| &tr.cycles) {
         for k in 1..c.len() {
@@ -323,17 +310,19 @@ fn evidence_lead_probe() {
             largest.extend(got_all);
         }
     }
-    println!(
-        "new skill's ℓ leads the old one's: p50 {:.2} p95 {:.2} s ({} switches); the largest of all: p50 {:.2} p95 {:.2} s ({})",
-        percentile(&over_old, 0.5),
-        percentile(&over_old, 0.95),
-        over_old.len(),
-        percentile(&largest, 0.5),
-        percentile(&largest, 0.95),
-        largest.len()
-    );
-    // Steady cycles whose largest ℓ is not the truth's, in turns and on straights, by pair.
-    let k = sessions[0].skills.len();
+    (over_old, largest)
+}
+
+/// Prints the steady cycles (after [`SETTLE_S`], not within 1.5 s of a switch) whose largest
+/// `ℓ` is not the truth's, in turns and on straights, by pair, and the operators with the most
+/// of them, with the pattern's loop ratio `2π A f / v` (a cycloid's loops close above 1).
+fn print_steady_confusion(
+    sc: &[&SessionTrace],
+    ops: &[PopulationOperator],
+    skills: &[control_core::skill::Skill],
+    turn_threshold: f64,
+) {
+    let k = skills.len();
     let mut wrong = vec![vec![[0usize; 2]; k]; k];
     let mut steady = [0usize; 2];
     // Per operator: its steady cycles and those read wrong.
@@ -346,7 +335,7 @@ fn evidence_lead_probe() {
             if tr.switch_times.iter().any(|&s| c.t >= s && c.t < s + 1.5) {
                 continue;
             }
-            let turn = usize::from(c.detail.path_curvature.abs() > p.turn_threshold);
+            let turn = usize::from(c.detail.path_curvature.abs() > turn_threshold);
             steady[turn] += 1;
             by_operator[o][0] += 1;
             if best != truth {
@@ -363,15 +352,13 @@ fn evidence_lead_probe() {
         for (b, n) in row.iter().enumerate().filter(|(_, n)| n[0] + n[1] > 0) {
             println!(
                 "  {} read as {}: {} on straights, {} in turns",
-                sessions[0].skills[t].name(),
-                sessions[0].skills[b].name(),
+                skills[t].name(),
+                skills[b].name(),
                 n[0],
                 n[1]
             );
         }
     }
-    // The operators with the most steady cycles read wrong, with the pattern's loop ratio
-    // `2π A f / v` (a cycloid's loops close above 1).
     let mut worst: Vec<usize> = (0..sc.len()).collect();
     worst.sort_by_key(|&o| std::cmp::Reverse(by_operator[o][1]));
     for &o in worst.iter().take(8) {
@@ -388,53 +375,85 @@ fn evidence_lead_probe() {
             op.skills
         );
     }
-    for n in [3usize, 5, 8, 12, 16, 20, 25, 30] {
-        let (mut delays, mut wrong, mut steady_s) = (Vec::new(), 0usize, 0.0f64);
-        for c in sc.iter().map(|tr| &tr.cycles) {
-            let (mut chosen, mut candidate, mut run) = (None, None, 0usize);
-            let mut switched_at = f64::NEG_INFINITY;
-            let mut pending: Option<(f64, usize)> = None;
-            for j in 0..c.len() {
-                if let (Some(a), Some(b)) = (j.checked_sub(1).and_then(|i| c[i].truth), c[j].truth)
-                {
-                    if a != b {
-                        pending = Some((c[j].t, b));
-                        switched_at = c[j].t;
-                    }
-                }
-                let best = best_evidence(&c[j]);
-                run = if best.is_some() && best == candidate {
-                    run + 1
-                } else {
-                    1
-                };
-                candidate = best;
-                let steady = c[j].t > SETTLE_S && c[j].t - switched_at > 1.5 && pending.is_none();
-                if steady && j > 0 {
-                    steady_s += c[j].t - c[j - 1].t;
-                }
-                if let Some(b) = candidate.filter(|&b| run >= n && chosen != Some(b)) {
-                    let first = chosen.is_none();
-                    chosen = Some(b);
-                    match pending {
-                        Some((ts, truth)) if truth == b && !first => {
-                            delays.push(c[j].t - ts);
-                            pending = None;
-                        }
-                        _ => wrong += usize::from(steady && !first),
-                    }
-                }
-                if pending.is_some_and(|(ts, _)| c[j].t - ts > 4.0) {
-                    pending = None;
-                }
+}
+
+/// A run-length detector on the window evidence alone, replayed over `trace` as
+/// [`super::measure::replay`] replays the identifier: a skill is chosen once its `ℓ` has been
+/// the largest for `n` cycles in a row; a hold that is not a pause forgets the choice.
+fn run_length_choices(trace: &SessionTrace, n: usize) -> Vec<Option<usize>> {
+    let (mut chosen, mut candidate, mut run) = (None, None, 0usize);
+    let mut out = Vec::with_capacity(trace.cycles.len());
+    for c in &trace.cycles {
+        if c.mode == Mode::Hold {
+            if !c.pausing {
+                (chosen, candidate, run) = (None, None, 0);
+            }
+            out.push(None);
+            continue;
+        }
+        if c.detail.evidence.len() == trace.skills.len() {
+            let best = best_evidence(c);
+            run = if best.is_some() && best == candidate {
+                run + 1
+            } else {
+                1
+            };
+            candidate = best;
+            if run >= n {
+                chosen = candidate;
             }
         }
+        out.push(chosen);
+    }
+    out
+}
+
+/// How soon the window evidence itself tells a switch, against how often it misleads, on the
+/// shipped population's SC sessions under [`knobbed_mpc`] (`--ignored --nocapture`): the leads
+/// after each switch ([`switch_leads`]), the steady cycles read wrong
+/// ([`print_steady_confusion`]), and a run-length detector on the evidence alone
+/// ([`run_length_choices`]) measured as the population's figures are, for comparison with the
+/// identifier's.
+#[test]
+#[ignore]
+fn evidence_lead_probe() {
+    let p = shipped();
+    let ops = p.operators().unwrap();
+    let mpc = knobbed_mpc();
+    let sessions = p.sessions(&ops, &mpc).unwrap();
+    let traces = run_two_threads(&sessions);
+    let sc: Vec<&SessionTrace> = traces.iter().skip(1).step_by(2).collect();
+    let (over_old, largest) = switch_leads(&sc);
+    println!(
+        "new skill's ℓ leads the old one's: p50 {:.2} p95 {:.2} s ({} switches); the largest of all: p50 {:.2} p95 {:.2} s ({})",
+        percentile(&over_old, 0.5),
+        percentile(&over_old, 0.95),
+        over_old.len(),
+        percentile(&largest, 0.5),
+        percentile(&largest, 0.95),
+        largest.len()
+    );
+    print_steady_confusion(&sc, &ops, &sessions[0].skills, p.turn_threshold);
+    let window = SETTLE_S;
+    for n in [3usize, 5, 8, 12, 16, 20, 25, 30, 40] {
+        let mut total = super::measure::Recognition::default();
+        for trace in &sc {
+            let mut tr = super::measure::tracks(trace, p.turn_threshold, window);
+            for (t, c) in tr.iter_mut().zip(run_length_choices(trace, n)) {
+                t.identified = c;
+            }
+            total.add(&super::measure::recognition(
+                &tr,
+                &trace.switch_times,
+                window,
+            ));
+        }
         println!(
-            "run-length detector, {n:2} cycles: delay p50 {:.2} p95 {:.2} s ({} recognised), {:.2} false switches a minute",
-            percentile(&delays, 0.5),
-            percentile(&delays, 0.95),
-            delays.len(),
-            wrong as f64 / (steady_s / 60.0)
+            "run-length detector, {n:2} cycles: accuracy {:.3}, delay p50 {:.2} p95 {:.2} s, {:.2} false switches a minute",
+            total.correct as f64 / total.settled as f64,
+            percentile(&total.delays_s, 0.5),
+            percentile(&total.delays_s, 0.95),
+            60.0 * total.false_switches as f64 / total.steady_s
         );
     }
 }
