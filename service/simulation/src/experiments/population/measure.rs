@@ -241,15 +241,7 @@ pub fn replay_detector(
 ) -> CoreResult<Vec<DetectorPoint>> {
     let mut out = Vec::new();
     for cfg in settings {
-        let mut total = Recognition::default();
-        for trace in sc {
-            let chosen = replay(trace, *cfg)?;
-            let mut tr = tracks(trace, turn_threshold, window);
-            for (t, c) in tr.iter_mut().zip(chosen) {
-                t.identified = c;
-            }
-            total.add(&recognition(&tr, &trace.switch_times, window));
-        }
+        let total = recognition_of(sc, turn_threshold, window, |trace| replay(trace, *cfg))?;
         out.push(DetectorPoint {
             switch_probability: cfg.switch_probability,
             switch_threshold: cfg.switch_threshold,
@@ -261,6 +253,25 @@ pub fn replay_detector(
         });
     }
     Ok(out)
+}
+
+/// The measures of [`recognition`], summed over the traces `sc`, of the choices `choose` makes
+/// per cycle of each trace in place of the recorded ones.
+pub(super) fn recognition_of(
+    sc: &[&SessionTrace],
+    turn_threshold: f64,
+    window: f64,
+    mut choose: impl FnMut(&SessionTrace) -> CoreResult<Vec<Option<usize>>>,
+) -> CoreResult<Recognition> {
+    let mut total = Recognition::default();
+    for trace in sc {
+        let mut tr = tracks(trace, turn_threshold, window);
+        for (t, c) in tr.iter_mut().zip(choose(trace)?) {
+            t.identified = c;
+        }
+        total.add(&recognition(&tr, &trace.switch_times, window));
+    }
+    Ok(total)
 }
 
 pub(super) fn per_min(n: usize, seconds: f64) -> f64 {

@@ -313,7 +313,7 @@ fn switch_leads(sc: &[&SessionTrace]) -> (Vec<f64>, Vec<f64>) {
     (over_old, largest)
 }
 
-/// Prints the steady cycles (after [`SETTLE_S`], not within 1.5 s of a switch) whose largest
+/// Prints the steady cycles (after [`SETTLE_S`], and not within it after a switch) whose largest
 /// `ℓ` is not the truth's, in turns and on straights, by pair, and the operators with the most
 /// of them, with the pattern's loop ratio `2π A f / v` (a cycloid's loops close above 1).
 fn print_steady_confusion(
@@ -332,7 +332,11 @@ fn print_steady_confusion(
             let (Some(truth), Some(best)) = (c.truth, best_evidence(c)) else {
                 continue;
             };
-            if tr.switch_times.iter().any(|&s| c.t >= s && c.t < s + 1.5) {
+            if tr
+                .switch_times
+                .iter()
+                .any(|&s| c.t >= s && c.t < s + SETTLE_S)
+            {
                 continue;
             }
             let turn = usize::from(c.detail.path_curvature.abs() > turn_threshold);
@@ -436,18 +440,10 @@ fn evidence_lead_probe() {
     print_steady_confusion(&sc, &ops, &sessions[0].skills, p.turn_threshold);
     let window = SETTLE_S;
     for n in [3usize, 5, 8, 12, 16, 20, 25, 30, 40] {
-        let mut total = super::measure::Recognition::default();
-        for trace in &sc {
-            let mut tr = super::measure::tracks(trace, p.turn_threshold, window);
-            for (t, c) in tr.iter_mut().zip(run_length_choices(trace, n)) {
-                t.identified = c;
-            }
-            total.add(&super::measure::recognition(
-                &tr,
-                &trace.switch_times,
-                window,
-            ));
-        }
+        let total = super::measure::recognition_of(&sc, p.turn_threshold, window, |trace| {
+            Ok(run_length_choices(trace, n))
+        })
+        .unwrap();
         println!(
             "run-length detector, {n:2} cycles: accuracy {:.3}, delay p50 {:.2} p95 {:.2} s, {:.2} false switches a minute",
             total.correct as f64 / total.settled as f64,
