@@ -10,6 +10,7 @@
 //! | `scene` | `foxglove.SceneUpdate` | board poses and obstacle updates: the board, each obstacle, the tracked edge | on change, [`SCENE_PERIOD_NS`]; again every [`SCENE_REFRESH_NS`] |
 //! | `plan` | `foxglove.SceneUpdate` | every plan: its board path, coloured by mode | every plan |
 //! | `paths` | `foxglove.SceneUpdate` | the executed path (joint states' board points) and the direct-control path (the operator's commands integrated from the executed point where they began) | [`PATHS_PERIOD_NS`] |
+//! | `scene_points`, `plan_points`, `paths_points` | `foxglove.PointCloud` | the same three drawings, their lines sampled as points in the board frame ([`points`]): Rerun draws point clouds but not scene updates | with each drawing |
 //! | `robot_description` | `std_msgs/msg/String` as JSON ([`robot_description`]), what a URDF layer takes from a topic | the URDF | every [`DESCRIPTION_REFRESH_NS`] |
 //!
 //! The link transforms are [`control_core::lwr::urdf::link_transforms`] of the measured joints,
@@ -25,6 +26,7 @@
 //! decode is skipped, never a panic. The refresh periods let a viewer that connects late (the
 //! live view keeps no history) see the board and the robot within a second.
 
+mod points;
 mod scene;
 
 use control_core::ik::BoardFrame;
@@ -75,17 +77,26 @@ pub enum View {
     Plan,
     /// `foxglove.SceneUpdate`: the executed and direct-control paths.
     Paths,
+    /// `foxglove.PointCloud`: [`View::Scene`]'s lines as points ([`points`]), for Rerun.
+    ScenePoints,
+    /// `foxglove.PointCloud`: [`View::Plan`]'s.
+    PlanPoints,
+    /// `foxglove.PointCloud`: [`View::Paths`]'.
+    PathsPoints,
     /// The URDF ([`robot_description`]).
     RobotDescription,
 }
 
 impl View {
     /// Every view, in the order of the table above.
-    pub const ALL: [View; 5] = [
+    pub const ALL: [View; 8] = [
         View::Tf,
         View::Scene,
         View::Plan,
         View::Paths,
+        View::ScenePoints,
+        View::PlanPoints,
+        View::PathsPoints,
         View::RobotDescription,
     ];
 
@@ -96,6 +107,9 @@ impl View {
             View::Scene => "scene",
             View::Plan => "plan",
             View::Paths => "paths",
+            View::ScenePoints => "scene_points",
+            View::PlanPoints => "plan_points",
+            View::PathsPoints => "paths_points",
             View::RobotDescription => "robot_description",
         }
     }
@@ -105,6 +119,7 @@ impl View {
         match self {
             View::Tf => "foxglove.FrameTransforms",
             View::Scene | View::Plan | View::Paths => "foxglove.SceneUpdate",
+            View::ScenePoints | View::PlanPoints | View::PathsPoints => "foxglove.PointCloud",
             View::RobotDescription => DESCRIPTION_SCHEMA,
         }
     }
@@ -135,15 +150,19 @@ pub fn encoding(name: &str) -> Option<Encoding> {
             std::borrow::Cow::Owned(_) => None,
         }
     }
-    [of::<fg::FrameTransforms>(), of::<fg::SceneUpdate>()]
-        .into_iter()
-        .flatten()
-        .find(|(n, _)| n == name)
-        .map(|(_, schema)| Encoding {
-            schema_encoding: "protobuf",
-            schema,
-            message_encoding: "protobuf",
-        })
+    [
+        of::<fg::FrameTransforms>(),
+        of::<fg::SceneUpdate>(),
+        of::<fg::PointCloud>(),
+    ]
+    .into_iter()
+    .flatten()
+    .find(|(n, _)| n == name)
+    .map(|(_, schema)| Encoding {
+        schema_encoding: "protobuf",
+        schema,
+        message_encoding: "protobuf",
+    })
 }
 
 /// The robot description message: the URDF as `{"data": "<robot …>"}`.
@@ -263,7 +282,7 @@ struct Topics {
     obstacles: String,
     joystick: String,
     plan: String,
-    views: [String; 5],
+    views: [String; 8],
 }
 
 impl VizBuilder {
@@ -338,7 +357,7 @@ impl VizBuilder {
             }
         } else if rec.topic == t.plan {
             if let Ok(p) = v1::JointPlan::decode(&rec.data[..]) {
-                out.push(self.view(View::Plan, at, &scene::plan(at, &p)));
+                self.drawing(View::Plan, at, &scene::plan(at, &p), &mut out);
             }
         }
         let scene_due = if self.scene_changed {
@@ -351,7 +370,7 @@ impl VizBuilder {
             self.last_scene_ns = Some(self.clock);
             self.scene_changed = false;
             let msg = scene::board_and_obstacles(at, self.board.as_ref(), &self.obstacles);
-            out.push(self.view(View::Scene, at, &msg));
+            self.drawing(View::Scene, at, &msg, &mut out);
         }
         // The tree as known (the configured board from the first record on), again after a
         // quiet second: a viewer that joins late can place the board without joint states.
@@ -363,7 +382,7 @@ impl VizBuilder {
         {
             self.last_paths_ns = Some(self.clock);
             let msg = scene::paths(at, &self.executed.points, &self.direct.trace.points);
-            out.push(self.view(View::Paths, at, &msg));
+            self.drawing(View::Paths, at, &msg, &mut out);
         }
         out
     }
@@ -407,16 +426,40 @@ impl VizBuilder {
     }
 
     fn board_transform(&self, at: u64) -> Option<fg::FrameTransform> {
-        let pose = self.board.as_ref()?.pose.as_ref()?;
-        let (p, q) = (pose.position.as_ref()?, pose.orientation.as_ref()?);
-        let frame = BoardFrame::from_pose([p.x, p.y, p.z], [q.w, q.x, q.y, q.z]).ok()?;
-        let board = Isometry3::from_parts(frame.origin().into(), frame.rotation());
         Some(frame_transform(
             timestamp(at),
             urdf::BASE_LINK.into(),
             BOARD_FRAME.into(),
-            &board,
+            &self.board_in_base()?,
         ))
+    }
+
+    /// The tracked (or configured) board's pose in the base frame.
+    fn board_in_base(&self) -> Option<Isometry3<f64>> {
+        let pose = self.board.as_ref()?.pose.as_ref()?;
+        let (p, q) = (pose.position.as_ref()?, pose.orientation.as_ref()?);
+        let frame = BoardFrame::from_pose([p.x, p.y, p.z], [q.w, q.x, q.y, q.z]).ok()?;
+        Some(Isometry3::from_parts(
+            frame.origin().into(),
+            frame.rotation(),
+        ))
+    }
+
+    /// A drawing on `view` and, on its points view, the same as a point cloud.
+    fn drawing(&self, view: View, at: u64, msg: &fg::SceneUpdate, out: &mut Vec<Record>) {
+        let (points, spacing) = match view {
+            View::Scene => (View::ScenePoints, points::SCENE_SPACING_M),
+            View::Plan => (View::PlanPoints, points::PLAN_SPACING_M),
+            _ => (View::PathsPoints, points::PATH_SPACING_M),
+        };
+        out.push(self.view(view, at, msg));
+        let base_to_board = self.board_in_base().map(|b| b.inverse());
+        let to_board = |frame: &str| match frame {
+            BOARD_FRAME => Some(Isometry3::identity()),
+            urdf::BASE_LINK => base_to_board,
+            _ => None,
+        };
+        out.push(self.view(points, at, &points::cloud(msg, at, spacing, to_board)));
     }
 
     fn view(&self, view: View, at: u64, msg: &impl Message) -> Record {

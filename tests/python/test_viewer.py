@@ -50,8 +50,9 @@ def test_a_demo_recording_holds_consistent_foxglove_views(tmp_path):
     assert set(foxglove) == {views.view_topic(v) for v in views.VIEWS[:-1]}, foxglove
     assert rec.schemas[views.view_topic("robot_description")] == "std_msgs/msg/String"
     assert foxglove[views.view_topic("tf")] == "foxglove.FrameTransforms"
-    assert all(foxglove[views.view_topic(v)] == "foxglove.SceneUpdate"
-               for v in ("scene", "plan", "paths"))
+    assert all(foxglove[views.view_topic(v)] == "foxglove.SceneUpdate" for v in views.DRAWINGS)
+    assert all(foxglove[views.view_topic(f"{v}_points")] == "foxglove.PointCloud"
+               for v in views.DRAWINGS)
 
     # The transforms make one tree: each child has one parent, base -> ... -> tool, board on base.
     # Every message holds the whole tree once the arm is known (a viewer that seeks keeps only a
@@ -113,6 +114,30 @@ def test_a_demo_recording_holds_consistent_foxglove_views(tmp_path):
     assert all(len(m.entities[0].lines[0].points) >= 2 for m in plans)
     last_paths = {e.id: e for e in rec.of("paths")[-1][1].entities}
     assert set(last_paths) == {"executed", "direct"}, set(last_paths)
+    # Each drawing again as points in the board frame, for Rerun: one cloud per drawing, at the
+    # same time, its points on the drawing's lines (the plan's: from its first knot to its last,
+    # at most 2 mm apart).
+    for v in views.DRAWINGS:
+        assert [t for t, _ in rec.of(f"{v}_points")] == [t for t, _ in rec.of(v)], v
+        assert all(c.frame_id == "board" for _, c in rec.of(f"{v}_points")), v
+    worst = 0.0
+    for (_, drawing), (_, cloud) in zip(rec.of("plan"), rec.of("plan_points")):
+        pts = views.cloud_points(cloud)
+        knots = drawing.entities[0].lines[0].points if drawing.entities else []
+        if len(knots) < 2:
+            assert not pts
+            continue
+        worst = max(worst, abs(pts[0][0] - knots[0].x), abs(pts[0][1] - knots[0].y))
+        gaps = [((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in zip(pts, pts[1:])]
+        assert max(gaps, default=0.0) < 0.002 + 1e-5, max(gaps)
+        assert ((pts[-1][0] - knots[-1].x) ** 2 + (pts[-1][1] - knots[-1].y) ** 2) ** 0.5 < 0.002 + 1e-5
+    assert worst < 1e-6, worst
+    scene_pts = views.cloud_points(rec.of("scene_points")[-1][1])
+    board = next(e for e in last_scene.entities if e.id == "board").lines[0].points
+    xs, ys = [p.x for p in board], [p.y for p in board]
+    assert min(p[0] for p in scene_pts) <= min(xs) + 1e-6 and max(p[0] for p in scene_pts) >= max(xs) - 0.005
+    assert min(p[1] for p in scene_pts) <= min(ys) + 1e-6 and max(p[1] for p in scene_pts) >= max(ys) - 0.005
+
     urdf = rec.of("robot_description")[0][1]["data"]
     assert urdf == views.URDF.read_text(), "the recorded URDF is the checked-in one"
 
@@ -130,6 +155,10 @@ def test_a_demo_recording_holds_consistent_foxglove_views(tmp_path):
     print(check.stdout[-3000:], check.stderr[-2000:])
     assert check.returncode == 0, check.stdout[-3000:] + check.stderr[-2000:]
     assert "Transform3D" in check.stdout
+    # and the drawings' clouds became Points3D, which the viewer draws in 3-D.
+    for v in views.DRAWINGS:
+        line = next(l for l in check.stdout.splitlines() if f"viz/{v}_points " in l)
+        assert "Points3D x" in line, line
 
 
 def test_the_live_view_serves_scenes_and_transforms_while_the_demo_runs(tmp_path):
@@ -140,7 +169,9 @@ def test_the_live_view_serves_scenes_and_transforms_while_the_demo_runs(tmp_path
     topics = [views.view_topic(v) for v in ("tf", "scene", "plan", "paths")]
     status = f"skillctl/{views.ROBOT}/status"
     try:
-        view.wait_for_channels(topics + [status], timeout=15.0)
+        # The drawings' point clouds (for Rerun) are served too.
+        clouds = [views.view_topic(f"{v}_points") for v in views.DRAWINGS]
+        view.wait_for_channels(topics + clouds + [status], timeout=15.0)
         view.subscribe(topics + [status])
         view.collect(1.0)  # let the session settle into shared control
         view.received.clear()

@@ -28,7 +28,10 @@ import skillctl
 
 URDF = paths.REPO / "service" / "control-core" / "urdf" / "lwr4plus.urdf"
 ROBOT = "lwr"
-VIEWS = ("tf", "scene", "plan", "paths", "robot_description")
+VIEWS = ("tf", "scene", "plan", "paths", "scene_points", "plan_points", "paths_points",
+         "robot_description")
+# The drawings that also go out as point clouds (`viz/<name>_points`), for Rerun.
+DRAWINGS = ("scene", "plan", "paths")
 ROOT = "lwr_base_link"
 CHAIN = [ROOT] + [f"lwr_link_{i}" for i in range(1, 8)] + ["lwr_flange", "tool"]
 
@@ -148,6 +151,15 @@ def read_recording(path: Path) -> Recording:
             rec.schemas[channel.topic] = schema.name
             rec.messages[channel.topic].append((message.log_time, decoded))
     return rec
+
+
+def cloud_points(cloud) -> list[tuple[float, float, float, tuple[int, int, int, int]]]:
+    """A decoded foxglove.PointCloud's points: x, y, z (f32) and the colour (u8), as the service
+    packs them (the fields are checked, not assumed)."""
+    fields = {f.name: f.offset for f in cloud.fields}
+    assert fields == {"x": 0, "y": 4, "z": 8, "red": 12, "green": 13, "blue": 14, "alpha": 15}, fields
+    assert cloud.point_stride == 16 and len(cloud.data) % 16 == 0
+    return [(x, y, z, (r, g, b, a)) for x, y, z, r, g, b, a in struct.iter_unpack("<fffBBBB", cloud.data)]
 
 
 # --- the live view ------------------------------------------------------------------------------

@@ -263,7 +263,7 @@ fn point(x: f64, y: f64, z: f64) -> fg::Point3 {
     fg::Point3 { x, y, z }
 }
 
-fn pose_at(p: [f64; 3]) -> fg::Pose {
+pub(super) fn pose_at(p: [f64; 3]) -> fg::Pose {
     fg::Pose {
         position: Some(fg::Vector3 {
             x: p[0],

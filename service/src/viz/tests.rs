@@ -68,6 +68,23 @@ fn on(out: &[Record], view: View) -> Vec<&Record> {
     out.iter().filter(|r| r.topic == topic).collect()
 }
 
+/// A shared plan of `n` knots 1 cm apart along the board's x axis.
+fn shared_plan_along_x(n: usize) -> v1::JointPlan {
+    v1::JointPlan {
+        mode: v1::Mode::Shared as i32,
+        points: (0..n)
+            .map(|k| v1::JointPoint {
+                board: Some(v1::Vec2 {
+                    x: k as f64 * 0.01,
+                    y: 0.0,
+                }),
+                ..Default::default()
+            })
+            .collect(),
+        ..Default::default()
+    }
+}
+
 fn q_test() -> [f64; 7] {
     [0.1, 0.5, -0.2, -1.2, 0.3, 0.8, -0.4]
 }
@@ -131,7 +148,7 @@ fn joint_states_give_a_chain_from_the_base_to_the_tool_that_composes_to_the_fk()
 #[test]
 fn views_keep_their_rates_whatever_the_input_rate() {
     let mut b = VizBuilder::new(&keys(), &LwrModel::default(), None);
-    let mut counts = [0usize; 5];
+    let mut counts = [0usize; View::ALL.len()];
     // 2 s of joint states at 1 kHz, board poses and obstacle updates at 100 Hz.
     for k in 0..2000u64 {
         let at = T0 + k * MS;
@@ -152,7 +169,12 @@ fn views_keep_their_rates_whatever_the_input_rate() {
             counts[i] += on(&out, *v).len();
         }
     }
-    let [tf, scene, plan, paths, description] = counts;
+    let [tf, scene, plan, paths, scene_points, plan_points, paths_points, description] = counts;
+    // Every drawing goes out again as points.
+    assert_eq!(
+        [scene_points, plan_points, paths_points],
+        [scene, plan, paths]
+    );
     // Sent whenever the spacing has passed: every ceil(spacing) of the 1 ms or 10 ms inputs.
     let sent = |spacing: u64, input: u64| (2000 * MS).div_ceil(spacing.div_ceil(input) * input);
     // The board's transform rides on the arm's trees while joint states come.
@@ -236,19 +258,7 @@ fn the_direct_path_integrates_the_commands_from_the_executed_point() {
 #[test]
 fn plans_are_drawn_every_cycle_and_garbage_is_skipped() {
     let mut b = VizBuilder::new(&keys(), &LwrModel::default(), None);
-    let plan = v1::JointPlan {
-        mode: v1::Mode::Shared as i32,
-        points: (0..10)
-            .map(|k| v1::JointPoint {
-                board: Some(v1::Vec2 {
-                    x: k as f64 * 0.01,
-                    y: 0.0,
-                }),
-                ..Default::default()
-            })
-            .collect(),
-        ..Default::default()
-    };
+    let plan = shared_plan_along_x(10);
     for k in 0..3 {
         let out = b.take(&record(Stream::JointPlan, T0 + k * 20 * MS, &plan));
         let p = fg::SceneUpdate::decode(&on(&out, View::Plan)[0].data[..]).unwrap();
@@ -339,4 +349,125 @@ fn the_tree_is_sent_again_after_a_quiet_second_for_late_viewers() {
         }
     }
     assert_eq!(sent, [0, 1000, 2000]);
+}
+
+fn cloud_of(out: &[Record], view: View) -> Vec<([f32; 3], [u8; 4])> {
+    let r = on(out, view);
+    assert_eq!(r.len(), 1, "{view:?}");
+    assert_eq!(r[0].message_name, "foxglove.PointCloud");
+    let c = fg::PointCloud::decode(&r[0].data[..]).unwrap();
+    assert_eq!(c.frame_id, BOARD_FRAME);
+    points::points_of(&c)
+}
+
+#[test]
+fn every_drawing_goes_out_again_as_points_on_its_lines_in_the_board_frame() {
+    let mut b = VizBuilder::new(&keys(), &LwrModel::default(), None);
+    b.take(&record(Stream::BoardPose, T0, &board_pose()));
+    // A tracked edge in the base frame: 0.1 m along x, at the board's centre (0.5, 0, 0.2).
+    let edge = v1::Obstacle {
+        id: 7,
+        shape: Some(v1::obstacle::Shape::TrackedEdge(v1::TrackedEdge {
+            pose: board_pose().pose,
+            length: 0.1,
+            ..Default::default()
+        })),
+    };
+    let update = v1::ObstacleUpdate {
+        obstacles: vec![circle(1), edge],
+        ..Default::default()
+    };
+    let out = b.take(&record(Stream::Obstacles, T0 + 200 * MS, &update));
+    let scene = cloud_of(&out, View::ScenePoints);
+    let keep_out = [217, 26, 26, 255];
+    let ring: Vec<_> = scene.iter().filter(|(_, c)| *c == keep_out).collect();
+    // The circle (radius 0.02 about (0.05, 0)): 48 chords of 2.6 mm, a point each, on it.
+    assert_eq!(ring.len(), 48);
+    for (p, _) in &ring {
+        let r = (p[0] as f64 - 0.05).hypot(p[1] as f64);
+        assert!((r - 0.02).abs() < 2e-4, "{r}");
+    }
+    // The board's outline: 1.2 m of perimeter, every 5 mm.
+    let outline = scene
+        .iter()
+        .filter(|(_, c)| *c == [77, 77, 77, 255])
+        .count();
+    assert!((240..=244).contains(&outline), "{outline}");
+    // The edge, carried from the base frame into the board's: along x through the origin.
+    let edge: Vec<_> = scene
+        .iter()
+        .filter(|(_, c)| *c == [179, 0, 179, 255])
+        .collect();
+    assert!((20..=21).contains(&edge.len()), "{}", edge.len());
+    for (p, _) in &edge {
+        assert!(
+            p[0].abs() <= 0.05 + 1e-6 && p[1].abs() < 1e-6 && p[2].abs() < 1e-6,
+            "{p:?}"
+        );
+    }
+
+    let plan = shared_plan_along_x(11);
+    let out = b.take(&record(Stream::JointPlan, T0 + 220 * MS, &plan));
+    let plan = cloud_of(&out, View::PlanPoints);
+    // 0.1 m at most 2 mm apart, in the shared plan's blue.
+    assert!((50..=60).contains(&plan.len()), "{}", plan.len());
+    assert!(plan
+        .iter()
+        .all(|(p, c)| *c == [26, 89, 242, 255] && p[1] == 0.0));
+    assert!(plan
+        .windows(2)
+        .all(|w| w[1].0[0] > w[0].0[0] && w[1].0[0] - w[0].0[0] < 0.002 + 1e-6));
+}
+
+#[test]
+fn a_drawing_of_any_size_is_sampled_more_coarsely_never_cut_short() {
+    // A keep-out square of 100 m sides (the network's obstacles can be anything finite), and a
+    // line with a NaN vertex.
+    let side = 100.0;
+    let square = [[0.0, 0.0], [side, 0.0], [side, side], [0.0, side]];
+    let line = |points: &[[f64; 2]], kind: fg::line_primitive::Type| fg::LinePrimitive {
+        r#type: kind as i32,
+        points: points
+            .iter()
+            .map(|p| fg::Point3 {
+                x: p[0],
+                y: p[1],
+                z: 0.0,
+            })
+            .collect(),
+        ..Default::default()
+    };
+    let update = fg::SceneUpdate {
+        entities: vec![fg::SceneEntity {
+            frame_id: BOARD_FRAME.into(),
+            lines: vec![
+                line(&square, fg::line_primitive::Type::LineLoop),
+                line(
+                    &[[0.0, 0.0], [f64::NAN, 0.0], [0.0, 0.0]],
+                    fg::line_primitive::Type::LineStrip,
+                ),
+            ],
+            ..Default::default()
+        }],
+        ..Default::default()
+    };
+    let to_board = |f: &str| (f == BOARD_FRAME).then(Isometry3::identity);
+    let cloud = points::cloud(&update, T0, 0.002, to_board);
+    let got = points::points_of(&cloud);
+    assert!(got.len() <= points::MAX_POINTS && got.len() > points::MAX_POINTS - 10);
+    assert!(got.iter().all(|(p, _)| p.iter().all(|c| c.is_finite())));
+    // All four sides are there: the loop closes back to the origin.
+    let near = |x: f32, y: f32| {
+        got.iter()
+            .any(|(p, _)| (p[0] - x).abs() < 0.1 && (p[1] - y).abs() < 0.1)
+    };
+    for (x, y) in [(50.0, 0.0), (100.0, 50.0), (50.0, 100.0), (0.0, 50.0)] {
+        assert!(near(x, y), "no point near ({x}, {y})");
+    }
+    // An entity in a frame that cannot be placed is left out.
+    let mut elsewhere = update.clone();
+    elsewhere.entities[0].frame_id = "camera".into();
+    assert!(points::cloud(&elsewhere, T0, 0.002, to_board)
+        .data
+        .is_empty());
 }
