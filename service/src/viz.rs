@@ -26,8 +26,12 @@
 //! decode is skipped, never a panic. The refresh periods let a viewer that connects late (the
 //! live view keeps no history) see the board and the robot within a second.
 
+mod paths;
 mod points;
 mod scene;
+
+pub use paths::direct_command;
+use paths::{DirectControl, Trace};
 
 use control_core::ik::BoardFrame;
 use control_core::lwr::{urdf, LwrModel, N_JOINTS};
@@ -37,7 +41,6 @@ use nalgebra::Isometry3;
 use proto::keys::{RobotKeys, Stream};
 use proto::v1;
 use proto::Message;
-use std::collections::VecDeque;
 
 use crate::config::BoardConfig;
 use crate::recorder::{Encoding, Record};
@@ -191,61 +194,6 @@ pub fn configured_board(b: &BoardConfig) -> v1::BoardPose {
             min: vec2(b.min),
             max: vec2(b.max),
         }),
-    }
-}
-
-/// The board velocity a sample commands under direct control: its velocity while the deadman
-/// is held and the velocity finite, else none.
-pub fn direct_command(sample: &v1::JoystickSample) -> [f64; 2] {
-    match (&sample.velocity, sample.deadman) {
-        (Some(v), true) if v.x.is_finite() && v.y.is_finite() => [v.x, v.y],
-        _ => [0.0, 0.0],
-    }
-}
-
-/// A path kept for drawing: board points, one per [`PATH_POINT_PERIOD_NS`] at most.
-#[derive(Clone, Debug, Default)]
-struct Trace {
-    points: VecDeque<[f64; 2]>,
-    last_ns: Option<u64>,
-}
-
-impl Trace {
-    fn push(&mut self, at_ns: u64, x: [f64; 2]) {
-        if !due(self.last_ns, at_ns, PATH_POINT_PERIOD_NS) {
-            return;
-        }
-        self.last_ns = Some(at_ns);
-        if self.points.len() == PATH_POINTS {
-            self.points.pop_front();
-        }
-        self.points.push_back(x);
-    }
-}
-
-/// The direct-control path: the operator's velocity commands integrated over receive time.
-#[derive(Clone, Debug, Default)]
-struct DirectControl {
-    /// Where the integration stands, and the command and time it continues with.
-    state: Option<([f64; 2], [f64; 2], u64)>,
-    trace: Trace,
-}
-
-impl DirectControl {
-    /// Takes one sample; `anchor` (the executed point) starts the integration.
-    fn take(&mut self, at_ns: u64, command: [f64; 2], anchor: Option<[f64; 2]>) {
-        let x = match self.state {
-            Some((x, v, t)) => {
-                let dt = at_ns.saturating_sub(t) as f64 * 1e-9;
-                [x[0] + v[0] * dt, x[1] + v[1] * dt]
-            }
-            None => match anchor {
-                Some(a) => a,
-                None => return,
-            },
-        };
-        self.state = Some((x, command, at_ns));
-        self.trace.push(at_ns, x);
     }
 }
 
