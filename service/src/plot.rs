@@ -75,6 +75,29 @@ pub struct Panel {
     pub y_range: Option<(f64, f64)>,
 }
 
+impl Panel {
+    /// A plan view of the standard scenario's board and the edge's sweep beside it: board
+    /// metres at equal scale, over one fixed extent, so that the demo's and `eval`'s board
+    /// figures compare at a glance.
+    pub fn board_view(
+        title: String,
+        marks: Vec<Mark>,
+        legend: Vec<(String, &'static str)>,
+    ) -> Self {
+        Panel {
+            title,
+            x_label: "board x (m)".into(),
+            y_label: "board y (m)".into(),
+            equal_aspect: true,
+            marks,
+            legend,
+            x_range: Some((-0.45, 0.35)),
+            y_range: Some((-0.32, 0.32)),
+            ..Panel::default()
+        }
+    }
+}
+
 /// A solid line.
 pub fn line(points: Vec<[f64; 2]>, color: &'static str, width: f64) -> Mark {
     Mark::Line {

@@ -40,25 +40,19 @@ pub fn trajectory(series: &Series, ctx: &Context) -> String {
         color: GREEN,
         radius: 4.0,
     });
-    let panel = Panel {
-        title: format!(
+    let panel = Panel::board_view(
+        format!(
             "board trajectory over {:.0} s: executed vs direct control",
             series.session_end_s
         ),
-        x_label: "board x (m)".into(),
-        y_label: "board y (m)".into(),
-        equal_aspect: true,
         marks,
-        legend: vec![
+        vec![
             ("direct control (operator's raw commands)".into(), GREY),
             ("executed by the robot (measured joints, FK)".into(), BLUE),
             ("edge sweep / edge at closest approach".into(), RED),
             ("start".into(), GREEN),
         ],
-        x_range: Some((-0.45, 0.35)),
-        y_range: Some((-0.32, 0.32)),
-        ..Panel::default()
-    };
+    );
     figure(&[panel], 1, 900.0, 560.0)
 }
 

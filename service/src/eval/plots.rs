@@ -61,21 +61,15 @@ pub fn trajectories(
     }
     edge_marks.push(line(path(edge_dc, edge_until), GREY, 1.0));
     edge_marks.push(line(path(edge_sc, edge_until), BLUE, 1.2));
-    let edge_panel = Panel {
-        title: format!("IV-D moving edge, first {edge_until:.0} s"),
-        x_label: "board x (m)".into(),
-        y_label: "board y (m)".into(),
-        equal_aspect: true,
-        marks: edge_marks,
-        legend: vec![
+    let edge_panel = Panel::board_view(
+        format!("IV-D moving edge, first {edge_until:.0} s"),
+        edge_marks,
+        vec![
             ("direct control".into(), GREY),
             ("shared control".into(), BLUE),
             ("edge sweep / closest approach".into(), RED),
         ],
-        x_range: Some((-0.45, 0.35)),
-        y_range: Some((-0.32, 0.32)),
-        ..Panel::default()
-    };
+    );
     let [dc, mi, sc] = boundary;
     let boundary_panel = Panel {
         title: "IV-C static boundary (wave, heading into the top edge)".into(),
