@@ -13,15 +13,24 @@ fn client(args: &[&str]) -> (bool, String) {
     )
 }
 
+/// What `joystick` says on a machine without one: with the opt-in feature, that none was found
+/// (CI machines have no input devices); without it, what to install and build.
+const NO_JOYSTICK: &[&str] = if cfg!(feature = "joystick") {
+    &["no joystick or gamepad found", "cannot read input devices"]
+} else {
+    &["built without joystick support", "libudev-dev"]
+};
+
 #[test]
 fn no_joystick_is_a_clear_error_and_a_failure() {
-    // CI machines have no input devices.
     let (ok, err) = client(&["joystick", "--headless", "--device-wait-s", "0.2"]);
     assert!(!ok);
-    assert!(
-        err.contains("no joystick or gamepad found") || err.contains("cannot read input devices"),
-        "{err}"
-    );
+    let clear = if cfg!(feature = "joystick") {
+        NO_JOYSTICK.iter().any(|n| err.contains(n))
+    } else {
+        NO_JOYSTICK.iter().all(|n| err.contains(n))
+    };
+    assert!(clear, "{err}");
 }
 
 #[test]
@@ -61,7 +70,11 @@ fn bad_settings_are_named() {
         ),
         (
             vec!["joystick", "--headless", "--dead-band", "1.5"],
-            "dead band 1.5",
+            if cfg!(feature = "joystick") {
+                "dead band 1.5"
+            } else {
+                NO_JOYSTICK[0]
+            },
         ),
         (
             vec!["obstacle", "--edge", "diagonal"],

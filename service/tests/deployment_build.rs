@@ -8,7 +8,6 @@
 //! exactly those builds and checks the packages in it.
 
 use std::collections::BTreeSet;
-use std::process::Command;
 
 /// Packages the deployed service must not contain, with why each would be there.
 const FORBIDDEN: &[(&str, &str)] = &[
@@ -30,35 +29,17 @@ const FORBIDDEN: &[(&str, &str)] = &[
 ];
 
 fn tree(features: &[&str]) -> BTreeSet<String> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "tree",
+    let features = features.join(",");
+    test_support::cargo::tree(
+        env!("CARGO_MANIFEST_DIR"),
+        &[
             "-p",
             "service",
             "--no-default-features",
             "--features",
-            &features.join(","),
-            "-e",
-            "normal",
-            "--prefix",
-            "none",
-            "--format",
-            "{p}",
-        ])
-        .output()
-        .expect("cargo runs");
-    assert!(
-        out.status.success(),
-        "cargo tree failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter_map(|l| l.split_whitespace().next())
-        .map(str::to_owned)
-        .collect()
+            &features,
+        ],
+    )
 }
 
 #[test]
@@ -67,11 +48,7 @@ fn the_deployment_build_links_no_tools() {
     for needed in ["service", "control-core", "proto", "zenoh"] {
         assert!(tree.contains(needed), "{needed} missing from {tree:?}");
     }
-    let found: Vec<String> = FORBIDDEN
-        .iter()
-        .filter(|(name, _)| tree.contains(*name))
-        .map(|(name, why)| format!("{name} ({why})"))
-        .collect();
+    let found = test_support::cargo::present(&tree, FORBIDDEN);
     assert!(
         found.is_empty(),
         "the deployment build links {}",

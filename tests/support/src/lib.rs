@@ -1,5 +1,6 @@
 //! What the integration tests of every package share.
 //!
+//! - [`cargo`]: the packages a build resolves (`cargo tree`), for tests of documented builds.
 //! - [`net`]: zenoh sessions on loopback (explicit endpoints, multicast scouting off), a pair of
 //!   them, and decoding what subscribers receive.
 //! - [`wait`]: polling with a deadline that panics naming what it waited for.
@@ -10,6 +11,7 @@
 //! failing), and none leaves a process or session behind a panicking test.
 
 pub mod build;
+pub mod cargo;
 pub mod child;
 pub mod net;
 pub mod wait;
