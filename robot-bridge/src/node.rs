@@ -170,6 +170,7 @@ pub async fn run(
     let subscriber = subscribe_plans(
         &session,
         outlets.plan_key.clone(),
+        options.core.plan.max_bytes(),
         plan_tx,
         refused_tx.clone(),
         counts.clone(),
@@ -282,7 +283,10 @@ fn start_fri(
         let _ = status_tx.try_send((s.clone(), status::answer_latency(l)));
     });
     let on_rejected = Box::new(move |why: PlanRejection, payload: Vec<u8>, t: f64| {
-        if refused.try_send((Some(why), payload, t)).is_err() {
+        if refused
+            .try_send(Refused::with_payload(Some(why), payload, t))
+            .is_err()
+        {
             counts.not_published.fetch_add(1, Ordering::Relaxed);
         }
     });
@@ -364,17 +368,18 @@ async fn publish_until(
                 last = Some((s, latency));
             }
             r = refused_rx.recv() => {
-                let Some((why, payload, received)) = r else { continue };
-                let reason = status::plan_refusal_reason(why);
+                let Some(r) = r else { continue };
+                let reason = status::plan_refusal_reason(r.why);
                 if limit.allow(now_s()) {
                     rejected_seq += 1;
                     let msg = status::rejected_input(
-                        out.header(rejected_seq), &out.plan_key, reason, &payload, received);
+                        out.header(rejected_seq), &out.plan_key, reason, &r.payload, r.size,
+                        r.received_s);
                     let _ = out.rejected.put(msg.encode_to_vec()).await;
                 } else {
                     counts.not_published.fetch_add(1, Ordering::Relaxed);
                 }
-                tracing::debug!(reason, bytes = payload.len(), "plan refused");
+                tracing::debug!(reason, bytes = r.size, "plan refused");
             }
             _ = ticker.tick() => {
                 if let Some((s, latency)) = &last {

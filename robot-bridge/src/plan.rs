@@ -17,8 +17,10 @@
 //! (decelerate and hold), and the same without any plan.
 //!
 //! Plans come from the network. With a [`PlanVerifier`] (the bridge node always has one,
-//! `proto::signing`), [`PlanPlayer::offer_bytes`] first checks the signature of the bytes as
-//! received, before anything else is read from them: a forged plan changes nothing but the
+//! `proto::signing`), [`PlanPlayer::offer_bytes`] first refuses a payload longer than a plan of
+//! `max_points` knots can be (`joint_plan/length`, [`PlanConfig::max_bytes`]: its length alone,
+//! so that a flood of large forgeries costs the FRI thread nothing in proportion to its size),
+//! then checks the signature of the bytes as received, before anything else is read from them: a forged plan changes nothing but the
 //! `joint_plan/signature` count — not the echo, not the order bookkeeping. Then it decodes
 //! and validates them and counts every refusal by [`PlanRejection`]: a header with a finite
 //! stamp; 1…`max_points` knots;
@@ -52,7 +54,7 @@ use proto::Message;
 
 use crate::safety::Demand;
 
-pub use accept::{PlanConfig, PlanRejection, ValidPlan};
+pub use accept::{PlanConfig, PlanRejection, ValidPlan, MAX_ENVELOPE_BYTES, MAX_KNOT_BYTES};
 
 /// The echo of a received plan (`ClockEcho` fields).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -184,6 +186,9 @@ impl PlanPlayer {
     /// Verifies (with a verifier), decodes and offers a plan received at robot time
     /// `received_s`.
     pub fn offer_bytes(&mut self, bytes: &[u8], received_s: f64) -> Result<(), PlanRejection> {
+        if bytes.len() > self.config.max_bytes() {
+            return Err(self.refuse(PlanRejection::Length));
+        }
         if let Some(v) = &mut self.verifier {
             if v.verify(bytes).is_err() {
                 return Err(self.refuse(PlanRejection::Signature));

@@ -30,6 +30,9 @@ const MAX_SENDER_CHARS: usize = 64;
 pub struct NodeCounters {
     /// Plans dropped because the FRI thread's inbox was full.
     pub plans_dropped_full: u64,
+    /// Plans refused on arrival as longer than any plan can be; counted with the core's
+    /// `joint_plan/length` refusals.
+    pub plans_oversized: u64,
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub rejections_not_published: u64,
     pub board_poses_accepted: u64,
@@ -192,11 +195,13 @@ pub fn bridge_status(
         }),
         plans: Some(v1::PlanCounters {
             accepted: s.plan_counters.accepted,
-            rejections: nonzero(
-                PlanRejection::ALL
-                    .iter()
-                    .map(|&r| (r.reason(), s.plan_counters.rejected(r))),
-            ),
+            rejections: nonzero(PlanRejection::ALL.iter().map(|&r| {
+                let on_arrival = match r {
+                    PlanRejection::Length => node.plans_oversized,
+                    _ => 0,
+                };
+                (r.reason(), s.plan_counters.rejected(r) + on_arrival)
+            })),
             dropped_inbox_full: node.plans_dropped_full,
             rejections_not_published: node.rejections_not_published,
             missing: s.plan_counters.missing,
@@ -230,12 +235,14 @@ pub fn bridge_status(
 /// Reason string of a plan dropped because the FRI thread's inbox was full.
 pub const INBOX_FULL: &str = "joint_plan/inbox_full";
 
-/// The `RejectedInput` of a refused plan received on `key` at robot time `received_s`.
+/// The `RejectedInput` of a refused plan received on `key` at robot time `received_s`, of
+/// `payload_size` bytes as received (`payload` is empty when it was too long to copy).
 pub fn rejected_input(
     header: v1::Header,
     key: &str,
     reason: &str,
     payload: &[u8],
+    payload_size: usize,
     received_s: f64,
 ) -> v1::RejectedInput {
     let origin_sender = v1::JointPlan::decode(payload)
@@ -254,7 +261,7 @@ pub fn rejected_input(
         received_s,
         header: Some(header),
         origin_sender,
-        payload_size: payload.len() as u64,
+        payload_size: payload_size as u64,
         detail: String::new(),
     }
 }
@@ -449,14 +456,14 @@ mod tests {
         }
         .encode_to_vec();
         let h = v1::Header::default();
-        let r = rejected_input(h.clone(), "k", "joint_plan/length", &plan, 2.0);
+        let r = rejected_input(h.clone(), "k", "joint_plan/length", &plan, plan.len(), 2.0);
         assert_eq!(
             (r.payload.as_slice(), r.origin_sender.as_str()),
             (&plan[..], "service")
         );
         assert_eq!(r.payload_size, plan.len() as u64);
         let big = vec![0u8; MAX_REJECTED_PAYLOAD + 1];
-        let r = rejected_input(h, "k", INBOX_FULL, &big, 2.0);
+        let r = rejected_input(h, "k", INBOX_FULL, &big, big.len(), 2.0);
         assert!(r.payload.is_empty() && r.origin_sender.is_empty());
         assert_eq!(r.payload_size, big.len() as u64);
     }

@@ -113,3 +113,71 @@ fn replays_of_genuine_plans_are_refused() {
         "the stable name"
     );
 }
+
+/// The longest plan the player takes, every field filled and every name long: `max_points`
+/// knots from `stamp`, 1 ms apart.
+fn longest_plan(cfg: &PlanConfig, stamp: f64) -> JointPlan {
+    let echo = Some(proto::v1::ClockEcho {
+        origin_stamp_s: stamp - 0.01,
+        received_s: stamp - 0.005,
+        origin_seq: u64::MAX,
+    });
+    JointPlan {
+        header: Some(Header {
+            stamp_s: stamp,
+            seq: 1,
+            sender: "s".repeat(256),
+        }),
+        mode: proto::v1::Mode::Shared as i32,
+        points: (0..cfg.max_points)
+            .map(|k| JointPoint {
+                t_s: stamp + 1e-3 * k as f64,
+                q: vec![0.1; 7],
+                qd: vec![-0.2; 7],
+                board: Some(proto::v1::Vec2 { x: 0.1, y: -0.1 }),
+            })
+            .collect(),
+        robot_clock_offset_s: 1e-3,
+        skill: "k".repeat(256),
+        lead_exceeds_horizon: true,
+        joint_state_echo: echo,
+        operator_echo: echo,
+        signature: Vec::new(),
+    }
+}
+
+#[test]
+fn a_payload_longer_than_any_plan_is_refused_on_its_length_alone() {
+    let cfg = PlanConfig::default();
+    let (service, _) = PlanSigner::generate().unwrap();
+    let mut p = player(&service);
+    let t = 1000.0;
+    // The longest genuine plan fits the bound, signed, and is accepted.
+    let longest = service.sign(ROBOT, longest_plan(&cfg, t).encode_to_vec());
+    assert!(
+        longest.len() <= cfg.max_bytes(),
+        "{} > {}",
+        longest.len(),
+        cfg.max_bytes()
+    );
+    p.offer_bytes(&longest, t).unwrap();
+    let echo = p.echo();
+    // One byte longer than the bound: refused as too long, not as a bad signature (it is not
+    // hashed), and nothing else changes; so also a genuinely signed one.
+    let mut forged = service.sign(ROBOT, plan("service", 2, t + 0.01, 0.1));
+    forged.resize(cfg.max_bytes() + 1, 0);
+    let mut signed_long = longest_plan(&cfg, t + 0.01);
+    signed_long.header.as_mut().unwrap().seq = 2;
+    signed_long
+        .points
+        .push(signed_long.points.last().unwrap().clone());
+    signed_long.skill = "k".repeat(cfg.max_bytes());
+    let signed_long = service.sign(ROBOT, signed_long.encode_to_vec());
+    for bytes in [forged, signed_long] {
+        assert_eq!(p.offer_bytes(&bytes, t), Err(PlanRejection::Length));
+    }
+    assert_eq!(p.counters().rejected(PlanRejection::Length), 2);
+    assert_eq!(p.counters().rejected(PlanRejection::Signature), 0);
+    assert_eq!(p.counters().accepted, 1);
+    assert_eq!(p.echo(), echo);
+}

@@ -297,7 +297,8 @@ fn followed_and_echoed(start: &JointState, last: &JointState, sent: &[(u64, f64)
 }
 
 /// Three bad plans, a NaN, one that ended long ago and an unsigned one, are each published as
-/// refused, with their reasons and the stale one's payload.
+/// refused, with their reasons and the stale one's payload; then a megabyte of junk, longer
+/// than any plan can be, by its size alone.
 async fn bad_plans_are_published_as_refused(rig: &Rig, epoch: f64) {
     let mut nan = plan(151, now_s(), epoch);
     nan.points[3].q[2] = f64::NAN;
@@ -327,6 +328,12 @@ async fn bad_plans_are_published_as_refused(rig: &Rig, epoch: f64) {
     );
     assert_eq!(r.origin_sender, "service");
     assert_eq!(r.header.as_ref().unwrap().sender, rig.robot);
+
+    let junk = vec![0x7a; 1 << 20];
+    rig.plans.put(junk).await.unwrap();
+    let r: RejectedInput = next(&rig.rejected, Duration::from_secs(2), "the junk refused").await;
+    assert_eq!(r.reason, "joint_plan/length");
+    assert_eq!((r.payload.len(), r.payload_size), (0, 1 << 20));
 }
 
 /// The bridge's status counts all of it: plans, FRI answers, commanded cycles, board poses.
@@ -338,6 +345,11 @@ fn status_counts_everything(bs: &BridgeStatus, robot: &str) {
     let plans = bs.plans.as_ref().unwrap();
     assert!(plans.accepted >= 140);
     assert_eq!(plans.dropped_inbox_full, 0);
+    let length = plans
+        .rejections
+        .iter()
+        .find(|r| r.reason == "joint_plan/length");
+    assert_eq!(length.map(|r| r.count), Some(1), "{:?}", plans.rejections);
     let fri = bs.fri.as_ref().unwrap();
     assert!(fri.answers > 1000 && fri.answers == fri.measurements);
     assert!(fri.dropped.is_empty());

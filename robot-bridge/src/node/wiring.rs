@@ -22,8 +22,34 @@ use crate::link::PlanBytes;
 use crate::plan::PlanRejection;
 use crate::status::{BoardPoseCheck, NodeCounters};
 
-/// Refused plans, from the FRI thread and the plan callback: (why, payload, receipt).
-pub(super) type Refused = (Option<PlanRejection>, Vec<u8>, f64);
+/// A refused plan, from the FRI thread or the plan callback, to be published.
+#[derive(Debug)]
+pub(super) struct Refused {
+    /// Why; `None`: the FRI thread's inbox was full.
+    pub(super) why: Option<PlanRejection>,
+    /// The payload as received, or nothing when it was too long to copy.
+    pub(super) payload: Vec<u8>,
+    /// The payload's length as received (bytes).
+    pub(super) size: usize,
+    /// Receipt (robot time, s).
+    pub(super) received_s: f64,
+}
+
+impl Refused {
+    pub(super) fn with_payload(
+        why: Option<PlanRejection>,
+        payload: Vec<u8>,
+        received_s: f64,
+    ) -> Self {
+        let size = payload.len();
+        Self {
+            why,
+            payload,
+            size,
+            received_s,
+        }
+    }
+}
 
 /// The FRI thread's status, handed to the node's task.
 pub(super) type StatusRx = mpsc::Receiver<(BridgeStatus, v1::AnswerLatency)>;
@@ -36,6 +62,8 @@ pub(super) type Board = Arc<Mutex<(BoardPoseCheck, BoardFrame)>>;
 pub(super) struct SharedCounts {
     /// Plans dropped because the FRI thread's inbox was full.
     pub(super) dropped_full: AtomicU64,
+    /// Plans refused in the callback as longer than any plan can be (`joint_plan/length`).
+    pub(super) oversized: AtomicU64,
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub(super) not_published: AtomicU64,
     /// Board poses accepted, refused.
@@ -46,6 +74,7 @@ impl SharedCounts {
     pub(super) fn node_counters(&self) -> NodeCounters {
         NodeCounters {
             plans_dropped_full: self.dropped_full.load(Ordering::Relaxed),
+            plans_oversized: self.oversized.load(Ordering::Relaxed),
             rejections_not_published: self.not_published.load(Ordering::Relaxed),
             board_poses_accepted: self.board[0].load(Ordering::Relaxed),
             board_poses_rejected: self.board[1].load(Ordering::Relaxed),
@@ -100,10 +129,14 @@ impl<'a> Outlets<'a> {
 
 /// Subscribes to the plans on `key`: the callback copies each payload with its receive time
 /// into the FRI thread's `inbox` (never blocks); a full inbox drops the plan, counts it and
-/// hands it on to `refused`.
+/// hands it on to `refused`. A payload longer than `max_bytes` ([`PlanConfig::max_bytes`]) is
+/// refused there and then, uncopied: it never reaches the FRI thread.
+///
+/// [`PlanConfig::max_bytes`]: crate::plan::PlanConfig::max_bytes
 pub(super) async fn subscribe_plans(
     session: &zenoh::Session,
     key: String,
+    max_bytes: usize,
     inbox: SyncSender<PlanBytes>,
     refused: mpsc::Sender<Refused>,
     counts: Arc<SharedCounts>,
@@ -112,12 +145,29 @@ pub(super) async fn subscribe_plans(
         .declare_subscriber(key)
         .callback(move |sample| {
             let received = now_s();
+            let size = sample.payload().len();
+            if size > max_bytes {
+                counts.oversized.fetch_add(1, Ordering::Relaxed);
+                let r = Refused {
+                    why: Some(PlanRejection::Length),
+                    payload: Vec::new(),
+                    size,
+                    received_s: received,
+                };
+                if refused.try_send(r).is_err() {
+                    counts.not_published.fetch_add(1, Ordering::Relaxed);
+                }
+                return;
+            }
             let payload = sample.payload().to_bytes().into_owned();
             if let Err(std::sync::mpsc::TrySendError::Full((payload, t))) =
                 inbox.try_send((payload, received))
             {
                 counts.dropped_full.fetch_add(1, Ordering::Relaxed);
-                if refused.try_send((None, payload, t)).is_err() {
+                if refused
+                    .try_send(Refused::with_payload(None, payload, t))
+                    .is_err()
+                {
                     counts.not_published.fetch_add(1, Ordering::Relaxed);
                 }
             }

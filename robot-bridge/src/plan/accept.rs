@@ -19,7 +19,8 @@ pub enum PlanRejection {
     Decode,
     /// No header, or a non-finite stamp.
     Header,
-    /// No knots, or more than `max_points`.
+    /// No knots, or more than `max_points`; or a payload longer than such a plan can be
+    /// ([`PlanConfig::max_bytes`]), refused before it is verified or decoded.
     Length,
     /// A knot without seven joints and seven velocities.
     WrongJointCount,
@@ -78,12 +79,21 @@ impl PlanRejection {
     }
 }
 
+/// Most bytes one knot takes on the wire: its time, seven joints, seven velocities and the
+/// board point, every double even as an unpacked field (9 bytes; 153 in all), with the knot's
+/// own tag and length, rounded up.
+pub const MAX_KNOT_BYTES: usize = 192;
+
+/// Most bytes a plan takes besides its knots: the header, mode, clock offset, skill name, the two
+/// echoes and the signature (about 200 bytes from the service), with room for long names.
+pub const MAX_ENVELOPE_BYTES: usize = 4096;
+
 /// Acceptance rules for plans.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PlanConfig {
     /// Position limits a knot must respect.
     pub limits: JointLimits,
-    /// Most knots in one plan.
+    /// Most knots in one plan (by default one more than the optimiser's largest grid).
     pub max_points: usize,
     /// Latest admissible start of a plan after now (s).
     pub max_lead_s: f64,
@@ -95,10 +105,21 @@ impl Default for PlanConfig {
     fn default() -> Self {
         Self {
             limits: JointLimits::conservative(),
-            max_points: 10_000,
+            max_points: control_core::optimize::MAX_STEPS + 1,
             max_lead_s: 5.0,
             restart_gap_s: 2.0,
         }
+    }
+}
+
+impl PlanConfig {
+    /// The longest payload a plan of `max_points` knots can be. A longer one is refused as
+    /// [`PlanRejection::Length`] on its length alone: verifying (hashing) and decoding it would
+    /// cost the FRI thread time in proportion to its size (about 200 kB by default).
+    pub fn max_bytes(&self) -> usize {
+        self.max_points
+            .saturating_mul(MAX_KNOT_BYTES)
+            .saturating_add(MAX_ENVELOPE_BYTES)
     }
 }
 
