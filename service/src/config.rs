@@ -21,6 +21,7 @@
 
 mod cycle;
 mod layers;
+mod skills;
 #[cfg(all(test, feature = "node"))]
 mod tests;
 pub use cycle::{CycleConfig, Trigger};
@@ -32,8 +33,7 @@ use control_core::ik::{
     DEMO_STANDOFF,
 };
 use control_core::mpc::{Assist, MpcConfig, PlanLimits, ACCELERATION_TIME_S};
-use control_core::skill::file::SkillFile;
-use control_core::skill::{builtin_skill, builtin_skills, Skill};
+use control_core::skill::builtin_skills;
 use proto::net::NetConfig;
 #[cfg(feature = "node")]
 use proto::net::SERVICE_DEFAULTS;
@@ -197,6 +197,28 @@ impl Default for InputLimits {
     }
 }
 
+/// Most bytes a message other than an obstacle update takes, with room to spare (a joystick
+/// sample, a board pose or a joint state takes a few hundred).
+pub const MAX_SMALL_MESSAGE_BYTES: usize = 16 * 1024;
+/// Most bytes one obstacle takes in an update: a polygon of the most vertices (20 bytes each),
+/// with room to spare.
+pub const MAX_OBSTACLE_BYTES: usize = 2048;
+
+impl InputLimits {
+    /// The longest payload accepted on `stream` (bytes): what its largest valid message can take
+    /// (`max_obstacles` obstacles for an update). A longer one is refused on its length
+    /// (`<stream>/too_large`), before it is copied, queued or decoded.
+    pub fn max_message_bytes(&self, stream: proto::keys::Stream) -> usize {
+        match stream {
+            proto::keys::Stream::Obstacles => self
+                .max_obstacles
+                .saturating_mul(MAX_OBSTACLE_BYTES)
+                .saturating_add(MAX_SMALL_MESSAGE_BYTES),
+            _ => MAX_SMALL_MESSAGE_BYTES,
+        }
+    }
+}
+
 /// Why a configuration was refused.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum ConfigError {
@@ -356,42 +378,6 @@ impl ServiceConfig {
         Ok(())
     }
 
-    /// The configured skills, in order: built-in names, and `file:PATH` entries, each a skill
-    /// file (`control_core::skill::file`, as `service skill learn` writes) read at start-up,
-    /// `PATH` relative to the working directory.
-    pub fn skill_set(&self) -> Result<Vec<Skill>, ConfigError> {
-        if self.skills.is_empty() {
-            return Err(field_error("skills", "at least one skill is needed"));
-        }
-        let mut out: Vec<Skill> = Vec::new();
-        for name in &self.skills {
-            let skill = match name.strip_prefix("file:") {
-                Some(path) => skill_from_file(path)?,
-                None => builtin_skill(name).ok_or_else(|| {
-                    let known: Vec<String> = builtin_skills()
-                        .iter()
-                        .map(|s| s.name().to_owned())
-                        .collect();
-                    field_error(
-                        "skills",
-                        format!(
-                            "unknown skill `{name}` (built-in: {}; a learned skill is `file:PATH`)",
-                            known.join(", ")
-                        ),
-                    )
-                })?,
-            };
-            if out.iter().any(|s| s.name() == skill.name()) {
-                return Err(field_error(
-                    "skills",
-                    format!("`{}` is listed twice", skill.name()),
-                ));
-            }
-            out.push(skill);
-        }
-        Ok(out)
-    }
-
     /// The active configuration as JSON (for the queryable).
     pub fn to_json(&self) -> serde_json::Value {
         serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
@@ -401,15 +387,6 @@ impl ServiceConfig {
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).unwrap_or_default()
     }
-}
-
-/// The skill in the skill file at `path`; errors name the file and the field.
-fn skill_from_file(path: &str) -> Result<Skill, ConfigError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| field_error("skills", format!("cannot read skill file {path}: {e}")))?;
-    SkillFile::parse(&text)
-        .and_then(|f| f.skill())
-        .map_err(|e| field_error("skills", format!("skill file {path}: {e}")))
 }
 
 impl BoardConfig {

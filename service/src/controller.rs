@@ -87,6 +87,14 @@ pub const INPUTS: [Stream; 4] = [
 /// The `why` of a refusal the shell makes before the controller sees an input, its queue being
 /// full (`<stream>/queue_full`, counted with [`Controller::count_rejection`]).
 pub const QUEUE_FULL: &str = "queue_full";
+/// The `why` of an input the shell refuses on its length alone (`<stream>/too_large`, see
+/// [`crate::config::InputLimits::max_message_bytes`]).
+pub const TOO_LARGE: &str = "too_large";
+/// Most refusal reasons counted apart ([`Controller::count_rejection`]), well above the number
+/// the service itself gives.
+pub const MAX_REASONS: usize = 64;
+/// What the refusals beyond [`MAX_REASONS`] distinct reasons count as.
+pub const OTHER_REASONS: &str = "other";
 /// Own messages remembered for checking echoes.
 const SENT_HISTORY: usize = 4096;
 /// Receipt-time samples in the fallback clock's window.
@@ -210,11 +218,22 @@ impl Controller {
         &self.cfg
     }
 
-    /// Counts a refusal made outside the controller (e.g. a full input queue).
+    /// Counts `n` refusals for `reason`: the controller's own, and those made outside it (e.g. a
+    /// full input queue, or a recording's when replayed). At most [`MAX_REASONS`] reasons are
+    /// kept apart, since a replayed recording may name any; the rest count as
+    /// [`OTHER_REASONS`]. Counts saturate.
     pub fn count_rejection(&mut self, reason: &str, n: u64) {
-        if n > 0 {
-            *self.rejections.entry(reason.to_owned()).or_default() += n;
+        if n == 0 {
+            return;
         }
+        let known = self.rejections.contains_key(reason);
+        let key = if known || self.rejections.len() < MAX_REASONS {
+            reason
+        } else {
+            OTHER_REASONS
+        };
+        let count = self.rejections.entry(key.to_owned()).or_default();
+        *count = count.saturating_add(n);
     }
 
     /// Refusals so far, by reason.

@@ -64,10 +64,23 @@ struct Shared {
     status: Mutex<Option<v1::ControllerStatus>>,
     /// Payloads dropped by full queues, per input stream (same order as [`INPUTS`]).
     dropped: [AtomicU64; 4],
+    /// Payloads refused as too long to be valid, per input stream (same order).
+    oversized: [AtomicU64; 4],
     /// The recorder, for payloads dropped in callbacks; taken at shutdown.
     recorder: Mutex<Option<mpsc::Sender<Record>>>,
     /// Liveliness events dropped by a full queue.
     liveliness_dropped: AtomicU64,
+}
+
+impl Shared {
+    /// Hands `record` to the recorder, if there is one (never blocks: its queue is unbounded).
+    fn record(&self, record: Record) {
+        if let Ok(guard) = self.recorder.lock() {
+            if let Some(rec) = guard.as_ref() {
+                let _ = rec.send(record);
+            }
+        }
+    }
 }
 
 /// How long after its receipt an operator's departure (its liveliness token gone) ends its
@@ -140,6 +153,7 @@ impl ServiceNode {
             stop: AtomicBool::new(false),
             status: Mutex::new(None),
             dropped: Default::default(),
+            oversized: Default::default(),
             recorder: Mutex::new(outlet.as_ref().and_then(Outlet::sender)),
             liveliness_dropped: AtomicU64::new(0),
         });

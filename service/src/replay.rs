@@ -22,7 +22,7 @@
 //!
 //! Contract: [`replay`] is pure (bytes in, report out; no clock, no I/O) and never panics on a
 //! damaged or foreign recording: it returns a [`ReplayError`] naming what is missing. Refusals
-//! made by the node before the controller (`…/queue_full`) are in the recording but were never
+//! made by the node before the controller (`…/queue_full`, `…/too_large`) are in the recording but were never
 //! the controller's input; their counts come from the journal instead.
 
 mod diff;
@@ -33,7 +33,7 @@ use proto::keys::{RobotKeys, Stream};
 use proto::v1::{self, controller_journal::Entry};
 
 use crate::config::ServiceConfig;
-use crate::controller::{Controller, Verdict, INPUTS, QUEUE_FULL};
+use crate::controller::{Controller, Verdict, INPUTS, QUEUE_FULL, TOO_LARGE};
 pub use diff::{Deviation, RunFigures};
 use proto::recording::{ns_to_secs, RecordingError};
 
@@ -203,7 +203,8 @@ fn read(bytes: &[u8]) -> Result<(v1::JournalStart, Vec<Event>), ReplayError> {
         } else if topic == keys.stream(Stream::Rejected) {
             let r: v1::RejectedInput = message.decode().map_err(decode_failed)?;
             let stream = INPUTS.into_iter().find(|&s| keys.stream(s) == r.key);
-            let shell_refusal = r.reason.rsplit('/').next() == Some(QUEUE_FULL);
+            let why = r.reason.rsplit('/').next();
+            let shell_refusal = why == Some(QUEUE_FULL) || why == Some(TOO_LARGE);
             if let (Some(stream), false) = (stream, shell_refusal) {
                 events.push(Event::Input {
                     stream,

@@ -283,6 +283,9 @@ async fn put_bad_joystick_samples(s: &zenoh::Session) {
     pause().await;
     put(vec![0xde, 0xad, 0xbe, 0xef, 0x01]);
     pause().await;
+    // A megabyte, longer than any sample can be: refused on its length, uncopied.
+    put(vec![0x0a; 1 << 20]);
+    pause().await;
     // Non-finite, duplicate, out of order, stale, from the future, too fast: (seq, stamp's
     // offset from now, velocity).
     for (seq, offset_s, h) in [
@@ -338,13 +341,14 @@ async fn assert_every_bad_input_is_counted(watcher: &StatusWatcher) {
     let counted = watcher
         .wait_for(Duration::from_secs(3), |st| {
             let r = rejections(st);
-            r.len() >= 9
+            r.len() >= 10
         })
         .await
         .expect("every bad input counted");
     let r = rejections(&counted);
     for (reason, n) in [
         ("joystick/decode", 1),
+        ("joystick/too_large", 1),
         ("joystick/non_finite", 1),
         ("joystick/duplicate", 1),
         ("joystick/out_of_order", 1),

@@ -115,3 +115,80 @@ fn bad_files_are_refused_with_the_field_named() {
         "mpc.optimization.steps"
     );
 }
+
+#[test]
+fn skill_files_that_cannot_be_skills_are_refused_without_reading_them_whole() {
+    let refusal = |path: &str| {
+        let cfg = ServiceConfig {
+            skills: vec!["line".into(), format!("file:{path}")],
+            ..ServiceConfig::default()
+        };
+        cfg.skill_set().unwrap_err().to_string()
+    };
+    // An endless file is read up to the bound, then refused.
+    let endless = refusal("/dev/zero");
+    assert!(
+        endless.contains("skills") && endless.contains("longer than"),
+        "{endless}"
+    );
+    let missing = refusal("/nonexistent/skill.toml");
+    assert!(
+        missing.contains("cannot read skill file /nonexistent/skill.toml"),
+        "{missing}"
+    );
+}
+
+#[test]
+fn the_largest_valid_inputs_fit_their_length_bound() {
+    use proto::keys::Stream;
+    use proto::v1;
+    use proto::Message;
+    let limits = InputLimits::default();
+    let header = Some(v1::Header {
+        stamp_s: 1.7e9,
+        seq: u64::MAX,
+        sender: "t".repeat(256),
+    });
+    let vec2 = Some(v1::Vec2 {
+        x: -0.123,
+        y: 0.456,
+    });
+    let polygon = v1::Polygon {
+        vertices: vec![
+            v1::Vec2 {
+                x: -0.123,
+                y: 0.456
+            };
+            control_core::constraints::MAX_POLYGON_VERTICES
+        ],
+        velocity: vec2,
+        margin: 0.01,
+    };
+    let update = v1::ObstacleUpdate {
+        header: header.clone(),
+        obstacles: (0..limits.max_obstacles as u32)
+            .map(|id| v1::Obstacle {
+                id: u32::MAX - id,
+                shape: Some(v1::obstacle::Shape::Polygon(polygon.clone())),
+            })
+            .collect(),
+    };
+    let bound = limits.max_message_bytes(Stream::Obstacles);
+    assert!(
+        update.encoded_len() <= bound,
+        "{} > {bound}",
+        update.encoded_len()
+    );
+    let state = v1::JointState {
+        header,
+        q_measured: vec![1.0; 7],
+        q_commanded: vec![1.0; 7],
+        ..v1::JointState::default()
+    };
+    let bound = limits.max_message_bytes(Stream::JointState);
+    assert!(
+        state.encoded_len() <= bound / 4,
+        "{} vs {bound}",
+        state.encoded_len()
+    );
+}

@@ -949,3 +949,19 @@ fn a_bridge_that_starts_commanding_away_from_the_board_is_planned_for_from_the_p
     assert_eq!(failed, 0);
     assert_eq!(mode(cycles.last().unwrap().plan.mode), v1::Mode::Shared);
 }
+
+#[test]
+fn refusals_from_outside_are_bounded_in_kinds_and_saturate() {
+    // As a replayed recording may count them: any reasons, any counts.
+    let cfg = ServiceConfig::default();
+    let mut ctl = Controller::new(&cfg, 100.0).unwrap();
+    ctl.count_rejection("joystick/queue_full", u64::MAX);
+    ctl.count_rejection("joystick/queue_full", 2);
+    for k in 0..1000 {
+        ctl.count_rejection(&format!("made/up/{k}"), 1);
+    }
+    let r = ctl.rejections();
+    assert_eq!(r.len(), MAX_REASONS + 1);
+    assert_eq!(r["joystick/queue_full"], u64::MAX);
+    assert_eq!(r[OTHER_REASONS], 1000 - (MAX_REASONS as u64 - 1));
+}

@@ -25,7 +25,7 @@ use zenoh::Wait;
 use super::schedule::{Cause, Schedule};
 use super::wiring::rejected_record;
 use super::{rejected_topic, status_line, Presence, RunSummary, Shared, DEPARTURE_GRACE_S};
-use crate::controller::{ComputeEstimate, Controller, Cycle, Verdict, QUEUE_FULL};
+use crate::controller::{ComputeEstimate, Controller, Cycle, Verdict, QUEUE_FULL, TOO_LARGE};
 use crate::recorder::{ns_to_secs, secs_to_ns, Record};
 
 /// An input stream's queue end: `(receive time in ns since the UNIX epoch, payload)`.
@@ -235,8 +235,10 @@ impl LoopContext {
                 }
             }
             let dropped = self.shared.dropped[q].swap(0, Ordering::Relaxed);
-            summary.inputs_rejected += dropped;
+            let oversized = self.shared.oversized[q].swap(0, Ordering::Relaxed);
+            summary.inputs_rejected += dropped + oversized;
             self.count_external(format!("{}/{QUEUE_FULL}", stream.chunk()), dropped);
+            self.count_external(format!("{}/{TOO_LARGE}", stream.chunk()), oversized);
         }
         self.apply_presence(now_s());
         fresh

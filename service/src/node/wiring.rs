@@ -20,9 +20,10 @@ use super::control_loop::InputQueue;
 use super::schedule::Schedule;
 use super::{operator_of, rejected_topic, Presence, Shared, INPUTS};
 use crate::config::ServiceConfig;
-use crate::controller::{status_json, QUEUE_FULL};
+use crate::controller::{status_json, QUEUE_FULL, TOO_LARGE};
 use crate::recorder::{ns_to_secs, secs_to_ns, Record};
 
+/// The record of a payload refused on `key` for `reason`, received at `received` (s).
 pub(super) fn rejected_record(
     topic: &str,
     key: &str,
@@ -30,12 +31,29 @@ pub(super) fn rejected_record(
     payload: &[u8],
     received: f64,
 ) -> Record {
+    refusal_record(topic, key, reason, payload, payload.len(), received)
+}
+
+/// The record of a payload of `size` bytes refused on its length alone: without the payload,
+/// which was never copied.
+fn oversized_record(topic: &str, key: &str, reason: &str, size: usize, received: f64) -> Record {
+    refusal_record(topic, key, reason, &[], size, received)
+}
+
+fn refusal_record(
+    topic: &str,
+    key: &str,
+    reason: &str,
+    payload: &[u8],
+    payload_size: usize,
+    received: f64,
+) -> Record {
     let msg = v1::RejectedInput {
         key: key.to_owned(),
         reason: reason.to_owned(),
         payload: payload.to_vec(),
         received_s: received,
-        payload_size: payload.len() as u64,
+        payload_size: payload_size as u64,
         ..v1::RejectedInput::default()
     };
     Record {
@@ -87,12 +105,22 @@ pub(super) async fn subscribe_inputs(
         let key = keys.stream(stream);
         let rejected = rejected_topic(keys);
         let reason = format!("{}/{QUEUE_FULL}", stream.chunk());
+        let too_large = format!("{}/{TOO_LARGE}", stream.chunk());
+        let max_bytes = cfg.limits.max_message_bytes(stream);
         let shared_cb = shared.clone();
         let sub = session
             .declare_subscriber(key.clone())
             .callback(move |sample| {
                 // Whole nanoseconds, as recorded: a replay takes in the same receive time.
                 let received_ns = secs_to_ns(now_s());
+                let size = sample.payload().len();
+                if size > max_bytes {
+                    // Refused uncopied: recorded by its size alone.
+                    shared_cb.oversized[i].fetch_add(1, Ordering::Relaxed);
+                    let t = ns_to_secs(received_ns);
+                    shared_cb.record(oversized_record(&rejected, &key, &too_large, size, t));
+                    return;
+                }
                 let payload = sample.payload().to_bytes().into_owned();
                 match tx.try_send((received_ns, payload)) {
                     Ok(()) => {
@@ -104,12 +132,7 @@ pub(super) async fn subscribe_inputs(
                     Err(TrySendError::Full((t_ns, payload))) => {
                         let t = ns_to_secs(t_ns);
                         shared_cb.dropped[i].fetch_add(1, Ordering::Relaxed);
-                        if let Ok(guard) = shared_cb.recorder.lock() {
-                            if let Some(rec) = guard.as_ref() {
-                                let _ = rec
-                                    .send(rejected_record(&rejected, &key, &reason, &payload, t));
-                            }
-                        }
+                        shared_cb.record(rejected_record(&rejected, &key, &reason, &payload, t));
                     }
                     Err(TrySendError::Disconnected(_)) => {}
                 }
