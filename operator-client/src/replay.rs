@@ -20,8 +20,9 @@
 //! (the original publication times, free of the network's jitter), sorted by it, duplicate
 //! sequence numbers dropped.
 //!
-//! Contract: loading validates everything (finite times, non-decreasing in CSV, finite
-//! velocities within ±10 m/s, axes within `[−1, 1]`) and says which row or message is wrong.
+//! Contract: loading validates everything (finite times, non-decreasing in CSV, at most
+//! [`MAX_RECORDING_S`] after the first, finite velocities within ±10 m/s, axes within
+//! `[−1, 1]`) and says which row or message is wrong.
 
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -33,6 +34,20 @@ use crate::source::{Command, CommandSource, SourceError};
 
 /// Largest speed a recorded sample may command (m/s).
 const MAX_RECORDED_SPEED: f64 = 10.0;
+
+/// Longest recording replayed (s after its first sample): a week, far beyond any session, and
+/// well within what the stream's clock can wait for.
+pub const MAX_RECORDING_S: f64 = 7.0 * 86_400.0;
+
+/// Refuses a sample time `t` (s after the first) beyond [`MAX_RECORDING_S`], naming `what`.
+fn check_span(t: f64, what: &str) -> Result<(), SourceError> {
+    if t <= MAX_RECORDING_S {
+        return Ok(());
+    }
+    Err(SourceError(format!(
+        "{what}: {t} s after the first sample, longer than any recording replayed ({MAX_RECORDING_S} s)"
+    )))
+}
 
 /// One recorded sample.
 #[derive(Clone, Debug, PartialEq)]
@@ -125,6 +140,7 @@ pub fn load_csv<R: std::io::Read>(reader: R) -> Result<Vec<RecordedSample>, Sour
         if samples.last().is_some_and(|s| t < s.t) {
             return Err(err(format!("CSV row {row}: time goes backwards")));
         }
+        check_span(t, &format!("CSV row {row}"))?;
         let deadman = match cdeadman {
             Some(c) => parse_bool(field(c)).ok_or_else(|| {
                 err(format!(
@@ -243,6 +259,9 @@ pub fn load_mcap(
             "the recording has no joystick samples of `{sender}`"
         )));
     };
+    if let Some(last) = picked.last() {
+        check_span(last.0 - t0, &format!("seq {}", last.1))?;
+    }
     Ok(picked
         .into_iter()
         .map(|(t, _, command)| RecordedSample { t: t - t0, command })
@@ -405,6 +424,11 @@ mod tests {
             ("t_s,vx,vy,axis0\n0,0,0,3\n", "axis reading 3"),
             ("t_s,vx,vy,deadman\n0,0,0,maybe\n", "deadman `maybe`"),
             ("t_s,vx,vy\n", "no samples"),
+            (
+                "t_s,vx,vy\n0,0,0\n1e20,0,0\n",
+                "row 3: 100000000000000000000 s after",
+            ),
+            ("t_s,vx,vy\n-1e308,0,0\n1e308,0,0\n", "row 3: inf s after"),
         ] {
             let e = load_csv(text.as_bytes()).unwrap_err();
             assert!(e.0.contains(needle), "{text:?}: {e}");

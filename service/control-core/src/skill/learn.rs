@@ -28,7 +28,8 @@
 //! Recordings that are too short, hold no periodic pattern, turn throughout, or that the shape
 //! cannot explain are refused with a [`LearnError`] that says which.
 //!
-//! Contract: pure and deterministic; samples are untrusted (finite, strictly increasing times).
+//! Contract: pure and deterministic; samples are untrusted (finite, strictly increasing times,
+//! spanning at most [`MAX_DEMONSTRATION_S`]).
 
 mod adapt;
 mod cartesian;
@@ -318,6 +319,10 @@ fn polar_shape(cart: &cartesian::CartesianFit) -> Option<Fourier> {
     best.map(|(_, s)| s)
 }
 
+/// Longest demonstration learned from (s): the learner resamples it onto a 10 ms grid, so its
+/// span sets the work and memory (a demonstration takes 20 s).
+pub const MAX_DEMONSTRATION_S: f64 = 600.0;
+
 fn validate_samples(times: &[f64], h: &[[f64; 2]]) -> Result<(), CoreError> {
     if times.len() != h.len() {
         return Err(CoreError::WrongLength {
@@ -345,6 +350,15 @@ fn validate_samples(times: &[f64], h: &[[f64; 2]]) -> Result<(), CoreError> {
                 index: i,
             });
         }
+    }
+    let span = times[times.len() - 1] - times[0];
+    if span > MAX_DEMONSTRATION_S {
+        return Err(CoreError::OutOfRange {
+            what: "demonstration span (s)",
+            value: span,
+            min: 0.0,
+            max: MAX_DEMONSTRATION_S,
+        });
     }
     Ok(())
 }

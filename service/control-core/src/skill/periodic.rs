@@ -247,7 +247,7 @@ impl Fourier {
                 )));
             }
         }
-        if self.winding.abs() > 2 {
+        if !(-2..=2).contains(&self.winding) {
             return Err(CoreError::InvalidConfig(format!(
                 "{field}.winding = {} is outside [-2, 2]",
                 self.winding

@@ -58,4 +58,13 @@ fn bad_files_are_refused_naming_the_field() {
     );
     let ragged = GOOD.replace("cos = [0.8]", "cos = [0.8, 0.1]");
     assert!(refusal(&ragged).contains("shape.omega"));
+    // Including the one winding whose magnitude an i32 cannot hold.
+    for w in ["3", "-3", "-2147483648"] {
+        let winding = GOOD.replace("winding = 0", &format!("winding = {w}"));
+        assert!(
+            refusal(&winding).contains("shape.winding"),
+            "{w}: {}",
+            refusal(&winding)
+        );
+    }
 }

@@ -116,5 +116,10 @@ fn refuses_short_patternless_noisy_and_bad_demonstrations() {
         learn("x", &t2, &h2, &opts),
         Err(LearnError::Input(_))
     ));
+    // A last sample far in the future: refused on the span, not resampled over it.
+    let mut t3 = t.clone();
+    *t3.last_mut().unwrap() = 1e10;
+    let e = learn("x", &t3, &h2, &opts).unwrap_err();
+    assert!(e.to_string().contains("demonstration span"), "{e}");
     let _ = Arc::new(truth);
 }
