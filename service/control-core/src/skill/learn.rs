@@ -44,7 +44,7 @@ use thiserror::Error;
 
 use super::file::{FitSummary, SkillBounds, SkillFile};
 use super::periodic::{Fourier, MAX_ORDER};
-use crate::error::CoreError;
+use crate::error::{in_range, CoreError};
 
 /// Thresholds of the learner.
 #[derive(Clone, Debug, PartialEq)]
@@ -352,13 +352,5 @@ fn validate_samples(times: &[f64], h: &[[f64; 2]]) -> Result<(), CoreError> {
         }
     }
     let span = times[times.len() - 1] - times[0];
-    if span > MAX_DEMONSTRATION_S {
-        return Err(CoreError::OutOfRange {
-            what: "demonstration span (s)",
-            value: span,
-            min: 0.0,
-            max: MAX_DEMONSTRATION_S,
-        });
-    }
-    Ok(())
+    in_range("demonstration span (s)", span, 0.0, MAX_DEMONSTRATION_S).map(|_| ())
 }
