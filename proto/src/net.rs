@@ -22,8 +22,8 @@
 //! - without a file, the defaults fill what was not said; a node in `client` mode never takes
 //!   the default listeners;
 //! - multicast scouting is off unless the file or a setting turns it on; `connect/retry` is
-//!   [`RECONNECT_RETRY`] and the real-time queue is [`CONTROL_QUEUE`] unless the file sets
-//!   them.
+//!   [`RECONNECT_RETRY`], the real-time queue is [`CONTROL_QUEUE`] and the largest message
+//!   reassembled is [`RX_LIMITS`] unless the file sets them.
 //!
 //! Contract: [`NetConfig::resolve`] returns the `zenoh::Config` and a [`ResolvedNet`] summary
 //! of what the node will do (mode, listeners, connections, TLS, access control, and where each
@@ -330,6 +330,13 @@ pub const CONTROL_QUEUE: &[(&str, &str)] = &[
         "10000",
     ),
 ];
+
+/// The largest message a node reassembles from fragments (bytes), unless the zenoh file sets
+/// it: 8 MiB, forty times the longest plan the bridge takes and fifty times the largest obstacle
+/// update the service's default limits allow. Zenoh's own default, 1 GiB, lets any peer make a
+/// node buffer a gigabyte before the node's own length checks see the message; a larger message
+/// is dropped by zenoh.
+pub const RX_LIMITS: &[(&str, &str)] = &[("transport/link/rx/max_message_size", "8388608")];
 
 /// How a node retries its `connect` endpoints after a link fails (zenoh `connect/retry`, set
 /// unless a zenoh file is given): first after 250 ms, backing off to at most 1 s. Zenoh's own

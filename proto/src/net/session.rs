@@ -5,7 +5,7 @@
 
 use super::{
     is_loopback_endpoint, strings, NetConfig, NetConfigError, NetDefaults, ResolvedNet, Source,
-    CONTROL_QUEUE, NO_DEFAULTS, RECONNECT_RETRY,
+    CONTROL_QUEUE, NO_DEFAULTS, RECONNECT_RETRY, RX_LIMITS,
 };
 
 /// The file as zenoh reads it, and as JSON to see which keys it sets.
@@ -96,7 +96,7 @@ fn file_flag(file: Option<&ZenohFile>, pointer: &str) -> bool {
         .unwrap_or(false)
 }
 
-/// The reconnect retry and the control queue settings, each unless the file sets it.
+/// The reconnect retry, the control queue and the receive limits, each unless the file sets it.
 fn set_unless_in_file(
     config: &mut zenoh::Config,
     file: Option<&ZenohFile>,
@@ -104,7 +104,7 @@ fn set_unless_in_file(
     if file.and_then(|f| f.raw.pointer("/connect/retry")).is_none() {
         set(config, "connect/retry", RECONNECT_RETRY.into())?;
     }
-    for (key, value) in CONTROL_QUEUE {
+    for (key, value) in CONTROL_QUEUE.iter().chain(RX_LIMITS) {
         if file
             .and_then(|f| f.raw.pointer(&format!("/{key}")))
             .is_none()

@@ -240,3 +240,18 @@ fn the_control_queue_is_set_unless_the_file_sets_it() {
     let (c, _) = with_file(&path).resolve(&ATTACHED_DEFAULTS).unwrap();
     assert_eq!((queue(&c), wait(&c)), ("4".into(), "10000".into()));
 }
+
+#[test]
+fn the_largest_message_reassembled_is_bounded_unless_the_file_says_otherwise() {
+    let limit = |c: &zenoh::Config| c.get_json("transport/link/rx/max_message_size").unwrap();
+    for defaults in [&SERVICE_DEFAULTS, &ATTACHED_DEFAULTS, &ROUTER_DEFAULTS] {
+        let (c, _) = NetConfig::default().resolve(defaults).unwrap();
+        assert_eq!(limit(&c), (8 << 20).to_string());
+    }
+    let path = write(
+        "rx.json5",
+        r#"{ mode: "client", transport: { link: { rx: { max_message_size: 65536 } } } }"#,
+    );
+    let (c, _) = with_file(&path).resolve(&ATTACHED_DEFAULTS).unwrap();
+    assert_eq!(limit(&c), "65536");
+}
