@@ -316,6 +316,29 @@ mod tests {
     }
 
     #[test]
+    fn a_refused_takeover_leaves_the_lease_as_it_was() {
+        // A sender's order is remembered for `max_past_s`; longer than the lease here, so a
+        // former holder's out-of-order sample can arrive once the lease is free.
+        let mut cfg = ServiceConfig::default();
+        cfg.limits.max_past_s = 10.0;
+        let mut ctl = Controller::new(&cfg, 100.0).unwrap();
+        let (mut s1, mut s2) = (0, 0);
+        assert!(accepted(&stream(&mut ctl, "op-2", &mut s2, 100.0, 101.0)));
+        assert!(accepted(&stream(&mut ctl, "op-1", &mut s1, 104.1, 104.5)));
+        // op-1's lease has lapsed; op-2 sends a sample older than its last accepted one.
+        let at = 104.5 + cfg.limits.lease_timeout_s + 0.1;
+        let verdict = ctl.ingest(Stream::Joystick, &sample("op-2", s2 + 1, 100.5), at);
+        assert!(refused(&[verdict], "joystick/out_of_order"));
+        // Still op-1's link, its clock estimate kept: it takes up again as it was.
+        let holder = ctl
+            .operator
+            .as_ref()
+            .map(|o| (o.id.as_str(), o.offset().is_some()));
+        assert_eq!(holder, Some(("op-1", true)));
+        assert!(accepted(&stream(&mut ctl, "op-1", &mut s1, at, at + 0.1)));
+    }
+
+    #[test]
     fn a_departed_token_ends_the_lease_at_once_and_its_late_samples_are_refused() {
         let cfg = ServiceConfig::default();
         let lease = cfg.limits.lease_timeout_s;

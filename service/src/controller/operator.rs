@@ -73,24 +73,28 @@ impl Controller {
             Some(op) if received - op.last_received > lease_timeout => true,
             Some(_) => return Err("not_in_control"),
         };
-        if takes_over {
-            self.operator = Some(Operator::new(h.sender, &self.cfg));
-        }
         let limits = &self.cfg.limits;
-        let op = self.operator.as_mut().expect("set above");
-        if let Some(offset) = op.offset() {
-            if let Err(why) = check_fresh(
-                h.stamp_s - offset,
-                received,
-                limits.max_past_s,
-                limits.max_future_s,
-            ) {
-                op.receipt.refused();
-                return Err(why);
+        // The holder's clock judges freshness; one taking over has none yet (no echoes, no
+        // receipts), and becomes the holder only once its sample is accepted.
+        if let Some(op) = self.operator.as_mut().filter(|_| !takes_over) {
+            if let Some(offset) = op.offset() {
+                if let Err(why) = check_fresh(
+                    h.stamp_s - offset,
+                    received,
+                    limits.max_past_s,
+                    limits.max_future_s,
+                ) {
+                    op.receipt.refused();
+                    return Err(why);
+                }
             }
         }
         self.joystick_seq
             .check_stamp(h.sender, h.stamp_s, received)?;
+        if takes_over {
+            self.operator = Some(Operator::new(h.sender, &self.cfg));
+        }
+        let op = self.operator.as_mut().expect("set above");
         self.joystick_seq
             .accept(h.sender, h.seq, h.stamp_s, received);
         op.receipt.observe(h.stamp_s - received);
