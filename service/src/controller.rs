@@ -90,6 +90,9 @@ pub const QUEUE_FULL: &str = "queue_full";
 /// The `why` of an input the shell refuses on its length alone (`<stream>/too_large`, see
 /// [`crate::config::InputLimits::max_message_bytes`]).
 pub const TOO_LARGE: &str = "too_large";
+/// The `why` of a payload the controller cannot decode as its stream's message
+/// (`<stream>/decode`): refused having changed nothing but the counts.
+pub const DECODE: &str = "decode";
 /// Most refusal reasons counted apart ([`Controller::count_rejection`]), well above the number
 /// the service itself gives.
 pub const MAX_REASONS: usize = 64;

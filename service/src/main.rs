@@ -216,6 +216,14 @@ fn run(config: Option<PathBuf>, record: Option<PathBuf>, foxglove: Option<String
                     recorded = summary.recorded,
                     "stopped"
                 );
+                if summary.unrecorded > 0 {
+                    tracing::warn!(
+                        unrecorded = summary.unrecorded,
+                        "refused inputs left out of the recording (a flood: over a megabyte a \
+                         second of refused payloads, or faster than the disk); counted in the \
+                         status and the journal"
+                    );
+                }
                 ExitCode::SUCCESS
             }
             Err(e) => {

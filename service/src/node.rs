@@ -44,7 +44,7 @@ use proto::v1;
 
 use crate::config::ServiceConfig;
 use crate::controller::{status_json, ComputeEstimate, Controller};
-use crate::outlet::{parse_foxglove_addr, Outlet};
+use crate::outlet::{parse_foxglove_addr, Outlet, RecordSender};
 use crate::recorder::Record;
 use control_loop::{control_loop, Journal, LoopContext};
 use schedule::Schedule;
@@ -67,17 +67,23 @@ struct Shared {
     /// Payloads refused as too long to be valid, per input stream (same order).
     oversized: [AtomicU64; 4],
     /// The recorder, for payloads dropped in callbacks; taken at shutdown.
-    recorder: Mutex<Option<mpsc::Sender<Record>>>,
+    recorder: Mutex<Option<RecordSender>>,
+    /// Callbacks' refusals left out of the recording because it was behind.
+    unrecorded: AtomicU64,
     /// Liveliness events dropped by a full queue.
     liveliness_dropped: AtomicU64,
 }
 
 impl Shared {
-    /// Hands `record` to the recorder, if there is one (never blocks: its queue is unbounded).
+    /// Offers a refusal made before the controller to the recorder, if there is one (never
+    /// blocks); one it does not take while behind is counted as unrecorded. A replay does not
+    /// need it: the journal counts these refusals.
     fn record(&self, record: Record) {
         if let Ok(guard) = self.recorder.lock() {
             if let Some(rec) = guard.as_ref() {
-                let _ = rec.send(record);
+                if !rec.offer(record) {
+                    self.unrecorded.fetch_add(1, Ordering::Relaxed);
+                }
             }
         }
     }
@@ -110,6 +116,10 @@ pub struct RunSummary {
     pub inputs_rejected: u64,
     /// Records written to the recording (0 without one).
     pub recorded: u64,
+    /// Refused inputs left out of the recording under a flood (over a megabyte a second of
+    /// refused payloads, or faster than the disk; [`crate::outlet::RecordSender`]): counted in
+    /// the status and the journal, so a replay still matches.
+    pub unrecorded: u64,
 }
 
 /// A running service.
@@ -156,6 +166,7 @@ impl ServiceNode {
             oversized: Default::default(),
             recorder: Mutex::new(outlet.as_ref().and_then(Outlet::sender)),
             liveliness_dropped: AtomicU64::new(0),
+            unrecorded: AtomicU64::new(0),
         });
 
         let schedule = Schedule::new(cfg.rate_hz, &cfg.cycle);
@@ -193,6 +204,7 @@ impl ServiceNode {
                 created_s,
                 compute: ComputeEstimate::default(),
                 external: Vec::new(),
+                unrecorded: Vec::new(),
             },
         };
         let loop_thread = std::thread::Builder::new()
@@ -263,6 +275,7 @@ impl ServiceNode {
         if let Err(e) = self.session.close().await {
             tracing::warn!("closing the session: {e}");
         }
+        summary.unrecorded += self.shared.unrecorded.load(Ordering::Relaxed);
         if let Some(outlet) = self.outlet.take() {
             summary.recorded = outlet.finish().await?;
         }

@@ -1,7 +1,9 @@
 //! Where the node's records go: the recording, the Foxglove views and the live view.
 //!
 //! Contract: an [`Outlet`] takes every record the node makes (inputs as accepted, refusals,
-//! plans, statuses, the journal) on an unbounded queue, so the control loop never waits for it.
+//! plans, statuses, the journal) on a queue the control loop never waits for: what a replay
+//! needs always goes in, what it can do without only while the backlog is under a budget
+//! ([`queue`]: a flood of junk cannot make the node buffer without bound).
 //! Its own thread derives the Foxglove views from them ([`crate::viz`]) and hands records and
 //! views, in order, to the live view (a Foxglove WebSocket server: lossy, a slow viewer loses
 //! messages, never the loop its time) and writes them to the MCAP recording (every one, until a
@@ -16,8 +18,11 @@ use proto::keys::RobotKeys;
 use std::collections::HashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::Path;
-use std::sync::{mpsc, Arc};
+use std::sync::Arc;
 use std::thread::JoinHandle;
+
+mod queue;
+pub use queue::{RecordSender, BACKLOG_BYTES, OFFERED_BURST_BYTES, OFFERED_BYTES_PER_S};
 
 /// The live view's port when `--foxglove` gives none (Foxglove's default).
 pub const DEFAULT_FOXGLOVE_PORT: u16 = 8765;
@@ -136,7 +141,7 @@ type Finished = (Result<u64, String>, Option<LiveView>);
 
 /// The node's records' way out: a thread that derives the views and feeds the sinks.
 pub struct Outlet {
-    tx: Option<mpsc::Sender<Record>>,
+    tx: Option<RecordSender>,
     handle: Option<JoinHandle<Finished>>,
     live_port: Option<u16>,
 }
@@ -161,21 +166,21 @@ impl Outlet {
         };
         let live_port = live.as_ref().map(LiveView::port);
         let mut views = VizBuilder::new(keys, model, Some(configured_board(board)));
-        let (tx, rx) = mpsc::channel::<Record>();
+        let (tx, rx) = queue::record_queue(BACKLOG_BYTES, OFFERED_BYTES_PER_S, OFFERED_BURST_BYTES);
         let handle = std::thread::Builder::new()
             .name("outlet".into())
             .spawn(move || {
                 let mut failed: Option<String> = None;
-                for rec in rx {
-                    let derived = views.take(&rec);
+                rx.for_each(|rec| {
+                    let derived = views.take(rec);
                     if let Some(l) = live.as_mut() {
-                        l.log(&rec);
+                        l.log(rec);
                         derived.iter().for_each(|v| l.log(v));
                     }
                     if let (Some(r), None) = (recorder.as_mut(), &failed) {
-                        failed = write(r, std::iter::once(&rec).chain(&derived)).err();
+                        failed = write(r, std::iter::once(rec).chain(&derived)).err();
                     }
-                }
+                });
                 let written = match (recorder, failed) {
                     (_, Some(e)) => Err(format!("writing the recording: {e}")),
                     (Some(r), None) => r.finish().map_err(|e| e.to_string()),
@@ -192,7 +197,7 @@ impl Outlet {
     }
 
     /// A cheap handle to send records through.
-    pub fn sender(&self) -> Option<mpsc::Sender<Record>> {
+    pub fn sender(&self) -> Option<RecordSender> {
         self.tx.clone()
     }
 

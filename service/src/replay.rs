@@ -23,7 +23,9 @@
 //! Contract: [`replay`] is pure (bytes in, report out; no clock, no I/O) and never panics on a
 //! damaged or foreign recording: it returns a [`ReplayError`] naming what is missing. Refusals
 //! made by the node before the controller (`…/queue_full`, `…/too_large`) are in the recording but were never
-//! the controller's input; their counts come from the journal instead.
+//! the controller's input; their counts come from the journal instead. So do the counts of
+//! the controller's refusals of undecodable payloads that a recording which fell behind left
+//! out (`unrecorded_rejections`, [`crate::outlet::RecordSender`]).
 
 mod diff;
 
@@ -296,7 +298,9 @@ impl Run {
             Event::Journal(Entry::Cycle(c)) => {
                 // As the node does: the notices go out before the cycle runs.
                 ctl.take_notices();
-                for r in &c.external_rejections {
+                // Counted outside the controller, and the controller's own refusals of
+                // undecodable payloads the recording left out: both only counts.
+                for r in c.external_rejections.iter().chain(&c.unrecorded_rejections) {
                     ctl.count_rejection(&r.reason, r.count);
                 }
                 let stamp = c.stamp_s;

@@ -11,7 +11,7 @@ use proto::v1;
 use proto::Message;
 
 use super::inputs::{self, check_fresh, check_header, check_stick, echo_stamps, ReceiptClock};
-use super::{echo_reason, Controller, RECEIPT_WINDOW};
+use super::{echo_reason, Controller, DECODE, RECEIPT_WINDOW};
 use crate::config::ServiceConfig;
 use crate::latency::{Echo, PeerClock};
 
@@ -58,7 +58,7 @@ impl Controller {
         payload: &[u8],
         received: f64,
     ) -> Result<f64, inputs::Reason> {
-        let msg = v1::JoystickSample::decode(payload).map_err(|_| "decode")?;
+        let msg = v1::JoystickSample::decode(payload).map_err(|_| DECODE)?;
         let h = check_header(&msg.header)?;
         let stick = check_stick(&msg, self.cfg.limits.max_speed)?;
         self.joystick_seq.check(h.sender, h.seq, received)?;

@@ -23,7 +23,7 @@ use proto::Message;
 use super::inputs::{
     self, check_fresh, check_header, check_joint_state, echo_stamps, SequenceTracker,
 };
-use super::{echo_reason, Controller};
+use super::{echo_reason, Controller, DECODE};
 use crate::latency::{ArrivalWindow, Echo, PeerClock, PeerEstimate};
 
 /// Span of the plan arrivals a plan's start must cover (s): long enough to hold several of a
@@ -96,7 +96,7 @@ impl Controller {
         payload: &[u8],
         received: f64,
     ) -> Result<f64, inputs::Reason> {
-        let msg = v1::JointState::decode(payload).map_err(|_| "decode")?;
+        let msg = v1::JointState::decode(payload).map_err(|_| DECODE)?;
         let h = check_header(&msg.header)?;
         check_joint_state(&msg)?;
         self.robot.seq.check(h.sender, h.seq, received)?;

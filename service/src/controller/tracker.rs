@@ -15,7 +15,7 @@ use super::inputs::{
     self, check_board_pose, check_fresh, check_header, intersect, obstacle_set, ObstacleSet,
     ReceiptClock, SequenceTracker,
 };
-use super::{Controller, RECEIPT_WINDOW};
+use super::{Controller, DECODE, RECEIPT_WINDOW};
 
 /// What the tracking system reported.
 pub(super) struct Tracker {
@@ -73,7 +73,7 @@ impl Controller {
         payload: &[u8],
         received: f64,
     ) -> Result<f64, inputs::Reason> {
-        let msg = v1::BoardPose::decode(payload).map_err(|_| "decode")?;
+        let msg = v1::BoardPose::decode(payload).map_err(|_| DECODE)?;
         let h = check_header(&msg.header)?;
         let pose = check_board_pose(&msg)?;
         self.tracker.pose_seq.check(h.sender, h.seq, received)?;
@@ -94,7 +94,7 @@ impl Controller {
         payload: &[u8],
         received: f64,
     ) -> Result<f64, inputs::Reason> {
-        let msg = v1::ObstacleUpdate::decode(payload).map_err(|_| "decode")?;
+        let msg = v1::ObstacleUpdate::decode(payload).map_err(|_| DECODE)?;
         let h = check_header(&msg.header)?;
         self.tracker.obstacle_seq.check(h.sender, h.seq, received)?;
         // Shapes are checked before the stamp is taken into the tracker's clock.

@@ -25,7 +25,10 @@ use zenoh::Wait;
 use super::schedule::{Cause, Schedule};
 use super::wiring::rejected_record;
 use super::{rejected_topic, status_line, Presence, RunSummary, Shared, DEPARTURE_GRACE_S};
-use crate::controller::{ComputeEstimate, Controller, Cycle, Verdict, QUEUE_FULL, TOO_LARGE};
+use crate::controller::{
+    ComputeEstimate, Controller, Cycle, Verdict, DECODE, QUEUE_FULL, TOO_LARGE,
+};
+use crate::outlet::RecordSender;
 use crate::recorder::{ns_to_secs, secs_to_ns, Record};
 
 /// An input stream's queue end: `(receive time in ns since the UNIX epoch, payload)`.
@@ -42,7 +45,7 @@ pub(super) struct LoopContext {
     /// Presence events taken from the queue, not yet applied (see [`LoopContext::apply_presence`]).
     pub(super) pending_presence: VecDeque<Presence>,
     pub(super) shared: Arc<Shared>,
-    pub(super) recorder: Option<mpsc::Sender<Record>>,
+    pub(super) recorder: Option<RecordSender>,
     pub(super) schedule: Schedule,
     /// Tokens of queued inputs that start cycles (input-driven schedules).
     pub(super) wake: Receiver<()>,
@@ -60,6 +63,21 @@ pub(super) struct Journal {
     pub(super) compute: ComputeEstimate,
     /// Refusals counted outside the controller since the last cycle.
     pub(super) external: Vec<v1::Rejection>,
+    /// The controller's refusals of undecodable payloads left out of the recording since the
+    /// last cycle, by reason.
+    pub(super) unrecorded: Vec<v1::Rejection>,
+}
+
+/// While the recording is behind, a cycle stops taking in a stream once this many of its
+/// refusals had to be recorded whole (well-formed messages refused, which may have changed the
+/// controller's state): a flood of them no longer reaches the recording at a queue's capacity
+/// a cycle; the rest wait, or are refused as `queue_full` by the callbacks.
+const BEHIND_REFUSALS: usize = 16;
+
+/// Whether a controller refusal's payload can be left out of a recording that is behind: the
+/// controller could not decode it, so it changed nothing but the counts.
+fn replay_needs_no_payload(reason: &str) -> bool {
+    reason.rsplit('/').next() == Some(DECODE)
 }
 
 impl LoopContext {
@@ -72,7 +90,7 @@ impl LoopContext {
         data: Vec<u8>,
     ) {
         if let Some(rec) = &self.recorder {
-            let _ = rec.send(Record {
+            rec.send(Record {
                 topic,
                 message_name,
                 log_time_ns: log_ns,
@@ -92,6 +110,44 @@ impl LoopContext {
             at,
             msg.encode_to_vec(),
         );
+    }
+
+    /// Records a payload the controller refused: always if the replay needs it, else only
+    /// while the recording keeps up (otherwise counted in the journal by its reason). Whether
+    /// it was one the replay needs.
+    fn record_refusal(
+        &mut self,
+        topic: &str,
+        key: &str,
+        reason: String,
+        payload: &[u8],
+        received: f64,
+        summary: &mut RunSummary,
+    ) -> bool {
+        let Some(rec) = &self.recorder else {
+            return false;
+        };
+        let record = rejected_record(topic, key, &reason, payload, received);
+        if !replay_needs_no_payload(&reason) {
+            rec.send(record);
+            return true;
+        }
+        if !rec.offer(record) {
+            summary.unrecorded += 1;
+            match self
+                .journal
+                .unrecorded
+                .iter_mut()
+                .find(|r| r.reason == reason)
+            {
+                Some(r) => r.count += 1,
+                None => self
+                    .journal
+                    .unrecorded
+                    .push(v1::Rejection { reason, count: 1 }),
+            }
+        }
+        false
     }
 
     /// Counts a refusal made outside the controller, for the status and the journal.
@@ -201,10 +257,14 @@ impl LoopContext {
         let dropped = self.shared.liveliness_dropped.swap(0, Ordering::Relaxed);
         self.count_external(format!("liveliness/{QUEUE_FULL}"), dropped);
         let rejected = rejected_topic(&self.keys);
+        let capacity = self.controller.config().limits.queue_capacity;
+        // While the recording is behind, a stream whose refusals it must keep is taken in
+        // more slowly (see BEHIND_REFUSALS); junk it can leave out does not slow the others.
+        let behind = self.recorder.as_ref().is_some_and(RecordSender::behind);
         for q in 0..self.queues.len() {
             let stream = self.queues[q].0;
             let key = self.keys.stream(stream);
-            let mut taken = 0;
+            let (mut taken, mut kept_refusals) = (0, 0);
             while let Ok((received_ns, payload)) = self.queues[q].1.try_recv() {
                 let received = ns_to_secs(received_ns);
                 self.apply_presence(received);
@@ -222,15 +282,14 @@ impl LoopContext {
                     }
                     Verdict::Rejected { reason } => {
                         summary.inputs_rejected += 1;
-                        if let Some(rec) = &self.recorder {
-                            let _ = rec.send(rejected_record(
-                                &rejected, &key, &reason, &payload, received,
-                            ));
+                        if self.record_refusal(&rejected, &key, reason, &payload, received, summary)
+                        {
+                            kept_refusals += 1;
                         }
                     }
                 }
                 taken += 1;
-                if taken >= self.controller.config().limits.queue_capacity {
+                if taken >= capacity || (behind && kept_refusals >= BEHIND_REFUSALS) {
                     break;
                 }
             }
@@ -308,12 +367,14 @@ impl LoopContext {
         }
         let stamp = cycle.plan.header.as_ref().map_or(0.0, |h| h.stamp_s);
         let external = std::mem::take(&mut self.journal.external);
+        let unrecorded = std::mem::take(&mut self.journal.unrecorded);
         self.record_journal(
             v1::controller_journal::Entry::Cycle(v1::JournalCycle {
                 now_s: cycle_now,
                 compute_estimate_s: compute_estimate,
                 stamp_s: stamp,
                 external_rejections: external,
+                unrecorded_rejections: unrecorded,
             }),
             cycle_now,
         );

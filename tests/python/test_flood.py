@@ -1,0 +1,84 @@
+"""A flood of junk at the recording service: the real service (`service run --record`, the
+`system` fixture) and bridge, a genuine operator streaming a wave in shared control, and a
+separate process (junk.py) publishing random 8 kB payloads on the joystick key as fast as zenoh
+takes them, for FLOOD_S.
+
+Each junk payload is refused (undecodable, or the queue full) and counted. Before the
+recording's queue was bounded, each was also queued whole for the recording: the service's
+memory grew by about 100 MB a second of flood (2.2 GB after 20 s) and it could no longer stop
+in time. Now the recording keeps what a replay needs and at most a megabyte a second of junk
+(outlet::RecordSender); what it leaves out is counted.
+
+It asserts: the service's RSS stays within RSS_GROWTH_MB of what it was before the flood; the
+recording grows by at most RECORDING_GROWTH_MB; the operator is in shared control again soon
+after; both binaries stop cleanly; every junk payload the service took is counted under a
+refusal reason; and `service replay` finds the recording identical.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import paths
+import skillctl
+from nodes import RECORDING
+from test_soak import rss_mb
+from test_system import replay
+
+pb = skillctl.schema()
+
+#: How long the junk flows (s), and each payload's size (bytes; the service takes up to 16 kB).
+FLOOD_S = 6.0
+JUNK_BYTES = 8000
+#: The service's RSS may grow this much over the flood (MB): the recording's backlog budget
+#: (64 MiB) and room for the allocator. Unbounded, it grew about 100 MB a second.
+RSS_GROWTH_MB = 100.0
+#: The recording may grow this much over the flood (MB): the junk's burst (8 MiB) and rate
+#: (1 MiB/s), and the session's own records.
+RECORDING_GROWTH_MB = 40.0
+
+
+def test_a_flood_of_junk_neither_swells_the_service_nor_its_recording(system, client):
+    recording = system.tmp / RECORDING
+    start = time.time()
+    with skillctl.Streamer(client, skillctl.wave):
+        client.wait_for("status", lambda s: s.mode == pb.MODE_SHARED, timeout=20, since=start)
+        rss_before = rss_mb(system.service.pid)
+        size_before = recording.stat().st_size
+        flooder = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("junk.py")), system.endpoint,
+             skillctl.RobotKeys("lwr").stream("joystick"), "--bytes", str(JUNK_BYTES),
+             "--seconds", str(FLOOD_S)],
+            stdout=subprocess.PIPE, text=True, cwd=paths.REPO)
+        peak = rss_before
+        while flooder.poll() is None:
+            peak = max(peak, rss_mb(system.service.pid))
+            time.sleep(0.2)
+        sent = json.loads(flooder.stdout.read().strip().splitlines()[-1])["sent"]
+        flood_end = time.time()
+        size_after = recording.stat().st_size
+        # The genuine operator is heard again once the junk stops.
+        back = client.wait_for("status", lambda s: s.mode == pb.MODE_SHARED, timeout=15,
+                               since=flood_end + 0.5)
+        assert system.service.running() and system.bridge.running()
+    counts = skillctl.rejections(back)
+    junk = counts.get("joystick/decode", 0) + counts.get("joystick/queue_full", 0)
+    grew = (size_after - size_before) / 1e6
+    print(f"FIGURE flood: {sent} junk payloads of {JUNK_BYTES} B in {FLOOD_S} s; "
+          f"{junk} counted; service RSS {rss_before:.1f} -> peak {peak:.1f} MB; "
+          f"recording +{grew:.1f} MB")
+    assert sent > 10_000, "the flooder hardly sent anything: no flood to judge"
+    assert peak - rss_before <= RSS_GROWTH_MB, (rss_before, peak)
+    assert grew <= RECORDING_GROWTH_MB, grew
+    # The junk reached the service, and every payload that did was refused and counted (zenoh
+    # drops some on the way under such a flood, so at most what was sent).
+    assert 10_000 <= junk <= sent, (sent, counts)
+    assert system.stop() == {"bridge": 0, "service": 0}
+    log = system.service.log.read_text()
+    assert "left out of the recording" in log, system.service.tail()
+    report = replay(recording)
+    assert report["identical"], report["divergence"]
