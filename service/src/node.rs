@@ -68,7 +68,7 @@ struct Shared {
     oversized: [AtomicU64; 4],
     /// The recorder, for payloads dropped in callbacks; taken at shutdown.
     recorder: Mutex<Option<RecordSender>>,
-    /// Callbacks' refusals left out of the recording because it was behind.
+    /// Callbacks' refusals left out of the recording under a flood ([`RecordSender::offer`]).
     unrecorded: AtomicU64,
     /// Liveliness events dropped by a full queue.
     liveliness_dropped: AtomicU64,
@@ -76,8 +76,8 @@ struct Shared {
 
 impl Shared {
     /// Offers a refusal made before the controller to the recorder, if there is one (never
-    /// blocks); one it does not take while behind is counted as unrecorded. A replay does not
-    /// need it: the journal counts these refusals.
+    /// blocks); one it does not take (a flood) is counted as unrecorded. A replay does not need
+    /// it: the journal counts these refusals.
     fn record(&self, record: Record) {
         if let Ok(guard) = self.recorder.lock() {
             if let Some(rec) = guard.as_ref() {

@@ -74,7 +74,7 @@ pub(super) struct Journal {
 /// a cycle; the rest wait, or are refused as `queue_full` by the callbacks.
 const BEHIND_REFUSALS: usize = 16;
 
-/// Whether a controller refusal's payload can be left out of a recording that is behind: the
+/// Whether a controller refusal's payload can be left out of a flooded recording: the
 /// controller could not decode it, so it changed nothing but the counts.
 fn replay_needs_no_payload(reason: &str) -> bool {
     reason.rsplit('/').next() == Some(DECODE)
@@ -112,8 +112,8 @@ impl LoopContext {
         );
     }
 
-    /// Records a payload the controller refused: always if the replay needs it, else only
-    /// while the recording keeps up (otherwise counted in the journal by its reason). Whether
+    /// Records a payload the controller refused: always if the replay needs it, else only if
+    /// the recording takes the offer (otherwise counted in the journal by its reason). Whether
     /// it was one the replay needs.
     fn record_refusal(
         &mut self,
