@@ -10,7 +10,9 @@ bridge's own listeners), then for `--seconds`:
   and with a made-up signature;
 - declares a liveliness token `alive/operator-rogue-<name>`;
 - with `--replay`, captures the genuine plans it can see (through `--capture-config`'s
-  session, if given) and publishes them again, at once and half a second later.
+  session, if given) and publishes them again, at once and half a second later;
+- with `--oversized`, also publishes a forged plan of OVERSIZED_BYTES (longer than any plan
+  can be) every other round, about 25 MB/s.
 
 The last line of its output is a JSON summary: whether the session opened, the error if not,
 and what it sent and captured.
@@ -34,6 +36,8 @@ import skillctl  # noqa: E402
 FORGED_SEQ = 1_000_000_000
 #: The pose forged plans try to drive the arm to (inside the limits, far from the board).
 FORGED_Q = [1.2, 0.9, 0.0, -0.6, 0.0, 0.4, 0.0]
+#: An oversized forgery's length: five times the longest plan the bridge takes (about 200 kB).
+OVERSIZED_BYTES = 1 << 20
 
 
 def forged_plan(pb, seq: int, signed: bool) -> bytes:
@@ -64,6 +68,16 @@ def joystick(pb, seq: int, sender: str) -> bytes:
     return s.SerializeToString()
 
 
+def varint(n: int) -> bytes:
+    """`n` as a protobuf varint."""
+    out = bytearray()
+    while n >= 0x80:
+        out.append(n & 0x7F | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--name", required=True)
@@ -73,9 +87,10 @@ def main():
     ap.add_argument("--replay", action="store_true")
     ap.add_argument("--capture-config", help="zenoh configuration (JSON) of a second session "
                     "to capture genuine plans with (default: the same session)")
+    ap.add_argument("--oversized", action="store_true")
     args = ap.parse_args()
     summary = {"name": args.name, "opened": False, "error": "", "joystick_sent": 0,
-               "plans_sent": 0, "plans_captured": 0, "replayed": 0}
+               "plans_sent": 0, "plans_captured": 0, "replayed": 0, "oversized_sent": 0}
     pb = skillctl.schema()
     keys = skillctl.RobotKeys("lwr")
     try:
@@ -122,6 +137,13 @@ def main():
             plans.put(forged_plan(pb, FORGED_SEQ + 2 * k, signed=False))
             plans.put(forged_plan(pb, FORGED_SEQ + 2 * k + 1, signed=True))
             summary["plans_sent"] += 2
+            if args.oversized and k % 2 == 0:
+                # A signed forgery padded with an unknown field (field 100, length-delimited)
+                # to OVERSIZED_BYTES: the bridge must refuse it on its length alone.
+                plan = forged_plan(pb, FORGED_SEQ + 2 * k, signed=True)
+                pad = OVERSIZED_BYTES - len(plan) - 6
+                plans.put(plan + b"\xa2\x06" + varint(pad) + os.urandom(pad))
+                summary["oversized_sent"] += 1
             if args.replay:
                 with lock:
                     now_batch, captured[:] = list(captured), []

@@ -26,8 +26,9 @@ no operator token of an attacker is seen by the service.
 A second test takes the routers' wall away: the bridge is misconfigured to listen as a peer on
 the cell (`--mode peer --listen ...`, the defect this project once had), and a rogue peer and a
 replayer connect straight to it. The signature still holds: their forged plans are refused as
-`joint_plan/signature`, the replays as `joint_plan/out_of_order`, and the bridge goes on
-executing the service's plans and only those.
+`joint_plan/signature`, the replays as `joint_plan/out_of_order`, the rogue peer's 1 MiB
+forgeries (about 25 MB/s) as `joint_plan/length`, and the bridge goes on executing the
+service's plans and only those.
 """
 
 from __future__ import annotations
@@ -83,9 +84,10 @@ def sign_leaf(certs: Path, name: str, out: Path):
 
 
 def attacker(netns: str | None, name: str, conf: str, log: Path, replay=False,
-             capture: str | None = None):
+             capture: str | None = None, oversized=False):
     args = [sys.executable, str(HERE / "attacker.py"), "--name", name, "--config", conf,
-            "--seconds", str(ATTACK_S)] + (["--replay"] if replay else [])
+            "--seconds", str(ATTACK_S)] + (["--replay"] if replay else []) \
+        + (["--oversized"] if oversized else [])
     if capture:
         args += ["--capture-config", capture]
     prefix = ["ip", "netns", "exec", netns] if netns else []
@@ -248,7 +250,7 @@ def test_signatures_hold_where_a_misconfigured_bridge_lets_attackers_in(misconfi
         t_attack = time.time()
         straight = zenoh_conf("peer", [f"tcp/{d.cell_ip}:{BRIDGE_PEER_PORT}"], listen=[])
         procs = [attacker(None, "rogue-peer-at-bridge", straight,
-                          tmp_path / "attacker-rogue-peer-at-bridge.log"),
+                          tmp_path / "attacker-rogue-peer-at-bridge.log", oversized=True),
                  attacker(None, "replayer-at-bridge", straight,
                           tmp_path / "attacker-replayer-at-bridge.log", replay=True,
                           capture=zenoh_conf("client", [d.cell_endpoint]))]
@@ -263,10 +265,15 @@ def test_signatures_hold_where_a_misconfigured_bridge_lets_attackers_in(misconfi
     assert sent > 0 and replayed > 0, summaries
     refused_signature = after.get("joint_plan/signature", 0) - before.get("joint_plan/signature", 0)
     refused_order = after.get("joint_plan/out_of_order", 0) - before.get("joint_plan/out_of_order", 0)
+    refused_length = after.get("joint_plan/length", 0) - before.get("joint_plan/length", 0)
+    oversized = sum(s.get("oversized_sent", 0) for s in summaries)
     accepted = after["accepted"] - before["accepted"]
     # The forged plans reached the bridge this time, and were refused for their signature.
     assert refused_signature >= 0.5 * sent, (refused_signature, sent)
     assert refused_order > 0, "replays reached the bridge and were refused"
+    # The 1 MiB forgeries too, refused on their length alone (zenoh may drop some on the way).
+    assert oversized > 0 and 0.5 * oversized <= refused_length <= oversized, \
+        (refused_length, oversized)
     # Only genuine plans were executed, and the genuine ones kept coming through.
     genuine = {r.msg.header.seq for r in plans}
     echoed = {st.msg.plan_echo.origin_seq for st in states if st.msg.HasField("plan_echo")}
@@ -278,5 +285,6 @@ def test_signatures_hold_where_a_misconfigured_bridge_lets_attackers_in(misconfi
     assert len(shared) >= 0.95 * len(statuses), modes
     motion.figure("security_misconfigured_bridge", forged_sent=sent, replayed=replayed,
                   refused_signature=refused_signature, refused_out_of_order=refused_order,
+                  oversized_sent=oversized, refused_length=refused_length,
                   accepted_genuine=accepted,
                   shared_share=round(len(shared) / max(1, len(statuses)), 3))
