@@ -203,6 +203,15 @@ impl PlanSigner {
     }
 }
 
+/// Whether `bytes` end in a signature trailer's shape (its tag and length, then 64 bytes): what
+/// every signed plan does, checked without a key or a hash, so junk can be refused unverified.
+pub fn has_signature_trailer(bytes: &[u8]) -> bool {
+    let n = bytes.len();
+    n >= TRAILER_LEN
+        && bytes[n - TRAILER_LEN] == SIGNATURE_TAG
+        && bytes[n - TRAILER_LEN + 1] == SIGNATURE_LEN as u8
+}
+
 /// The bridge's check: plans for `robot_id` signed by one of the trusted keys.
 #[derive(Clone, Debug)]
 pub struct PlanVerifier {
@@ -228,13 +237,10 @@ impl PlanVerifier {
 
     /// Checks the trailer of `bytes` as received; the signed plan bytes `P` on success.
     pub fn verify<'a>(&mut self, bytes: &'a [u8]) -> Result<&'a [u8], SignatureError> {
-        let n = bytes.len();
-        if n < TRAILER_LEN
-            || bytes[n - TRAILER_LEN] != SIGNATURE_TAG
-            || bytes[n - TRAILER_LEN + 1] != SIGNATURE_LEN as u8
-        {
+        if !has_signature_trailer(bytes) {
             return Err(SignatureError::Missing);
         }
+        let n = bytes.len();
         let (plan, trailer) = bytes.split_at(n - TRAILER_LEN);
         signed_message(&mut self.scratch, &self.robot_id, plan);
         let sig = &trailer[2..];

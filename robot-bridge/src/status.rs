@@ -33,6 +33,9 @@ pub struct NodeCounters {
     /// Plans refused on arrival as longer than any plan can be; counted with the core's
     /// `joint_plan/length` refusals.
     pub plans_oversized: u64,
+    /// Plans refused on arrival as carrying no signature trailer; counted with the core's
+    /// `joint_plan/signature` refusals.
+    pub plans_unsigned: u64,
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub rejections_not_published: u64,
     pub board_poses_accepted: u64,
@@ -198,6 +201,7 @@ pub fn bridge_status(
             rejections: nonzero(PlanRejection::ALL.iter().map(|&r| {
                 let on_arrival = match r {
                     PlanRejection::Length => node.plans_oversized,
+                    PlanRejection::Signature => node.plans_unsigned,
                     _ => 0,
                 };
                 (r.reason(), s.plan_counters.rejected(r) + on_arrival)

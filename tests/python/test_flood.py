@@ -1,7 +1,8 @@
-"""A flood of junk at the recording service: the real service (`service run --record`, the
-`system` fixture) and bridge, a genuine operator streaming a wave in shared control, and a
-separate process (junk.py) publishing random 8 kB payloads on the joystick key as fast as zenoh
-takes them, for FLOOD_S.
+"""Floods of junk, with the real service (`service run --record`, the `system` fixture) and
+bridge, a genuine operator streaming a wave in shared control, and a separate process (junk.py)
+publishing random payloads on one key as fast as zenoh takes them, for FLOOD_S.
+
+At the service, 8 kB payloads on the joystick key:
 
 Each junk payload is refused (undecodable, or the queue full) and counted. Before the
 recording's queue was bounded, each was also queued whole for the recording: the service's
@@ -13,6 +14,13 @@ It asserts: the service's RSS stays within RSS_GROWTH_MB of what it was before t
 recording grows by at most RECORDING_GROWTH_MB; the operator is in shared control again soon
 after; both binaries stop cleanly; every junk payload the service took is counted under a
 refusal reason; and `service replay` finds the recording identical.
+
+At the bridge, 300 B payloads on the plan key. Before the bridge refused payloads without a
+signature trailer in its callback, the junk filled the FRI thread's inbox and crowded the
+genuine plans out: 71 of 350 reached the bridge in one run, 279 were missing. It asserts that
+the junk is refused (`joint_plan/signature`) and the genuine plans keep arriving: at least
+GENUINE_SHARE of the flood's plans accepted, and the bridge counts no more than
+MISSING_SHARE of them missing.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ from pathlib import Path
 
 import paths
 import skillctl
-from nodes import RECORDING
+from nodes import RECORDING, START_TIMEOUT_S
 from test_soak import rss_mb
 from test_system import replay
 
@@ -40,6 +48,26 @@ RSS_GROWTH_MB = 100.0
 #: The recording may grow this much over the flood (MB): the junk's burst (8 MiB) and rate
 #: (1 MiB/s), and the session's own records.
 RECORDING_GROWTH_MB = 40.0
+#: The plan flood's payload size (bytes), and what must still get through: the share of the
+#: service's plans (50 Hz) over the flood accepted by the bridge, and missing at most.
+PLAN_JUNK_BYTES = 300
+GENUINE_SHARE = 0.8
+MISSING_SHARE = 0.05
+
+
+def flood(endpoint: str, stream: str, size: int) -> subprocess.Popen:
+    """junk.py flooding `stream` with `size`-byte payloads for FLOOD_S."""
+    return subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("junk.py")), endpoint,
+         skillctl.RobotKeys("lwr").stream(stream), "--bytes", str(size),
+         "--seconds", str(FLOOD_S)],
+        stdout=subprocess.PIPE, text=True, cwd=paths.REPO)
+
+
+def sent_by(flooder: subprocess.Popen) -> int:
+    """How many payloads the flooder published (its last line)."""
+    out, _ = flooder.communicate(timeout=FLOOD_S + 30)
+    return json.loads(out.strip().splitlines()[-1])["sent"]
 
 
 def test_a_flood_of_junk_neither_swells_the_service_nor_its_recording(system, client):
@@ -49,16 +77,12 @@ def test_a_flood_of_junk_neither_swells_the_service_nor_its_recording(system, cl
         client.wait_for("status", lambda s: s.mode == pb.MODE_SHARED, timeout=20, since=start)
         rss_before = rss_mb(system.service.pid)
         size_before = recording.stat().st_size
-        flooder = subprocess.Popen(
-            [sys.executable, str(Path(__file__).with_name("junk.py")), system.endpoint,
-             skillctl.RobotKeys("lwr").stream("joystick"), "--bytes", str(JUNK_BYTES),
-             "--seconds", str(FLOOD_S)],
-            stdout=subprocess.PIPE, text=True, cwd=paths.REPO)
+        flooder = flood(system.endpoint, "joystick", JUNK_BYTES)
         peak = rss_before
         while flooder.poll() is None:
             peak = max(peak, rss_mb(system.service.pid))
             time.sleep(0.2)
-        sent = json.loads(flooder.stdout.read().strip().splitlines()[-1])["sent"]
+        sent = sent_by(flooder)
         flood_end = time.time()
         size_after = recording.stat().st_size
         # The genuine operator is heard again once the junk stops.
@@ -82,3 +106,35 @@ def test_a_flood_of_junk_neither_swells_the_service_nor_its_recording(system, cl
     assert "left out of the recording" in log, system.service.tail()
     report = replay(recording)
     assert report["identical"], report["divergence"]
+
+
+def test_a_flood_of_junk_plans_does_not_crowd_out_the_genuine_ones(system):
+    watched = ("status", "bridge_status", "joint_state")
+    with skillctl.Client(system.endpoint, sender="py-op", subscribe=watched) as client:
+        client.wait_for_nodes(["service", "bridge"], timeout=START_TIMEOUT_S)
+        start = time.time()
+        with skillctl.Streamer(client, skillctl.wave):
+            client.wait_for("status", lambda s: s.mode == pb.MODE_SHARED, timeout=20,
+                            since=start)
+            first = client.wait_for("bridge_status", timeout=5, since=time.time())
+            t0 = time.time()
+            sent = sent_by(flood(system.endpoint, "joint_plan", PLAN_JUNK_BYTES))
+            flood_s = time.time() - t0
+            last = client.wait_for("bridge_status", timeout=5, since=time.time())
+            assert system.service.running() and system.bridge.running()
+    before, after = first.plans, last.plans
+    # The plans the service published (50 Hz) between the two statuses.
+    expected = 50 * (last.header.stamp_s - first.header.stamp_s)
+    refused = {r.reason: r.count for r in after.rejections}
+    refused_before = {r.reason: r.count for r in before.rejections}
+    junk = refused.get("joint_plan/signature", 0) - refused_before.get("joint_plan/signature", 0)
+    accepted = after.accepted - before.accepted
+    missing = after.missing - before.missing
+    print(f"FIGURE plan flood: {sent} junk payloads of {PLAN_JUNK_BYTES} B in {flood_s:.1f} s; "
+          f"{junk} refused as signature; genuine plans accepted {accepted} "
+          f"of {expected:.0f} published, missing {missing}")
+    assert sent > 10_000, "the flooder hardly sent anything: no flood to judge"
+    assert 10_000 <= junk <= sent, (sent, refused)
+    assert accepted >= GENUINE_SHARE * expected, (accepted, expected, missing)
+    assert missing <= MISSING_SHARE * expected, (missing, expected)
+    assert system.stop() == {"bridge": 0, "service": 0}

@@ -69,6 +69,11 @@ fn any_altered_byte_another_robot_another_key_or_no_signature_is_refused() {
     );
     assert_eq!(verifier.verify(&plan(3)), Err(SignatureError::Missing));
     assert_eq!(verifier.verify(&[]), Err(SignatureError::Missing));
+    // The trailer's shape alone, which the bridge checks on arrival: every signed plan has it,
+    // an unsigned one not.
+    assert!(has_signature_trailer(&wire));
+    assert!(!has_signature_trailer(&plan(3)) && !has_signature_trailer(&[]));
+    assert!(!has_signature_trailer(&wire[..wire.len() - 1]));
     // A trailer cut or extended is refused too.
     assert!(verifier.verify(&wire[..wire.len() - 1]).is_err());
     let mut longer = wire.clone();

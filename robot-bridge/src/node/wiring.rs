@@ -12,6 +12,7 @@ use std::sync::{Arc, Mutex};
 use control_core::ik::BoardFrame;
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, now_s};
+use proto::signing::has_signature_trailer;
 use proto::v1::{self, Header};
 use tokio::sync::mpsc;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -64,6 +65,8 @@ pub(super) struct SharedCounts {
     pub(super) dropped_full: AtomicU64,
     /// Plans refused in the callback as longer than any plan can be (`joint_plan/length`).
     pub(super) oversized: AtomicU64,
+    /// Plans refused in the callback as carrying no signature trailer (`joint_plan/signature`).
+    pub(super) unsigned: AtomicU64,
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub(super) not_published: AtomicU64,
     /// Board poses accepted, refused.
@@ -75,6 +78,7 @@ impl SharedCounts {
         NodeCounters {
             plans_dropped_full: self.dropped_full.load(Ordering::Relaxed),
             plans_oversized: self.oversized.load(Ordering::Relaxed),
+            plans_unsigned: self.unsigned.load(Ordering::Relaxed),
             rejections_not_published: self.not_published.load(Ordering::Relaxed),
             board_poses_accepted: self.board[0].load(Ordering::Relaxed),
             board_poses_rejected: self.board[1].load(Ordering::Relaxed),
@@ -129,8 +133,9 @@ impl<'a> Outlets<'a> {
 
 /// Subscribes to the plans on `key`: the callback copies each payload with its receive time
 /// into the FRI thread's `inbox` (never blocks); a full inbox drops the plan, counts it and
-/// hands it on to `refused`. A payload longer than `max_bytes` ([`PlanConfig::max_bytes`]) is
-/// refused there and then, uncopied: it never reaches the FRI thread.
+/// hands it on to `refused`. A payload longer than `max_bytes` ([`PlanConfig::max_bytes`]), or
+/// one without a signature trailer ([`has_signature_trailer`]), is refused there and then,
+/// uncopied: it never reaches the FRI thread, nor takes a genuine plan's place in the inbox.
 ///
 /// [`PlanConfig::max_bytes`]: crate::plan::PlanConfig::max_bytes
 pub(super) async fn subscribe_plans(
@@ -146,10 +151,9 @@ pub(super) async fn subscribe_plans(
         .callback(move |sample| {
             let received = now_s();
             let size = sample.payload().len();
-            if size > max_bytes {
-                counts.oversized.fetch_add(1, Ordering::Relaxed);
+            let refuse = |why: PlanRejection| {
                 let r = Refused {
-                    why: Some(PlanRejection::Length),
+                    why: Some(why),
                     payload: Vec::new(),
                     size,
                     received_s: received,
@@ -157,9 +161,17 @@ pub(super) async fn subscribe_plans(
                 if refused.try_send(r).is_err() {
                     counts.not_published.fetch_add(1, Ordering::Relaxed);
                 }
-                return;
+            };
+            if size > max_bytes {
+                counts.oversized.fetch_add(1, Ordering::Relaxed);
+                return refuse(PlanRejection::Length);
             }
-            let payload = sample.payload().to_bytes().into_owned();
+            let bytes = sample.payload().to_bytes();
+            if !has_signature_trailer(&bytes) {
+                counts.unsigned.fetch_add(1, Ordering::Relaxed);
+                return refuse(PlanRejection::Signature);
+            }
+            let payload = bytes.into_owned();
             if let Err(std::sync::mpsc::TrySendError::Full((payload, t))) =
                 inbox.try_send((payload, received))
             {
