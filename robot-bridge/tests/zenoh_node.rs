@@ -297,8 +297,10 @@ fn followed_and_echoed(start: &JointState, last: &JointState, sent: &[(u64, f64)
 }
 
 /// Three bad plans, a NaN, one that ended long ago and an unsigned one, are each published as
-/// refused, with their reasons and the stale one's payload; then a megabyte of junk, longer
-/// than any plan can be, by its size alone.
+/// refused, with their reasons and the stale one's payload; the unsigned one, refused on
+/// arrival (no signature trailer), by its size alone and possibly ahead of the other two,
+/// which the FRI thread refuses; then a megabyte of junk, longer than any plan can be, by its
+/// size alone.
 async fn bad_plans_are_published_as_refused(rig: &Rig, epoch: f64) {
     let mut nan = plan(151, now_s(), epoch);
     nan.points[3].q[2] = f64::NAN;
@@ -306,21 +308,27 @@ async fn bad_plans_are_published_as_refused(rig: &Rig, epoch: f64) {
     let stale_bytes = signed(&plan(152, now_s() - 100.0, epoch), &rig.robot);
     rig.plans.put(stale_bytes.clone()).await.unwrap();
     let unsigned = plan(153, now_s(), epoch).encode_to_vec();
+    let unsigned_len = unsigned.len() as u64;
     rig.plans.put(unsigned).await.unwrap();
     let mut refused: Vec<RejectedInput> = Vec::new();
     for _ in 0..3 {
         refused.push(next(&rig.rejected, Duration::from_secs(2), "refused plans").await);
     }
     let reasons: Vec<&str> = refused.iter().map(|r| r.reason.as_str()).collect();
+    let in_order: Vec<&str> = reasons
+        .iter()
+        .copied()
+        .filter(|&r| r != "joint_plan/signature")
+        .collect();
     assert_eq!(
-        reasons,
-        [
-            "joint_plan/non_finite",
-            "joint_plan/stale",
-            "joint_plan/signature"
-        ]
+        in_order,
+        ["joint_plan/non_finite", "joint_plan/stale"],
+        "{reasons:?}"
     );
-    let r = &refused[1];
+    let by_reason = |why: &str| refused.iter().find(|r| r.reason == why);
+    let r = by_reason("joint_plan/signature").expect("the unsigned plan refused");
+    assert_eq!((r.payload.len(), r.payload_size), (0, unsigned_len));
+    let r = by_reason("joint_plan/stale").expect("the stale plan refused");
     assert_eq!(r.key, rig.keys.stream(Stream::JointPlan));
     assert_eq!(
         (r.payload.clone(), r.payload_size),
