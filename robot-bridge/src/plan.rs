@@ -20,8 +20,9 @@
 //! `proto::signing`), [`PlanPlayer::offer_bytes`] first refuses a payload longer than a plan of
 //! `max_points` knots can be (`joint_plan/length`, [`PlanConfig::max_bytes`]: its length alone,
 //! so that a flood of large forgeries costs the FRI thread nothing in proportion to its size),
-//! then checks the signature of the bytes as received, before anything else is read from them: a forged plan changes nothing but the
-//! `joint_plan/signature` count — not the echo, not the order bookkeeping. Then it decodes
+//! then checks the signature of the bytes as received, before anything else is read from them:
+//! a forged plan changes nothing but the `joint_plan/signature` count — not the echo, not the
+//! order bookkeeping. Then it decodes
 //! and validates them and counts every refusal by [`PlanRejection`]: a header with a finite
 //! stamp; 1…`max_points` knots;
 //! seven finite joints and velocities per knot; strictly increasing finite times; every joint

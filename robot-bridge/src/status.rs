@@ -30,12 +30,9 @@ const MAX_SENDER_CHARS: usize = 64;
 pub struct NodeCounters {
     /// Plans dropped because the FRI thread's inbox was full.
     pub plans_dropped_full: u64,
-    /// Plans refused on arrival as longer than any plan can be; counted with the core's
-    /// `joint_plan/length` refusals.
-    pub plans_oversized: u64,
-    /// Plans refused on arrival as carrying no signature trailer; counted with the core's
-    /// `joint_plan/signature` refusals.
-    pub plans_unsigned: u64,
+    /// Plans refused on arrival, before the FRI thread (longer than any plan can be, or without
+    /// a signature trailer), by [`PlanRejection`] (`as usize`); counted with the core's.
+    pub plans_refused_on_arrival: [u64; PlanRejection::ALL.len()],
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub rejections_not_published: u64,
     pub board_poses_accepted: u64,
@@ -199,11 +196,7 @@ pub fn bridge_status(
         plans: Some(v1::PlanCounters {
             accepted: s.plan_counters.accepted,
             rejections: nonzero(PlanRejection::ALL.iter().map(|&r| {
-                let on_arrival = match r {
-                    PlanRejection::Length => node.plans_oversized,
-                    PlanRejection::Signature => node.plans_unsigned,
-                    _ => 0,
-                };
+                let on_arrival = node.plans_refused_on_arrival[r as usize];
                 (r.reason(), s.plan_counters.rejected(r) + on_arrival)
             })),
             dropped_inbox_full: node.plans_dropped_full,

@@ -63,10 +63,9 @@ pub(super) type Board = Arc<Mutex<(BoardPoseCheck, BoardFrame)>>;
 pub(super) struct SharedCounts {
     /// Plans dropped because the FRI thread's inbox was full.
     pub(super) dropped_full: AtomicU64,
-    /// Plans refused in the callback as longer than any plan can be (`joint_plan/length`).
-    pub(super) oversized: AtomicU64,
-    /// Plans refused in the callback as carrying no signature trailer (`joint_plan/signature`).
-    pub(super) unsigned: AtomicU64,
+    /// Plans refused in the callback, by [`PlanRejection`] (`as usize`): longer than any plan
+    /// can be (`Length`), or carrying no signature trailer (`Signature`).
+    pub(super) on_arrival: [AtomicU64; PlanRejection::ALL.len()],
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub(super) not_published: AtomicU64,
     /// Board poses accepted, refused.
@@ -77,8 +76,10 @@ impl SharedCounts {
     pub(super) fn node_counters(&self) -> NodeCounters {
         NodeCounters {
             plans_dropped_full: self.dropped_full.load(Ordering::Relaxed),
-            plans_oversized: self.oversized.load(Ordering::Relaxed),
-            plans_unsigned: self.unsigned.load(Ordering::Relaxed),
+            plans_refused_on_arrival: self
+                .on_arrival
+                .each_ref()
+                .map(|n| n.load(Ordering::Relaxed)),
             rejections_not_published: self.not_published.load(Ordering::Relaxed),
             board_poses_accepted: self.board[0].load(Ordering::Relaxed),
             board_poses_rejected: self.board[1].load(Ordering::Relaxed),
@@ -152,6 +153,7 @@ pub(super) async fn subscribe_plans(
             let received = now_s();
             let size = sample.payload().len();
             let refuse = |why: PlanRejection| {
+                counts.on_arrival[why as usize].fetch_add(1, Ordering::Relaxed);
                 let r = Refused {
                     why: Some(why),
                     payload: Vec::new(),
@@ -163,12 +165,10 @@ pub(super) async fn subscribe_plans(
                 }
             };
             if size > max_bytes {
-                counts.oversized.fetch_add(1, Ordering::Relaxed);
                 return refuse(PlanRejection::Length);
             }
             let bytes = sample.payload().to_bytes();
             if !has_signature_trailer(&bytes) {
-                counts.unsigned.fetch_add(1, Ordering::Relaxed);
                 return refuse(PlanRejection::Signature);
             }
             let payload = bytes.into_owned();
