@@ -68,20 +68,21 @@ struct Shared {
     oversized: [AtomicU64; 4],
     /// The recorder, for payloads dropped in callbacks; taken at shutdown.
     recorder: Mutex<Option<RecordSender>>,
-    /// Callbacks' refusals left out of the recording under a flood ([`RecordSender::offer`]).
+    /// Callbacks' refusals left out of the recording under a flood ([`RecordSender::offer_with`]).
     unrecorded: AtomicU64,
     /// Liveliness events dropped by a full queue.
     liveliness_dropped: AtomicU64,
 }
 
 impl Shared {
-    /// Offers a refusal made before the controller to the recorder, if there is one (never
-    /// blocks); one it does not take (a flood) is counted as unrecorded. A replay does not need
+    /// Offers a refusal made before the controller (built by `record` only if it may be taken)
+    /// to the recorder, if there is one (never blocks); one it does not take (a flood) is
+    /// counted as unrecorded. A replay does not need
     /// it: the journal counts these refusals.
-    fn record(&self, record: Record) {
+    fn record(&self, record: impl FnOnce() -> Record) {
         if let Ok(guard) = self.recorder.lock() {
             if let Some(rec) = guard.as_ref() {
-                if !rec.offer(record) {
+                if !rec.offer_with(record) {
                     self.unrecorded.fetch_add(1, Ordering::Relaxed);
                 }
             }

@@ -127,12 +127,12 @@ impl LoopContext {
         let Some(rec) = &self.recorder else {
             return false;
         };
-        let record = rejected_record(topic, key, &reason, payload, received);
+        let record = || rejected_record(topic, key, &reason, payload, received);
         if !replay_needs_no_payload(&reason) {
-            rec.send(record);
+            rec.send(record());
             return true;
         }
-        if !rec.offer(record) {
+        if !rec.offer_with(record) {
             summary.unrecorded += 1;
             match self
                 .journal

@@ -118,7 +118,7 @@ pub(super) async fn subscribe_inputs(
                     // Refused uncopied: recorded by its size alone.
                     shared_cb.oversized[i].fetch_add(1, Ordering::Relaxed);
                     let t = ns_to_secs(received_ns);
-                    shared_cb.record(oversized_record(&rejected, &key, &too_large, size, t));
+                    shared_cb.record(|| oversized_record(&rejected, &key, &too_large, size, t));
                     return;
                 }
                 let payload = sample.payload().to_bytes().into_owned();
@@ -132,7 +132,7 @@ pub(super) async fn subscribe_inputs(
                     Err(TrySendError::Full((t_ns, payload))) => {
                         let t = ns_to_secs(t_ns);
                         shared_cb.dropped[i].fetch_add(1, Ordering::Relaxed);
-                        shared_cb.record(rejected_record(&rejected, &key, &reason, &payload, t));
+                        shared_cb.record(|| rejected_record(&rejected, &key, &reason, &payload, t));
                     }
                     Err(TrySendError::Disconnected(_)) => {}
                 }

@@ -2,7 +2,7 @@
 //!
 //! Contract: [`RecordSender::send`] always queues (what a replay needs: accepted inputs, plans,
 //! statuses, the journal, refusals that may have changed the controller's state).
-//! [`RecordSender::offer`] queues only while the backlog (bytes queued and not yet handled by
+//! [`RecordSender::offer_with`] queues only while the backlog (bytes queued and not yet handled by
 //! the outlet's thread) is under [`BACKLOG_BYTES`] and the offered bytes stay within
 //! [`OFFERED_BYTES_PER_S`] (a bucket of [`OFFERED_BURST_BYTES`]), and says whether it did: what
 //! a sender offers is what a replay can do without (payloads refused before the controller,
@@ -85,12 +85,15 @@ impl RecordSender {
         self.queue(rec);
     }
 
-    /// Queues `rec` if the backlog is under the budget and the offered bytes within their
-    /// rate; whether it did.
-    pub fn offer(&self, rec: Record) -> bool {
+    /// Queues the record `make` builds if the backlog is under the budget and the offered bytes
+    /// within their rate; whether it did. It builds none while the recording is
+    /// [`behind`](Self::behind): under a flood, junk is not copied and encoded only to be
+    /// refused.
+    pub fn offer_with(&self, make: impl FnOnce() -> Record) -> bool {
         if self.behind() {
             return false;
         }
+        let rec = make();
         let taken = match self.offered.lock() {
             Ok(mut bucket) => bucket.take(footprint(&rec), Instant::now()),
             Err(_) => false,
@@ -165,7 +168,7 @@ mod tests {
     fn offers_are_refused_once_the_budget_waits_and_taken_again_once_written() {
         let budget = 4 * footprint(&record(1000));
         let (tx, rx) = record_queue(budget, 1e12, 1e12);
-        let offered = (0..10).filter(|_| tx.offer(record(1000))).count();
+        let offered = (0..10).filter(|_| tx.offer_with(|| record(1000))).count();
         assert_eq!(offered, 4);
         assert!(tx.behind());
         // What a replay needs goes in regardless.
@@ -181,7 +184,7 @@ mod tests {
         while again.behind() {
             std::thread::yield_now();
         }
-        assert!(again.offer(record(1000)));
+        assert!(again.offer_with(|| record(1000)));
         drop((tx, again));
         assert_eq!(handled.join().unwrap(), 6);
     }
@@ -191,7 +194,7 @@ mod tests {
         let (tx, rx) = record_queue(1 << 20, 1e12, 1e12);
         drop(rx);
         tx.send(record(10_000));
-        tx.offer(record(10_000));
+        tx.offer_with(|| record(10_000));
         assert_eq!(tx.backlog.load(Ordering::Relaxed), 0);
     }
 
@@ -215,7 +218,7 @@ mod tests {
     #[test]
     fn a_flood_of_offers_is_taken_up_to_the_burst() {
         let (tx, _rx) = record_queue(usize::MAX, 1.0, 10.0 * footprint(&record(1000)) as f64);
-        let offered = (0..1000).filter(|_| tx.offer(record(1000))).count();
+        let offered = (0..1000).filter(|_| tx.offer_with(|| record(1000))).count();
         assert_eq!(offered, 10);
         assert!(tx.behind(), "the rate is spent: the loop takes in less");
     }
