@@ -40,9 +40,11 @@
 
 use std::path::{Path, PathBuf};
 
+use prost::Message;
 use ring::signature::{self, Ed25519KeyPair, KeyPair, UnparsedPublicKey};
 
 use crate::net::ResolvedNet;
+use crate::v1::Header;
 
 /// Domain separation of the signed message (never valid as another protocol's message).
 pub const PLAN_DOMAIN: &[u8] = b"skillctl/joint_plan/v1\0";
@@ -212,6 +214,35 @@ pub fn has_signature_trailer(bytes: &[u8]) -> bool {
         && bytes[n - TRAILER_LEN + 1] == SIGNATURE_LEN as u8
 }
 
+/// A plan's header (`None`: it has none), read without decoding its knots: prost skips the
+/// other fields. What the bridge checks for replays before it pays for a verification. An error:
+/// the bytes are not a protobuf message, or their header does not decode.
+pub fn peek_plan_header(bytes: &[u8]) -> Result<Option<Header>, prost::DecodeError> {
+    /// `JointPlan` seen through its field 1 alone.
+    #[derive(Clone, PartialEq, prost::Message)]
+    struct HeaderOnly {
+        #[prost(message, optional, tag = "1")]
+        header: Option<Header>,
+    }
+    Ok(HeaderOnly::decode(bytes)?.header)
+}
+
+/// Plan bytes, as received, whose signature verified ([`PlanVerifier::admit`]): only a
+/// verifier makes one, so the proof travels with the bytes and nothing downstream verifies
+/// again.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Verified(Vec<u8>);
+
+impl Verified {
+    /// The bytes as received (the trailer included).
+    pub fn bytes(&self) -> &[u8] {
+        &self.0
+    }
+    pub fn into_bytes(self) -> Vec<u8> {
+        self.0
+    }
+}
+
 /// The bridge's check: plans for `robot_id` signed by one of the trusted keys.
 #[derive(Clone, Debug)]
 pub struct PlanVerifier {
@@ -254,6 +285,12 @@ impl PlanVerifier {
         } else {
             Err(SignatureError::Invalid)
         }
+    }
+
+    /// [`verify`](Self::verify), keeping the bytes with their proof.
+    pub fn admit(&mut self, bytes: Vec<u8>) -> Result<Verified, SignatureError> {
+        self.verify(&bytes)?;
+        Ok(Verified(bytes))
     }
 }
 

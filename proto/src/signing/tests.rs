@@ -49,6 +49,30 @@ fn a_signed_plan_verifies_and_still_decodes_as_a_plan() {
 }
 
 #[test]
+fn the_header_is_peeked_without_the_knots_and_admitted_bytes_keep_their_proof() {
+    let [signer, other] = [(); 2].map(|_| PlanSigner::generate().unwrap().0);
+    let wire = signer.sign("lwr", plan(9));
+    let header = peek_plan_header(&wire).unwrap().unwrap();
+    assert_eq!((header.seq, header.sender.as_str()), (9, "service"));
+    // Not a message, or a plan without a header.
+    assert!(peek_plan_header(&[0x07, 1, 2, 3]).is_err());
+    assert_eq!(
+        peek_plan_header(&JointPlan::default().encode_to_vec()),
+        Ok(None)
+    );
+    // Knots that do not decode are not read: the peek still gives the header.
+    let mut broken = plan(4);
+    broken.extend_from_slice(&[0x1a, 0x02, 0xff, 0xff]); // a knot of two junk bytes
+    assert_eq!(peek_plan_header(&broken).unwrap().map(|h| h.seq), Some(4));
+    assert!(JointPlan::decode(&broken[..]).is_err());
+
+    let mut verifier = PlanVerifier::new(vec![signer.public_key()], "lwr");
+    assert_eq!(verifier.admit(wire.clone()).unwrap().bytes(), &wire[..]);
+    let forged = other.sign("lwr", plan(9));
+    assert_eq!(verifier.admit(forged), Err(SignatureError::Invalid));
+}
+
+#[test]
 fn any_altered_byte_another_robot_another_key_or_no_signature_is_refused() {
     let (signer, _) = PlanSigner::generate().unwrap();
     let (other, _) = PlanSigner::generate().unwrap();
