@@ -64,7 +64,7 @@ use crate::fri::{
     build_reply, commands_allowed, decode_measurement, encode_command, Command, FriError,
     Measurement, RemoteState, ReplyIntent, State, COMMAND_SIZE,
 };
-use crate::plan::{PlanPlayer, PlanRejection};
+use crate::plan::{Inbound, PlanPlayer, PlanRejection};
 use crate::safety::{Joints, SafetyFilter};
 use rearm::Withdrawn;
 
@@ -150,10 +150,23 @@ impl BridgeCore {
     /// Decodes and offers a plan received at robot time `received_s` (ignored once shutting
     /// down).
     pub fn offer_plan_bytes(&mut self, bytes: &[u8], received_s: f64) -> Result<(), PlanRejection> {
+        self.offer_with(|p| p.offer_bytes(bytes, received_s))
+    }
+
+    /// Offers a plan from the inbox, received at robot time `received_s`: a verified one is
+    /// not verified again (ignored once shutting down).
+    pub fn offer_inbound(&mut self, plan: &Inbound, received_s: f64) -> Result<(), PlanRejection> {
+        self.offer_with(|p| p.offer_inbound(plan, received_s))
+    }
+
+    fn offer_with(
+        &mut self,
+        offer: impl FnOnce(&mut PlanPlayer) -> Result<(), PlanRejection>,
+    ) -> Result<(), PlanRejection> {
         if self.shutting_down {
             return Ok(());
         }
-        let r = self.player.offer_bytes(bytes, received_s);
+        let r = offer(&mut self.player);
         self.status.plan_counters = self.player.counters();
         self.status.plan_echo = self.player.echo();
         r
@@ -165,13 +178,7 @@ impl BridgeCore {
         plan: &proto::v1::JointPlan,
         received_s: f64,
     ) -> Result<(), PlanRejection> {
-        if self.shutting_down {
-            return Ok(());
-        }
-        let r = self.player.offer(plan, received_s);
-        self.status.plan_counters = self.player.counters();
-        self.status.plan_echo = self.player.echo();
-        r
+        self.offer_with(|p| p.offer(plan, received_s))
     }
 
     /// No measurement for too long: stop commanding; the next measurement starts afresh.

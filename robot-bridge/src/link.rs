@@ -38,7 +38,7 @@ use std::time::{Duration, Instant};
 use proto::net::now_s;
 
 use crate::bridge::{BridgeCore, BridgeStatus};
-use crate::plan::PlanRejection;
+use crate::plan::{Inbound, PlanRejection};
 
 mod realtime;
 mod sim_link;
@@ -48,8 +48,11 @@ pub use realtime::{
 };
 pub use sim_link::{SimFaults, SimLink, SimReport, SimSample, SimSnapshot, SPIN_BEFORE_SLOT};
 
-/// A plan as received: payload and robot time of receipt.
-pub type PlanBytes = (Vec<u8>, f64);
+/// A plan in the FRI thread's inbox: the payload (verified by the node's [`PlanGate`]) and
+/// robot time of receipt.
+///
+/// [`PlanGate`]: crate::plan::PlanGate
+pub type InboxPlan = (Inbound, f64);
 
 /// Where the FRI thread hands its status (called on the FRI thread: must not block).
 pub type StatusSink = Box<dyn FnMut(&BridgeStatus, &LatencyStats) + Send>;
@@ -138,7 +141,7 @@ impl FriLink {
     pub fn spawn(
         socket: UdpSocket,
         core: BridgeCore,
-        plans: Receiver<PlanBytes>,
+        plans: Receiver<InboxPlan>,
         status_every: u32,
         realtime: Realtime,
         on_status: StatusSink,
@@ -194,7 +197,7 @@ impl FriLink {
 fn fri_loop(
     socket: UdpSocket,
     mut core: BridgeCore,
-    plans: Receiver<PlanBytes>,
+    plans: Receiver<InboxPlan>,
     status_every: u32,
     (mut on_status, mut on_rejected): (StatusSink, RejectSink),
     stop: &AtomicBool,
@@ -252,20 +255,22 @@ fn fri_loop(
 
 /// Plans taken from the channel after one answer, at the most.
 ///
-/// Each costs a signature check, a decode and a validation before the next measurement is
-/// read: 0.11 ms a signed plan (0.15 ms at worst) on the 2-core development machine
-/// (`tests/figures.rs`, `plan_offer_figures`). The inbox holds up to 64 plans, and a stalled
-/// network link delivers its backlog at once: taken whole, a full inbox would cost about 7 ms,
-/// three FRI cycles without an answer. Two per cycle bound the work to 0.3 ms, still drain
-/// plans sent at 500 Hz, and clear a backlog within a few cycles while the plan in force
-/// plays on: every plan is still offered, in order, stamped with its arrival time.
+/// Each costs a decode and a validation before the next measurement is read, and a signature
+/// check unless the node's plan gate verified it already (as it does every plan from the
+/// network): on the 2-core development machine 7.6 µs a plan the gate verified (82 µs at
+/// worst), 78 µs a signed plan verified here (183 µs at worst; `tests/figures.rs`,
+/// `plan_offer_figures`). The inbox holds up to 64 plans, and a stalled network link delivers
+/// its backlog at once: taken whole and verified here, a full inbox would cost about 5 ms, two
+/// FRI cycles without an answer. Two per cycle bound the work even then, still drain plans
+/// sent at 500 Hz, and clear a backlog within a few cycles while the plan in force plays on:
+/// every plan is still offered, in order, stamped with its arrival time.
 pub const MAX_PLANS_PER_CYCLE: usize = 2;
 
-fn take_plans(core: &mut BridgeCore, plans: &Receiver<PlanBytes>, on_rejected: &mut RejectSink) {
-    for (bytes, received_s) in plans.try_iter().take(MAX_PLANS_PER_CYCLE) {
+fn take_plans(core: &mut BridgeCore, plans: &Receiver<InboxPlan>, on_rejected: &mut RejectSink) {
+    for (plan, received_s) in plans.try_iter().take(MAX_PLANS_PER_CYCLE) {
         // Refusals are counted by the core, and handed on for publication.
-        if let Err(why) = core.offer_plan_bytes(&bytes, received_s) {
-            on_rejected(why, bytes, received_s);
+        if let Err(why) = core.offer_inbound(&plan, received_s) {
+            on_rejected(why, plan.into_bytes(), received_s);
         }
     }
 }

@@ -3,9 +3,11 @@
 //! token `alive/bridge`; and the FRI link (to a robot or to the built-in simulated controller)
 //! on its own threads.
 //!
-//! Data flow: the plan subscriber's callback copies the payload and the receive time into a
-//! bounded channel (never blocks; a full channel drops the plan, counts it and reports it as
-//! refused, `joint_plan/inbox_full`); the FRI thread takes plans between answers and hands its
+//! Data flow: the plan subscriber's callback puts each payload through the plan gate
+//! ([`PlanGate`]: length, trailer, header, order, signature; what it refuses is counted and
+//! reported there) and copies what it verified, with the receive time, into a bounded channel
+//! (never blocks; a full channel drops the plan, counts it and reports it as refused,
+//! `joint_plan/inbox_full`); the FRI thread takes plans between answers and hands its
 //! status and each refused plan to this task through bounded channels; this task stamps and
 //! publishes (see [`crate::status`] for the messages). `JointState` goes out every
 //! `state_every` measurements on [`Stream::JointState`], `BridgeStatus` every `status_period`
@@ -16,9 +18,10 @@
 //! memory is locked.
 //!
 //! Plans are executed only when signed for this robot by one of [`NodeOptions::plan_keys`]
-//! (`proto::signing`): the core verifies the bytes as received, before any other check, and a
-//! node with no trusted key does not start. The session's settings follow `proto::net`'s
-//! precedence; what it resolved, and every explicit override of the zenoh file, is logged.
+//! (`proto::signing`): the gate verifies the bytes as received before the FRI thread sees them,
+//! and only a verified plan moves any bookkeeping; a node with no trusted key does not start.
+//! The session's settings follow `proto::net`'s precedence; what it resolved, and every
+//! explicit override of the zenoh file, is logged.
 
 mod wiring;
 
@@ -41,10 +44,10 @@ use zenoh::pubsub::Subscriber;
 use crate::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use crate::config::BridgeSettings;
 use crate::link::{
-    last_allowed_cpu, lock_memory, FriLink, LinkReport, PlanBytes, Realtime, SimFaults, SimLink,
+    last_allowed_cpu, lock_memory, FriLink, InboxPlan, LinkReport, Realtime, SimFaults, SimLink,
     SimReport,
 };
-use crate::plan::PlanRejection;
+use crate::plan::{PlanGate, PlanRejection};
 use crate::sim::SimConfig;
 use crate::status::{self, BoardPoseCheck, RateLimit};
 use wiring::{subscribe_plans, Board, Outlets, Refused, SharedCounts, StatusRx};
@@ -154,6 +157,7 @@ pub async fn run(
     }
     let keys = &options.robot;
     let verifier = PlanVerifier::new(options.plan_keys.clone(), keys.robot_id());
+    let gate = PlanGate::new(&options.core.plan, verifier.clone());
     let core = BridgeCore::with_verifier(options.core, verifier)
         .map_err(|e| NodeError::Config(e.to_string()))?;
     let session = open_session(&options.net, &options.plan_keys).await?;
@@ -170,7 +174,7 @@ pub async fn run(
     let subscriber = subscribe_plans(
         &session,
         outlets.plan_key.clone(),
-        options.core.plan.max_bytes(),
+        gate,
         plan_tx,
         refused_tx.clone(),
         counts.clone(),
@@ -261,7 +265,7 @@ async fn subscribe_board(
 fn start_fri(
     options: &NodeOptions,
     core: BridgeCore,
-    plans: Receiver<PlanBytes>,
+    plans: Receiver<InboxPlan>,
     refused: mpsc::Sender<Refused>,
     counts: Arc<SharedCounts>,
 ) -> Result<(FriLink, Option<SimLink>, StatusRx), NodeError> {

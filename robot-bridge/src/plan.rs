@@ -16,22 +16,25 @@
 //! last knot of the current plan there is nothing to follow: the answer is [`Demand::Stop`]
 //! (decelerate and hold), and the same without any plan.
 //!
-//! Plans come from the network. With a [`PlanVerifier`] (the bridge node always has one,
-//! `proto::signing`), [`PlanPlayer::offer_bytes`] first refuses a payload longer than a plan of
-//! `max_points` knots can be (`joint_plan/length`, [`PlanConfig::max_bytes`]: its length alone,
-//! so that a flood of large forgeries costs the FRI thread nothing in proportion to its size),
-//! then checks the signature of the bytes as received, before anything else is read from them:
-//! a forged plan changes nothing but the `joint_plan/signature` count — not the echo, not the
-//! order bookkeeping. Then it decodes
-//! and validates them and counts every refusal by [`PlanRejection`]: a header with a finite
-//! stamp; 1…`max_points` knots;
-//! seven finite joints and velocities per knot; strictly increasing finite times; every joint
-//! inside the position limits; a finite offset; not over already (`t_last ≥ t_r − δ`); not
-//! starting more than `max_lead_s` ahead; a `seq` above the last accepted one of the same
-//! sender (a sender whose stamp jumps ahead by more than `restart_gap_s` is taken as restarted);
-//! and a stamp no older than the last accepted one's. The last two refuse replays of genuine
-//! plans (`joint_plan/out_of_order`): the same plan again, an older one, and one from before
-//! the sender's restart.
+//! Plans come from the network. The bridge node puts each through a [`PlanGate`] first, in its
+//! zenoh callback: junk, replays of genuine plans and forgeries are refused there, and what
+//! passes is [`Verified`], which [`PlanPlayer::offer_verified`] takes without verifying it
+//! again. Bytes offered directly are checked here: with a [`PlanVerifier`] (the bridge node's
+//! core always has one, `proto::signing`), [`PlanPlayer::offer_bytes`] first refuses a payload
+//! longer than a plan of `max_points` knots can be (`joint_plan/length`,
+//! [`PlanConfig::max_bytes`]: its length alone, so that a flood of large forgeries costs
+//! nothing in proportion to its size), then checks the signature of the bytes as received,
+//! before anything else is read from them: a forged plan changes nothing but the
+//! `joint_plan/signature` count — not the echo, not the order bookkeeping.
+//!
+//! Then the plan is decoded and validated, and every refusal counted by [`PlanRejection`]: a
+//! header with a finite stamp; 1…`max_points` knots; seven finite joints and velocities per
+//! knot; strictly increasing finite times; every joint inside the position limits; a finite
+//! offset; not over already (`t_last ≥ t_r − δ`); not starting more than `max_lead_s` ahead; a
+//! `seq` above the last accepted one of the same sender (a sender whose stamp jumps ahead by
+//! more than `restart_gap_s` is taken as restarted); and a stamp no older than the last accepted
+//! one's. The last two refuse replays of genuine plans (`joint_plan/out_of_order`): the same
+//! plan again, an older one, and one from before the sender's restart.
 //!
 //! After commanding (re)starts ([`PlanPlayer::resync`]) only plans made from a later arm state
 //! are followed: a plan's basis is the stamp of the `JointState` it echoes (the service echoes
@@ -44,18 +47,44 @@
 //! Contract: pure (time is an argument), never panics, bounded memory.
 
 mod accept;
+mod gate;
 #[cfg(test)]
 mod tests;
 
 use std::collections::{HashMap, VecDeque};
 
-use proto::signing::PlanVerifier;
+use proto::signing::{PlanVerifier, Verified};
 use proto::v1::JointPlan;
 use proto::Message;
 
 use crate::safety::Demand;
 
 pub use accept::{PlanConfig, PlanRejection, ValidPlan, MAX_ENVELOPE_BYTES, MAX_KNOT_BYTES};
+pub use gate::{PlanGate, FAR_BURST, FAR_RATE_HZ, NEAR_SEQS};
+
+/// A plan payload on its way to the player: verified by the [`PlanGate`] (the bridge node's
+/// plans), or bytes still to be checked (tests and tools that feed a core directly).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Inbound {
+    Verified(Verified),
+    Bytes(Vec<u8>),
+}
+
+impl Inbound {
+    /// The payload as received.
+    pub fn into_bytes(self) -> Vec<u8> {
+        match self {
+            Self::Verified(v) => v.into_bytes(),
+            Self::Bytes(b) => b,
+        }
+    }
+}
+
+impl From<Vec<u8>> for Inbound {
+    fn from(bytes: Vec<u8>) -> Self {
+        Self::Bytes(bytes)
+    }
+}
 
 /// The echo of a received plan (`ClockEcho` fields).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -195,6 +224,34 @@ impl PlanPlayer {
                 return Err(self.refuse(PlanRejection::Signature));
             }
         }
+        self.decode_and_take(bytes, received_s)
+    }
+
+    /// Offers a plan received at robot time `received_s`: bytes as [`offer_bytes`]
+    /// does, and a [`Verified`] plan without verifying it again.
+    ///
+    /// [`offer_bytes`]: Self::offer_bytes
+    pub fn offer_inbound(&mut self, plan: &Inbound, received_s: f64) -> Result<(), PlanRejection> {
+        match plan {
+            Inbound::Bytes(bytes) => self.offer_bytes(bytes, received_s),
+            Inbound::Verified(v) => self.offer_verified(v, received_s),
+        }
+    }
+
+    /// Decodes and offers a plan whose signature verified, received at robot time
+    /// `received_s`.
+    pub fn offer_verified(
+        &mut self,
+        plan: &Verified,
+        received_s: f64,
+    ) -> Result<(), PlanRejection> {
+        if plan.bytes().len() > self.config.max_bytes() {
+            return Err(self.refuse(PlanRejection::Length));
+        }
+        self.decode_and_take(plan.bytes(), received_s)
+    }
+
+    fn decode_and_take(&mut self, bytes: &[u8], received_s: f64) -> Result<(), PlanRejection> {
         match JointPlan::decode(bytes) {
             Ok(plan) => self.take(&plan, received_s),
             Err(_) => Err(self.refuse(PlanRejection::Decode)),

@@ -30,8 +30,8 @@ const MAX_SENDER_CHARS: usize = 64;
 pub struct NodeCounters {
     /// Plans dropped because the FRI thread's inbox was full.
     pub plans_dropped_full: u64,
-    /// Plans refused on arrival, before the FRI thread (longer than any plan can be, or without
-    /// a signature trailer), by [`PlanRejection`] (`as usize`); counted with the core's.
+    /// Plans refused on arrival, before the FRI thread (by the plan gate, `plan::PlanGate`), by
+    /// [`PlanRejection`] (`as usize`); counted with the core's.
     pub plans_refused_on_arrival: [u64; PlanRejection::ALL.len()],
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub rejections_not_published: u64,

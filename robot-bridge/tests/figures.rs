@@ -132,14 +132,15 @@ fn safety_filter_figures() {
 /// Taking one plan at the player, the FRI thread's work per plan between two answers: a signed
 /// 1 s plan of 26 knots (the service's default horizon and knot spacing), checked, decoded,
 /// validated and installed; mean and worst per plan (`link::MAX_PLANS_PER_CYCLE` bounds how
-/// many one cycle takes).
+/// many one cycle takes). Then the bridge node's split of the same work: the plan gate in the
+/// zenoh callback, and the FRI thread's share of a plan the gate verified.
 #[test]
 #[ignore = "timing figures, run by hand in release"]
 fn plan_offer_figures() {
     use proto::signing::{PlanSigner, PlanVerifier};
     use proto::v1::{Header, JointPlan, JointPoint, Vec2};
     use proto::Message;
-    use robot_bridge::plan::{PlanConfig, PlanPlayer};
+    use robot_bridge::plan::{Inbound, PlanConfig, PlanGate, PlanPlayer};
     let (signer, _) = PlanSigner::generate().unwrap();
     let plan = |seq: u64, stamp: f64| {
         JointPlan {
@@ -186,4 +187,25 @@ fn plan_offer_figures() {
         });
         println!("plan offer, {what}: mean {mean:.1} µs, max {worst:.1} µs");
     }
+    // The bridge node's split: the plan gate verifies in the zenoh callback, and the FRI
+    // thread takes the verified plan without verifying it again.
+    let verifier = PlanVerifier::new(vec![signer.public_key()], "lwr");
+    let mut gate = PlanGate::new(&PlanConfig::default(), verifier.clone());
+    let mut p = PlanPlayer::with_verifier(PlanConfig::default(), verifier);
+    let signed: Vec<Vec<u8>> = (1..=2000u64)
+        .map(|k| signer.sign("lwr", plan(k, 1000.0 + 0.02 * k as f64)))
+        .collect();
+    let mut admitted = Vec::with_capacity(signed.len());
+    let (mean, worst) = mean_and_worst_us(signed.len(), |k| {
+        let t = 1000.0 + 0.02 * (k + 1) as f64;
+        admitted.push(Inbound::Verified(
+            gate.admit(black_box(&signed[k]), t).unwrap(),
+        ));
+    });
+    println!("plan gate (zenoh callback): mean {mean:.1} µs, max {worst:.1} µs");
+    let (mean, worst) = mean_and_worst_us(admitted.len(), |k| {
+        let t = 1000.0 + 0.02 * (k + 1) as f64;
+        black_box(p.offer_inbound(black_box(&admitted[k]), t)).unwrap();
+    });
+    println!("plan offer, verified by the gate: mean {mean:.1} µs, max {worst:.1} µs");
 }

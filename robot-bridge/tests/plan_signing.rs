@@ -4,7 +4,9 @@
 use proto::signing::{PlanSigner, PlanVerifier};
 use proto::v1::{Header, JointPlan, JointPoint};
 use proto::Message;
-use robot_bridge::plan::{PlanConfig, PlanPlayer, PlanRejection};
+use robot_bridge::plan::{
+    Inbound, PlanConfig, PlanGate, PlanPlayer, PlanRejection, FAR_BURST, FAR_RATE_HZ, NEAR_SEQS,
+};
 
 const ROBOT: &str = "lwr";
 
@@ -29,11 +31,16 @@ fn plan(sender: &str, seq: u64, stamp: f64, q0: f64) -> Vec<u8> {
     .encode_to_vec()
 }
 
+fn trusting(signer: &PlanSigner) -> PlanVerifier {
+    PlanVerifier::new(vec![signer.public_key()], ROBOT)
+}
+
 fn player(signer: &PlanSigner) -> PlanPlayer {
-    PlanPlayer::with_verifier(
-        PlanConfig::default(),
-        PlanVerifier::new(vec![signer.public_key()], ROBOT),
-    )
+    PlanPlayer::with_verifier(PlanConfig::default(), trusting(signer))
+}
+
+fn gate(signer: &PlanSigner) -> PlanGate {
+    PlanGate::new(&PlanConfig::default(), trusting(signer))
 }
 
 #[test]
@@ -180,4 +187,98 @@ fn a_payload_longer_than_any_plan_is_refused_on_its_length_alone() {
     assert_eq!(p.counters().rejected(PlanRejection::Signature), 0);
     assert_eq!(p.counters().accepted, 1);
     assert_eq!(p.echo(), echo);
+}
+
+#[test]
+fn the_gate_refuses_junk_and_replays_unverified_and_forgeries_move_nothing() {
+    let [service, attacker] = [(); 2].map(|_| PlanSigner::generate().unwrap().0);
+    let mut g = gate(&service);
+    let t = 3000.0;
+    let first = service.sign(ROBOT, plan("service", 1, t, 0.1));
+    let verified = g.admit(&first, t).unwrap();
+    assert_eq!(verified.bytes(), &first[..]);
+    assert_eq!(g.verifications(), 1);
+
+    // Junk ending in a trailer's shape, a plan without a header, a non-finite stamp, the
+    // genuine plan again, an unsigned one: all refused without a verification.
+    let mut junk = vec![0x07; 200];
+    junk.extend_from_slice(&first[first.len() - 66..]);
+    let headerless = service.sign(ROBOT, JointPlan::default().encode_to_vec());
+    let nan = service.sign(ROBOT, plan("service", 2, f64::NAN, 0.1));
+    let cases = [
+        (&junk, PlanRejection::Decode),
+        (&headerless, PlanRejection::Header),
+        (&nan, PlanRejection::Header),
+        (&first, PlanRejection::OutOfOrder),
+        (&plan("service", 9, t + 0.1, 0.1), PlanRejection::Signature),
+    ];
+    for (bytes, why) in cases {
+        assert_eq!(g.admit(bytes, t), Err(why));
+    }
+    assert_eq!(
+        g.verifications(),
+        1,
+        "none of them was worth a verification"
+    );
+
+    // Forgeries far ahead in seq and stamp cost a verification each, and move nothing: the
+    // genuine plan that follows them is admitted, and so is a restarted service.
+    for seq in [2, 1_000_000] {
+        let forged = attacker.sign(ROBOT, plan("service", seq, t + 10.0, 1.0));
+        assert_eq!(g.admit(&forged, t), Err(PlanRejection::Signature));
+    }
+    assert_eq!(g.verifications(), 3);
+    let second = service.sign(ROBOT, plan("service", 2, t + 0.02, 0.1));
+    g.admit(&second, t + 0.02).unwrap();
+    let restarted = service.sign(ROBOT, plan("service", 1, t + 5.0, 0.1));
+    g.admit(&restarted, t + 5.0).unwrap();
+    assert_eq!(g.admit(&second, t + 5.0), Err(PlanRejection::OutOfOrder));
+
+    // What the gate admits, the player takes without verifying it again (a player that
+    // trusts another key refuses the same bytes offered as bytes).
+    let mut p = player(&attacker);
+    let third = g
+        .admit(
+            &service.sign(ROBOT, plan("service", 2, t + 5.02, 0.1)),
+            t + 5.02,
+        )
+        .unwrap();
+    assert_eq!(
+        p.offer_bytes(third.bytes(), t + 5.02),
+        Err(PlanRejection::Signature)
+    );
+    p.offer_inbound(&Inbound::Verified(third), t + 5.02)
+        .unwrap();
+    assert_eq!(p.current().unwrap().seq, 2);
+}
+
+#[test]
+fn a_flood_of_forgeries_off_the_sequence_spends_its_own_budget_not_the_genuine_plans() {
+    let [service, attacker] = [(); 2].map(|_| PlanSigner::generate().unwrap().0);
+    let mut g = gate(&service);
+    let t = 4000.0;
+    g.admit(&service.sign(ROBOT, plan("service", 1, t, 0.1)), t)
+        .unwrap();
+    // In one instant, many more forgeries off the sequence than the burst: the burst (less the
+    // sender's first plan, itself off any sequence) is verified, the rest refused unverified.
+    let forged: Vec<_> = (0..200)
+        .map(|k| attacker.sign(ROBOT, plan("service", 1_000_000 + k, t + 3600.0, 1.0)))
+        .collect();
+    let refused: Vec<_> = forged.iter().map(|f| g.admit(f, t).unwrap_err()).collect();
+    let unverified = refused
+        .iter()
+        .filter(|&&r| r == PlanRejection::Unverified)
+        .count();
+    assert_eq!(g.verifications() as usize, FAR_BURST as usize);
+    assert_eq!(unverified, 200 - (FAR_BURST as usize - 1));
+    assert_eq!(PlanRejection::Unverified.reason(), "joint_plan/unverified");
+    // The genuine plans that follow the sequence are verified all the same, gaps included.
+    for seq in [2, 3, 3 + NEAR_SEQS] {
+        let genuine = service.sign(ROBOT, plan("service", seq, t + 0.02 * seq as f64, 0.1));
+        g.admit(&genuine, t).unwrap();
+    }
+    // A plan far from it waits for the budget, which refills with time.
+    let far = service.sign(ROBOT, plan("service", 10 * NEAR_SEQS, t + 2.0, 0.1));
+    assert_eq!(g.admit(&far, t), Err(PlanRejection::Unverified));
+    g.admit(&far, t + 2.0 / FAR_RATE_HZ).unwrap();
 }

@@ -19,7 +19,7 @@ use proto::Message;
 use robot_bridge::bridge::{BridgeConfig, BridgeCore, BridgeStatus};
 use robot_bridge::fri::State;
 use robot_bridge::link::{
-    last_allowed_cpu, lock_memory, set_realtime_priority, FriLink, LinkReport, PlanBytes, Realtime,
+    last_allowed_cpu, lock_memory, set_realtime_priority, FriLink, InboxPlan, LinkReport, Realtime,
     SimFaults, SimLink, SimReport, SimSample, SimSnapshot,
 };
 use robot_bridge::plan::PlanRejection;
@@ -43,7 +43,7 @@ struct Rig {
     _alone: MutexGuard<'static, ()>,
     link: FriLink,
     sim: SimLink,
-    plans: SyncSender<PlanBytes>,
+    plans: SyncSender<InboxPlan>,
     status: Arc<Mutex<BridgeStatus>>,
     /// Refused plans handed on by the FRI thread.
     refused: Arc<Mutex<Vec<PlanRejection>>>,
@@ -123,7 +123,9 @@ impl Rig {
             seq: self.seq,
             sender: "test".into(),
         });
-        self.plans.send((plan.encode_to_vec(), now_s())).unwrap();
+        self.plans
+            .send((plan.encode_to_vec().into(), now_s()))
+            .unwrap();
     }
 
     /// Streams `f` as 1 s plans every 20 ms for `seconds`.

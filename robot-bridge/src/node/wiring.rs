@@ -7,20 +7,19 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::SyncSender;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, PoisonError};
 
 use control_core::ik::BoardFrame;
 use proto::keys::{RobotKeys, Stream};
 use proto::net::{control_publisher, now_s};
-use proto::signing::has_signature_trailer;
 use proto::v1::{self, Header};
 use tokio::sync::mpsc;
 use zenoh::pubsub::{Publisher, Subscriber};
 
 use super::{zerr, NodeError};
 use crate::bridge::BridgeStatus;
-use crate::link::PlanBytes;
-use crate::plan::PlanRejection;
+use crate::link::InboxPlan;
+use crate::plan::{Inbound, PlanGate, PlanRejection};
 use crate::status::{BoardPoseCheck, NodeCounters};
 
 /// A refused plan, from the FRI thread or the plan callback, to be published.
@@ -63,8 +62,8 @@ pub(super) type Board = Arc<Mutex<(BoardPoseCheck, BoardFrame)>>;
 pub(super) struct SharedCounts {
     /// Plans dropped because the FRI thread's inbox was full.
     pub(super) dropped_full: AtomicU64,
-    /// Plans refused in the callback, by [`PlanRejection`] (`as usize`): longer than any plan
-    /// can be (`Length`), or carrying no signature trailer (`Signature`).
+    /// Plans refused in the callback, by [`PlanRejection`] (`as usize`): by the [`PlanGate`],
+    /// or longer than any plan can be (`Length`).
     pub(super) on_arrival: [AtomicU64; PlanRejection::ALL.len()],
     /// Refusals not published (beyond the rate bound, or a full queue).
     pub(super) not_published: AtomicU64,
@@ -132,21 +131,25 @@ impl<'a> Outlets<'a> {
     }
 }
 
-/// Subscribes to the plans on `key`: the callback copies each payload with its receive time
-/// into the FRI thread's `inbox` (never blocks); a full inbox drops the plan, counts it and
-/// hands it on to `refused`. A payload longer than `max_bytes` ([`PlanConfig::max_bytes`]), or
-/// one without a signature trailer ([`has_signature_trailer`]), is refused there and then,
-/// uncopied: it never reaches the FRI thread, nor takes a genuine plan's place in the inbox.
-///
-/// [`PlanConfig::max_bytes`]: crate::plan::PlanConfig::max_bytes
+/// Subscribes to the plans on `key`: the callback puts each payload through `gate` (its
+/// length, trailer, header, order and signature: [`PlanGate`]) and copies what passes, verified,
+/// with its receive time into the FRI thread's `inbox` (never blocks); a full inbox drops the
+/// plan, counts it and hands it on to `refused`. What the gate refuses is counted and handed on
+/// there and then, uncopied: junk, replays and forgeries never reach the FRI thread, nor take a
+/// genuine plan's place in the inbox. A payload longer than the gate takes is refused before it
+/// is even gathered from the transport's buffers.
 pub(super) async fn subscribe_plans(
     session: &zenoh::Session,
     key: String,
-    max_bytes: usize,
-    inbox: SyncSender<PlanBytes>,
+    gate: PlanGate,
+    inbox: SyncSender<InboxPlan>,
     refused: mpsc::Sender<Refused>,
     counts: Arc<SharedCounts>,
 ) -> Result<Subscriber<()>, NodeError> {
+    let max_bytes = gate.max_bytes();
+    // Callbacks of different links may run at once; verifying under the lock keeps a flood of
+    // forgeries to one core.
+    let gate = Mutex::new(gate);
     session
         .declare_subscriber(key)
         .callback(move |sample| {
@@ -168,16 +171,20 @@ pub(super) async fn subscribe_plans(
                 return refuse(PlanRejection::Length);
             }
             let bytes = sample.payload().to_bytes();
-            if !has_signature_trailer(&bytes) {
-                return refuse(PlanRejection::Signature);
-            }
-            let payload = bytes.into_owned();
-            if let Err(std::sync::mpsc::TrySendError::Full((payload, t))) =
-                inbox.try_send((payload, received))
+            let admitted = gate
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .admit(&bytes, received);
+            let plan = match admitted {
+                Ok(plan) => Inbound::Verified(plan),
+                Err(why) => return refuse(why),
+            };
+            if let Err(std::sync::mpsc::TrySendError::Full((plan, t))) =
+                inbox.try_send((plan, received))
             {
                 counts.dropped_full.fetch_add(1, Ordering::Relaxed);
                 if refused
-                    .try_send(Refused::with_payload(None, payload, t))
+                    .try_send(Refused::with_payload(None, plan.into_bytes(), t))
                     .is_err()
                 {
                     counts.not_published.fetch_add(1, Ordering::Relaxed);

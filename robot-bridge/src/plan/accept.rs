@@ -41,11 +41,14 @@ pub enum PlanRejection {
     /// Made before commanding last (re)started: for an arm that may since have stopped or been
     /// moved (see [`PlanPlayer::resync`]).
     BeforeResync,
+    /// Not verified: far from its sender's sequence while the plan gate's budget for such
+    /// plans was spent (a flood of forgeries; see `plan::PlanGate`).
+    Unverified,
 }
 
 impl PlanRejection {
     /// Every reason, in a fixed order.
-    pub const ALL: [PlanRejection; 12] = [
+    pub const ALL: [PlanRejection; 13] = [
         Self::Decode,
         Self::Header,
         Self::Length,
@@ -58,6 +61,7 @@ impl PlanRejection {
         Self::OutOfOrder,
         Self::Signature,
         Self::BeforeResync,
+        Self::Unverified,
     ];
 
     /// The reason as in `Rejection.reason` (`joint_plan/<reason>`).
@@ -75,6 +79,7 @@ impl PlanRejection {
             Self::OutOfOrder => "joint_plan/out_of_order",
             Self::Signature => "joint_plan/signature",
             Self::BeforeResync => "joint_plan/before_resync",
+            Self::Unverified => "joint_plan/unverified",
         }
     }
 }
@@ -154,18 +159,27 @@ impl ValidPlan {
     }
 }
 
+/// Whether a plan `(seq, stamp_s)` replays its sender's plans, `last` being the newest taken
+/// `(seq, stamp)`: an older stamp (also a plan from before the sender restarted), or a `seq`
+/// no higher without a stamp more than `restart_gap_s` ahead (a restarted sender).
+pub(super) fn replays(
+    last: Option<(u64, f64)>,
+    seq: u64,
+    stamp_s: f64,
+    restart_gap_s: f64,
+) -> bool {
+    last.is_some_and(|(last_seq, last_stamp)| {
+        stamp_s < last_stamp || (seq <= last_seq && stamp_s <= last_stamp + restart_gap_s)
+    })
+}
+
 impl PlanPlayer {
     pub(super) fn check_order(&self, plan: &ValidPlan, stamp_s: f64) -> Result<(), PlanRejection> {
-        match self.accepted.get(&plan.sender) {
-            // An older stamp: a replay, also of a plan from before the sender restarted.
-            Some(&(_, stamp)) if stamp_s < stamp => Err(PlanRejection::OutOfOrder),
-            Some(&(seq, stamp))
-                if plan.seq <= seq && stamp_s <= stamp + self.config.restart_gap_s =>
-            {
-                Err(PlanRejection::OutOfOrder)
-            }
-            _ => Ok(()),
+        let last = self.accepted.get(&plan.sender).copied();
+        if replays(last, plan.seq, stamp_s, self.config.restart_gap_s) {
+            return Err(PlanRejection::OutOfOrder);
         }
+        Ok(())
     }
 
     pub(super) fn validate(
