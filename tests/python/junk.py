@@ -1,8 +1,19 @@
 """A flooder for the flood test (`test_flood.py`), run as its own process so that its loop does
-not starve the test's operator of the interpreter: publishes random junk (a pool of distinct
-payloads, none of them a valid message) on one key as fast as zenoh takes it, for `--seconds`.
+not starve the test's operator of the interpreter: publishes a pool of distinct payloads on one
+key as fast as zenoh takes them, for `--seconds`, with the control streams' QoS.
 
-    python junk.py ENDPOINT KEY --bytes N --seconds S
+    python junk.py ENDPOINT KEY --bytes N --seconds S [--kind KIND]
+
+`--kind`:
+- `junk` (default): random bytes, none of them a valid message;
+- `trailer`: random bytes ending in a signature trailer's shape (tag, length 64, 64 random
+  bytes), as a signed plan ends;
+- `forged`: well-formed joint plans claiming to be the service's, far ahead in seq and stamped
+  an hour ahead, each with a made-up signature that costs a whole verification
+  (attacker.forged_plan; `--bytes` is ignored);
+- `follow`: forged like `forged`, but with the seqs that follow the newest genuine plan seen on
+  KEY, as a forger who watches the plans would send them;
+- `replay`: the first genuine plan seen on KEY, published again and again.
 
 The last line of its output is a JSON summary: how many payloads it published.
 """
@@ -13,15 +24,101 @@ import argparse
 import json
 import os
 import sys
+import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import zenoh  # noqa: E402
 
 import skillctl  # noqa: E402
+from attacker import FORGED_SEQ, forged_plan  # noqa: E402
 
 #: Distinct payloads cycled through.
 POOL = 256
+#: A signed plan's last bytes: `JointPlan.signature`'s tag (field 15, length-delimited), its
+#: length, then the signature (proto::signing).
+SIGNATURE_TAG = b"\x7a\x40"
+SIGNATURE_LEN = 64
+TRAILER_LEN = len(SIGNATURE_TAG) + SIGNATURE_LEN
+#: How far ahead of now `forged` plans are stamped (s).
+FORGED_LEAD_S = 3600.0
+#: How long `replay` waits for a genuine plan to capture (s).
+CAPTURE_TIMEOUT_S = 5.0
+
+
+def pool_of(kind: str, size: int) -> list[bytes]:
+    """The payloads for `junk`, `trailer` and `forged`."""
+    if kind == "forged":
+        # Stamped an hour ahead, so that no forgery looks older than the genuine plans.
+        pb = skillctl.schema()
+        pool = []
+        for k in range(POOL):
+            plan = pb.JointPlan.FromString(forged_plan(pb, FORGED_SEQ + k, signed=True))
+            plan.header.stamp_s += FORGED_LEAD_S
+            # S below the group order (RFC 8032 refuses a larger one before any arithmetic), so
+            # that each forgery costs the bridge a whole verification.
+            sig = bytearray(plan.signature)
+            sig[63] &= 0x0F
+            plan.signature = bytes(sig)
+            pool.append(plan.SerializeToString())
+        return pool
+    # A first byte 0x07 is field 0 with wire type 7, both invalid: no payload here decodes.
+    if kind == "trailer":
+        return [b"\x07" + os.urandom(size - 1 - TRAILER_LEN) + SIGNATURE_TAG
+                + os.urandom(SIGNATURE_LEN) for _ in range(POOL)]
+    return [b"\x07" + os.urandom(size - 1) for _ in range(POOL)]
+
+
+def capture(session, key: str) -> bytes:
+    """The first plan published on `key` by another session."""
+    got: list[bytes] = []
+    ready = threading.Event()
+
+    def on_plan(sample):
+        if not ready.is_set():
+            got.append(bytes(sample.payload.to_bytes()))
+            ready.set()
+    sub = session.declare_subscriber(key, on_plan)
+    try:
+        if not ready.wait(CAPTURE_TIMEOUT_S):
+            raise SystemExit(f"no plan on {key} to replay within {CAPTURE_TIMEOUT_S} s")
+    finally:
+        sub.undeclare()
+    return got[0]
+
+
+class Follower:
+    """Forgeries whose seqs follow the newest genuine plan seen on the key (`follow`)."""
+
+    #: How many seqs ahead of the newest genuine one the forgeries claim.
+    AHEAD = 8
+
+    def __init__(self, session, key: str):
+        self.pb = skillctl.schema()
+        self.template = self.pb.JointPlan.FromString(pool_of("forged", 0)[0])
+        self.newest = None
+        self.pool: list[bytes] = []
+        self.pool_seq = None
+        self.sub = session.declare_subscriber(key, self.on_plan)
+
+    def on_plan(self, sample):
+        header = self.pb.JointPlan.FromString(bytes(sample.payload.to_bytes())).header
+        # The genuine plans only: the forgeries are stamped an hour ahead.
+        if header.stamp_s < time.time() + FORGED_LEAD_S / 2:
+            self.newest = max(self.newest or 0, header.seq)
+
+    def payloads(self) -> list[bytes]:
+        """Forgeries for the seqs after the newest genuine plan (re-made when it moves)."""
+        newest = self.newest
+        if newest is None:
+            return [bytes(self.template.SerializeToString())]
+        if self.pool_seq != newest:
+            self.pool_seq = newest
+            self.pool = []
+            for k in range(1, self.AHEAD + 1):
+                self.template.header.seq = newest + k
+                self.pool.append(self.template.SerializeToString())
+        return self.pool
 
 
 def main() -> int:
@@ -30,16 +127,23 @@ def main() -> int:
     ap.add_argument("key")
     ap.add_argument("--bytes", type=int, default=8000)
     ap.add_argument("--seconds", type=float, default=5.0)
+    ap.add_argument("--kind", choices=["junk", "trailer", "forged", "follow", "replay"],
+                    default="junk")
     args = ap.parse_args()
-    # A first byte 0x07 is field 0 with wire type 7, both invalid: no payload here decodes.
-    pool = [b"\x07" + os.urandom(args.bytes - 1) for _ in range(POOL)]
     sent = 0
     with zenoh.open(skillctl.zenoh_config(connect=[args.endpoint])) as session:
-        pub = session.declare_publisher(args.key)
+        follower = Follower(session, args.key) if args.kind == "follow" else None
+        pool = ([capture(session, args.key)] if args.kind == "replay"
+                else [] if follower else pool_of(args.kind, args.bytes))
+        # The control streams' own QoS (proto::net::CONTROL_QOS), so that the flood shares the
+        # genuine plans' queues rather than waiting behind them.
+        pub = session.declare_publisher(
+            args.key, priority=zenoh.Priority.REAL_TIME, express=True,
+            congestion_control=zenoh.CongestionControl.DROP)
         end = time.monotonic() + args.seconds
         while time.monotonic() < end:
-            for _ in range(POOL):
-                pub.put(pool[sent % POOL])
+            for payload in follower.payloads() if follower else pool:
+                pub.put(payload)
                 sent += 1
     print(json.dumps({"sent": sent}))
     return 0

@@ -1,6 +1,6 @@
 """Floods of junk, with the real service (`service run --record`, the `system` fixture) and
 bridge, a genuine operator streaming a wave in shared control, and a separate process (junk.py)
-publishing random payloads on one key as fast as zenoh takes them, for FLOOD_S.
+publishing payloads on one key as fast as zenoh takes them, for FLOOD_S.
 
 At the service, 8 kB payloads on the joystick key:
 
@@ -15,12 +15,16 @@ recording grows by at most RECORDING_GROWTH_MB; the operator is in shared contro
 after; both binaries stop cleanly; every junk payload the service took is counted under a
 refusal reason; and `service replay` finds the recording identical.
 
-At the bridge, 300 B payloads on the plan key. Before the bridge refused payloads without a
-signature trailer in its callback, the junk filled the FRI thread's inbox and crowded the
-genuine plans out: 71 of 350 reached the bridge in one run, 279 were missing. It asserts that
-the junk is refused (`joint_plan/signature`) and the genuine plans keep arriving: at least
-GENUINE_SHARE of the flood's plans accepted, and the bridge counts no more than
-MISSING_SHARE of them missing.
+At the bridge, floods on the plan key at the control streams' QoS (junk.py's kinds): 300 B
+junk; junk ending in a signature trailer's shape; well-formed forgeries far ahead in seq with
+signatures that cost a whole verification; forgeries that follow the genuine seqs; and a
+captured genuine plan replayed. Before the bridge's plan gate (robot_bridge::plan::PlanGate)
+refused them in its callback, all but the first filled the FRI thread's inbox and crowded the
+genuine plans out: 33-68 of 325 reached the bridge, 258-293 were missing. It asserts that each
+flood is refused for its reason and the genuine plans keep arriving: at least GENUINE_SHARE of
+the flood's plans accepted and no more than MISSING_SHARE missing, and for the forger who
+follows the seqs, whose every forgery costs a verification, FOLLOW_GENUINE_SHARE and
+FOLLOW_MISSING_SHARE.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import pytest
 
 import paths
 import skillctl
@@ -55,12 +61,12 @@ GENUINE_SHARE = 0.8
 MISSING_SHARE = 0.05
 
 
-def flood(endpoint: str, stream: str, size: int) -> subprocess.Popen:
-    """junk.py flooding `stream` with `size`-byte payloads for FLOOD_S."""
+def flood(endpoint: str, stream: str, size: int, kind: str = "junk") -> subprocess.Popen:
+    """junk.py flooding `stream` with `size`-byte payloads of `kind` for FLOOD_S."""
     return subprocess.Popen(
         [sys.executable, str(Path(__file__).with_name("junk.py")), endpoint,
          skillctl.RobotKeys("lwr").stream(stream), "--bytes", str(size),
-         "--seconds", str(FLOOD_S)],
+         "--seconds", str(FLOOD_S), "--kind", kind],
         stdout=subprocess.PIPE, text=True, cwd=paths.REPO)
 
 
@@ -108,7 +114,19 @@ def test_a_flood_of_junk_neither_swells_the_service_nor_its_recording(system, cl
     assert report["identical"], report["divergence"]
 
 
-def test_a_flood_of_junk_plans_does_not_crowd_out_the_genuine_ones(system):
+#: A forger who follows the genuine plans' seqs costs the gate a verification per forgery
+#: (robot_bridge::plan::PlanGate); what must still get through then (measured: 202 of 325 plans
+#: accepted, 124 missing; 33 and 293 before the gate).
+FOLLOW_GENUINE_SHARE = 0.4
+FOLLOW_MISSING_SHARE = 0.6
+#: What each kind of plan flood is refused as, at the bridge's gate.
+PLAN_FLOODS = {"junk": "joint_plan/signature", "trailer": "joint_plan/decode",
+               "forged": "joint_plan/unverified", "follow": "joint_plan/signature",
+               "replay": "joint_plan/out_of_order"}
+
+
+@pytest.mark.parametrize("kind", list(PLAN_FLOODS))
+def test_a_flood_of_junk_plans_does_not_crowd_out_the_genuine_ones(system, kind):
     watched = ("status", "bridge_status", "joint_state")
     with skillctl.Client(system.endpoint, sender="py-op", subscribe=watched) as client:
         client.wait_for_nodes(["service", "bridge"], timeout=START_TIMEOUT_S)
@@ -118,7 +136,7 @@ def test_a_flood_of_junk_plans_does_not_crowd_out_the_genuine_ones(system):
                             since=start)
             first = client.wait_for("bridge_status", timeout=5, since=time.time())
             t0 = time.time()
-            sent = sent_by(flood(system.endpoint, "joint_plan", PLAN_JUNK_BYTES))
+            sent = sent_by(flood(system.endpoint, "joint_plan", PLAN_JUNK_BYTES, kind))
             flood_s = time.time() - t0
             last = client.wait_for("bridge_status", timeout=5, since=time.time())
             assert system.service.running() and system.bridge.running()
@@ -127,14 +145,17 @@ def test_a_flood_of_junk_plans_does_not_crowd_out_the_genuine_ones(system):
     expected = 50 * (last.header.stamp_s - first.header.stamp_s)
     refused = {r.reason: r.count for r in after.rejections}
     refused_before = {r.reason: r.count for r in before.rejections}
-    junk = refused.get("joint_plan/signature", 0) - refused_before.get("joint_plan/signature", 0)
+    reason = PLAN_FLOODS[kind]
+    junk = refused.get(reason, 0) - refused_before.get(reason, 0)
     accepted = after.accepted - before.accepted
     missing = after.missing - before.missing
-    print(f"FIGURE plan flood: {sent} junk payloads of {PLAN_JUNK_BYTES} B in {flood_s:.1f} s; "
-          f"{junk} refused as signature; genuine plans accepted {accepted} "
+    print(f"FIGURE plan flood ({kind}): {sent} payloads in {flood_s:.1f} s; "
+          f"{junk} refused as {reason}; genuine plans accepted {accepted} "
           f"of {expected:.0f} published, missing {missing}")
     assert sent > 10_000, "the flooder hardly sent anything: no flood to judge"
     assert 10_000 <= junk <= sent, (sent, refused)
-    assert accepted >= GENUINE_SHARE * expected, (accepted, expected, missing)
-    assert missing <= MISSING_SHARE * expected, (missing, expected)
+    share, missing_share = ((FOLLOW_GENUINE_SHARE, FOLLOW_MISSING_SHARE) if kind == "follow"
+                            else (GENUINE_SHARE, MISSING_SHARE))
+    assert accepted >= share * expected, (accepted, expected, missing)
+    assert missing <= missing_share * expected, (missing, expected)
     assert system.stop() == {"bridge": 0, "service": 0}

@@ -26,7 +26,9 @@ no operator token of an attacker is seen by the service.
 A second test takes the routers' wall away: the bridge is misconfigured to listen as a peer on
 the cell (`--mode peer --listen ...`, the defect this project once had), and a rogue peer and a
 replayer connect straight to it. The signature still holds: their forged plans are refused as
-`joint_plan/signature`, the replays as `joint_plan/out_of_order`, the rogue peer's 1 MiB
+`joint_plan/signature` (or, off the service's sequence beyond the bridge's budget for
+verifying such, `joint_plan/unverified`), the replays as `joint_plan/out_of_order`, the rogue
+peer's 1 MiB
 forgeries (about 25 MB/s) as `joint_plan/length`, and the bridge goes on executing the
 service's plans and only those.
 """
@@ -217,7 +219,7 @@ def test_attackers_cannot_move_the_robot_in_the_documented_deployment(deployed, 
     # its own route, so the echo is checked against the service's range of seqs).
     assert max(echoed) <= max(genuine), (max(echoed), max(genuine))
     assert len(echoed - genuine) <= 0.02 * len(echoed), sorted(echoed - genuine)[:5]
-    for why in ("joint_plan/signature", "joint_plan/out_of_order"):
+    for why in ("joint_plan/signature", "joint_plan/unverified", "joint_plan/out_of_order"):
         assert after_bridge.get(why, 0) == before_bridge.get(why, 0), (why, after_bridge)
     assert after_bridge["accepted"] - before_bridge["accepted"] >= 40 * ATTACK_S * 0.8
     # 0 attacker joystick samples at the service: no new joystick refusal, alice kept control.
@@ -263,13 +265,19 @@ def test_signatures_hold_where_a_misconfigured_bridge_lets_attackers_in(misconfi
     sent = sum(s.get("plans_sent", 0) for s in summaries)
     replayed = sum(s.get("replayed", 0) for s in summaries)
     assert sent > 0 and replayed > 0, summaries
-    refused_signature = after.get("joint_plan/signature", 0) - before.get("joint_plan/signature", 0)
+    def refused(why):
+        return after.get(why, 0) - before.get(why, 0)
+    refused_signature = refused("joint_plan/signature")
+    # Forgeries off the service's sequence beyond the gate's budget, refused unverified.
+    refused_unverified = refused("joint_plan/unverified")
     refused_order = after.get("joint_plan/out_of_order", 0) - before.get("joint_plan/out_of_order", 0)
     refused_length = after.get("joint_plan/length", 0) - before.get("joint_plan/length", 0)
     oversized = sum(s.get("oversized_sent", 0) for s in summaries)
     accepted = after["accepted"] - before["accepted"]
-    # The forged plans reached the bridge this time, and were refused for their signature.
-    assert refused_signature >= 0.5 * sent, (refused_signature, sent)
+    # The forged plans reached the bridge this time, and were refused for their signature, or
+    # unverified beyond the gate's budget.
+    assert refused_signature + refused_unverified >= 0.5 * sent, \
+        (refused_signature, refused_unverified, sent)
     assert refused_order > 0, "replays reached the bridge and were refused"
     # The 1 MiB forgeries too, refused on their length alone (zenoh may drop some on the way).
     assert oversized > 0 and 0.5 * oversized <= refused_length <= oversized, \
@@ -284,7 +292,8 @@ def test_signatures_hold_where_a_misconfigured_bridge_lets_attackers_in(misconfi
         f"{skillctl.mode_name(r.msg.mode)} {r.msg.hold_reason}".strip() for r in statuses)
     assert len(shared) >= 0.95 * len(statuses), modes
     motion.figure("security_misconfigured_bridge", forged_sent=sent, replayed=replayed,
-                  refused_signature=refused_signature, refused_out_of_order=refused_order,
+                  refused_signature=refused_signature, refused_unverified=refused_unverified,
+                  refused_out_of_order=refused_order,
                   oversized_sent=oversized, refused_length=refused_length,
                   accepted_genuine=accepted,
                   shared_share=round(len(shared) / max(1, len(statuses)), 3))
