@@ -1,13 +1,16 @@
-//! A `JointPlan` (any bytes) offered to the bridge core while it commands the simulated arm:
-//! no panic, and for the next 25 cycles every target stays inside the position limits and the
-//! controller refuses none (no position or velocity fault).
+//! A `JointPlan` (any bytes) put through the bridge node's plan gate (no panic; nothing it was
+//! not signed for is admitted), then offered to the bridge core while it commands the simulated
+//! arm: no panic, and for the next 25 cycles every target stays inside the position limits and
+//! the controller refuses none (no position or velocity fault).
 #![no_main]
 
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
 use robot_bridge::bridge::{BridgeConfig, BridgeCore};
+use proto::signing::{PlanSigner, PlanVerifier};
 use robot_bridge::fri::{State, COMMAND_SIZE};
+use robot_bridge::plan::{PlanConfig, PlanGate};
 use robot_bridge::sim::{Answer, Fault, SimConfig, SimController, Transition};
 
 const T: f64 = 0.002;
@@ -70,7 +73,19 @@ fn start() -> &'static Loop {
     })
 }
 
+/// A gate that trusts a key made for this run, which no input is signed with.
+fn gate() -> &'static PlanGate {
+    static GATE: OnceLock<PlanGate> = OnceLock::new();
+    GATE.get_or_init(|| {
+        let (signer, _) = PlanSigner::generate().expect("key");
+        let verifier = PlanVerifier::new(vec![signer.public_key()], "lwr");
+        PlanGate::new(&PlanConfig::default(), verifier)
+    })
+}
+
 fuzz_target!(|data: &[u8]| {
+    let mut g = gate().clone();
+    assert!(g.admit(data, 1.0).is_err(), "admitted unsigned bytes");
     let mut l = start().clone();
     let _ = l.core.offer_plan_bytes(data, l.now());
     for _ in 0..25 {
