@@ -3,6 +3,9 @@ not starve the test's operator of the interpreter: publishes a pool of distinct 
 key as fast as zenoh takes them, for `--seconds`, with the control streams' QoS.
 
     python junk.py ENDPOINT KEY --bytes N --seconds S [--kind KIND]
+    python junk.py --udp HOST:PORT --bytes N --seconds S
+
+With `--udp`, random datagrams go to HOST:PORT from one UDP socket instead (the FRI flood).
 
 `--kind`:
 - `junk` (default): random bytes, none of them a valid message;
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import sys
 import threading
 import time
@@ -121,15 +125,38 @@ class Follower:
         return self.pool
 
 
+def flood_udp(address: str, size: int, seconds: float) -> int:
+    """Random datagrams of `size` bytes to `address` (HOST:PORT) for `seconds`."""
+    host, port = address.rsplit(":", 1)
+    pool = [os.urandom(size) for _ in range(POOL)]
+    sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            for payload in pool:
+                try:
+                    s.sendto(payload, (host, int(port)))
+                    sent += 1
+                except OSError:  # a full socket buffer: the flood goes on
+                    pass
+    return sent
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("endpoint")
-    ap.add_argument("key")
+    ap.add_argument("endpoint", nargs="?")
+    ap.add_argument("key", nargs="?")
+    ap.add_argument("--udp", metavar="HOST:PORT")
     ap.add_argument("--bytes", type=int, default=8000)
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--kind", choices=["junk", "trailer", "forged", "follow", "replay"],
                     default="junk")
     args = ap.parse_args()
+    if args.udp:
+        print(json.dumps({"sent": flood_udp(args.udp, args.bytes, args.seconds)}))
+        return 0
+    if not (args.endpoint and args.key):
+        ap.error("ENDPOINT and KEY are needed without --udp")
     sent = 0
     with zenoh.open(skillctl.zenoh_config(connect=[args.endpoint])) as session:
         follower = Follower(session, args.key) if args.kind == "follow" else None

@@ -25,11 +25,16 @@ flood is refused for its reason and the genuine plans keep arriving: at least GE
 the flood's plans accepted and no more than MISSING_SHARE missing, and for the forger who
 follows the seqs, whose every forgery costs a verification, FOLLOW_GENUINE_SHARE and
 FOLLOW_MISSING_SHARE.
+
+At the bridge's FRI port, random datagrams from another address (junk.py --udp): dropped for
+their source, and the arm stays in command mode.
 """
 
 from __future__ import annotations
 
+import collections
 import json
+import re
 import subprocess
 import sys
 import time
@@ -158,4 +163,75 @@ def test_a_flood_of_junk_plans_does_not_crowd_out_the_genuine_ones(system, kind)
                             else (GENUINE_SHARE, MISSING_SHARE))
     assert accepted >= share * expected, (accepted, expected, missing)
     assert missing <= missing_share * expected, (missing, expected)
+    assert system.stop() == {"bridge": 0, "service": 0}
+
+
+#: The FRI flood: random datagrams of FRI_JUNK_BYTES from another address, as fast as one
+#: socket sends them, for FLOOD_S. What must hold:
+#: at least FRI_SHARED_SHARE of the statuses during the flood in shared control.
+FRI_JUNK_BYTES = 100
+FRI_SHARED_SHARE = 0.9
+
+
+def fri_port(bridge) -> int:
+    """The bridge's FRI socket, from its start-up line (`bridge running fri=127.0.0.1:PORT`)."""
+    deadline = time.time() + START_TIMEOUT_S
+    while time.time() < deadline:
+        m = re.search(r"bridge running fri=127\.0\.0\.1:(\d+)",
+                      bridge.log.read_text(errors="replace"))
+        if m:
+            return int(m.group(1))
+        time.sleep(0.1)
+    raise AssertionError(f"no FRI address in the bridge's log: {bridge.tail()}")
+
+
+def flood_udp(port: int) -> subprocess.Popen:
+    """junk.py sending random datagrams of FRI_JUNK_BYTES to 127.0.0.1:`port` for FLOOD_S."""
+    return subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("junk.py")), "--udp",
+         f"127.0.0.1:{port}", "--bytes", str(FRI_JUNK_BYTES), "--seconds", str(FLOOD_S)],
+        stdout=subprocess.PIPE, text=True, cwd=paths.REPO)
+
+
+def fri_dropped(status, reason: str) -> int:
+    return {r.reason: r.count for r in status.fri.dropped}.get(reason, 0)
+
+
+def test_a_flood_of_foreign_datagrams_on_the_fri_port_leaves_the_arm_commanding(system):
+    """A process on the robot's network floods the bridge's FRI port: every datagram is dropped
+    for its source before it is decoded (`fri/foreign_source`), and the bridge keeps answering
+    the controller in time, so the arm stays in command mode and shared control goes on.
+    Measured: 501 760 datagrams in 6.2 s, 501 649 dropped as foreign (the kernel dropped the
+    rest), 308 of 308 statuses in shared control, no fallback, one answer the simulated
+    controller missed."""
+    port = fri_port(system.bridge)
+    watched = ("status", "bridge_status")
+    with skillctl.Client(system.endpoint, sender="py-op", subscribe=watched) as client:
+        client.wait_for_nodes(["service", "bridge"], timeout=START_TIMEOUT_S)
+        start = time.time()
+        with skillctl.Streamer(client, skillctl.wave):
+            client.wait_for("status", lambda s: s.mode == pb.MODE_SHARED, timeout=20,
+                            since=start)
+            before = client.wait_for("bridge_status", timeout=5, since=time.time())
+            t0 = time.time()
+            sent = sent_by(flood_udp(port))
+            t1 = time.time()
+            after = client.wait_for("bridge_status", timeout=5, since=time.time())
+            statuses = [r for r in client.received("status", since=t0)
+                        if r.msg.header.stamp_s <= t1]
+    dropped = (fri_dropped(after, "fri/foreign_source")
+               - fri_dropped(before, "fri/foreign_source"))
+    modes = collections.Counter(
+        f"{skillctl.mode_name(r.msg.mode)} {r.msg.hold_reason}".strip() for r in statuses)
+    shared = modes.get("shared", 0)
+    print(f"FIGURE FRI flood: {sent} datagrams of {FRI_JUNK_BYTES} B in {t1 - t0:.1f} s; "
+          f"{dropped} dropped as foreign; {shared} of {len(statuses)} statuses shared; "
+          f"fallbacks {after.fri.fallbacks - before.fri.fallbacks}, answers the controller "
+          f"missed {after.sim.answers_missed - before.sim.answers_missed}")
+    assert sent > 10_000, "the flooder hardly sent anything: no flood to judge"
+    # Every datagram that reached the socket was dropped for its source (the kernel drops
+    # some when its buffer is full).
+    assert 10_000 <= dropped <= sent, (dropped, sent)
+    assert after.commanding, after
+    assert statuses and shared >= FRI_SHARED_SHARE * len(statuses), modes
     assert system.stop() == {"bridge": 0, "service": 0}
