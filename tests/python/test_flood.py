@@ -120,10 +120,10 @@ def test_a_flood_of_junk_neither_swells_the_service_nor_its_recording(system, cl
 
 
 #: A forger who follows the genuine plans' seqs costs the gate a verification per forgery
-#: (robot_bridge::plan::PlanGate); what must still get through then (measured: 202 of 325 plans
-#: accepted, 124 missing; 33 and 293 before the gate).
-FOLLOW_GENUINE_SHARE = 0.4
-FOLLOW_MISSING_SHARE = 0.6
+#: (robot_bridge::plan::PlanGate); what must still get through then (measured in two runs:
+#: 202 and 149 of 325 plans accepted, 124 and 179 missing; 33 and 293 before the gate).
+FOLLOW_GENUINE_SHARE = 0.25
+FOLLOW_MISSING_SHARE = 0.75
 #: What each kind of plan flood is refused as, at the bridge's gate.
 PLAN_FLOODS = {"junk": "joint_plan/signature", "trailer": "joint_plan/decode",
                "forged": "joint_plan/unverified", "follow": "joint_plan/signature",
