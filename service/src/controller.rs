@@ -331,9 +331,12 @@ impl Controller {
         if let Some(q) = self.robot.take_restart() {
             self.restart_from(q, now);
         }
-        let tracker_hold = self.tracker_hold(now).or(self.robot.hold());
+        let input_hold = self
+            .tracker_hold(now)
+            .or(self.robot.hold())
+            .or(self.operator_conflict(now));
         let env = self.environment();
-        let shell_hold = tracker_hold.or(env.is_none().then_some("empty board"));
+        let shell_hold = input_hold.or(env.is_none().then_some("empty board"));
         let env = env.unwrap_or_default();
         // The plan reaches the robot after this cycle's computation and the robot's delay; until
         // then the robot goes on with the previous plan, so the new one takes over from there.

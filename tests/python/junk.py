@@ -16,7 +16,9 @@ With `--udp`, random datagrams go to HOST:PORT from one UDP socket instead (the 
   (attacker.forged_plan; `--bytes` is ignored);
 - `follow`: forged like `forged`, but with the seqs that follow the newest genuine plan seen on
   KEY, as a forger who watches the plans would send them;
-- `replay`: the first genuine plan seen on KEY, published again and again.
+- `replay`: the first genuine plan seen on KEY, published again and again;
+- `spoof`: well-formed joystick samples claiming `--sender`'s id, seqs far ahead of any
+  genuine client's, freshly stamped, pushing diagonally (for the joystick key).
 
 The last line of its output is a JSON summary: how many payloads it published.
 """
@@ -35,7 +37,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import zenoh  # noqa: E402
 
 import skillctl  # noqa: E402
-from attacker import FORGED_SEQ, forged_plan  # noqa: E402
+from attacker import FORGED_SEQ, forged_plan, joystick  # noqa: E402
 
 #: Distinct payloads cycled through.
 POOL = 256
@@ -46,6 +48,8 @@ SIGNATURE_LEN = 64
 TRAILER_LEN = len(SIGNATURE_TAG) + SIGNATURE_LEN
 #: How far ahead of now `forged` plans are stamped (s).
 FORGED_LEAD_S = 3600.0
+#: How often `spoof` makes new samples, freshly stamped and with new seqs (s).
+SPOOF_RESTAMP_S = 0.01
 #: How long `replay` waits for a genuine plan to capture (s).
 CAPTURE_TIMEOUT_S = 5.0
 
@@ -142,6 +146,26 @@ def flood_udp(address: str, size: int, seconds: float) -> int:
     return sent
 
 
+class Spoofer:
+    """Joystick samples under another client's id (`spoof`), re-stamped every SPOOF_RESTAMP_S."""
+
+    def __init__(self, sender: str):
+        self.pb = skillctl.schema()
+        self.sender = sender
+        self.seq = FORGED_SEQ
+        self.made = 0.0
+        self.pool: list[bytes] = []
+
+    def payloads(self) -> list[bytes]:
+        if time.monotonic() - self.made > SPOOF_RESTAMP_S:
+            self.made = time.monotonic()
+            self.pool = []
+            for _ in range(POOL // 4):
+                self.seq += 1
+                self.pool.append(joystick(self.pb, self.seq, self.sender))
+        return self.pool
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("endpoint", nargs="?")
@@ -149,8 +173,9 @@ def main() -> int:
     ap.add_argument("--udp", metavar="HOST:PORT")
     ap.add_argument("--bytes", type=int, default=8000)
     ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--kind", choices=["junk", "trailer", "forged", "follow", "replay"],
+    ap.add_argument("--kind", choices=["junk", "trailer", "forged", "follow", "replay", "spoof"],
                     default="junk")
+    ap.add_argument("--sender", default="py-op", help="the id `spoof` claims")
     args = ap.parse_args()
     if args.udp:
         print(json.dumps({"sent": flood_udp(args.udp, args.bytes, args.seconds)}))
@@ -159,9 +184,10 @@ def main() -> int:
         ap.error("ENDPOINT and KEY are needed without --udp")
     sent = 0
     with zenoh.open(skillctl.zenoh_config(connect=[args.endpoint])) as session:
-        follower = Follower(session, args.key) if args.kind == "follow" else None
+        making = (Follower(session, args.key) if args.kind == "follow"
+                  else Spoofer(args.sender) if args.kind == "spoof" else None)
         pool = ([capture(session, args.key)] if args.kind == "replay"
-                else [] if follower else pool_of(args.kind, args.bytes))
+                else [] if making else pool_of(args.kind, args.bytes))
         # The control streams' own QoS (proto::net::CONTROL_QOS), so that the flood shares the
         # genuine plans' queues rather than waiting behind them.
         pub = session.declare_publisher(
@@ -169,7 +195,7 @@ def main() -> int:
             congestion_control=zenoh.CongestionControl.DROP)
         end = time.monotonic() + args.seconds
         while time.monotonic() < end:
-            for payload in follower.payloads() if follower else pool:
+            for payload in making.payloads() if making else pool:
                 pub.put(payload)
                 sent += 1
     print(json.dumps({"sent": sent}))

@@ -133,9 +133,9 @@ PLAN_FLOODS = {"junk": "joint_plan/signature", "trailer": "joint_plan/decode",
 class Flooded:
     """What the bridge said before and after a flood, and the service's statuses during it."""
 
-    def __init__(self, system, flooder):
+    def __init__(self, system, flooder, recover=False):
         """Streams a wave in shared control, then runs `flooder()` (a junk.py process) to its
-        end."""
+        end; with `recover`, waits for shared control again (`self.back`, the status)."""
         watched = ("status", "bridge_status", "joint_state")
         with skillctl.Client(system.endpoint, sender="py-op", subscribe=watched) as client:
             client.wait_for_nodes(["service", "bridge"], timeout=START_TIMEOUT_S)
@@ -150,6 +150,8 @@ class Flooded:
                 self.after = client.wait_for("bridge_status", timeout=5, since=time.time())
                 self.statuses = [r for r in client.received("status", since=self.t0)
                                  if r.msg.header.stamp_s <= self.t1]
+                self.back = recover and client.wait_for(
+                    "status", lambda s: s.mode == pb.MODE_SHARED, timeout=15, since=self.t1)
                 assert system.service.running() and system.bridge.running()
 
 
@@ -241,4 +243,28 @@ def test_a_flood_of_foreign_datagrams_on_the_fri_port_leaves_the_arm_commanding(
     assert after.commanding, after
     assert after.fri.fallbacks - before.fri.fallbacks <= FRI_FALLBACKS, after.fri
     assert statuses and shared >= FRI_SHARED_SHARE * len(statuses), modes
+    assert system.stop() == {"bridge": 0, "service": 0}
+
+
+#: How long a conflict takes to be seen, from the flood's start (s): the stranger's first
+#: samples are taken before the genuine ones are refused (controller::operator, CONFLICT_*).
+CONFLICT_ONSET_S = 0.5
+
+
+def test_a_stranger_claiming_the_operators_id_is_not_assisted(system):
+    """Where the routers let a stranger publish on the joystick key, it can claim the
+    operator's id with seqs ahead of the operator's own: its samples are taken and the genuine
+    ones refused as out of order. Before, the service then assisted the stranger's velocity for
+    the whole flood (132 606 samples in 6 s; minimal intervention). Now two streams under one
+    id are a conflict: the robot holds (`operator conflict`) until the stranger stops, then the
+    genuine operator is heard again."""
+    run = Flooded(system, lambda: flood(system.endpoint, "joystick", 0, "spoof"), recover=True)
+    settled = [r for r in run.statuses if r.msg.header.stamp_s >= run.t0 + CONFLICT_ONSET_S]
+    modes = collections.Counter(
+        f"{skillctl.mode_name(r.msg.mode)} {r.msg.hold_reason}".strip() for r in settled)
+    print(f"FIGURE spoofed operator: {run.sent} samples in {run.t1 - run.t0:.1f} s; statuses "
+          f"after {CONFLICT_ONSET_S} s: {dict(modes)}; shared again "
+          f"{run.back.header.stamp_s - run.t1:.1f} s after the flood")
+    assert run.sent > 10_000, "the flooder hardly sent anything: no flood to judge"
+    assert settled and modes.get("hold operator conflict", 0) == len(settled), modes
     assert system.stop() == {"bridge": 0, "service": 0}

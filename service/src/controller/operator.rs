@@ -3,7 +3,18 @@
 //!
 //! Contract: [`Controller::joystick`] takes in one joystick payload or refuses it with a reason
 //! (decode, header, stick, order, lease, freshness), changing nothing on refusal but the
-//! receipt clock's refusal count; an echo that does not verify is counted, not fatal.
+//! receipt clock's refusal count and, for a sample out of order under the holder's own id, the
+//! holder's record of them; an echo that does not verify is counted, not fatal.
+//!
+//! # Two streams under one id
+//!
+//! The holder's samples arrive in order (one client, one ordered link). Samples under its id
+//! that keep arriving out of order (or again) mean a second stream under the same id: a client
+//! started twice, or a stranger who claims the operator's id with seqs ahead of its own (its
+//! samples are taken, the genuine ones refused). Nothing cheap tells which is genuine, so
+//! neither is assisted: while [`CONFLICT_SAMPLES`] such samples fall within
+//! [`CONFLICT_WINDOW_S`], the robot holds ([`Controller::operator_conflict`], hold reason
+//! `operator conflict`).
 
 use std::collections::VecDeque;
 
@@ -14,6 +25,13 @@ use super::inputs::{self, check_fresh, check_header, check_stick, echo_stamps, R
 use super::{echo_reason, Controller, DECODE, RECEIPT_WINDOW};
 use crate::config::ServiceConfig;
 use crate::latency::{Echo, PeerClock};
+
+/// Out-of-order samples under the holder's id within [`CONFLICT_WINDOW_S`] that mean two
+/// streams (see the module docs): at 50 Hz a conflicting stream gives 25 in that time, while a
+/// sample delayed past a few of its successors gives one.
+pub(super) const CONFLICT_SAMPLES: usize = 5;
+/// The window of [`CONFLICT_SAMPLES`] (s), and so how long a conflict outlasts its last sample.
+pub(super) const CONFLICT_WINDOW_S: f64 = 0.5;
 
 /// The operator in control and what is known about its clock.
 pub(super) struct Operator {
@@ -27,6 +45,9 @@ pub(super) struct Operator {
     pub(super) last_received: f64,
     /// The newest accepted sample, echoed in every plan.
     pub(super) newest: Option<v1::ClockEcho>,
+    /// Receipt times of the last [`CONFLICT_SAMPLES`] samples under this id refused as out of
+    /// order or repeated.
+    pub(super) disorder: VecDeque<f64>,
 }
 
 impl Operator {
@@ -40,6 +61,7 @@ impl Operator {
             last_echo_seq: None,
             last_received: f64::NEG_INFINITY,
             newest: None,
+            disorder: VecDeque::with_capacity(CONFLICT_SAMPLES),
         }
     }
 
@@ -61,7 +83,10 @@ impl Controller {
         let msg = v1::JoystickSample::decode(payload).map_err(|_| DECODE)?;
         let h = check_header(&msg.header)?;
         let stick = check_stick(&msg, self.cfg.limits.max_speed)?;
-        self.joystick_seq.check(h.sender, h.seq, received)?;
+        if let Err(why) = self.joystick_seq.check(h.sender, h.seq, received) {
+            self.note_disorder(h.sender, received);
+            return Err(why);
+        }
         let stale_after = self.cfg.mpc.stale_after;
         let lease_timeout = self.cfg.limits.lease_timeout_s;
         if self.departures.refuses(h.sender, received, lease_timeout) {
@@ -89,8 +114,10 @@ impl Controller {
                 }
             }
         }
-        self.joystick_seq
-            .check_stamp(h.sender, h.stamp_s, received)?;
+        if let Err(why) = self.joystick_seq.check_stamp(h.sender, h.stamp_s, received) {
+            self.note_disorder(h.sender, received);
+            return Err(why);
+        }
         if takes_over {
             self.operator = Some(Operator::new(h.sender, &self.cfg));
         }
@@ -131,5 +158,24 @@ impl Controller {
             }
         }
         Ok(h.stamp_s)
+    }
+
+    /// A sample under `sender`'s id, received at `received`, refused for its order.
+    fn note_disorder(&mut self, sender: &str, received: f64) {
+        if let Some(op) = self.operator.as_mut().filter(|op| op.id == sender) {
+            if op.disorder.len() == CONFLICT_SAMPLES {
+                op.disorder.pop_front();
+            }
+            op.disorder.push_back(received);
+        }
+    }
+
+    /// `Some("operator conflict")` while two streams claim the holder's id at `now` (see the
+    /// module docs).
+    pub(super) fn operator_conflict(&self, now: f64) -> Option<&'static str> {
+        let op = self.operator.as_ref()?;
+        let oldest = *op.disorder.front()?;
+        (op.disorder.len() == CONFLICT_SAMPLES && now - oldest <= CONFLICT_WINDOW_S)
+            .then_some("operator conflict")
     }
 }

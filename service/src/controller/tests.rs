@@ -348,6 +348,60 @@ fn deadman_and_a_stopped_stream_hold_and_the_plan_stops() {
     }
 }
 
+#[test]
+fn a_second_stream_under_the_operators_id_is_not_assisted_and_control_comes_back() {
+    let cfg = ServiceConfig::default();
+    let mut net = Net::new(&cfg, 0.0, 0.0, 0.0, 0.0);
+    let mut op = wave_operator();
+    for k in 0..100 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        net.cycle(Some((s.h, true)));
+    }
+    // A stranger claims the operator's id, seqs far ahead, fresh stamps, pushing diagonally, five
+    // samples a cycle; the genuine stream goes on.
+    let mut stranger_seq = 1_000_000_000;
+    let mut during = Vec::new();
+    for k in 100..150 {
+        let t = net.t;
+        for j in 0..5 {
+            stranger_seq += 1;
+            let forged = stick(t - 0.004 + 0.001 * j as f64, stranger_seq, [0.2, 0.2], true);
+            net.ctl
+                .ingest(Stream::Joystick, &forged.encode_to_vec(), t - 0.001);
+        }
+        let s = op.sample(k as f64 * DT).unwrap();
+        during.push(net.cycle(Some((s.h, true))));
+    }
+    // Within a few cycles nobody is assisted: the robot holds for the conflict.
+    let held = &during[5..];
+    assert!(
+        held.iter()
+            .all(|c| mode(c.plan.mode) == v1::Mode::Hold
+                && c.status.hold_reason == "operator conflict"),
+        "{:?}",
+        held.iter()
+            .map(|c| (mode(c.plan.mode), c.status.hold_reason.clone()))
+            .collect::<Vec<_>>()
+    );
+    // The stranger stops: once its stream has been silent for `max_past_s`, the genuine samples
+    // are taken again, the conflict clears and shared control resumes.
+    let mut after = Vec::new();
+    for k in 150..400 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        after.push(net.cycle(Some((s.h, true))));
+    }
+    assert!(after[..10]
+        .iter()
+        .all(|c| mode(c.plan.mode) == v1::Mode::Hold));
+    assert!(
+        after[200..]
+            .iter()
+            .all(|c| c.status.hold_reason.is_empty() && mode(c.plan.mode) != v1::Mode::Hold),
+        "{:?}",
+        after[200].status.hold_reason
+    );
+}
+
 fn rejections(ctl: &Controller) -> Vec<(String, u64)> {
     ctl.rejections()
         .iter()
