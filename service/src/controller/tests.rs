@@ -160,6 +160,18 @@ impl Net {
     }
 }
 
+/// A network without delays or offsets, after `cycles` cycles of the standard wave with the
+/// deadman held; the operator goes on from there.
+fn streaming(cfg: &ServiceConfig, cycles: usize) -> (Net, SimOperator) {
+    let mut net = Net::new(cfg, 0.0, 0.0, 0.0, 0.0);
+    let mut op = wave_operator();
+    for k in 0..cycles {
+        let s = op.sample(k as f64 * DT).unwrap();
+        net.cycle(Some((s.h, true)));
+    }
+    (net, op)
+}
+
 /// A novice drawing the standard wave (as in `service bench`).
 fn wave_operator() -> SimOperator {
     let script =
@@ -351,12 +363,7 @@ fn deadman_and_a_stopped_stream_hold_and_the_plan_stops() {
 #[test]
 fn a_second_stream_under_the_operators_id_is_not_assisted_and_control_comes_back() {
     let cfg = ServiceConfig::default();
-    let mut net = Net::new(&cfg, 0.0, 0.0, 0.0, 0.0);
-    let mut op = wave_operator();
-    for k in 0..100 {
-        let s = op.sample(k as f64 * DT).unwrap();
-        net.cycle(Some((s.h, true)));
-    }
+    let (mut net, mut op) = streaming(&cfg, 100);
     // A stranger claims the operator's id, seqs far ahead, fresh stamps, pushing diagonally, five
     // samples a cycle; the genuine stream goes on.
     let mut stranger_seq = 1_000_000_000;
@@ -881,13 +888,8 @@ fn plans_around(zone: &[[f64; 2]]) -> KeepOutRun {
 #[test]
 fn stale_tracker_data_holds_but_no_tracker_at_all_does_not() {
     let cfg = ServiceConfig::default();
-    let mut net = Net::new(&cfg, 0.0, 0.0, 0.0, 0.0);
-    let mut op = wave_operator();
     // No tracker: the configured board serves and the plan runs.
-    for k in 0..50 {
-        let s = op.sample(k as f64 * DT).unwrap();
-        net.cycle(Some((s.h, true)));
-    }
+    let (mut net, mut op) = streaming(&cfg, 50);
     assert_eq!(
         net.ctl.environment().unwrap().board.unwrap(),
         cfg.board.bounds()
