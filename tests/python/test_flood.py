@@ -28,6 +28,10 @@ FOLLOW_MISSING_SHARE.
 
 At the bridge's FRI port, random datagrams from another address (junk.py --udp): dropped for
 their source, and the arm stays in command mode.
+
+At the service, a stranger's well-formed samples claiming the operator's id (junk.py --kind
+spoof): the robot holds for the conflict instead of assisting the stranger, and the operator
+is heard again after the flood.
 """
 
 from __future__ import annotations
