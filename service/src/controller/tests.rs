@@ -409,6 +409,46 @@ fn a_second_stream_under_the_operators_id_is_not_assisted_and_control_comes_back
     );
 }
 
+/// A client restarted under its id counts its seqs from 1 again: its samples are refused as out
+/// of order until `limits.max_past_s` after the last one taken, and they also mean a conflict,
+/// whose hold ends [`operator::CONFLICT_WINDOW_S`] after the last refusal. Measured: 67 cycles
+/// held (`operator conflict`), the last 1.42 s after the restart; without the conflict rule 38
+/// cycles (`input stale`), the last 1.00 s after.
+#[test]
+fn an_operator_client_restarted_under_its_id_is_assisted_again_within_two_seconds() {
+    let cfg = ServiceConfig::default();
+    let (mut net, mut op) = streaming(&cfg, 100);
+    // The client restarts at once: its seqs start from 1 again.
+    net.op_seq = 0;
+    let mut after = Vec::new();
+    for k in 100..300 {
+        let s = op.sample(k as f64 * DT).unwrap();
+        after.push(net.cycle(Some((s.h, true))));
+    }
+    let held: Vec<_> = after
+        .iter()
+        .map(|c| c.status.hold_reason.clone())
+        .filter(|r| !r.is_empty())
+        .collect();
+    let last_held = after
+        .iter()
+        .rposition(|c| !c.status.hold_reason.is_empty())
+        .map_or(0, |k| k + 1);
+    println!(
+        "restart: {} cycles held ({:?}), the last {:.2} s after the restart",
+        held.len(),
+        held.iter().collect::<std::collections::BTreeSet<_>>(),
+        last_held as f64 * DT
+    );
+    assert!(
+        last_held as f64 * DT <= 2.0,
+        "held until {last_held} cycles"
+    );
+    assert!(after[last_held..]
+        .iter()
+        .all(|c| mode(c.plan.mode) != v1::Mode::Hold));
+}
+
 fn rejections(ctl: &Controller) -> Vec<(String, u64)> {
     ctl.rejections()
         .iter()
