@@ -37,6 +37,7 @@ use proto::signing::{has_signature_trailer, peek_plan_header, PlanVerifier, Veri
 
 use super::accept::replays;
 use super::{PlanConfig, PlanRejection, MAX_SENDERS};
+use crate::status::RateLimit;
 
 /// Seqs after its sender's newest verified plan within which a plan is verified whatever the
 /// budget (1.3 s of plans at 50 Hz).
@@ -44,7 +45,7 @@ pub const NEAR_SEQS: u64 = 64;
 /// Verifications a second, on average, of plans not within [`NEAR_SEQS`] of their sender's.
 pub const FAR_RATE_HZ: f64 = 500.0;
 /// The most of those verified at once.
-pub const FAR_BURST: f64 = 50.0;
+pub const FAR_BURST: u32 = 50;
 
 /// The checks before the inbox (see the module docs).
 #[derive(Clone, Debug)]
@@ -54,9 +55,8 @@ pub struct PlanGate {
     restart_gap_s: f64,
     /// Per sender: newest verified `(seq, stamp)`.
     newest: HashMap<String, (u64, f64)>,
-    /// The budget for plans far from their sender's sequence: tokens, and when last refilled.
-    far_tokens: f64,
-    far_refilled_s: f64,
+    /// The budget for plans far from their sender's sequence.
+    far_budget: RateLimit,
     verifications: u64,
 }
 
@@ -68,8 +68,7 @@ impl PlanGate {
             max_bytes: config.max_bytes(),
             restart_gap_s: config.restart_gap_s,
             newest: HashMap::new(),
-            far_tokens: FAR_BURST,
-            far_refilled_s: f64::NEG_INFINITY,
+            far_budget: RateLimit::new(FAR_RATE_HZ, FAR_BURST),
             verifications: 0,
         }
     }
@@ -104,7 +103,7 @@ impl PlanGate {
         }
         let near =
             last.is_some_and(|(seq, _)| (1..=NEAR_SEQS).contains(&header.seq.wrapping_sub(seq)));
-        if !near && !self.take_far_token(now_s) {
+        if !near && !self.far_budget.allow(now_s) {
             return Err(PlanRejection::Unverified);
         }
         self.verifications += 1;
@@ -119,20 +118,5 @@ impl PlanGate {
         self.newest
             .insert(header.sender, (header.seq, header.stamp_s));
         Ok(verified)
-    }
-
-    /// Takes one verification from the budget for far plans, refilled up to `now_s`.
-    fn take_far_token(&mut self, now_s: f64) -> bool {
-        let elapsed = now_s - self.far_refilled_s;
-        if elapsed > 0.0 {
-            self.far_tokens = (self.far_tokens + elapsed * FAR_RATE_HZ).min(FAR_BURST);
-            self.far_refilled_s = now_s;
-        }
-        if self.far_tokens >= 1.0 {
-            self.far_tokens -= 1.0;
-            true
-        } else {
-            false
-        }
     }
 }
