@@ -166,8 +166,8 @@ def test_a_flood_of_junk_plans_does_not_crowd_out_the_genuine_ones(system, kind)
     before, after = first.plans, last.plans
     # The plans the service published (50 Hz) between the two statuses.
     expected = 50 * (last.header.stamp_s - first.header.stamp_s)
-    refused = {r.reason: r.count for r in after.rejections}
-    refused_before = {r.reason: r.count for r in before.rejections}
+    refused = skillctl.rejections(after)
+    refused_before = skillctl.rejections(before)
     reason = PLAN_FLOODS[kind]
     junk = refused.get(reason, 0) - refused_before.get(reason, 0)
     accepted = after.accepted - before.accepted
